@@ -61,6 +61,7 @@ from starlette.datastructures import Headers, MutableHeaders
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 import soda
+from server import api_demo, api_editor
 from server import models as m
 from server.runs import RunError, RunManager
 from server.store import MapConflict, MapFieldError, MapStore, Store, grid_png, grid_rle
@@ -737,6 +738,8 @@ def create_app(
         return {"run_id": body.run_id, "scene": True, "snapshots_fed": feeder.snapshots_fed}
 
     app.include_router(api)
+    app.include_router(api_editor.build_router(store, maps, manager))
+    app.include_router(api_demo.build_router(store, maps, manager))
 
     if lab_scene is not None and scene is True:
         try:

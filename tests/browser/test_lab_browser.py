@@ -15,33 +15,16 @@ Screenshots land in ``test-artifacts/`` (gitignored); look at them.
 
 from __future__ import annotations
 
-import contextlib
 import math
-import os
 import re
 import socket
-import subprocess
-import sys
 import threading
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
-
-ROOT = Path(__file__).resolve().parents[2]
-CHROMIUM = Path("/usr/bin/chromium")
-ARTIFACTS = ROOT / "test-artifacts"
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--no-first-run",
-    "--disable-component-update",
-    "--disable-sync",
-]
+from browserkit import CHROMIUM, close_software_rendering_notice, shot
 
 pytestmark = [
     pytest.mark.browser,
@@ -63,24 +46,6 @@ ROBOT_POSE_JS = """() => {
 
 STEP_M = 0.025  # one A0 step: 0.25 m/s x 0.1 s (T-Maze motor, Tables 4.1-4.2)
 STEP_RAD = math.radians(2.0)  # 20 deg/s x 0.1 s
-
-
-@pytest.fixture(scope="module")
-def browser() -> Iterator[object]:
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
-        yield b
-        b.close()
-
-
-def _shot(page: object, name: str) -> Path:
-    ARTIFACTS.mkdir(exist_ok=True)
-    for frame in page.frames:  # type: ignore[attr-defined]
-        if "/viser/" in frame.url:
-            _close_software_rendering_notice(frame)
-    path = ARTIFACTS / name
-    page.screenshot(path=str(path), full_page=True)  # type: ignore[attr-defined]
-    return path
 
 
 def _viser_frame(page: object, timeout: float = 30.0) -> object:
@@ -126,18 +91,6 @@ def _wait_moving(frame: object, seconds: float = 20.0) -> tuple[float, float, fl
         if p is not None and _moved(start, p) > 1e-4:
             return p
     raise AssertionError(f"the robot did not move in {seconds} s (pose {start})")
-
-
-def _close_software_rendering_notice(frame: object) -> None:
-    """Headless chromium renders with SwiftShader; viser says so in a notice over the scene.
-
-    A user with a GPU never sees it; screenshots are clearer without it.
-    """
-    with contextlib.suppress(Exception):  # cosmetic only
-        frame.evaluate(  # type: ignore[attr-defined]
-            "() => { const n = document.getElementById('webgl-software-rendering');"
-            " if (n) n.style.display = 'none'; }"
-        )
 
 
 def _free_port() -> int:
@@ -217,9 +170,9 @@ def test_scene_through_the_relay_shows_a_moving_robot(browser: object, tmp_path:
         before = _wait_pose(frame)
         after = _wait_moving(frame)
         assert _moved(before, after) > 1e-4
-        _close_software_rendering_notice(frame)
+        close_software_rendering_notice(frame)
         time.sleep(1.0)
-        _shot(page, "scene-relay.png")
+        shot(page, "scene-relay.png")
         assert outside == [], f"the client fetched from outside 127.0.0.1: {outside}"
     finally:
         page.close()
@@ -231,49 +184,6 @@ def test_scene_through_the_relay_shows_a_moving_robot(browser: object, tmp_path:
 
 
 # -- the whole lab: soda serve ---------------------------------------------------------------
-
-
-@pytest.fixture(scope="module")
-def lab_url(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    if not (ROOT / "server" / "app.py").exists():
-        pytest.skip("the lab backend (server/app.py, `soda serve`) is not in this checkout yet")
-    pytest.importorskip("viser", reason="viser is missing: `soda serve` would have no scene")
-    data = tmp_path_factory.mktemp("lab-data")
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "soda.cli", "serve", "--port", "0", "--data", str(data)],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        env=env,
-    )
-    lines: list[str] = []
-    url = None
-    deadline = time.monotonic() + 60
-    assert proc.stdout is not None
-    while time.monotonic() < deadline and url is None:
-        line = proc.stdout.readline()
-        if not line:
-            break
-        lines.append(line)
-        m = re.search(r"(http://127\.0\.0\.1:\d+/)", line)
-        if m:
-            url = m.group(1)
-    if url is None:
-        proc.kill()
-        pytest.fail("soda serve did not print its URL:\n" + "".join(lines))
-    # Keep draining its output so the pipe never fills.
-    threading.Thread(target=lambda: [lines.append(x) for x in proc.stdout], daemon=True).start()  # type: ignore[union-attr]
-    try:
-        yield url
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=10)
 
 
 def _api(url: str, path: str) -> dict:
@@ -309,7 +219,7 @@ def test_lab_start_pause_resume_step_stop(browser: object, lab_url: str) -> None
         page.goto(lab_url)
         page.wait_for_selector("#health.ok", timeout=30_000)
         page.wait_for_function("() => document.querySelector('#f-map option[value=tmaze]')")
-        _shot(page, "lab-01-first-visit.png")
+        shot(page, "lab-01-first-visit.png")
 
         # An out-of-range seed passes the page's own check; the API's 422 lands beside it.
         page.select_option("#f-kind", "explore")
@@ -321,7 +231,7 @@ def test_lab_start_pause_resume_step_stop(browser: object, lab_url: str) -> None
         seed_error = page.text_content(".field-error[data-field=seed]")
         assert "2147483647" in seed_error or "less" in seed_error.lower(), seed_error
         assert page.text_content("#form-error") == ""
-        _shot(page, "lab-02-validation-error.png")
+        shot(page, "lab-02-validation-error.png")
 
         # Start an explore run in the T-Maze at x10 (100 steps/s), long enough not to end.
         page.fill("#f-seed", "1")
@@ -335,10 +245,10 @@ def test_lab_start_pause_resume_step_stop(browser: object, lab_url: str) -> None
 
         frame = _viser_frame(page)
         moving = _wait_moving(frame, 60)
-        _close_software_rendering_notice(frame)
+        close_software_rendering_notice(frame)
         time.sleep(2.0)  # let the trail, the curves and the gallery fill in
         assert _moved(moving, _wait_pose(frame)) > 1e-4
-        _shot(page, "lab-03-running.png")
+        shot(page, "lab-03-running.png")
 
         # Pause: the pose stops changing.
         page.click("#control-card [data-cmd=pause]")
@@ -347,7 +257,7 @@ def test_lab_start_pause_resume_step_stop(browser: object, lab_url: str) -> None
         held = _wait_pose(frame)
         time.sleep(2.0)
         assert _moved(held, _wait_pose(frame)) < 1e-9, "the robot moved while paused"
-        _shot(page, "lab-04-paused.png")
+        shot(page, "lab-04-paused.png")
 
         # Resume: it moves again.
         page.click("#control-card [data-cmd=resume]")
@@ -380,13 +290,13 @@ def test_lab_start_pause_resume_step_stop(browser: object, lab_url: str) -> None
                 changed = True
                 break
         assert changed, "six single steps never moved the robot"
-        _shot(page, "lab-05-stepped.png")
+        shot(page, "lab-05-stepped.png")
 
         # Stop: the run ends and stays in the list.
         page.click("#control-card [data-cmd=stop]")
         _wait_status(page, "stopped")
         assert page.is_disabled("#control-card [data-cmd=pause]")
         assert run_id in page.text_content("#runs")
-        _shot(page, "lab-06-stopped.png")
+        shot(page, "lab-06-stopped.png")
     finally:
         page.close()
