@@ -243,6 +243,24 @@ def test_resume_from_checkpoint_equals_uninterrupted(tmp_path, gng_file, conditi
     assert again == [5]  # a finished agent is read back
 
 
+@pytest.mark.parametrize("condition", ["A0", "A1"])
+def test_a_finished_agent_extended_equals_a_longer_run(tmp_path, gng_file, condition):
+    """A reduced-scale run resumed to more episodes gives what the longer run gives."""
+    whole = run_agent_task(
+        _task(tmp_path / "a", gng_file, condition, 5, 2, "agent"), lambda n: None
+    )
+    short = _task(tmp_path / "b", gng_file, condition, 3, 2, "agent")
+    assert len(run_agent_task(short, lambda n: None)["log"]["steps"]) == 3
+    reports: list[int] = []
+    longer = run_agent_task({**short, "episodes": 5, "units": 5}, reports.append)
+    assert reports == [3, 1, 1]  # three read back, two more run
+    assert json.dumps(_comparable(longer), sort_keys=True) == json.dumps(
+        _comparable(whole), sort_keys=True
+    )
+    with pytest.raises(ValueError, match="already holds 5 episodes"):
+        run_agent_task({**short, "episodes": 4}, lambda n: None)
+
+
 def test_ray_backend_smoke(tmp_path, gng_file):
     pytest.importorskip("ray", reason="Ray is an optional extra (pip install '.[ray]')")
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")

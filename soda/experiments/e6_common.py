@@ -189,9 +189,11 @@ def _task_signature(task: dict[str, Any]) -> dict[str, Any]:
 
     The learners' parameters go through their dataclasses (a field added later with its
     default keeps old runs valid); A0 agents do not depend on the options' parameters, TF
-    agents not on HC's.
+    agents not on HC's. The number of episodes is not part of it: a finished agent asked
+    for more episodes continues from where it ended (episode ``e`` of a run does not depend
+    on how many follow it), so a reduced-scale run can be resumed to full scale.
     """
-    keys = ("map", "start", "goal", "max_steps", "condition", "seed", "gng_sha1", "episodes")
+    keys = ("map", "start", "goal", "max_steps", "condition", "seed", "gng_sha1")
     sig: dict[str, Any] = {k: task[k] for k in keys}
     sig["nav"] = asdict(NavParams(**task["nav"]))
     if task["condition"] != CONDITION_A0:
@@ -225,14 +227,20 @@ def run_agent_task(task: dict[str, Any], report: Callable[[int], None]) -> dict[
     folder = Path(task["dir"])
     result_file = folder / "result.json"
     sig = _task_signature(task)
+    n = int(task["episodes"])
+    done: dict[str, Any] | None = None
     if result_file.is_file():
         try:
             done = json.loads(result_file.read_text())
-            if _same_run(done.get("signature"), sig):
-                report(int(task["episodes"]))
-                return done
         except (OSError, ValueError):
-            pass
+            done = None
+        if done is not None and not _same_run(done.get("signature"), sig):
+            done = None
+        if done is not None:
+            _check_not_longer(folder, len(done["log"]["steps"]), n)
+            if len(done["log"]["steps"]) == n:
+                report(n)
+                return done
     folder.mkdir(parents=True, exist_ok=True)
     grid = load_map(task["map"])
     nav_task = resolve_task(
@@ -247,15 +255,22 @@ def run_agent_task(task: dict[str, Any], report: Callable[[int], None]) -> dict[
     traces: dict[int, EpisodeTrace] = {}
     ckpt = folder / "checkpoint"
     wall_before = 0.0
-    if (ckpt / "agent.json").is_file():
+    if done is not None and (folder / "final" / "agent.json").is_file():
+        # A finished agent asked for more episodes: continue from its final state.
+        agent.restore(folder / "final")
+        log = EpisodeLog.from_json(done["log"])
+        traces = {int(k): EpisodeTrace.from_json(v) for k, v in done["traces"].items()}
+        wall_before = float(done["wall_s"])
+        report(len(log))
+    elif (ckpt / "agent.json").is_file():
         extra = json.loads((ckpt / "run.json").read_text())
         if _same_run(extra.get("signature"), sig):
+            _check_not_longer(folder, len(extra["log"]["steps"]), n)
             agent.restore(ckpt)
             log = EpisodeLog.from_json(extra["log"])
             traces = {int(k): EpisodeTrace.from_json(v) for k, v in extra["traces"].items()}
             wall_before = float(extra["wall_s"])
             report(len(log))
-    n = int(task["episodes"])
     record = set(range(n - int(task["record_last"]), n))
     every = int(task["checkpoint_every"])
     t0 = time.perf_counter()
@@ -269,6 +284,8 @@ def run_agent_task(task: dict[str, Any], report: Callable[[int], None]) -> dict[
             wall = wall_before + time.perf_counter() - t0
             agent.save(ckpt, extra={"run.json": _run_doc(sig, log, traces, wall)})
     wall = wall_before + time.perf_counter() - t0
+    # Only the last record_last episodes of *this* length are kept, as in an unbroken run.
+    traces = {k: v for k, v in traces.items() if k in record}
     agent.save(folder / "final")
     counts = agent.transition_counts()
     result = {
@@ -293,6 +310,14 @@ def run_agent_task(task: dict[str, Any], report: Callable[[int], None]) -> dict[
     if ckpt.exists():
         shutil.rmtree(ckpt)
     return result
+
+
+def _check_not_longer(folder: Path, have: int, asked: int) -> None:
+    if have > asked:
+        raise ValueError(
+            f"{folder} already holds {have} episodes of this agent, more than the {asked} "
+            "asked for: ask for at least that many (--episodes) or use another --out"
+        )
 
 
 def _run_doc(

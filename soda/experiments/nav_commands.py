@@ -4,6 +4,7 @@
     soda experiment tmaze    --scale quick|full --seed S --out DIR [--workers N]
                              [--backend local|ray] [--address ADDR] [--routes A-B,...]
                              [--conditions A0,A1[,TF]] [--hc-stop abs|signed]
+                             [--gngs N] [--agents N] [--episodes N]
     soda experiment ablation --scale quick|full ...   (E6.2, A1 vs TF-only vs A0)
     soda experiment aces     --scale quick|full ...   (E6.3, aces4, A0 vs A1)
     soda bench agent --kind A0|A1|TF [--map tmaze] [--steps N] [--json]
@@ -13,6 +14,8 @@
 (what CI runs). The GNGs are trained from the seed and cached in ``DIR/gngs``; every agent
 checkpoints in ``DIR/agents``, so the same command run again resumes an interrupted run
 (finished agents are read back, unfinished ones continue from their last checkpoint).
+``--gngs/--agents/--episodes`` run a stated reduced scale; the same command with larger
+numbers (or ``--scale full`` alone) later reuses every GNG and agent and extends them.
 ``--workers N`` runs N agents at a time; the results depend on neither it nor the backend.
 Writes ``DIR/results.json``, ``DIR/episodes.csv`` and the figures; prints the summary.
 
@@ -81,6 +84,11 @@ def _add_options(p: argparse.ArgumentParser) -> None:
         help="navigation experiments: only these start-goal routes, e.g. top_left-bottom")  # fmt: skip
     add("--conditions", type=_conditions, default=None, metavar="A0,A1,TF",
         help="navigation experiments: run these conditions instead of the experiment's")  # fmt: skip
+    for flag, what in (("--gngs", "GNGs (feature sets)"), ("--agents", "agents per GNG and condition"),
+                       ("--episodes", "episodes per agent")):  # fmt: skip
+        add(flag, type=positive_int, default=None, metavar="N",
+            help=f"navigation experiments: {what} instead of the scale's (a reduced run "
+            "re-run with the full scale's numbers continues where it stopped)")  # fmt: skip
     add("--hc-stop", choices=("abs", "signed"), default="abs",
         help="navigation experiments: the HC step's k-Markov test, eq. 3.12's mean |delta f| "
         "(abs, default) or Table 3.3's signed mean delta f (signed)")  # fmt: skip
@@ -156,6 +164,9 @@ def run_experiment(args: argparse.Namespace, progress: Any = None) -> dict[str, 
         cfg = replace(cfg, routes=tuple(args.routes))
     if getattr(args, "conditions", None):
         cfg = replace(cfg, conditions=tuple(args.conditions))
+    for field in ("gngs", "agents", "episodes"):
+        if getattr(args, field, None):
+            cfg = replace(cfg, **{field: getattr(args, field)})
     if getattr(args, "hc_stop", "abs") == "signed":
         cfg = replace(cfg, hc=replace(cfg.hc, signed_stop=True))
     if getattr(args, "gng", None):
@@ -196,7 +207,10 @@ def cmd_navigation(args: argparse.Namespace) -> int:
     with Progress(*columns, console=console, transient=not console.is_terminal) as bar:
         res = run_experiment(args, _Bar(bar, label))
     out = Console(width=max(Console().width, 160))
-    table = Table(title=f"{res['experiment']}, scale {args.scale}, seed {args.seed}")
+    c = res["config"]
+    title = (f"{res['experiment']}, scale {args.scale} ({c['gngs']} GNGs x {c['agents']} agents x "
+             f"{c['episodes']} episodes), seed {args.seed}")  # fmt: skip
+    table = Table(title=title)
     cols = ["route", "condition", "agents", "episodes", "final_mean_steps", "final_sem_steps",
             "success_rate_last_100", "abstract_actions_per_success", "transition_entropy_bits",
             "visited_states"]  # fmt: skip
