@@ -13,6 +13,7 @@ reload: the run manager and the viser scene live in this one process.
 from __future__ import annotations
 
 import argparse
+import os
 import secrets
 import socket
 import sys
@@ -26,7 +27,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--host", default="127.0.0.1", help="interface to bind (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=8000, help="port (default 8000)")
     p.add_argument(
-        "--data", type=Path, default=Path("soda-data"), help="data folder (default ./soda-data)"
+        "--data",
+        type=Path,
+        default=Path(os.environ.get("SODA_DATA") or "soda-data"),
+        help="data folder (default $SODA_DATA or ./soda-data; its maps/ are the user maps, "
+        "which every soda command finds by name when run with the same SODA_DATA)",
     )
     p.add_argument(
         "--token",

@@ -82,14 +82,21 @@ def _parse_pose(text: str) -> tuple[float, float, float]:
 
 
 def cmd_maps_list(args: argparse.Namespace) -> int:
-    from soda.sim.mapio import builtin_map_names, load_map
+    from soda.sim.grid import MapError
+    from soda.sim.mapio import builtin_map_names, load_map, user_map_names
 
     rows = []
-    for name in builtin_map_names():
-        g = load_map(name)
+    builtin = builtin_map_names()
+    for name in builtin + user_map_names():
+        try:
+            g = load_map(name)
+        except MapError as exc:  # a broken user map is named, the others still listed
+            print(f"soda maps list: skipped {exc}", file=sys.stderr)
+            continue
         rows.append(
             {
                 "name": name,
+                "builtin": name in builtin,
                 "width_m": round(g.width_m, 3),
                 "height_m": round(g.height_m, 3),
                 "resolution_m": g.resolution,

@@ -32,6 +32,28 @@ def test_maps_list_names_the_builtin_maps():
     assert by_name["aces4"]["width_m"] == pytest.approx(40.0)
 
 
+def test_a_lab_user_map_works_by_name(tmp_path):
+    """A map saved in the lab's data folder is listed and usable by name (SODA_DATA)."""
+    import os
+
+    from soda.sim.mapio import load_map, save_ros
+
+    save_ros(load_map("tmaze"), tmp_path / "maps" / "my_maze.yaml")
+    env = {**os.environ, "SODA_DATA": str(tmp_path)}
+
+    def run(*a):
+        return subprocess.run([str(SODA), *a], capture_output=True, text=True, env=env, timeout=300)
+
+    listed = json.loads(run("maps", "list", "--json").stdout)["maps"]
+    assert {"name": "my_maze", "builtin": False}.items() <= next(
+        m for m in listed if m["name"] == "my_maze"
+    ).items()
+    walk = run("explore", "--map", "my_maze", "--steps", "2000", "--out", str(tmp_path / "ex"))
+    assert walk.returncode == 0, walk.stderr
+    gone = run("maps", "scan", "their_maze", "--pose", "1,1,0")
+    assert gone.returncode != 0 and "not a user map" in gone.stderr
+
+
 def test_maps_render_writes_a_png(tmp_path):
     out = tmp_path / "tmaze.png"
     soda("maps", "render", "tmaze", "--out", str(out))

@@ -650,3 +650,18 @@ def test_real_stage_worlds_report_what_they_ignored():
     willow = load_map(folder / "willow-erratic.world")
     assert willow.extent[0] == pytest.approx(-58.7, abs=0.1)  # centred on x = -29.35
     assert willow.extent[2] == pytest.approx(0.0, abs=0.1)  # centred on y = 27
+
+
+def test_a_user_map_is_found_by_name_in_the_lab_data_folder(tmp_path, monkeypatch):
+    """A map saved in the lab (DATA/maps/NAME.yaml) works by name for every soda command."""
+    from soda.sim.mapio import user_map_names
+
+    grid = load_map("tmaze")
+    save_ros(grid, tmp_path / "maps" / "my_room.yaml")
+    monkeypatch.setenv("SODA_DATA", str(tmp_path))
+    assert user_map_names() == ["my_room"]
+    back = load_map("my_room")
+    np.testing.assert_array_equal(back.cells, grid.cells)
+    assert back.meta["name"] == "my_room"
+    with pytest.raises(MapError, match=r"not a user map in .*\(my_room\)"):
+        load_map("their_room")

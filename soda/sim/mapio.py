@@ -101,6 +101,21 @@ def builtin_map_names() -> list[str]:
     return sorted(p.stem for p in folder.glob("*.yaml"))
 
 
+def user_maps_dir() -> Path:
+    """Where the lab keeps user maps (saved in its editor or uploaded): ``$SODA_DATA/maps``,
+    ``./soda-data/maps`` by default (``soda serve --data DIR`` keeps them in ``DIR/maps``)."""
+    return Path(os.environ.get("SODA_DATA") or "soda-data") / "maps"
+
+
+def user_map_names() -> list[str]:
+    """Sorted names of the user maps in :func:`user_maps_dir` that are not built-in names."""
+    folder = user_maps_dir()
+    if not folder.is_dir():
+        return []
+    builtin = set(builtin_map_names())
+    return sorted(p.stem for p in folder.glob("*.yaml") if p.stem not in builtin)
+
+
 # -- the entry point ----------------------------------------------------------------------
 
 
@@ -785,10 +800,15 @@ def _resolve_spec(spec: str | Path) -> tuple[Path, str | None]:
             path = maps_dir() / f"{spec}.yaml"
             if path.is_file():
                 return path, spec
+            user = user_maps_dir() / f"{spec}.yaml"
+            if user.is_file():  # saved in the lab: a name works as for a built-in map
+                return user, None
             names = ", ".join(builtin_map_names()) or "none yet"
+            mine = ", ".join(user_map_names()) or "none"
             raise MapError(
-                f"unknown map {spec!r}: not a built-in map (available: {names}) and not a file "
-                "path with a suffix (.yaml, .world, .pgm, .png, .vectormap.txt)"
+                f"unknown map {spec!r}: not a built-in map (available: {names}), not a user map "
+                f"in {user_maps_dir()} ({mine}) and not a file path with a suffix (.yaml, .world, "
+                ".pgm, .png, .vectormap.txt)"
             )
     elif not isinstance(spec, Path):
         raise MapError(f"map spec must be a name or a path, got {type(spec).__name__}")
