@@ -286,6 +286,9 @@ class MapInfo(BaseModel):
     origin: list[float]
     targets: dict[str, list[float]]
     starts: dict[str, list[float]] = Field(description="name -> [x m, y m, theta deg]")
+    tasks: list[list[str]] = Field(
+        default_factory=list, description="[start, goal] name pairs; the first is the default"
+    )
     description: str
 
 

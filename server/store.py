@@ -11,7 +11,8 @@ Tables:
 
 Artifacts live in ``DATA/runs/<id>/`` (GNG, checkpoints, figures, metrics.csv). User maps
 live in ``DATA/maps/<name>.yaml`` + ``.pgm`` (ROS ``map_server`` form, ``MapStore``); the
-built-in maps (``soda.sim.mapio.builtin_map_names``) can be neither replaced nor deleted.
+built-in maps (``soda.sim.mapio.builtin_map_names``) can be neither replaced nor deleted. An
+overwritten user map is kept in ``DATA/maps/.versions/<name>.<n>.yaml`` + ``.pgm``.
 
 Recovery (``recover``): after a crash (even SIGKILL of the server) rows left ``running``,
 ``paused`` or ``queued`` have no worker any more (workers die with the server), so they
@@ -44,7 +45,7 @@ import yaml
 import soda
 from server.models import MAP_NAME_PATTERN
 from soda.sim.grid import FREE, OCCUPIED, UNKNOWN, MapError, OccupancyGrid
-from soda.sim.mapio import IMAGE_SUFFIXES, builtin_map_names, load_map, save_ros
+from soda.sim.mapio import IMAGE_SUFFIXES, builtin_map_names, load_map, maps_dir, save_ros
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS runs (
@@ -74,6 +75,7 @@ CREATE INDEX IF NOT EXISTS metrics_run ON metrics (run_id, key, step);
 """
 
 UNFINISHED = ("queued", "running", "paused")
+VERSIONS_DIR = ".versions"  # DATA/maps/.versions/NAME.N.yaml + .pgm: overwritten user maps
 
 
 def code_version() -> str:
@@ -277,6 +279,7 @@ class MapStore:
         self.folder.mkdir(parents=True, exist_ok=True)
         self._cache: dict[str, tuple[float, OccupancyGrid]] = {}
         self._lock = threading.Lock()
+        self._save_lock = threading.Lock()
 
     # -- names --------------------------------------------------------------------------
     @staticmethod
@@ -334,6 +337,7 @@ class MapStore:
             "origin": [g.origin[0], g.origin[1]],
             "targets": _points(meta.get("targets"), 2),
             "starts": _points(meta.get("starts"), 3),
+            "tasks": _tasks(meta.get("tasks")),
             "description": str(meta.get("description", "")),
         }
 
@@ -349,17 +353,29 @@ class MapStore:
         overwrite: bool = False,
     ) -> dict[str, Any]:
         """Check and store an uploaded map; all or nothing. Raises MapFieldError, MapError,
-        MapConflict."""
-        if not self.valid_name(name):
-            raise MapFieldError(
-                "name",
-                f"map name {name!r} is not allowed: use 1-64 letters, digits, '_' or '-', "
-                "starting with a letter or digit (no dots, slashes or spaces)",
-            )
-        if name in self.builtin_names():
-            raise MapConflict(409, f"'{name}' is a built-in map: it cannot be replaced")
-        if (self.folder / f"{name}.yaml").exists() and not overwrite:
-            raise MapConflict(409, f"a user map '{name}' exists already (send overwrite=true to replace it)")  # fmt: skip
+        MapConflict. An overwritten user map is kept as a version (``versions``)."""
+        self._check_target_name(name, overwrite)
+        grid = self.parse_upload(name, image, image_filename, yaml_text, yaml_filename, resolution)
+        return self.save_grid(name, grid, overwrite=overwrite)
+
+    def parse_upload(
+        self,
+        name: str,
+        image: bytes,
+        image_filename: str,
+        yaml_text: bytes | None = None,
+        yaml_filename: str = "map.yaml",
+        resolution: float | None = None,
+        world_text: bytes | None = None,
+        world_filename: str = "map.world",
+    ) -> OccupancyGrid:
+        """Read an uploaded map without storing it: a ROS YAML + image, a Stage ``.world`` +
+        its floorplan bitmap, or a bare image + resolution. Raises MapFieldError, MapError
+        (messages name the uploaded files, never the temporary folder).
+
+        A Stage world names its bitmap by a path that the upload cannot recreate: the
+        uploaded image stands in for every ``bitmap`` whose file name matches it (for every
+        ``bitmap`` when none does), so the floorplan model is read from it."""
         suffix = Path(image_filename or "").suffix.lower()
         if suffix not in IMAGE_SUFFIXES:
             raise MapFieldError(
@@ -370,6 +386,8 @@ class MapStore:
             raise MapFieldError("image", "the image file is empty")
         if resolution is not None and not (math.isfinite(resolution) and resolution > 0):
             raise MapFieldError("resolution", f"resolution must be a positive number of metres per pixel, got {resolution}")  # fmt: skip
+        if yaml_text is not None and world_text is not None:
+            raise MapFieldError("world", "send a ROS YAML or a Stage world, not both")
         tmp = self.folder / f".upload-{secrets.token_hex(6)}"
         tmp.mkdir()
         try:
@@ -391,6 +409,15 @@ class MapStore:
                 yaml_path.write_text(yaml.safe_dump(doc, sort_keys=False))
                 names[str(yaml_path)] = yaml_filename
                 spec, res = yaml_path, None
+            elif world_text is not None:
+                try:
+                    text = world_text.decode("utf-8")
+                except UnicodeDecodeError:
+                    raise MapFieldError("world", f"{world_filename} is not a text file (not UTF-8)") from None  # fmt: skip
+                world_path = tmp / "map.world"
+                world_path.write_text(_stage_bitmap_to(text, image_filename, img_path.name))
+                names[str(world_path)] = world_filename
+                spec, res = world_path, resolution
             else:
                 if resolution is None:
                     raise MapFieldError("resolution", "a bare image needs its resolution (metres per pixel), or send the ROS YAML too")  # fmt: skip
@@ -402,18 +429,104 @@ class MapStore:
                 for path, shown in sorted(names.items(), key=lambda kv: -len(kv[0])):
                     msg = msg.replace(path, shown)
                 raise MapError(msg.replace(str(tmp) + os.sep, "")) from None
-            for key in ("source", "load_options"):
-                grid.meta.pop(key, None)
-            grid.meta["name"] = name
-            out = save_ros(grid, tmp / "out" / f"{name}.yaml")
-            # Image first, YAML last: a map exists (is listed) only once its YAML is in place.
-            os.replace(out.with_suffix(".pgm"), self.folder / f"{name}.pgm")
-            os.replace(out, self.folder / f"{name}.yaml")
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
-        with self._lock:
-            self._cache.pop(name, None)
-        return self.info(name)
+        for key in ("source", "load_options"):
+            grid.meta.pop(key, None)
+        grid.meta["name"] = name
+        return grid
+
+    # -- saving with versions -----------------------------------------------------------
+    def _check_target_name(self, name: str, overwrite: bool) -> None:
+        if not self.valid_name(name):
+            raise MapFieldError(
+                "name",
+                f"map name {name!r} is not allowed: use 1-64 letters, digits, '_' or '-', "
+                "starting with a letter or digit (no dots, slashes or spaces)",
+            )
+        if name in self.builtin_names():
+            raise MapConflict(409, f"'{name}' is a built-in map: it cannot be replaced")
+        if (self.folder / f"{name}.yaml").exists() and not overwrite:
+            raise MapConflict(409, f"a user map '{name}' exists already (send overwrite=true to replace it)")  # fmt: skip
+
+    @property
+    def versions_folder(self) -> Path:
+        return self.folder / VERSIONS_DIR
+
+    def save_grid(self, name: str, grid: OccupancyGrid, overwrite: bool = False) -> dict[str, Any]:
+        """Store ``grid`` as the user map ``name`` (ROS YAML + PGM); all or nothing.
+
+        The new files are written beside the old ones under temporary names, then renamed
+        over them (image first, YAML last: a map is listed only once its YAML is in place),
+        so a failed save leaves the old map as it was. An overwritten map is first copied to
+        ``versions_folder/NAME.N.yaml`` + ``.pgm`` (N = 1, 2, ...). Answers ``info(name)``
+        plus ``previous_version`` (N, or None for a new map). Raises MapFieldError,
+        MapConflict (403 built-in, 409 exists), MapError."""
+        if name in self.builtin_names():
+            raise MapConflict(403, f"'{name}' is a built-in map: it cannot be replaced; save your copy under another name")  # fmt: skip
+        self._check_target_name(name, overwrite)
+        grid = grid.copy()
+        grid.meta["name"] = name
+        with self._save_lock:
+            tmp = self.folder / f".save-{secrets.token_hex(6)}"
+            tmp.mkdir()
+            try:
+                out = save_ros(grid, tmp / f"{name}.yaml")
+                previous = self._keep_version(name)
+                os.replace(out.with_suffix(".pgm"), self.folder / f"{name}.pgm")
+                os.replace(out, self.folder / f"{name}.yaml")
+            finally:
+                shutil.rmtree(tmp, ignore_errors=True)
+            with self._lock:
+                self._cache.pop(name, None)
+        return {**self.info(name), "previous_version": previous}
+
+    def _keep_version(self, name: str) -> int | None:
+        """Copy the current user map ``name`` (if any) to the next version number."""
+        yaml_path = self.folder / f"{name}.yaml"
+        if not yaml_path.is_file():
+            return None
+        doc = yaml.safe_load(yaml_path.read_text(encoding="utf-8"))
+        image = self.folder / str(doc.get("image", f"{name}.pgm"))
+        n = max((v["version"] for v in self.versions(name)), default=0) + 1
+        folder = self.versions_folder
+        folder.mkdir(exist_ok=True)
+        stem = f"{name}.{n}"
+        shutil.copyfile(image, folder / f"{stem}{image.suffix}")
+        doc["image"] = f"{stem}{image.suffix}"
+        tmp = folder / f".{stem}.yaml.tmp"
+        tmp.write_text(yaml.safe_dump(doc, sort_keys=False, allow_unicode=True), encoding="utf-8")
+        os.replace(tmp, folder / f"{stem}.yaml")
+        return n
+
+    def versions(self, name: str) -> list[dict[str, Any]]:
+        """The kept versions of user map ``name``, oldest first: ``{"version", "saved"}``
+        (``saved``: epoch s when it was replaced)."""
+        if not self.valid_name(name):
+            return []
+        out = []
+        for p in self.versions_folder.glob(f"{name}.*.yaml"):
+            n = p.name[len(name) + 1 : -len(".yaml")]
+            if n.isdigit():
+                out.append({"version": int(n), "saved": p.stat().st_mtime})
+        return sorted(out, key=lambda v: v["version"])
+
+    def files(self, name: str, version: int | None = None) -> tuple[Path, Path] | None:
+        """(YAML, image) of a map (a built-in, a user map, or one of its versions)."""
+        if not self.valid_name(name):
+            return None
+        if version is not None:
+            yaml_path = self.versions_folder / f"{name}.{int(version)}.yaml"
+        else:
+            found = self.resolve(name)
+            if found is None:
+                return None
+            yaml_path = maps_dir() / f"{name}.yaml" if found[0] == name else Path(found[0])
+        if not yaml_path.is_file():
+            return None
+        doc = yaml.safe_load(yaml_path.read_text(encoding="utf-8"))
+        image = yaml_path.parent / str(doc.get("image", ""))
+        return (yaml_path, image) if image.is_file() else None
 
     def delete(self, name: str) -> None:
         if name in self.builtin_names():
@@ -427,6 +540,23 @@ class MapStore:
                 p.unlink(missing_ok=True)
         with self._lock:
             self._cache.pop(name, None)
+
+
+_STAGE_BITMAP = re.compile(r'(\bbitmap\s+)"([^"]*)"')
+
+
+def _stage_bitmap_to(text: str, uploaded: str, local: str) -> str:
+    """A Stage world whose ``bitmap`` entries name ``local``: those whose file name is the
+    uploaded image's, or all of them when none is."""
+    wanted = Path(uploaded or "").name
+    hits = [m for m in _STAGE_BITMAP.finditer(text) if Path(m.group(2)).name == wanted]
+
+    def swap(m: re.Match[str]) -> str:
+        if hits and Path(m.group(2)).name != wanted:
+            return m.group(0)
+        return f'{m.group(1)}"{local}"'
+
+    return _STAGE_BITMAP.sub(swap, text)
 
 
 def grid_rle(grid: OccupancyGrid) -> dict[str, Any]:
@@ -460,6 +590,13 @@ def grid_png(grid: OccupancyGrid) -> bytes:
     buf = io.BytesIO()
     Image.fromarray(pixels[::-1]).save(buf, format="PNG")
     return buf.getvalue()
+
+
+def _tasks(raw: Any) -> list[list[str]]:
+    """The meta's ``tasks`` as [start, goal] name pairs (anything else is left out)."""
+    if not isinstance(raw, list):
+        return []
+    return [[str(t[0]), str(t[1])] for t in raw if isinstance(t, list | tuple) and len(t) == 2]
 
 
 def _points(raw: Any, n: int) -> dict[str, list[float]]:

@@ -161,6 +161,7 @@ def test_map_list_and_detail(lab):
         t["builtin"] and t["width_m"] == pytest.approx(10.0) and t["height_m"] == pytest.approx(6.0)
     )
     assert "top_left" in t["targets"] and len(t["starts"]["top_left"]) == 3
+    assert t["tasks"][0] == ["top_left", "top_right"] and len(t["tasks"]) == 6  # Fig. 6.1
     doc = lab.get("/api/maps/tmaze").json()
     g = doc["grid"]
     rle = np.array(g["rle"]).reshape(-1, 2)

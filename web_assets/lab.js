@@ -218,7 +218,7 @@
     sel.value = [...sel.options].some((o) => o.value === keep) ? keep : "map";
 
     // Navigation: start and goal names (the map's first task when left empty).
-    const task = ((m && m.meta && m.meta.tasks) || [])[0] || [];
+    const task = ((m && m.tasks) || [])[0] || [];
     const targets = Object.assign({}, starts, (m && m.targets) || {});
     for (const [id, pool, first] of [["#f-nav-start", starts, task[0]], ["#f-nav-goal", targets, task[1]]]) {
       const nsel = $(id);
@@ -292,7 +292,11 @@
         opt.textContent = m.name + size + (m.builtin === false ? " · yours" : "");
         sel.appendChild(opt);
       }
-      sel.value = state.maps.has(keep) ? keep : state.maps.has("tmaze") ? "tmaze" : maps[0].name;
+      // ?map=NAME (the map editor's "use this map" link) picks the map on first load.
+      const asked = new URLSearchParams(location.search).get("map");
+      const first = state.maps.has(asked) ? asked : state.maps.has("tmaze") ? "tmaze" : maps[0].name;
+      sel.value = state.maps.has(keep) && keep !== "" && sel.dataset.loaded ? keep : first;
+      sel.dataset.loaded = "1";
       showMapHint();
       fillStartsAndGngs();
     } catch (e) {

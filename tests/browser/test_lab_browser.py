@@ -221,6 +221,11 @@ def test_lab_start_pause_resume_step_stop(browser: object, lab_url: str) -> None
         page.wait_for_function("() => document.querySelector('#f-map option[value=tmaze]')")
         shot(page, "lab-01-first-visit.png")
 
+        # A navigation run's Start/Goal default to the map's first task, named in the form.
+        page.select_option("#f-kind", "navigate")
+        assert "(top_left)" in page.text_content("#f-nav-start option[value='']")
+        assert "(top_right)" in page.text_content("#f-nav-goal option[value='']")
+
         # An out-of-range seed passes the page's own check; the API's 422 lands beside it.
         page.select_option("#f-kind", "explore")
         page.fill("#f-seed", str(2**31))
