@@ -93,6 +93,8 @@ class _Bar:
 
 def cmd_experiment(args: argparse.Namespace) -> int:
     """Run E5.1 or E5.2 at the requested scale; print the summary."""
+    from dataclasses import replace
+
     from rich.console import Console
     from rich.progress import (
         BarColumn,
@@ -122,8 +124,11 @@ def cmd_experiment(args: argparse.Namespace) -> int:
                 e51.SCALES[args.scale], args.out, progress=_Bar(bar, "E5.1 TF"), **kw
             )
         else:
+            cfg = e52.SCALES[args.scale]
+            if getattr(args, "hc_stop", "abs") == "signed":  # Table 3.3's reading of eq. 3.12
+                cfg = replace(cfg, hc=replace(cfg.hc, signed_stop=True))
             res = e52.run_hc_experiment(
-                e52.SCALES[args.scale], args.out, progress=_Bar(bar, "E5.2 HC"),
+                cfg, args.out, progress=_Bar(bar, "E5.2 HC"),
                 log=lambda s: bar.console.print(s, highlight=False), **kw,
             )  # fmt: skip
     out = Console()

@@ -90,7 +90,7 @@ def _add_options(p: argparse.ArgumentParser) -> None:
             help=f"navigation experiments: {what} instead of the scale's (a reduced run "
             "re-run with the full scale's numbers continues where it stopped)")  # fmt: skip
     add("--hc-stop", choices=("abs", "signed"), default="abs",
-        help="navigation experiments: the HC step's k-Markov test, eq. 3.12's mean |delta f| "
+        help="hc and navigation experiments: the HC k-Markov test, eq. 3.12's mean |delta f| "
         "(abs, default) or Table 3.3's signed mean delta f (signed)")  # fmt: skip
 
 
