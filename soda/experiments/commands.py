@@ -55,6 +55,13 @@ def configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
         metavar="PATH",
         help="a saved GNG (NAME.npz); default: train one from the seed, cached in --out",
     )
+    p.add_argument(
+        "--hc-stop",
+        choices=("abs", "signed"),
+        default="abs",
+        help="hc and navigation experiments: the HC k-Markov test, eq. 3.12's mean |delta f| "
+        "(abs, default) or Table 3.3's signed mean delta f (signed)",
+    )
     p.set_defaults(func=cmd_experiment)
     return p
 
