@@ -21,9 +21,10 @@ the peaks of ``A_u`` are where hill-climbing on u can end.
 winners (the expensive part: one cast per pose, ``BatchWorld.reset`` over all of them at
 once, the library's own noise-free laser); ``field.for_unit(u)`` is then one distance per
 scan. The scans are stored as float32 (metres; the error, < 1 um at 8 m, is far below the
-laser's millimetre quantum) to keep a T-Maze field at 0.1 m x 16 headings near 25 MB;
-distances are summed in float64. Measured on the T-Maze (2 cores, 0.1 m, 16 headings, about
-37,000 scans): building the field about 0.3 s, one unit's map about 0.05 s.
+laser's millimetre quantum) to keep a T-Maze field at 0.1 m x 16 headings near 18 MB;
+distances are summed in float64. Measured on the T-Maze (a shared 2-core machine, 0.1 m,
+16 headings: 1,586 free points, 25,376 scans, a 20-unit GNG): building the field 0.26 s
+(0.6 s with the first numba cache load), one unit's map then 0.02 s.
 
 No web code here: the lab's demo endpoints (``server.api_demo``) call these functions.
 """
@@ -238,7 +239,7 @@ def activation_field(
     heading and find each scan's winner.
 
     ``max_scans`` refuses (``ValueError``) lattices with more than that many scans before
-    casting any (n_free x H; a T-Maze at 0.1 m x 16 headings is about 37,000).
+    casting any (n_free x H; a T-Maze at 0.1 m x 16 headings is 25,376).
     """
     fm = feature_map(features)
     if not (np.isfinite(fm.sigma) and fm.sigma > 0):
