@@ -82,11 +82,11 @@ POSE_COUNTER_JS = """() => {
 
 
 @contextlib.contextmanager
-def lab_server() -> Iterator[str]:
-    """``soda serve --port 0`` in a temporary data folder; yields its base URL."""
+def lab_server(*extra: str) -> Iterator[str]:
+    """``soda serve --port 0 [extra...]`` in a temporary data folder; yields its base URL."""
     data = Path(tempfile.mkdtemp(prefix="soda-lab-bench-"))
     proc = subprocess.Popen(
-        [sys.executable, "-m", "soda.cli", "serve", "--port", "0", "--data", str(data)],
+        [sys.executable, "-m", "soda.cli", "serve", "--port", "0", "--data", str(data), *extra],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,

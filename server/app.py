@@ -315,6 +315,7 @@ def create_app(
     checkpoint_every_s: float = 30.0,
     max_upload_bytes: int = MAX_UPLOAD_BYTES,
     close_on_shutdown: bool = True,
+    scene_hz: float = 30.0,
 ) -> FastAPI:
     """The lab app on ``data_dir``.
 
@@ -325,6 +326,7 @@ def create_app(
         max_concurrent: most runs with a live worker (default ``os.cpu_count()``).
         checkpoint_every_s: seconds between two scheduled checkpoints of a run.
         max_upload_bytes: larger map uploads are refused with 413.
+        scene_hz: most scene updates per second (``LabScene(max_hz=...)``).
         close_on_shutdown: the ASGI lifespan's end stops everything (``app.state.close``);
             False for hosts that cycle the lifespan (schemathesis does per test): then the
             caller calls ``app.state.close()``.
@@ -349,7 +351,7 @@ def create_app(
                 except (KeyError, MapError):
                     return None
 
-            lab_scene = LabScene(map_loader=load_for_scene)
+            lab_scene = LabScene(map_loader=load_for_scene, max_hz=scene_hz)
         except Exception as exc:  # viser missing or its port refused: the API still works
             log.warning("no live scene: %s: %s", type(exc).__name__, exc)
     elif scene not in (False, None):

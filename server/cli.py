@@ -52,6 +52,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="seconds between two scheduled checkpoints of a run (default 30)",
     )
     p.add_argument("--no-scene", action="store_true", help="no live viser scene")
+    p.add_argument(
+        "--scene-hz",
+        type=float,
+        default=30.0,
+        metavar="HZ",
+        help="most scene updates per second sent to viewers (default 30; lower it on a slow link)",
+    )
     p.set_defaults(func=cmd_serve)
 
 
@@ -88,6 +95,10 @@ def cmd_serve(args: argparse.Namespace) -> int:
     except OSError as exc:
         print(f"soda: error: {exc}", file=sys.stderr)
         return 2
+    if not 0 < args.scene_hz <= 120:
+        print(f"soda: error: --scene-hz must be in (0, 120], got {args.scene_hz:g}", file=sys.stderr)  # fmt: skip
+        sock.close()
+        return 2
     port = sock.getsockname()[1]
     app = create_app(
         args.data,
@@ -95,6 +106,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         scene=not args.no_scene,
         max_concurrent=args.max_runs,
         checkpoint_every_s=args.checkpoint_every,
+        scene_hz=args.scene_hz,
     )
     shown = f"[{args.host}]" if ":" in args.host else args.host
     url = f"http://{shown}:{port}/" + (f"?token={token}" if token else "")
