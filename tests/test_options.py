@@ -314,6 +314,26 @@ def test_hc_not_initiated_and_top_n(percept, tmaze):
         assert {len(s) for s in opt.learner.states()} == {n}
 
 
+def test_sampling_does_not_undo_a_try_a_wall_blocked(percept, tmaze):
+    """Against a wall, forward stalls (the robot stays); undoing it would back the robot
+    off. Noise-free, every try-and-undo pair and every blocked try must leave the pose."""
+    world = BatchWorld(tmaze, seed=0, motor_noise=False, laser_noise=False)
+    # Top corridor, facing the left end wall under 1 cm away: forward is blocked.
+    x = 0.9
+    while not world.overlaps(np.array([[x - 0.01, 5.0]]))[0]:
+        x -= 0.01
+    world.reset(np.array([[x, 5.0, math.pi]]))
+    r = sampling_hc(world, percept, record_poses=True)
+    assert r.stalls[0], "the first try (forward) should be blocked by the wall"
+    acts, poses = r.actions.tolist(), np.asarray(r.poses)
+    np.testing.assert_array_equal(poses[1], poses[0])  # the blocked try left it in place
+    # Then backward, left, right are each tried and undone: back at the start every time
+    # (undoing the blocked forward would have left the robot one step back from here on).
+    assert acts[1:7] == [1, 0, 2, 3, 3, 2]
+    for k in (3, 5, 7):  # poses[k]: after k steps
+        np.testing.assert_allclose(poses[k], poses[0], atol=1e-9)
+
+
 def test_sampling_counts_2A0_minus_2_extra_steps_per_uphill_step(percept, tmaze):
     world = BatchWorld(tmaze, seed=10)
     rev = reverse_actions(A0)

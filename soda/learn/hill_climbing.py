@@ -35,7 +35,9 @@ Hand-coded climbers, both greedy in the feature-action delta (Table 3.2)
   hill costs ``2|A0| - 2`` sampling steps plus the move itself (the first point samples all
   ``2|A0|``). ``G`` is the change from the scan just before the sampled step (after the
   previous undo); undo through a noisy motor is not exact, as in the thesis's setting.
-  Every sampling and undo step is a primitive step and counts.
+  A try blocked by a wall (stall: the robot did not move) is not undone, since undoing it
+  would move the robot away, and its action is not chosen. Every sampling and undo step
+  is a primitive step and counts.
 - **linear predictive model** (Sec. 5.2.1, eq. 5.1-5.8): ``y_hat - y = A_a y + b_a`` per
   action (``LinearActionModel``), ``G_ij = f_i(y_hat_j) - f_i(y)`` (3.11); stop by the
   k-Markov rule 3.12 like the learned option (Sec. 3.4.1: approximate models may never see
@@ -400,9 +402,16 @@ def sampling_hc(
                 G[jj] = cached_g
                 continue
             f1 = step(jj)
+            sampling += 1
+            if stalls[-1]:
+                # A blocked try leaves the robot where it was (Stage reverts the whole move):
+                # undoing it would move the robot away, so it is not undone and never chosen.
+                G[jj] = -np.inf
+                f = f1
+                continue
             G[jj] = f1 - f  # eq. 3.8, from the scan just before this try
             f = step(int(rev[jj]))  # undo
-            sampling += 2
+            sampling += 1
         w = int(np.argmax(G))
         if G[w] <= 0.0:
             cause = CAUSE_NO_IMPROVEMENT
