@@ -62,6 +62,7 @@ from soda.learn.activation_map import (
 from soda.learn.features import FeatureMap
 from soda.learn.gng import HomeostaticGNG
 from soda.learn.hill_climbing import HCParams, HillClimbing, model_hc, sampling_hc
+from soda.learn.navigation import Cutoff, GoalWatch
 from soda.learn.options import (
     CAUSE_K_MARKOV,
     CAUSE_NO_IMPROVEMENT,
@@ -1009,48 +1010,6 @@ def _task_of(d: _RunDemo) -> Any:
     return navigation_task(d.grid, NavigateParams(**d.config))
 
 
-class _Cut(Exception):
-    """The goal was reached or the episode's step budget is spent, inside an option."""
-
-
-class _Watch:
-    """The agent's world as its options see it during one demo step: every primitive step
-    is charged the navigation reward (Sec. 6.1: 0 at the goal, -6 stall, -1 otherwise) and
-    recorded; reaching the goal or the episode's budget cuts the option (as
-    ``NavigationAgent`` does)."""
-
-    def __init__(self, world: BatchWorld, task: Any, budget: int) -> None:
-        self._world = world
-        self.n_robots = world.n_robots
-        self.motor = world.motor
-        self.task = task
-        self.budget = budget
-        self.rewards: list[float] = []
-        self.poses: list[np.ndarray] = [world.poses[0].copy()]
-        self.stalls = 0
-        self.reached = False
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._world, name)
-
-    def step(self, commands: np.ndarray) -> Any:
-        res = self._world.step(commands)
-        p = res.poses[0]
-        gx, gy = self.task.goal
-        reached = math.hypot(p[0] - gx, p[1] - gy) <= self.task.goal_radius
-        stall = bool(res.stall[0])
-        self.stalls += stall
-        r = self.task.rewards
-        self.rewards.append(float(r.goal if reached else (r.stall if stall else r.step)))
-        self.poses.append(p.copy())
-        if reached:
-            self.reached = True
-            raise _Cut
-        if len(self.rewards) >= self.budget:
-            raise _Cut
-        return res
-
-
 def _steps(n: int) -> str:
     return f"{n} step" if n == 1 else f"{n} steps"
 
@@ -1063,7 +1022,8 @@ def _a1_step(sess: dict[str, Any]) -> dict[str, Any]:
     j = int(s[-1])
     q = agent.learner.q(s)
     a = agent.learner.select(s, greedy=True, advance_clock=False)
-    watch = _Watch(agent.world, task, task.max_steps - sess["steps"])
+    # The agent's own watch: navigation rewards per primitive step, cut at the goal.
+    watch = GoalWatch(agent.world, task, task.max_steps - sess["steps"], record=True)
     tf_key = (a, j)
     tf_learned = tf_key in sess["learned_tf"]
     hc_unit: int | None = None
@@ -1077,7 +1037,7 @@ def _a1_step(sess: dict[str, Any]) -> dict[str, Any]:
             hc_unit = int(agent.percept.winner(agent.world.ranges[0]))
             hc_learned = hc_unit in sess["learned_hc"]
             hc_res = agent.hc.option(hc_unit).run(watch, learn=False)
-    except _Cut:
+    except Cutoff:
         if tf_res is None:
             tf_steps = len(watch.rewards)
     steps = len(watch.rewards)
@@ -1105,7 +1065,7 @@ def _a1_step(sess: dict[str, Any]) -> dict[str, Any]:
             label += f" ({HC_STOP_WORDS.get(hc_res.cause, hc_res.cause)})"
         if hc_res is None:
             label += " (cut: " + ("goal reached)" if watch.reached else "time-out)")
-    poses = np.array(watch.poses)
+    poses = np.array(watch.trail)
     idx = _thin(len(poses))
     return {
         "decision": sess["decisions"],
@@ -1129,7 +1089,7 @@ def _a1_step(sess: dict[str, Any]) -> dict[str, Any]:
             "cause": None if hc_res is None else CAUSE_WORDS.get(hc_res.cause, hc_res.cause),
         },
         "steps": steps,
-        "stalls": watch.stalls,
+        "stalls": watch.n_stalls,
         "reward": reward,
         "end_winner": end_winner,
         "end_pose": _pose_out(agent.world.poses[0]),

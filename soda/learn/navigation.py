@@ -58,7 +58,7 @@ compiled kernel (``_a0_episode``: simulator step, winner, compass, Sarsa(lambda)
 table over all state codes) that replicates ``SarsaLambda`` bit for bit, random draws
 included (it draws from the learner's own ``numpy`` Generator); ``a0_episode_reference`` is
 the readable Python version over ``SarsaLambda`` and the tests pin the two together. A1 and
-TF agents run the options' Python loops (``TFOptions``, ``HCOptions``) through ``_GoalWatch``,
+TF agents run the options' Python loops (``TFOptions``, ``HCOptions``) through ``GoalWatch``,
 a view of the world that applies the goal test and the step budget after every step.
 """
 
@@ -433,15 +433,15 @@ def _a0_episode(
 # --------------------------------------------------------------------------------------------
 
 
-class _Cutoff(Exception):
+class Cutoff(Exception):
     """Raised out of an option's loop when the goal is reached or the step budget is spent."""
 
 
-class _GoalWatch:
+class GoalWatch:
     """The world as an option sees it, plus the navigation task after every primitive step.
 
     ``step`` forwards to the world, then charges the step's reward, records the pose (when
-    recording) and raises ``_Cutoff`` if the goal is reached or ``budget`` steps are spent.
+    recording) and raises ``Cutoff`` if the goal is reached or ``budget`` steps are spent.
     Everything else (``poses``, ``ranges``, ``motor``, ...) is the world's.
     """
 
@@ -476,9 +476,9 @@ class _GoalWatch:
             self.trail.append(p[0].copy())
         if reached:
             self.reached = True
-            raise _Cutoff
+            raise Cutoff
         if self.n_steps >= self.budget:
-            raise _Cutoff
+            raise Cutoff
         return res
 
 
@@ -655,7 +655,7 @@ class NavigationAgent:
         assert self.tf is not None
         sarsa, task = self.learner, self.task
         gamma = self.params.gamma
-        watch = _GoalWatch(self.world, task, task.max_steps, record)
+        watch = GoalWatch(self.world, task, task.max_steps, record)
         dec_steps: list[int] = []
         dec_winners: list[int] = []
         dec_actions: list[int] = []
@@ -678,7 +678,7 @@ class NavigationAgent:
                     if record:
                         hc_steps[-1] = watch.n_steps
                     self.hc.run(watch)  # HC on whichever unit wins now, learning
-            except _Cutoff:
+            except Cutoff:
                 pass
             decisions += 1
             total += sum(watch.rewards)
