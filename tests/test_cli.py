@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import shared_maps_dir
 from PIL import Image
+from realmaps import shared_maps_dir
 
 SODA = Path(sys.executable).parent / "soda"
 

@@ -7,8 +7,8 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import REAL_MAPS, shared_maps_dir
 from gymnasium.utils.env_checker import check_env
+from realmaps import REAL_MAPS, shared_maps_dir
 
 from soda.sim.env import (
     NavRewards,

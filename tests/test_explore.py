@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import REAL_MAPS, shared_maps_dir
 from PIL import Image
+from realmaps import REAL_MAPS, shared_maps_dir
 
 from soda.learn.explore import (
     STOP_NO_GROWTH,

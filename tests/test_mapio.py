@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from conftest import REAL_MAPS, shared_maps_dir
 from PIL import Image
+from realmaps import REAL_MAPS, shared_maps_dir
 from scipy import ndimage
 
 from soda.sim.grid import FREE, OCCUPIED, UNKNOWN, MapError, OccupancyGrid

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import REAL_MAPS, shared_maps_dir
+from realmaps import REAL_MAPS, shared_maps_dir
 
 from soda.sim import reference
 from soda.sim.mapio import load_map

@@ -18,6 +18,8 @@ from collections.abc import Iterator
 import pytest
 from browserkit import CHROMIUM, CHROMIUM_ARGS, ROOT, Lab
 
+PAGE_TIMEOUT_MS = 90_000
+
 
 @pytest.fixture(scope="module")
 def browser() -> Iterator[object]:
@@ -28,8 +30,24 @@ def browser() -> Iterator[object]:
     )
     with sync_api.sync_playwright() as p:
         b = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
-        yield b
+        yield _PatientBrowser(b)
         b.close()
+
+
+class _PatientBrowser:
+    """The browser, whose pages wait up to ``PAGE_TIMEOUT_MS`` (Playwright's default, 30 s,
+    is short for a software-rendering chromium sharing two cores with a test worker)."""
+
+    def __init__(self, browser: object) -> None:
+        self._browser = browser
+
+    def new_page(self, **kw: object) -> object:
+        page = self._browser.new_page(**kw)  # type: ignore[attr-defined]
+        page.set_default_timeout(PAGE_TIMEOUT_MS)
+        return page
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._browser, name)
 
 
 @pytest.fixture(scope="module")

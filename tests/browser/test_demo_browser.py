@@ -181,7 +181,7 @@ def test_demo_page(browser: object, lab_url: str) -> None:
         page.click("#hc-sampling")
         page.wait_for_function(
             "() => demoState.lastOption && demoState.lastOption.done && !demoState.animating",
-            timeout=60_000,
+            timeout=180_000,
         )
         res = page.evaluate("() => demoState.lastOption")
         assert res["kind"] == "HC_sampling" and res["feature"] == unit
@@ -214,7 +214,7 @@ def test_demo_page(browser: object, lab_url: str) -> None:
         page.click("#tf-go")
         page.wait_for_function(
             "() => demoState.lastOption.kind === 'TF_macro' && demoState.lastOption.done",
-            timeout=60_000,
+            timeout=180_000,
         )
         tf = page.evaluate("() => demoState.lastOption")
         assert tf["end_pose"]["y"] > 1.2

@@ -116,7 +116,9 @@ def test_editor_draw_save_reload_refuse_and_run(browser: object, lab_url: str) -
         assert page.input_value("#f-name") == NAME
         page.click("#save-btn")
         page.wait_for_function("() => /Saved as/.test(document.querySelector('#save-msg').textContent)")  # fmt: skip
-        assert page.get_attribute("#run-link", "aria-disabled") == "false"
+        page.wait_for_function(  # the link is enabled just after the message lands
+            "() => document.querySelector('#run-link').getAttribute('aria-disabled') === 'false'"
+        )
         shot(page, "editor-02-drawn.png")
         doc = _api(lab_url, f"/api/maps/{NAME}")
         cells = _cells(doc)

@@ -1,4 +1,6 @@
-"""Shared test fixtures: where the real floor maps live and how each loads."""
+"""The real floor maps of ../shared/maps used by tests: where they live and how each loads
+(imported as ``realmaps``; a plain module, not a conftest, so that it never collides with
+``tests/browser/conftest.py``)."""
 
 from __future__ import annotations
 
