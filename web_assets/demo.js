@@ -5,42 +5,8 @@
 "use strict";
 
 (() => {
-  // -- plumbing: the access token and JSON requests (as lab.js) -------------------------------
-  const TOKEN = new URLSearchParams(location.search).get("token");
-  const withToken = (p) => (TOKEN ? p + (p.includes("?") ? "&" : "?") + "token=" + encodeURIComponent(TOKEN) : p);
-
-  async function api(method, path, body) {
-    const opts = { method, headers: { Accept: "application/json" } };
-    if (TOKEN) opts.headers.Authorization = "Bearer " + TOKEN;
-    if (body !== undefined) {
-      opts.headers["Content-Type"] = "application/json";
-      opts.body = JSON.stringify(body);
-    }
-    const res = await fetch(withToken(path), opts);
-    const text = await res.text();
-    let data = null;
-    try {
-      data = text ? JSON.parse(text) : null;
-    } catch (_) {
-      data = text;
-    }
-    if (!res.ok) {
-      const err = new Error(messageOf(data) || res.status + " " + res.statusText);
-      err.status = res.status;
-      throw err;
-    }
-    return data;
-  }
-
-  function messageOf(data) {
-    if (!data) return "";
-    if (typeof data === "string") return data.slice(0, 300);
-    if (data.message) return data.message;
-    const d = data.detail;
-    if (typeof d === "string") return d;
-    if (Array.isArray(d)) return d.map((e) => e.msg).join("; ");
-    return JSON.stringify(data).slice(0, 300);
-  }
+  // -- plumbing: the token and JSON requests (common.js) ------------------------------------
+  const { api } = window.SodaLab;
 
   const $ = (sel) => document.querySelector(sel);
   const el = (tag, attrs = {}, text) => {

@@ -7,47 +7,8 @@
 "use strict";
 
 (() => {
-  // -- plumbing: the access token and JSON requests (as lab.js) ------------------------------
-  const TOKEN = new URLSearchParams(location.search).get("token");
-  const withToken = (path) =>
-    TOKEN ? path + (path.includes("?") ? "&" : "?") + "token=" + encodeURIComponent(TOKEN) : path;
-
-  class ApiError extends Error {
-    constructor(status, data, message) {
-      super(message);
-      this.status = status;
-      this.data = data;
-    }
-  }
-
-  async function api(method, path, body) {
-    const opts = { method, headers: { Accept: "application/json" } };
-    if (TOKEN) opts.headers.Authorization = "Bearer " + TOKEN;
-    if (body instanceof FormData) opts.body = body;
-    else if (body !== undefined) {
-      opts.headers["Content-Type"] = "application/json";
-      opts.body = JSON.stringify(body);
-    }
-    const res = await fetch(withToken(path), opts);
-    const text = await res.text();
-    let data = null;
-    try {
-      data = text ? JSON.parse(text) : null;
-    } catch (_) {
-      data = text;
-    }
-    if (!res.ok) throw new ApiError(res.status, data, messageOf(data) || res.status + " " + res.statusText);
-    return data;
-  }
-
-  function messageOf(data) {
-    if (!data) return "";
-    if (typeof data === "string") return data.slice(0, 300);
-    const d = data.detail !== undefined ? data.detail : data.message;
-    if (typeof d === "string") return d;
-    if (Array.isArray(d)) return d.map((e) => e.msg).join("; ");
-    return JSON.stringify(d || data).slice(0, 300);
-  }
+  // -- plumbing: the token and JSON requests (common.js) ------------------------------------
+  const { withToken, api } = window.SodaLab;
 
   const $ = (sel) => document.querySelector(sel);
   const FREE = 0, WALL = 1, UNKNOWN = 2;

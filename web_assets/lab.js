@@ -4,52 +4,8 @@
 "use strict";
 
 (() => {
-  // -- plumbing: the access token and JSON requests ------------------------------------------
-  // When the server is exposed beyond 127.0.0.1 it requires a token, given as ?token= on the
-  // page URL; every request (fetch, EventSource, the scene's websocket) carries it on.
-  const TOKEN = new URLSearchParams(location.search).get("token");
-
-  function withToken(path) {
-    if (!TOKEN) return path;
-    return path + (path.includes("?") ? "&" : "?") + "token=" + encodeURIComponent(TOKEN);
-  }
-
-  class ApiError extends Error {
-    constructor(status, data, message) {
-      super(message);
-      this.status = status;
-      this.data = data;
-    }
-  }
-
-  async function api(method, path, body) {
-    const opts = { method, headers: { Accept: "application/json" } };
-    if (TOKEN) opts.headers.Authorization = "Bearer " + TOKEN;
-    if (body !== undefined) {
-      opts.headers["Content-Type"] = "application/json";
-      opts.body = JSON.stringify(body);
-    }
-    const res = await fetch(withToken(path), opts);
-    const text = await res.text();
-    let data = null;
-    try {
-      data = text ? JSON.parse(text) : null;
-    } catch (_) {
-      data = text;
-    }
-    if (!res.ok) throw new ApiError(res.status, data, messageOf(data) || res.status + " " + res.statusText);
-    return data;
-  }
-
-  // FastAPI answers {"detail": "text"} or {"detail": [{"loc": [...], "msg": "..."}]}.
-  function messageOf(data) {
-    if (!data) return "";
-    if (typeof data === "string") return data.slice(0, 300);
-    const d = data.detail !== undefined ? data.detail : data.message || data.error;
-    if (typeof d === "string") return d;
-    if (Array.isArray(d)) return d.map((e) => (e.loc ? e.loc.filter((p) => p !== "body").join(".") + ": " : "") + e.msg).join("; ");
-    return JSON.stringify(d || data).slice(0, 300);
-  }
+  // -- plumbing: the token and JSON requests (common.js) ------------------------------------
+  const { TOKEN, withToken, messageOf, api } = window.SodaLab;
 
   const $ = (sel) => document.querySelector(sel);
   const fmt = (n) => (n === undefined || n === null || n === "" ? "–" : Number(n).toLocaleString("en-US"));
