@@ -41,6 +41,7 @@ from soda.experiments.e6_common import (
     plot_decision_prototypes,
     plot_learning_curves,
     plot_trace,
+    results_header,
     route_name,
     run_navigation_experiment,
 )
@@ -136,17 +137,16 @@ def run_tmaze_experiment(
     )  # fmt: skip
     summary = run["summary"]
     results: dict[str, Any] = {
-        "format": RESULTS_FORMAT,
-        "format_version": 1,
-        "experiment": "E6.1 T-Maze navigation, A1 vs A0 (thesis Sec. 6.1, Fig. 6.2-6.4)",
-        "scale": scale,
-        "seed": seed,
-        "workers": workers,
-        "backend": backend,
-        "config": cfg.to_dict(),
-        "gngs": run["gngs"],
-        "summary": summary,
-        "tests": run["tests"],
+        **results_header(
+            RESULTS_FORMAT,
+            "E6.1 T-Maze navigation, A1 vs A0 (thesis Sec. 6.1, Fig. 6.2-6.4)",
+            cfg,
+            run,
+            seed=seed,
+            workers=workers,
+            backend=backend,
+            scale=scale,
+        ),
         "must_show": must_show(cfg, summary, run["tests"]),
         "must_show_rules": MUST_SHOW_RULES,
         "thesis": THESIS,

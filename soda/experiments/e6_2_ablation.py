@@ -38,6 +38,7 @@ from soda.experiments.e6_common import (
     _figure,
     group,
     plot_learning_curves,
+    results_header,
     route_name,
     run_navigation_experiment,
 )
@@ -114,17 +115,16 @@ def run_ablation_experiment(
     )  # fmt: skip
     per_gng = entropy_per_gng(run["agents"], cfg.gngs)
     results: dict[str, Any] = {
-        "format": RESULTS_FORMAT,
-        "format_version": 1,
-        "experiment": "E6.2 ablation: A1 vs TF-only vs A0 (thesis Sec. 6.2, Fig. 6.5-6.7)",
-        "scale": scale,
-        "seed": seed,
-        "workers": workers,
-        "backend": backend,
-        "config": cfg.to_dict(),
-        "gngs": run["gngs"],
-        "summary": run["summary"],
-        "tests": run["tests"],
+        **results_header(
+            RESULTS_FORMAT,
+            "E6.2 ablation: A1 vs TF-only vs A0 (thesis Sec. 6.2, Fig. 6.5-6.7)",
+            cfg,
+            run,
+            seed=seed,
+            workers=workers,
+            backend=backend,
+            scale=scale,
+        ),
         "entropy_per_gng": per_gng,
         "must_show": must_show(cfg, run, per_gng),
         "thesis": THESIS,

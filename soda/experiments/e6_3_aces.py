@@ -35,6 +35,7 @@ from soda.experiments.e6_common import (
     _figure,
     group,
     plot_learning_curves,
+    results_header,
     route_name,
     run_navigation_experiment,
 )
@@ -122,19 +123,18 @@ def run_aces_experiment(
         ms[f"{row['condition']}_success_rate_last_100"] = row["success_rate_last_100"]
     ms["holds"] = bool(ms.get("A1_learned")) and not ms.get("A0_learned", True)
     results: dict[str, Any] = {
-        "format": RESULTS_FORMAT,
-        "format_version": 1,
-        "experiment": "E6.3 ACES-like floor navigation, A1 vs A0 (thesis Sec. 6.3, Fig. 6.9)",
-        "scale": scale,
-        "seed": seed,
-        "workers": workers,
-        "backend": backend,
-        "config": cfg.to_dict(),
+        **results_header(
+            RESULTS_FORMAT,
+            "E6.3 ACES-like floor navigation, A1 vs A0 (thesis Sec. 6.3, Fig. 6.9)",
+            cfg,
+            run,
+            seed=seed,
+            workers=workers,
+            backend=backend,
+            scale=scale,
+        ),
         "exploration": "primitive random walk over A0 (soda.learn.explore), not the thesis's "
         f"TF-option walk; {cfg.gng_steps} steps per GNG",
-        "gngs": run["gngs"],
-        "summary": run["summary"],
-        "tests": run["tests"],
         "must_show": ms,
         "must_show_rules": {
             "learned": "success_rate_last_100 >= 0.9 and final_mean_steps <= 0.25 x time-out"

@@ -420,6 +420,33 @@ def run_navigation_experiment(
     }
 
 
+def results_header(
+    fmt: str,
+    experiment: str,
+    cfg: NavExperimentConfig,
+    run: dict[str, Any],
+    *,
+    seed: int,
+    workers: int,
+    backend: str,
+    scale: str | None,
+) -> dict[str, Any]:
+    """The first keys of every E6 ``results.json``: what ran, how, and its summary rows."""
+    return {
+        "format": fmt,
+        "format_version": 1,
+        "experiment": experiment,
+        "scale": scale,
+        "seed": seed,
+        "workers": workers,
+        "backend": backend,
+        "config": cfg.to_dict(),
+        "gngs": run["gngs"],
+        "summary": run["summary"],
+        "tests": run["tests"],
+    }
+
+
 def write_episode_csv(path: Path, results: list[dict[str, Any]]) -> Path:
     """One row per (agent, episode): route, condition, gng, agent, episode, steps,
     decisions, reward, success, stalls."""
