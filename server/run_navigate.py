@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import csv
 import json
 import math
 from pathlib import Path
@@ -369,12 +368,7 @@ class NavigateRun(_GNGPhaseRun):
             self._draw(status)
 
     def _write_episodes_csv(self) -> None:
-        cols = ["episode", "step", "steps", "a1_actions", "reward", "success", "stalls"]
-        with open(self.run_dir / "episodes.csv", "w", newline="") as fh:
-            wr = csv.DictWriter(fh, cols, extrasaction="ignore")
-            wr.writeheader()
-            for r in self._records:
-                wr.writerow(r)
+        self._write_records_csv(["episode", "step", "steps", "a1_actions", "reward", "success", "stalls"])  # fmt: skip
 
     def _draw(self, status: str) -> None:
         from matplotlib.backends.backend_agg import FigureCanvasAgg

@@ -224,6 +224,14 @@ class _GNGPhaseRun(LabRun):
 
     learn_phase: ClassVar[str] = ""
 
+    def _write_records_csv(self, cols: list[str]) -> None:
+        """``episodes.csv``: one row per record of ``self._records``, these columns."""
+        with open(self.run_dir / "episodes.csv", "w", newline="") as fh:
+            wr = csv.DictWriter(fh, cols, extrasaction="ignore")
+            wr.writeheader()
+            for r in self._records:
+                wr.writerow(r)
+
     def _init_gng_phase(self) -> None:
         p = self.params
         self.gng_steps = 0
@@ -690,13 +698,10 @@ class OptionsRun(_GNGPhaseRun):
         return out
 
     def _write_episodes_csv(self) -> None:
-        cols = ["episode", "step", "option", "feature", "steps", "pseudo_return",
-                "final_activation", "cause", "end_x", "end_y", "tf_steps", "tf_cause", "hc_feature"]  # fmt: skip
-        with open(self.run_dir / "episodes.csv", "w", newline="") as fh:
-            wr = csv.DictWriter(fh, cols, extrasaction="ignore")
-            wr.writeheader()
-            for r in self._records:
-                wr.writerow(r)
+        self._write_records_csv(
+            ["episode", "step", "option", "feature", "steps", "pseudo_return", "final_activation",
+             "cause", "end_x", "end_y", "tf_steps", "tf_cause", "hc_feature"]
+        )  # fmt: skip
 
     def _draw(self, status: str) -> None:
         from matplotlib.backends.backend_agg import FigureCanvasAgg

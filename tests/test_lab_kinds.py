@@ -76,7 +76,13 @@ def ended(row: dict) -> bool:
 
 @pytest.fixture(scope="module")
 def lab(tmp_path_factory):
-    data = tmp_path_factory.mktemp("lab-kinds")
+    yield from live_lab(tmp_path_factory, "lab-kinds")
+
+
+def live_lab(tmp_path_factory, name: str):
+    """A lab app (fake scene, 0.5 s checkpoints, 2 workers) as a TestClient; after it, no
+    worker process may outlive the app."""
+    data = tmp_path_factory.mktemp(name)
     scene = FakeScene()
     app = create_app(data, scene=scene, checkpoint_every_s=0.5, max_concurrent=2)
     pids: set[int] = set()

@@ -12,19 +12,16 @@ import math
 import time
 
 import pytest
-from fastapi.testclient import TestClient
 from test_lab_kinds import (
     STEP_M,
-    FakeScene,
-    _alive,
     _artifacts,
     _snapshots,
     create,
     ended,
+    live_lab,
     wait_for,
 )
 
-from server.app import create_app
 from server.models import NavigateParams
 from server.worker import NavigateRun, latest_checkpoint, navigation_task, write_checkpoint
 from soda.learn.gng import HomeostaticGNG
@@ -35,20 +32,7 @@ from soda.sim.mapio import load_map
 
 @pytest.fixture(scope="module")
 def lab(tmp_path_factory):
-    data = tmp_path_factory.mktemp("lab-navigate")
-    scene = FakeScene()
-    app = create_app(data, scene=scene, checkpoint_every_s=0.5, max_concurrent=2)
-    pids: set[int] = set()
-    with TestClient(app) as client:
-        client.data = data  # type: ignore[attr-defined]
-        client.scene = scene  # type: ignore[attr-defined]
-        client.pids = pids  # type: ignore[attr-defined]
-        client.manager = app.state.manager  # type: ignore[attr-defined]
-        yield client
-        pids.update(app.state.manager.live_pids())
-    assert app.state.manager.live_pids() == []
-    for pid in pids:
-        assert not _alive(pid), f"worker {pid} outlived the app"
+    yield from live_lab(tmp_path_factory, "lab-navigate")
 
 
 def test_navigate_kind_has_thesis_defaults(lab):
