@@ -212,10 +212,22 @@ def test_demo_page(browser: object, lab_url: str) -> None:
         page.select_option("#tf-action", "0")
         assert "open-loop" in page.text_content("#tf-which")
         page.click("#tf-go")
-        page.wait_for_function(
-            "() => demoState.lastOption.kind === 'TF_macro' && demoState.lastOption.done",
-            timeout=180_000,
-        )
+        try:
+            page.wait_for_function(
+                "() => demoState.lastOption.kind === 'TF_macro' && demoState.lastOption.done",
+                timeout=180_000,
+            )
+        except Exception:  # say what the page showed (a flake seen once in CI under load)
+            shot(page, "demo-04-tf-timeout.png")
+            seen = page.evaluate(
+                "() => ({title: document.querySelector('#result-title').textContent,"
+                " cause: document.querySelector('#result-cause').textContent,"
+                " kind: demoState.lastOption && demoState.lastOption.kind,"
+                " done: demoState.lastOption && demoState.lastOption.done,"
+                " animating: demoState.animating, robot: demoState.robot,"
+                " disabled: document.querySelector('#tf-go').disabled})"
+            )
+            raise AssertionError(f"the TF run never finished on the page: {seen}") from None
         tf = page.evaluate("() => demoState.lastOption")
         assert tf["end_pose"]["y"] > 1.2
         cause = page.text_content("#result-cause")
