@@ -24,8 +24,8 @@ Endpoints (the OpenAPI schema at ``/openapi.json`` has every body and answer)::
     GET    /api/runs/{id}/artifacts       files of the run folder
     GET    /api/runs/{id}/artifacts/{f}   one of them (PNG, JSON, text inline; the rest as a download)
     GET    /api/runs/{id}/events          SSE: "status" and "progress" events; ends with the run
-    GET    /api/scene                     which run the scene shows
-    POST   /api/scene/watch               {"run_id"}: show that run
+    GET    /api/scene                     {"run_id", "snapshot_step", "watched", ...}: what the scene shows
+    POST   /api/scene/watch               {"run_id"}: show that run (a live one, or an ended one's last state)
 
 Errors: every 4xx carries ``detail``; validation errors (422) list ``detail`` entries with
 ``loc`` (the field) and ``msg`` (the problem), and ``message`` joins them in one line.
@@ -42,7 +42,6 @@ import contextlib
 import io
 import json
 import logging
-import queue
 import re
 import secrets
 import threading
@@ -64,6 +63,7 @@ import soda
 from server import api_demo, api_editor
 from server import models as m
 from server.runs import RunError, RunManager
+from server.scene_feed import SceneFeeder
 from server.store import MapConflict, MapFieldError, MapStore, Store, grid_png, grid_rle
 from server.worker import RUN_KINDS
 from soda.sim.grid import MapError
@@ -76,6 +76,8 @@ ARTIFACT_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,200}$")
 END_STATUSES = (*m.TERMINAL_STATUSES, "interrupted")
 INLINE_ARTIFACTS = frozenset({".png", ".json", ".txt", ".log", ".csv"})
 TOKEN_COOKIE = "soda_token"
+WATCH_WAIT_S = 2.0
+"""How long ``POST /api/scene/watch`` waits for the scene to show the run it was told to."""
 
 
 # -- helpers ---------------------------------------------------------------------------------
@@ -216,91 +218,6 @@ class UploadLimit:
                 await response(scope, receive, send)
                 return
         await self.app(scope, receive, send)
-
-
-# -- the scene feeder ------------------------------------------------------------------------
-
-
-class SceneFeeder:
-    """One thread: hands the watched run's snapshots to the scene (latest wins).
-
-    The watched run is the one chosen with ``watch`` or, when a run starts later, that one.
-    When it changes the scene gets the run's map first. A snapshot may carry
-    ``prototypes`` (weights, ids) every few seconds; they go to ``scene.set_prototypes``.
-    """
-
-    def __init__(self, scene: Any, manager: RunManager, maps: MapStore) -> None:
-        self.scene = scene
-        self.manager = manager
-        self.maps = maps
-        self.watched: str | None = None
-        self._seen_started: str | None = None
-        self._stop = threading.Event()
-        self.snapshots_fed = 0
-        self._thread = threading.Thread(target=self._loop, name="soda-scene-feed", daemon=True)
-        self._thread.start()
-
-    def watch(self, run_id: str) -> None:
-        self.watched = run_id
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5)
-
-    def _loop(self) -> None:
-        current: str | None = None
-        while not self._stop.is_set():
-            try:
-                started = self.manager.last_started
-                if started != self._seen_started:
-                    self._seen_started = started
-                    self.watched = started
-                rid = self.watched
-                if rid != current:
-                    current = rid
-                    self._set_map(rid)
-                q = self.manager.snapshot_queue(rid) if rid else None
-                if q is None:
-                    self._stop.wait(0.1)
-                    continue
-                snap = self._latest(q)
-                if snap is not None:
-                    protos = snap.pop("prototypes", None)
-                    if protos is not None and hasattr(self.scene, "set_prototypes"):
-                        self.scene.set_prototypes(protos["weights"], protos["ids"])
-                    self.scene.update(snap)
-                    self.snapshots_fed += 1
-            except Exception:
-                log.exception("scene feeder")
-                self._stop.wait(0.5)
-
-    def _latest(self, q: Any) -> dict[str, Any] | None:
-        try:
-            snap = q.get(timeout=0.1)
-        except (queue.Empty, OSError, ValueError, EOFError):
-            return None
-        protos = snap.get("prototypes")
-        while True:  # keep only the newest (but not lose prototypes riding on an older one)
-            try:
-                snap = q.get_nowait()
-            except (queue.Empty, OSError, ValueError, EOFError):
-                break
-            protos = snap.get("prototypes") or protos
-        if protos is not None:
-            snap["prototypes"] = protos
-        return snap
-
-    def _set_map(self, run_id: str | None) -> None:
-        if run_id is None:
-            return
-        row = self.manager.store.get_run(run_id)
-        if row is None:
-            return
-        try:
-            grid = self.maps.load(row["map"])
-        except (KeyError, MapError):
-            return
-        self.scene.set_map(grid)
 
 
 # -- the app ---------------------------------------------------------------------------------
@@ -722,13 +639,23 @@ def create_app(
         )
 
     # -- scene ----------------------------------------------------------------------------
-    @api.get("/scene", response_model=m.SceneWatch, tags=["scene"])
-    def scene_state() -> dict[str, Any]:
+    def scene_answer() -> dict[str, Any]:
+        # What the scene shows is what its writer applied last (``LabScene.shown``); a
+        # scene without that (a test's) shows what the feeder handed it.
+        shown = getattr(lab_scene, "shown", None) if feeder else None
+        if feeder is not None and shown is None:
+            shown = feeder.fed
         return {
-            "run_id": feeder.watched if feeder else None,
+            "run_id": shown[0] if shown else None,
+            "snapshot_step": shown[1] if shown else None,
+            "watched": feeder.watched if feeder else None,
             "scene": lab_scene is not None,
             "snapshots_fed": feeder.snapshots_fed if feeder else 0,
         }
+
+    @api.get("/scene", response_model=m.SceneWatch, tags=["scene"])
+    def scene_state() -> dict[str, Any]:
+        return scene_answer()
 
     @api.post("/scene/watch", response_model=m.SceneWatch, tags=["scene"], responses={404: {}, 409: {}})  # fmt: skip
     def scene_watch(body: m.WatchRequest) -> Any:
@@ -737,7 +664,14 @@ def create_app(
         if feeder is None:
             return _error(409, "this server has no live scene")
         feeder.watch(body.run_id)
-        return {"run_id": body.run_id, "scene": True, "snapshots_fed": feeder.snapshots_fed}
+        # Answer once the scene shows it (a moment: the feeder polls at 60 Hz, the scene
+        # draws at 30), or say truthfully what it still shows (a queued run has nothing).
+        deadline = time.monotonic() + WATCH_WAIT_S
+        answer = scene_answer()
+        while answer["run_id"] != body.run_id and time.monotonic() < deadline:
+            time.sleep(0.02)
+            answer = scene_answer()
+        return answer
 
     app.include_router(api)
     app.include_router(api_editor.build_router(store, maps, manager))

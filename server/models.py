@@ -345,6 +345,19 @@ class KindList(BaseModel):
 
 
 class SceneWatch(BaseModel):
-    run_id: str | None = Field(description="The run the scene shows (null: none yet).")
+    run_id: str | None = Field(
+        description="The run whose state the scene shows now (null: none yet). Every viewer "
+        "sees the same scene: another tab's watch changes it."
+    )
+    snapshot_step: int | None = Field(
+        None,
+        description="The primitive-step count of the snapshot shown (null: none). Once a "
+        "run has ended and is watched, its final progress.steps.",
+    )
+    watched: str | None = Field(
+        None,
+        description="The run the scene was told to show (POST /api/scene/watch, or the "
+        "newest started run); run_id follows it as soon as that run has a snapshot.",
+    )
     scene: bool = Field(description="Whether this server has a live scene at all.")
     snapshots_fed: int = Field(0, description="Snapshots handed to the scene so far.")

@@ -29,6 +29,9 @@ from soda.sim.motor import A0
 from soda.sim.poses import default_start, sample_free_poses
 from soda.sim.world import BatchWorld
 
+CURVE_POINTS = 1000
+"""Records kept at full resolution in an explore run's live curves (older ones thinned)."""
+
 
 class _RandomWalk(LabRun):
     """Shared by explore and walk: one robot wandering over A0 with the explore module's
@@ -262,6 +265,7 @@ class ExploreRun(_RandomWalk):
         self.growth_statistic: float | None = None
         self.stopped_early = False
         self.reason = "steps"
+        self._curve: list[tuple[int, int, float]] = []  # (step, units, error) per record
 
     def done(self) -> bool:
         return self.steps >= self.total or self.stopped_early
@@ -336,6 +340,9 @@ class ExploreRun(_RandomWalk):
         q = g.quantisation_error(win, relative=True) if len(win) else float("nan")
         self.quantisation_error = q
         self.growth_statistic = float(np.mean(g.params.beta * g.errors))
+        self._curve.append((self.steps, g.n_units, q))
+        if len(self._curve) > 2 * CURVE_POINTS:  # a long walk: keep every other old record
+            self._curve = self._curve[:-CURVE_POINTS:2] + self._curve[-CURVE_POINTS:]
         self._record(
             {
                 "units": g.n_units,
@@ -373,6 +380,14 @@ class ExploreRun(_RandomWalk):
                 "units": g.n_units,
                 "edges": g.n_edges,
                 "error": _finite(self.quantisation_error),
+            }
+        if self._curve:  # the live curves: units and quantisation error at each record
+            steps, units, err = zip(*self._curve, strict=True)
+            snap["curves"] = {
+                "x": list(steps),
+                "x_label": "step",
+                "units": list(units),
+                "quantisation_error": [_finite(e) for e in err],
             }
         return snap
 
@@ -414,6 +429,7 @@ class ExploreRun(_RandomWalk):
                 "growth_statistic": _finite(self.growth_statistic),
                 "stopped_early": self.stopped_early,
                 "reason": self.reason,
+                "curve": [[s, u, _finite(e)] for s, u, e in self._curve],
             },
         )
 
@@ -437,6 +453,10 @@ class ExploreRun(_RandomWalk):
         self.growth_statistic = ex["growth_statistic"]
         self.stopped_early = bool(ex["stopped_early"])
         self.reason = ex["reason"]
+        self._curve = [
+            (int(s), int(u), float("nan") if e is None else float(e))
+            for s, u, e in ex.get("curve", ())
+        ]
         if self.gng is not None and self.gng.steps != self.steps:
             raise RuntimeError(
                 f"checkpoint {folder}: the GNG has {self.gng.steps} steps, the run {self.steps}"

@@ -17,8 +17,11 @@ Life of a run (statuses as the API shows them)::
 - Controls (pause, resume, step, speed, stop) are put on the worker's control queue and
   wait for its ``ack`` (a few seconds at most), so after ``pause`` returns the step count no
   longer changes, and ``step`` returns the progress after exactly one primitive step.
-- Snapshots stay in each worker's bounded snapshot queue until the app's scene feeder reads
-  them (``snapshot_queue``); nobody else reads them, and a full queue drops new ones.
+- Snapshots: each worker writes them to its own pipe (``server.snapshot_channel``); the
+  pump is the one reader of every pipe, never waits on one, and keeps each run's newest
+  snapshot in memory (``snapshot_source``), which the app's scene feeder takes from there.
+  When a run ends its pipe is read to the end before the worker leaves the table; the run's
+  last snapshot is in its folder anyway (``final-snapshot.json``).
 - ``shutdown`` (server exit): every live worker checkpoints and ends ``interrupted``; one
   that does not answer in time is terminated.
 """
@@ -41,13 +44,13 @@ from pathlib import Path
 from typing import Any
 
 from server.models import DEFAULT_SPEED, PARAMS_MODELS, TERMINAL_STATUSES
+from server.snapshot_channel import SnapshotReceiver
 from server.store import Store
 from server.worker import RUN_KINDS, latest_checkpoint
 
 log = logging.getLogger("soda.server")
 
 ACK_TIMEOUT_S = 30.0
-SNAPSHOT_QUEUE_SIZE = 4
 STATUS_QUEUE_SIZE = 1000
 PUMP_PERIOD_S = 0.02
 PROGRESS_WRITE_S = 1.0
@@ -71,7 +74,7 @@ class _Worker:
     process: Any
     control: Any
     status: Any
-    snapshots: Any
+    snapshots: SnapshotReceiver
     started: float = field(default_factory=time.monotonic)
     done: dict[str, Any] | None = None
     last_progress_write: float = 0.0
@@ -137,7 +140,9 @@ class RunManager:
         with self._lock:
             return len(self._workers) + len(self._pending)
 
-    def snapshot_queue(self, run_id: str) -> Any | None:
+    def snapshot_source(self, run_id: str) -> SnapshotReceiver | None:
+        """The live run's snapshot channel (its newest snapshot: ``.latest()``), or None
+        once the run has no worker (then its folder's ``final-snapshot.json`` is its last)."""
         with self._lock:
             w = self._workers.get(run_id)
             return w.snapshots if w else None
@@ -308,6 +313,7 @@ class RunManager:
         self._start_pending()
 
     def _drain(self, w: _Worker) -> None:
+        w.snapshots.pump()
         for _ in range(10_000):
             try:
                 msg = w.status.get_nowait()
@@ -372,9 +378,10 @@ class RunManager:
             # exit (stop) then reads the final status.
             self._finalise(w.run_id, status, error)
             del self._workers[w.run_id]
-            for q in (w.control, w.status, w.snapshots):
+            for q in (w.control, w.status):
                 q.close()
                 q.cancel_join_thread()
+            w.snapshots.close()  # after the last pump: the process has exited
             self._cond.notify_all()
 
     def _finalise(self, run_id: str, status: str, error: str | None) -> None:
@@ -437,15 +444,19 @@ class RunManager:
         }
         control = self._ctx.Queue()
         status = self._ctx.Queue(maxsize=STATUS_QUEUE_SIZE)
-        snapshots = self._ctx.Queue(maxsize=SNAPSHOT_QUEUE_SIZE)
+        snap_read, snap_write = self._ctx.Pipe(duplex=False)
         proc = self._ctx.Process(
             target=worker.main,
-            args=(spec, control, status, snapshots, os.getpid()),
+            args=(spec, control, status, snap_write, os.getpid()),
             name=f"soda-run-{run_id}",
             daemon=True,
         )
-        proc.start()
-        w = _Worker(run_id, proc, control, status, snapshots)
+        try:
+            proc.start()
+        finally:
+            # Only the worker holds the write end from now on: its exit is our end-of-file.
+            snap_write.close()
+        w = _Worker(run_id, proc, control, status, SnapshotReceiver(snap_read, run_id))
         with self._cond:
             self._workers[run_id] = w
             self._live[run_id] = {**live, "status": "running", "speed": spec["speed"]}

@@ -10,13 +10,22 @@ What the browser shows (world frame: x east, y north, z up, metres; a top-down c
     /robot            a frame at the pose (x, y, theta); its children move with it:
       /robot/body     a disc (red while stalled)
       /robot/heading  one segment along the robot's +x
-      /robot/laser    the fan: beam i at theta - 90 deg + i * 180/179 deg, length ranges[i]
+    /laser            the fan, in world coordinates: beam i from (x, y) at theta - 90 deg +
+                      i * 180/179 deg, length ranges[i]. One node, one message per snapshot:
+                      the fan's origin and its ranges come from the same snapshot whatever
+                      the client applies in between (as a child of /robot, a pose and a scan
+                      could land in different frames and the fan crossed walls)
     /trail/k          a ring of TRAIL_CHUNKS point clouds (only the newest chunk is resent)
     /option           the current option's trajectory, blue for TF, orange for HC
     /dstates          the distinctive states reached so far, one point cloud
     /winner           the winner's prototype as a polar line plot beside the robot
     /gallery/...      every GNG prototype as a small polar plot (below a wide map, right of a
-                      tall one); yellow boxes mark the Top-n units, a red one the winner
+                      tall one); yellow boxes mark the Top-n units, a red one the winner.
+                      The gallery belongs to the run it came with: another run hides it
+
+The camera looks straight down (the problem is 2-D): the "Top-down 2-D view" checkbox keeps
+it so (pan and zoom stay free; a rotation snaps back), unticked the orbit is free. Every
+browser's camera is fitted to the map again when its window changes size.
 
 Threads (the measured viser facts in ARCHITECTURE.md decide this): ``update(snapshot)`` only
 stores the newest snapshot under a lock (latest wins, never blocks the caller); ONE writer
@@ -30,7 +39,9 @@ The snapshot contract (pushed by the run manager)::
     {"run_id": str, "kind": str, "map": str, "steps": int, "episodes": int,
      "pose": [x, y, theta_rad], "ranges": [180 floats], "stall": bool,
      "winner": int | None, "top_n": [ids], "gng": {"units", "edges", "error"} | None,
-     "curves": None | {"x": [...], "episode_length": [...], "reward": [...]},
+     "curves": None | {"x": [...], "x_label": "episode" | "step", KEY: [...], ...},
+         KEY in CURVES (episode_length, reward, units, quantisation_error): one plot each,
+         shown only while the watched run sends it,
      "option": None | {"kind": "TF" | "HC", "poses": [[x, y], ...]},
      "dstates": [[x, y], ...]}
 """
@@ -68,6 +79,16 @@ TRAIL_MIN_STEP_M = 0.02  # a new trail point only after the robot moved this far
 PANEL_PX = 325  # width of viser's docked control panel ("medium"), CSS pixels
 STATUS_HZ = 4.0  # the text panel changes at most this often
 CURVES_HZ = 2.0  # the uPlot curves are resent at most this often
+TOP_DOWN_TOLERANCE = 0.02  # rad: a camera further than this from straight down is turned back
+AXIS_PX = 64  # width of a curve's y-axis labels ("10,000" fits; the default clipped it)
+
+CURVES: dict[str, tuple[str, str, str]] = {
+    "episode_length": ("Episode length (steps)", "steps", "#1e78e6"),
+    "reward": ("Reward per episode", "reward", "#e0601e"),
+    "units": ("GNG units", "units", "#2a9d4b"),
+    "quantisation_error": ("Quantisation error (relative)", "error", "#b03ab0"),
+}
+"""The live curves a snapshot may carry: key -> (title, series label, colour)."""
 
 # Colours (RGB 0-255).
 FLOOR = (246, 246, 242)
@@ -108,6 +129,23 @@ def laser_segments(ranges: np.ndarray, z: float = 0.06) -> np.ndarray:
     seg[:, 1, 0] = r * np.cos(a)
     seg[:, 1, 1] = r * np.sin(a)
     return seg
+
+
+def laser_fan(x: float, y: float, theta: float, ranges: np.ndarray, z: float = 0.06) -> np.ndarray:
+    """(n, 2, 3) float32 beam segments in the world frame, from the pose (x, y, theta)."""
+    seg = laser_segments(ranges, z).astype(np.float64)
+    c, s = math.cos(theta), math.sin(theta)
+    px, py = seg[..., 0].copy(), seg[..., 1].copy()
+    seg[..., 0] = x + c * px - s * py
+    seg[..., 1] = y + s * px + c * py
+    return seg.astype(np.float32)
+
+
+def _is_top_down(position: Any, look_at: Any) -> bool:
+    """Whether a camera at ``position`` looking at ``look_at`` looks (nearly) straight down."""
+    v = np.asarray(look_at, dtype=np.float64) - np.asarray(position, dtype=np.float64)
+    n = float(np.linalg.norm(v))
+    return n > 0 and math.acos(max(-1.0, min(1.0, -v[2] / n))) <= TOP_DOWN_TOLERANCE
 
 
 def polar_polygon(values: np.ndarray, radius: float, z: float = 0.0) -> np.ndarray:
@@ -291,12 +329,15 @@ class _MapGeometry:
 class _Gallery:
     weights: np.ndarray  # (n, d)
     ids: tuple[int, ...]
+    run_id: str | None  # the run whose GNG this is (None: any)
     extent: tuple[float, float, float, float]  # of the map it was laid out beside
     layout: GalleryLayout
     plots: np.ndarray  # (n * (d-1), 2, 3)
 
 
-def _gallery(weights: np.ndarray, ids: Sequence[int], extent: tuple[float, ...]) -> _Gallery:
+def _gallery(
+    weights: np.ndarray, ids: Sequence[int], run_id: str | None, extent: tuple[float, ...]
+) -> _Gallery:
     layout = gallery_layout(weights.shape[0], extent)  # type: ignore[arg-type]
     plots = [
         polar_polygon(weights[i], 0.42 * layout.cell)
@@ -306,6 +347,7 @@ def _gallery(weights: np.ndarray, ids: Sequence[int], extent: tuple[float, ...])
     return _Gallery(
         weights=weights,
         ids=tuple(int(i) for i in ids),
+        run_id=run_id,
         extent=tuple(extent),  # type: ignore[arg-type]
         layout=layout,
         plots=np.concatenate(plots) if plots else np.zeros((0, 2, 3), np.float32),
@@ -397,7 +439,7 @@ class LabScene:
         self._pending: dict[str, Any] | None = None
         self._busy = False  # the writer is applying what it took
         self._pending_map: _MapGeometry | None = None
-        self._pending_gallery: tuple[np.ndarray, tuple[int, ...]] | None = None
+        self._pending_gallery: tuple[np.ndarray, tuple[int, ...], str | None] | None = None
         self._controls: queue.Queue[tuple[str, str, Any]] = queue.Queue(maxsize=64)
 
         self.frames_applied = 0
@@ -405,6 +447,7 @@ class LabScene:
         self.last_error: str | None = None
         """The last exception the writer caught (it keeps running)."""
         self._snapshots_seen = 0
+        self._shown: tuple[str, int] | None = None
 
         # Writer-thread state (only the writer touches these after __init__).
         self._map: _MapGeometry | None = None
@@ -412,6 +455,7 @@ class LabScene:
         self._run_id: str | None = None
         self._last_status = 0.0
         self._last_curves = 0.0
+        self._throttled: dict[str, Any] | None = None  # a snapshot whose text/curves wait
         self._sig: dict[str, Any] = {}
         self._trail = np.zeros((TRAIL_CHUNKS, TRAIL_CHUNK_POINTS, 3), dtype=np.float32)
         self._trail_fill = np.zeros(TRAIL_CHUNKS, dtype=np.int64)
@@ -420,7 +464,10 @@ class LabScene:
         self._target_labels: dict[str, Any] = {}
         self._unloadable: set[str] = set()
 
-        self._pending_clients: list[Any] = []  # browsers whose camera the writer must fit
+        # Browsers whose camera the writer must fit ("fit") or turn back to straight down
+        # ("top_down"), by client id; and the window size each was last fitted to.
+        self._pending_clients: dict[int, tuple[Any, str]] = {}
+        self._client_sizes: dict[int, tuple[int, int]] = {}
         self._build_static()
         self._server.on_client_connect(self._on_client_connect)
         self._writer = threading.Thread(target=self._write_loop, name="lab-scene-writer")
@@ -450,6 +497,11 @@ class LabScene:
         """The run whose snapshot was applied last."""
         return self._run_id
 
+    @property
+    def shown(self) -> tuple[str, int] | None:
+        """``(run_id, steps)`` of the snapshot the scene shows now (the last applied)."""
+        return self._shown
+
     def set_map(self, grid: OccupancyGrid) -> None:
         """Draw ``grid`` (walls, floor, targets, starts) and point the camera at it."""
         geo = _map_geometry(grid)
@@ -457,16 +509,19 @@ class LabScene:
             self._pending_map = geo
             self._wake.set()
 
-    def set_prototypes(self, weights: np.ndarray, ids: Sequence[int]) -> None:
+    def set_prototypes(
+        self, weights: np.ndarray, ids: Sequence[int], run_id: str | None = None
+    ) -> None:
         """Show the GNG's prototypes (n, d) with their unit ids as the gallery.
 
-        Only checks shapes here; the writer lays the gallery out (so this never blocks).
+        ``run_id``: the run they belong to; a snapshot of another run hides them. Only
+        checks shapes here; the writer lays the gallery out (so this never blocks).
         """
         w = np.array(weights, dtype=np.float64)  # a copy: the caller may reuse its buffer
         if w.ndim != 2 or w.shape[0] != len(ids):
             raise ValueError(f"weights must be (n, d) with n = len(ids), got {w.shape}")
         with self._lock:
-            self._pending_gallery = (w, tuple(int(i) for i in ids))
+            self._pending_gallery = (w, tuple(int(i) for i in ids), run_id)
             self._wake.set()
 
     def update(self, snapshot: dict[str, Any]) -> None:
@@ -478,7 +533,9 @@ class LabScene:
         protos = snapshot.get("prototypes")
         if protos:
             try:
-                self.set_prototypes(np.asarray(protos["weights"]), list(protos["ids"]))
+                self.set_prototypes(
+                    np.asarray(protos["weights"]), list(protos["ids"]), snapshot.get("run_id")
+                )
             except (KeyError, TypeError, ValueError) as exc:
                 self.last_error = f"prototypes: {exc}"
         with self._lock:
@@ -496,6 +553,7 @@ class LabScene:
                     and self._pending is None
                     and self._pending_map is None
                     and self._pending_gallery is None
+                    and self._throttled is None
                     and not self._wake.is_set()
                 )
             if idle:
@@ -539,42 +597,50 @@ class LabScene:
         self._speed.on_click(self._on_speed_click)
         with server.gui.add_folder("Progress"):
             self._status = server.gui.add_markdown("")
-        # Hidden until a run sends curves (episodic kinds): empty plots only puzzle people.
+        # Hidden until a run sends curves: empty plots only puzzle people. One plot per
+        # kind of curve (CURVES), each shown only while the watched run sends it.
         self._curves = server.gui.add_folder("Learning curves", visible=False)
+        self._plots: dict[str, Any] = {}
         with self._curves:
             empty = (np.zeros(0), np.zeros(0))
-            axis = viser.uplot.Scale(time=False, auto=True)
-            self._plot_len = server.gui.add_uplot(
-                empty,
-                (
-                    viser.uplot.Series(label="episode"),
-                    viser.uplot.Series(label="steps", stroke="#1e78e6", width=2),
-                ),
-                title="Episode length (steps)",
-                scales={"x": axis, "y": viser.uplot.Scale(auto=True)},
-                aspect=2.0,
+            for key, (title, label, colour) in CURVES.items():
+                self._plots[key] = server.gui.add_uplot(
+                    empty,
+                    (
+                        viser.uplot.Series(label="x"),
+                        viser.uplot.Series(label=label, stroke=colour, width=2),
+                    ),
+                    title=title,
+                    scales={
+                        "x": viser.uplot.Scale(time=False, auto=True),
+                        "y": viser.uplot.Scale(auto=True),
+                    },
+                    axes=(viser.uplot.Axis(), viser.uplot.Axis(size=AXIS_PX)),
+                    aspect=2.0,
+                    visible=False,
+                )
+        with server.gui.add_folder("View", expand_by_default=False):
+            self._top_down = server.gui.add_checkbox(
+                "Top-down 2-D view",
+                True,
+                hint="Keep the camera looking straight down (pan and zoom stay free); "
+                "untick for a free 3-D orbit.",
             )
-            self._plot_reward = server.gui.add_uplot(
-                empty,
-                (
-                    viser.uplot.Series(label="episode"),
-                    viser.uplot.Series(label="reward", stroke="#e0601e", width=2),
-                ),
-                title="Reward per episode",
-                scales={"x": axis, "y": viser.uplot.Scale(auto=True)},
-                aspect=2.0,
-            )
+            self._reframe = server.gui.add_button("Fit the map")
+        self._top_down.on_update(self._refit_all)
+        self._reframe.on_click(self._refit_all)
         with server.gui.add_folder("What you see", expand_by_default=False):
             server.gui.add_markdown(_LEGEND_TEXT)
 
         scene = server.scene
         self._robot = scene.add_frame("/robot", show_axes=False, visible=False)
         self._laser = scene.add_line_segments(
-            "/robot/laser",
+            "/laser",
             laser_segments(np.zeros(180)),
             LASER,
             thickness=1.0,
             thickness_units="screen",  # hairlines: the map stays readable under the fan
+            visible=False,
         )
         self._heading = scene.add_line_segments(
             "/robot/heading", np.zeros((1, 2, 3), np.float32), (255, 255, 255), thickness=0.04
@@ -654,9 +720,28 @@ class LabScene:
         self._apply_gui_run(None)
 
     def _on_client_connect(self, client: Any) -> None:
-        with self._lock:  # only enqueue: the writer fits its camera
-            self._pending_clients.append(client)
+        self._ask_camera(client, "fit")  # only enqueue: the writer fits its camera
+        client.camera.on_update(self._on_camera_update)
+
+    def _on_camera_update(self, camera: Any) -> None:
+        """A browser moved its camera or resized its window (viser's thread: only enqueue)."""
+        client = camera.client
+        size = (int(camera.image_width), int(camera.image_height))
+        if self._client_sizes.get(client.client_id) != size:
+            self._ask_camera(client, "fit")
+        elif self._top_down.value and not _is_top_down(camera.position, camera.look_at):
+            self._ask_camera(client, "top_down")
+
+    def _ask_camera(self, client: Any, action: str) -> None:
+        with self._lock:
+            cid = client.client_id
+            if self._pending_clients.get(cid, (None, ""))[1] != "fit":  # fit covers both
+                self._pending_clients[cid] = (client, action)
             self._wake.set()
+
+    def _refit_all(self, _event: Any = None) -> None:
+        for client in self._server.get_clients().values():
+            self._ask_camera(client, "fit")
 
     async def _on_command_click(self, event: Any) -> None:
         self._enqueue(str(event.target.value).lower(), None)
@@ -694,7 +779,7 @@ class LabScene:
     def _write_loop(self) -> None:
         next_t = 0.0
         while not self._closing.is_set():
-            self._wake.wait(timeout=0.5)
+            self._wake.wait(timeout=0.5 if self._throttled is None else 1.0 / CURVES_HZ / 4)
             if self._closing.is_set():
                 break
             delay = next_t - time.monotonic()
@@ -705,7 +790,7 @@ class LabScene:
                 snap, self._pending = self._pending, None
                 geo, self._pending_map = self._pending_map, None
                 gal, self._pending_gallery = self._pending_gallery, None
-                clients, self._pending_clients = self._pending_clients, []
+                clients, self._pending_clients = self._pending_clients, {}
                 self._wake.clear()
                 self._busy = True
             try:
@@ -714,14 +799,19 @@ class LabScene:
                         self._apply_map(geo)
                     if gal is not None:
                         self._apply_gallery(_gallery(*gal, (self._map or _NO_MAP).extent))
-                    for client in clients:
-                        self._frame_client(client)
+                    for client, action in clients.values():
+                        if action == "fit":
+                            self._frame_client(client)
+                        else:
+                            self._keep_top_down(client)
                     if snap is not None:
                         name = snap.get("map")
                         if name and (self._map is None or name != self._map.name):
                             self._autoload_map(str(snap["map"]))
                         self._apply_snapshot(snap)
                         self.frames_applied += 1
+                    elif self._throttled is not None:
+                        self._apply_throttled(self._throttled)
             except Exception as exc:  # keep drawing: one bad snapshot must not kill the view
                 self.last_error = f"{type(exc).__name__}: {exc}"
             finally:
@@ -817,6 +907,7 @@ class LabScene:
         for client in self._server.get_clients().values():
             self._frame_client(client)
         self._sig.pop("stall", None)
+        self._laser.visible = False  # until a snapshot on this map places it
 
     def _frame_client(self, client: Any) -> None:
         """Point one browser's camera at the map, fitted to its canvas."""
@@ -832,11 +923,22 @@ class LabScene:
             position, look_at = scene_frame(self._map.extent, aspect)
             cam.far = float(10 * position[2] + 100)
             cam.position, cam.look_at = position, look_at
+            self._client_sizes[client.client_id] = (int(w), int(h))
+
+    def _keep_top_down(self, client: Any) -> None:
+        """Turn one browser's camera back to straight down, keeping its pan and zoom."""
+        cam = client.camera
+        with contextlib.suppress(Exception):
+            look = np.asarray(cam.look_at, dtype=np.float64)
+            d = float(np.linalg.norm(np.asarray(cam.position, dtype=np.float64) - look))
+            look[2] = 0.0
+            cam.position = look + np.array([0.0, -1e-3 * d, d])
+            cam.look_at = look
 
     def _apply_gallery(self, gal: _Gallery) -> None:
         extent = (self._map or _NO_MAP).extent
         if gal.extent != extent:  # the map changed since the caller laid it out
-            gal = _gallery(gal.weights, gal.ids, extent)
+            gal = _gallery(gal.weights, gal.ids, gal.run_id, extent)
         self._gallery = gal
         self._gallery_plots.points = gal.plots if gal.plots.size else _NO_SEG
         self._gallery_plots.visible = bool(gal.plots.size)
@@ -844,6 +946,14 @@ class LabScene:
         self._gallery_title.position = (tx, ty, 0.4)
         self._gallery_title.text = f"Prototype gallery: {len(gal.ids)} GNG units"
         self._gallery_title.visible = bool(gal.ids)
+        self._sig.pop("highlight", None)
+        self._sig.pop("winner", None)
+
+    def _clear_gallery(self) -> None:
+        self._gallery = None
+        self._gallery_plots.visible = False
+        self._gallery_title.visible = False
+        self._gallery_marks.visible = False
         self._sig.pop("highlight", None)
         self._sig.pop("winner", None)
 
@@ -862,6 +972,9 @@ class LabScene:
             self._reset_run_state()
             self._run_id = None if run_id is None else str(run_id)
             self._apply_gui_run(snap)
+            gal = self._gallery
+            if gal is not None and gal.run_id is not None and gal.run_id != self._run_id:
+                self._clear_gallery()  # an earlier run's GNG (this one may have none)
 
         pose = snap.get("pose")
         if pose is not None and len(pose) >= 3:
@@ -875,8 +988,13 @@ class LabScene:
             x = y = th = float("nan")
 
         ranges = snap.get("ranges")
-        if ranges is not None and len(ranges):
-            self._laser.points = laser_segments(np.asarray(ranges, dtype=np.float64))
+        if ranges is not None and len(ranges) and math.isfinite(x):
+            # One assignment carries pose and ranges together (see /laser above).
+            self._laser.points = laser_fan(x, y, th, np.asarray(ranges, dtype=np.float64))
+            if not self._laser.visible:
+                self._laser.visible = True
+        elif self._laser.visible:
+            self._laser.visible = False
 
         stall = bool(snap.get("stall", False))
         if self._sig.get("stall") != stall and self._body is not None:
@@ -887,16 +1005,28 @@ class LabScene:
         self._apply_dstates(snap.get("dstates"))
         self._apply_units(snap.get("winner"), snap.get("top_n") or (), x, y, th)
 
+        self._apply_throttled(snap)
+        self._shown = (str(run_id), int(snap.get("steps") or 0))
+
+    def _apply_throttled(self, snap: dict[str, Any]) -> None:
+        """The text panel and the curves, at most STATUS_HZ / CURVES_HZ; what is skipped
+        is kept and applied when due, so the last snapshot's counts always land."""
         now = time.monotonic()
+        late = False
         if now - self._last_status >= 1.0 / STATUS_HZ:
             self._last_status = now
             text = _status_text(snap)
             if self._sig.get("status") != text:
                 self._status.content = text
                 self._sig["status"] = text
+        else:
+            late = True
         if now - self._last_curves >= 1.0 / CURVES_HZ:
             self._last_curves = now
             self._apply_curves(snap.get("curves"))
+        else:
+            late = True
+        self._throttled = snap if late else None
 
     def _reset_run_state(self) -> None:
         self._trail_fill[:] = 0
@@ -912,8 +1042,10 @@ class LabScene:
         self._gallery_marks.visible = False
         self._curves.visible = False
         empty = (np.zeros(0), np.zeros(0))
-        self._plot_len.data = empty
-        self._plot_reward.data = empty
+        for plot in self._plots.values():
+            plot.data = empty
+            plot.visible = False
+        self._throttled = None
 
     def _extend_trail(self, x: float, y: float) -> None:
         last = self._trail_last
@@ -1017,22 +1149,24 @@ class LabScene:
         if not curves or not curves.get("x"):
             return
         xs = curves["x"]
-        sig = (
-            len(xs),
-            xs[-1],
-            len(curves.get("episode_length") or ()),
-            len(curves.get("reward") or ()),
-        )
+        keys = [k for k in CURVES if curves.get(k)]
+        sig = (len(xs), xs[-1], tuple((k, len(curves[k])) for k in keys))
         if sig == self._sig.get("curves"):
             return
         self._sig["curves"] = sig
         if not self._curves.visible:
             self._curves.visible = True
         x = np.asarray(xs, dtype=np.float64)
-        for handle, key in ((self._plot_len, "episode_length"), (self._plot_reward, "reward")):
-            y = np.asarray(curves.get(key) or [], dtype=np.float64)
+        for key, plot in self._plots.items():
+            if key not in keys:
+                if plot.visible:
+                    plot.visible = False
+                continue
+            y = np.asarray([np.nan if v is None else v for v in curves[key]], dtype=np.float64)
             n = min(len(x), len(y))
-            handle.data = (x[:n], y[:n])
+            plot.data = (x[:n], y[:n])
+            if not plot.visible:
+                plot.visible = True
 
 
 _NO_MAP = _MapGeometry(

@@ -31,11 +31,13 @@ The protocol with the server (``server.runs``), all through ``multiprocessing`` 
   ``done`` (status ``finished`` | ``stopped`` | ``failed`` | ``interrupted``). Sent with
   ``put_nowait``; what does not fit waits in an outbox for the next chunk, so the learner
   never blocks on the server.
-- snapshots (worker -> viewer, bounded): at most ``SNAPSHOT_HZ`` a second, ``put_nowait``,
-  dropped when full: learning never waits for a viewer. The dict is the scene contract
-  (``server.scene``); every ``PROTOTYPES_EVERY_S`` one also carries ``"prototypes":
-  {"weights": (n, 180) float32, "ids": [...]}``, which the app's feeder removes and hands
-  to ``scene.set_prototypes`` (the gallery).
+- snapshots (worker -> viewer): a ``server.snapshot_channel`` pipe, at most ``SNAPSHOT_HZ``
+  a second, latest wins (a helper thread writes the newest; learning never waits for a
+  viewer). The dict is the scene contract (``server.scene``); every ``PROTOTYPES_EVERY_S``
+  (and with the last one) the GNG's prototypes ``{"weights": (n, 180) float32, "ids":
+  [...]}`` ride along for the scene's gallery. When the run ends, for whatever reason, its
+  last snapshot and prototypes are also written to ``final-snapshot.json`` in the run
+  folder: watching an ended run shows exactly that.
 
 Speed: ``x1`` paces the loop at 10 primitive steps per second (one step is 0.1 s of robot
 time), ``x10`` at 100, ``max`` runs chunks back to back.
@@ -88,6 +90,7 @@ from server.run_experiment import ExperimentRun
 from server.run_navigate import NavigateRun, navigation_task, navigation_timeout
 from server.run_options import OptionsRun, start_pose_of
 from server.run_walk import ExploreRun, WalkRun
+from server.snapshot_channel import SnapshotSender, write_final_snapshot
 
 __all__ = [
     "RUN_KINDS",
@@ -188,14 +191,17 @@ def _on_sigterm(signum: int, frame: Any) -> None:
 
 
 def main(
-    spec: dict[str, Any], control_q: Any, status_q: Any, snapshot_q: Any, parent_pid: int
+    spec: dict[str, Any], control_q: Any, status_q: Any, snapshot_conn: Any, parent_pid: int
 ) -> None:
-    """Entry point of the spawned worker process (see the module docstring)."""
+    """Entry point of the spawned worker process (see the module docstring).
+
+    ``snapshot_conn`` is the write end of the run's snapshot pipe (``server.snapshot_channel``).
+    """
     # Ctrl-C in a terminal reaches the whole process group: the server handles it and tells
     # its workers; SIGTERM (e.g. sent to the group) ends the run like the server's shutdown.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _on_sigterm)
-    snapshot_q.cancel_join_thread()  # never wait at exit for a viewer that reads nothing
+    snapshots = SnapshotSender(snapshot_conn)
     out = _Outbox(status_q)
     run_dir = Path(spec["run_dir"])
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -207,13 +213,15 @@ def main(
             found = latest_checkpoint(run_dir)
             if found is not None:
                 run.restore(found[0])
-        status = _loop(run, spec, control_q, snapshot_q, out, parent_pid)
+        status = _loop(run, spec, control_q, snapshots, out, parent_pid)
+        _final_snapshot(run, run_dir, snapshots)
         out.send({"type": "done", "status": status, "error": None, "progress": run.progress()})
     except _Orphaned:
         # The server is gone (killed): save what we have, then leave without a word.
         if run is not None:
             with contextlib.suppress(Exception):
                 write_checkpoint(run)
+            _final_snapshot(run, run_dir, None)
             with contextlib.suppress(Exception):
                 run.close()
         os._exit(3)
@@ -221,7 +229,10 @@ def main(
         (run_dir / "error.txt").write_text(traceback.format_exc())
         msg = f"{type(exc).__name__}: {exc}"
         progress = run.progress() if run is not None else {}
+        if run is not None:
+            _final_snapshot(run, run_dir, snapshots)
         out.send({"type": "done", "status": "failed", "error": msg, "progress": progress})
+    snapshots.close(timeout=2.0)
     hard = False
     if run is not None:
         with contextlib.suppress(Exception):
@@ -236,11 +247,25 @@ def main(
         os._exit(0)
 
 
+def _final_snapshot(run: LabRun, run_dir: Path, snapshots: SnapshotSender | None) -> None:
+    """The run's last snapshot, with its prototypes, to its folder and (if live) the pipe."""
+    try:
+        snap, protos = run.snapshot(), run.prototypes()
+        write_final_snapshot(run_dir, snap, protos)
+    except Exception:  # a run that failed half-built may have nothing to show
+        (run_dir / "final-snapshot-error.txt").write_text(traceback.format_exc())
+        return
+    if snapshots is not None:
+        if protos is not None:
+            snap["prototypes"] = protos
+        snapshots.offer(snap)
+
+
 def _loop(
     run: LabRun,
     spec: dict[str, Any],
     control_q: Any,
-    snapshot_q: Any,
+    snapshots: SnapshotSender,
     out: _Outbox,
     parent_pid: int,
 ) -> str:
@@ -279,10 +304,7 @@ def _loop(
                 if protos is not None:
                     snap["prototypes"] = protos
                     last_proto = now
-            try:
-                snapshot_q.put_nowait(snap)
-            except queue.Full:
-                pass  # the viewer is behind: drop, never wait
+            snapshots.offer(snap)  # latest wins: never waits for a viewer
         if now - last_prog >= 1.0 / PROGRESS_HZ:
             last_prog = now
             out.set_progress(run.progress())
@@ -390,5 +412,5 @@ def _loop(
                 checkpoint()
         out.flush()
     run.finish("finished")
-    emit(force_snapshot=True)
+    emit()
     return "finished"

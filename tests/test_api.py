@@ -46,7 +46,7 @@ class FakeScene:
         with self._lock:
             self.snapshots.append(snapshot)
 
-    def set_prototypes(self, weights, ids) -> None:
+    def set_prototypes(self, weights, ids, run_id=None) -> None:
         with self._lock:
             self.prototypes.append((np.asarray(weights).shape, list(ids)))
 

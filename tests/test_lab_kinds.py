@@ -40,7 +40,7 @@ class FakeScene:
         with self._lock:
             self.snapshots.append(snapshot)
 
-    def set_prototypes(self, weights, ids) -> None:
+    def set_prototypes(self, weights, ids, run_id=None) -> None:
         pass
 
 

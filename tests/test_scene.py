@@ -28,6 +28,7 @@ from server.scene import (
     LabScene,
     beam_angles,
     boxes_mesh,
+    laser_fan,
     laser_segments,
     occupied_rectangles,
     polar_polygon,
@@ -144,6 +145,56 @@ def test_sparse_and_odd_snapshots_are_tolerated(scene: LabScene) -> None:
         assert scene.wait_idle()
         assert scene.last_error is None, (snap, scene.last_error)
     assert scene.frames_applied == len(odd)
+
+
+def test_the_last_snapshot_is_what_the_scene_shows(scene: LabScene) -> None:
+    # A burst faster than the text panel's and the curves' rates: the last one still lands.
+    scene.set_map(load_map("tmaze"))
+    for i in range(1, 41):
+        scene.update(snapshot(i * 100, run_id="burst"))
+    assert scene.wait_idle()
+    assert scene.shown == ("burst", 4000)
+    assert "steps: **4,000**" in scene._status.content
+    assert "episodes: **40**" in scene._status.content
+    assert len(scene._plots["episode_length"].data[0]) == 41
+
+
+def test_a_run_without_a_gng_hides_the_previous_runs_gallery(scene: LabScene) -> None:
+    scene.set_map(load_map("tmaze"))
+    scene.set_prototypes(np.ones((24, 180)), list(range(24)), run_id="explore-run")
+    scene.update(snapshot(10, run_id="explore-run"))
+    assert scene.wait_idle()
+    assert scene._gallery is not None and scene._gallery_plots.visible
+    assert "24 GNG units" in scene._gallery_title.text
+    scene.update(snapshot(5, run_id="walk-run", gng=None, winner=None, top_n=[]))
+    assert scene.wait_idle()
+    assert scene._gallery is None and not scene._gallery_plots.visible
+    assert not scene._gallery_title.visible and scene.shown == ("walk-run", 5)
+
+
+def test_explore_curves_show_units_and_error_only(scene: LabScene) -> None:
+    curves = {"x": [0, 1000, 2000], "x_label": "step", "units": [2, 9, 24],
+              "quantisation_error": [0.3, None, 0.1]}  # fmt: skip
+    scene.update(snapshot(2000, curves=curves))
+    assert scene.wait_idle()
+    shown = {k for k, p in scene._plots.items() if p.visible}
+    assert shown == {"units", "quantisation_error"}
+    assert list(scene._plots["units"].data[1]) == [2, 9, 24]
+
+
+@given(
+    st.floats(-20, 20),
+    st.floats(-20, 20),
+    st.floats(-math.pi, math.pi),
+    arrays(np.float64, 180, elements=st.floats(0.0, 8.0)),
+)
+@settings(max_examples=40, deadline=None)
+def test_laser_fan_ends_where_the_scan_says(x: float, y: float, th: float, r: np.ndarray) -> None:
+    seg = laser_fan(x, y, th, r).astype(np.float64)
+    a = th + beam_angles(180)
+    assert np.allclose(seg[:, 0, :2], [x, y], atol=1e-4)
+    ends = np.stack([x + r * np.cos(a), y + r * np.sin(a)], axis=1)
+    assert np.allclose(seg[:, 1, :2], ends, atol=1e-3)
 
 
 def test_node_names_stay_fixed_and_the_replay_buffer_bounded() -> None:

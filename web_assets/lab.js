@@ -453,14 +453,58 @@
     }
     renderRuns();
     renderSelected();
+    await watchInScene(id);
+  }
+
+  // -- what the scene shows ------------------------------------------------------------------
+  // The scene is one for every viewer: another tab's click, or a newly started run, changes
+  // it. So the note says what GET /api/scene reports it shows, never what this tab asked for.
+  async function watchInScene(id) {
     try {
-      const res = await api("POST", "/api/scene/watch", { run_id: id });
-      $("#scene-note").textContent =
-        res && res.scene === false
-          ? "The 3-D scene is not available on this server (see its log)."
-          : `Watching run ${id}. Drag to rotate, right-drag to pan, scroll to zoom.`;
+      showScene(await api("POST", "/api/scene/watch", { run_id: id }));
     } catch (e) {
       $("#scene-note").textContent = "Could not switch the scene to this run: " + e.message;
+    }
+  }
+
+  async function pollScene() {
+    try {
+      showScene(await api("GET", "/api/scene"));
+    } catch (e) {
+      /* the health pill reports a server that is gone */
+    }
+  }
+
+  function showScene(res) {
+    const note = $("#scene-note");
+    if (!res || res.scene === false) {
+      note.textContent = "The 3-D scene is not available on this server (see its log).";
+      return;
+    }
+    note.dataset.run = res.run_id || "";
+    note.dataset.step = res.snapshot_step == null ? "" : String(res.snapshot_step);
+    note.replaceChildren();
+    if (!res.run_id) {
+      note.textContent = res.watched
+        ? `The scene waits for run ${res.watched}'s first snapshot.`
+        : "Start or select a run and its robot appears here.";
+      return;
+    }
+    const run = state.runs.get(res.run_id);
+    const what = run ? ` (${run.kind} on ${run.map})` : "";
+    const step = res.snapshot_step == null ? "" : `, step ${res.snapshot_step.toLocaleString()}`;
+    note.append(`The scene shows run ${res.run_id}${what}${step}.`);
+    if (res.watched && res.watched !== res.run_id) {
+      note.append(` Switching to run ${res.watched}…`);
+    } else if (state.selected && state.selected !== res.run_id) {
+      note.append(" Not the selected run: the scene is shared by every tab and follows the newest started run. ");
+      const b = document.createElement("button");
+      b.type = "button";
+      b.className = "link";
+      b.id = "scene-show-selected";
+      b.textContent = "Show the selected run";
+      b.addEventListener("click", () => watchInScene(state.selected));
+      note.append(b);
     }
   }
 
@@ -646,6 +690,7 @@
       if (live && !state.selected) selectRun(live);
     });
     setInterval(refreshRuns, 1000);
+    setInterval(pollScene, 1000);
     setInterval(pollHealth, 5000);
   }
 
