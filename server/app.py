@@ -15,7 +15,7 @@ Endpoints (the OpenAPI schema at ``/openapi.json`` has every body and answer)::
     POST   /api/maps                      multipart: name, image, yaml | resolution, overwrite
     DELETE /api/maps/{name}               user maps only (built-ins: 403)
     POST   /api/runs                      {"kind", "map", "seed", "params", "speed", "paused"} -> 201 {"id"}
-                                          kinds: explore | walk | options | navigate | experiment (GET /api/kinds)
+                                          kinds: GET /api/kinds (the registry, server.kinds)
     GET    /api/runs                      every run, newest first
     GET    /api/runs/{id}                 status, progress (steps, episodes, ...), config, ...
     POST   /api/runs/{id}/pause|resume|step|stop
@@ -62,10 +62,10 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 import soda
 from server import api_demo, api_editor
 from server import models as m
+from server.kinds import KINDS, RunCreate
 from server.runs import RunError, RunManager
 from server.scene_feed import SceneFeeder
 from server.store import MapConflict, MapFieldError, MapStore, Store, grid_png, grid_rle
-from server.worker import RUN_KINDS
 from soda.sim.grid import MapError
 
 log = logging.getLogger("soda.server")
@@ -117,12 +117,12 @@ def _clean_errors(errors: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], s
     for e in errors:
         loc = list(e.get("loc", ()))
         # Drop the union tag pydantic puts after "body" for a discriminated run body.
-        if len(loc) > 1 and loc[0] == "body" and loc[1] in RUN_KINDS:
+        if len(loc) > 1 and loc[0] == "body" and loc[1] in KINDS:
             loc = [loc[0], *loc[2:]]
         msg = str(e.get("msg", "invalid"))
         ctx = e.get("ctx") or {}
         kind = e.get("type", "value_error")
-        kinds = ", ".join(sorted(RUN_KINDS))
+        kinds = ", ".join(sorted(KINDS))
         if kind == "json_invalid":
             where = f" at character {loc[1]}" if len(loc) > 1 else ""
             msg = f"the body is not valid JSON{where}: {ctx.get('error', msg)}"
@@ -342,17 +342,7 @@ def create_app(
     @api.get("/kinds", response_model=m.KindList, tags=["runs"])
     def kinds() -> dict[str, Any]:
         """The kinds of run, each with its params' JSON schema and defaults (thesis values)."""
-        out = []
-        for kind, model in m.PARAMS_MODELS.items():
-            out.append(
-                {
-                    "kind": kind,
-                    "default_speed": m.DEFAULT_SPEED.get(kind, "max"),
-                    "params_schema": model.model_json_schema(),
-                    "defaults": model().model_dump(),
-                }
-            )
-        return {"kinds": out}
+        return {"kinds": [spec.info() for spec in KINDS.values()]}
 
     # -- maps -----------------------------------------------------------------------------
     def map_or_404(name: str) -> dict[str, Any] | JSONResponse:
@@ -455,12 +445,12 @@ def create_app(
 
     def _check_request(body: Any) -> tuple[list[str], str] | None:
         """The kind's checks that need the lab (e.g. an options run's gng_run and start)."""
-        if body.kind == "experiment" and body.paused:
-            return ["paused"], "an experiment run cannot start paused (experiments cannot be paused)"  # fmt: skip
-        if body.kind == "experiment" and body.speed not in (None, "max"):
-            return ["speed"], "an experiment run always goes as fast as it can: leave speed out or 'max'"  # fmt: skip
+        spec = KINDS[body.kind]
+        problem = spec.creation_problem(body.paused, body.speed)
+        if problem is not None:
+            return problem
         try:
-            return RUN_KINDS[body.kind].check_request(
+            return spec.run_class.check_request(
                 body.params, body.map, lambda: maps.load(body.map), _lookup_run
             )
         except (KeyError, MapError) as exc:
@@ -473,7 +463,7 @@ def create_app(
         return row
 
     @api.post("/runs", status_code=201, response_model=m.RunCreated, tags=["runs"], responses={422: {}})  # fmt: skip
-    def create_run(body: Annotated[m.RunCreate, Body()]) -> Any:
+    def create_run(body: Annotated[RunCreate, Body()]) -> Any:
         """Start a run (queued while every core is busy). Params default to the thesis's."""
         if maps.resolve(body.map) is None:
             names = ", ".join(maps.names())
@@ -556,8 +546,8 @@ def create_app(
             s["step"].append(r["step"])
             s["episode"].append(r["episode"])
             s["value"].append(r["value"])
-        cls = RUN_KINDS.get(row["kind"])
-        definitions = dict(cls.definitions) if cls else {}
+        spec = KINDS.get(row["kind"])
+        definitions = dict(spec.run_class.definitions) if spec else {}
         return {"run_id": run_id, "definitions": definitions, "series": series}
 
     @api.get("/runs/{run_id}/artifacts", response_model=m.ArtifactList, tags=["runs"], responses={404: {}})  # fmt: skip

@@ -7,9 +7,9 @@ run trains TF and/or HC options on a frozen GNG (Sec. 3.3-3.4, 5.1-5.2); a ``nav
 is one navigation agent (A1, TF or A0) learning a start -> goal task (Ch. 6); an ``experiment``
 run is one ``soda experiment`` (tf|hc, and tmaze|ablation|aces where those are installed).
 
-Every kind of run has one ``*Params`` model here and one ``*Create`` body (a member of the
-``RunCreate`` union, told apart by ``kind``); ``server.worker.RUN_KINDS`` holds the code that
-runs it. Adding a kind = a params model, a create model in the union, a run class.
+Every kind of run here has one ``*Params`` model and one ``*Create`` body; the registry
+``server.kinds.KINDS`` ties each to its run class, default speed and capabilities, and builds
+the ``RunCreate`` union from them (a new kind needs no create model: the registry makes one).
 
 This module imports only pydantic: the spawned workers import it too.
 """
@@ -17,7 +17,7 @@ This module imports only pydantic: the spawned workers import it too.
 from __future__ import annotations
 
 import importlib
-from typing import Annotated, Any, Literal
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -163,50 +163,39 @@ class ExperimentParams(_Strict):
     workers: int = Field(1, ge=1, le=64, description="Processes for the experiment's independent conditions (results do not depend on it; the lab counts the run as one core).")  # fmt: skip
 
 
-PARAMS_MODELS: dict[str, type[BaseModel]] = {
-    "explore": ExploreParams,
-    "walk": WalkParams,
-    "options": OptionsParams,
-    "experiment": ExperimentParams,
-    "navigate": NavigateParams,
-}
-"""kind -> its params model. Keep in step with ``RunCreate`` and ``server.worker.RUN_KINDS``."""
-
-DEFAULT_SPEED: dict[str, str] = {"explore": "max", "walk": "x1", "options": "max", "experiment": "max", "navigate": "max"}  # fmt: skip
-"""Learning runs go as fast as they can; the demo walk moves in real time."""
-
-
 # -- run requests ----------------------------------------------------------------------------
 
 
-class _RunCreateBase(_Strict):
+class RunCreateBase(_Strict):
+    """What every ``POST /api/runs`` body has besides ``kind`` and ``params``."""
+
     map: str = Field("tmaze", min_length=1, max_length=200, description="A map name (GET /api/maps).")  # fmt: skip
     seed: int = Field(0, ge=0, le=2**31 - 1, description="Seeds the walk and the motor and laser noise.")  # fmt: skip
     speed: Speed | None = Field(None, description="Initial speed; null: the kind's default (explore 'max', walk 'x1').")  # fmt: skip
     paused: bool = Field(False, description="Start paused (then 'step' advances one primitive step).")  # fmt: skip
 
 
-class ExploreCreate(_RunCreateBase):
+class ExploreCreate(RunCreateBase):
     kind: Literal["explore"]
     params: ExploreParams = Field(default_factory=ExploreParams)
 
 
-class WalkCreate(_RunCreateBase):
+class WalkCreate(RunCreateBase):
     kind: Literal["walk"]
     params: WalkParams = Field(default_factory=WalkParams)
 
 
-class OptionsCreate(_RunCreateBase):
+class OptionsCreate(RunCreateBase):
     kind: Literal["options"]
     params: OptionsParams = Field(default_factory=OptionsParams)
 
 
-class NavigateCreate(_RunCreateBase):
+class NavigateCreate(RunCreateBase):
     kind: Literal["navigate"]
     params: NavigateParams = Field(default_factory=NavigateParams)
 
 
-class ExperimentCreate(_RunCreateBase):
+class ExperimentCreate(RunCreateBase):
     """``map`` defaults to the experiment's own (``EXPERIMENT_MAPS``); another is refused."""
 
     kind: Literal["experiment"]
@@ -217,12 +206,6 @@ class ExperimentCreate(_RunCreateBase):
         if "map" not in self.model_fields_set:
             self.map = EXPERIMENT_MAPS.get(self.params.which, self.map)
         return self
-
-
-RunCreate = Annotated[
-    ExploreCreate | WalkCreate | OptionsCreate | NavigateCreate | ExperimentCreate,
-    Field(discriminator="kind"),
-]
 
 
 class SpeedRequest(_Strict):
@@ -334,8 +317,15 @@ class Metrics(BaseModel):
 
 
 class KindInfo(BaseModel):
+    """One entry of ``server.kinds.KINDS`` (``KindSpec.info``)."""
+
     kind: str
+    label: str = Field(description="What the robot does, for a menu.")
+    hint: str = Field(description="What a first-time user needs to know (thesis defaults).")
     default_speed: str
+    pausable: bool = Field(description="Takes pause (and so starts paused on request).")
+    steppable: bool = Field(description="Takes single primitive steps while paused.")
+    speed_control: bool = Field(description="Takes speed changes.")
     params_schema: dict[str, Any]
     defaults: dict[str, Any]
 

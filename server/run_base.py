@@ -56,11 +56,6 @@ class LabRun:
         return self.steps
 
     @classmethod
-    def refuses(cls, cmd: str) -> str | None:
-        """Why this kind does not take control ``cmd`` (answered 409), or None."""
-        return None
-
-    @classmethod
     def check_request(
         cls, params: Any, map_name: str, load_grid: Callable[[], OccupancyGrid], lookup: Any
     ) -> tuple[list[str], str] | None:

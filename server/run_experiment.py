@@ -94,15 +94,6 @@ class ExperimentRun(LabRun):
         self.restarts = 0
 
     @classmethod
-    def refuses(cls, cmd: str) -> str | None:
-        if cmd in ("pause", "step", "speed"):
-            return (
-                f"an experiment run cannot {'change speed' if cmd == 'speed' else cmd}: it runs "
-                "soda experiment to its end as fast as it can; stop ends it"
-            )
-        return None
-
-    @classmethod
     def check_request(cls, params, map_name, load_grid, lookup):
         want = EXPERIMENT_MAPS.get(params.which)
         if want is not None and map_name != want:

@@ -43,10 +43,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from server.models import DEFAULT_SPEED, PARAMS_MODELS, TERMINAL_STATUSES
+from server.kinds import KINDS
+from server.models import TERMINAL_STATUSES
 from server.snapshot_channel import SnapshotReceiver
 from server.store import Store
-from server.worker import RUN_KINDS, latest_checkpoint
+from server.worker import latest_checkpoint
 
 log = logging.getLogger("soda.server")
 
@@ -162,13 +163,13 @@ class RunManager:
         paused: bool = False,
     ) -> dict[str, Any]:
         """Insert a queued run (params already validated) and schedule it."""
-        if kind not in RUN_KINDS or kind not in PARAMS_MODELS:
-            kinds = ", ".join(sorted(RUN_KINDS))
+        if kind not in KINDS:
+            kinds = ", ".join(KINDS)
             raise RunError(422, f"unknown kind {kind!r}: the kinds are {kinds}")
         if self._closed:
             raise RunError(503, "the server is shutting down")
         run_id = secrets.token_hex(6)
-        speed = speed or DEFAULT_SPEED.get(kind, "max")
+        speed = speed or KINDS[kind].default_speed
         row = self.store.insert_run(run_id, kind, map_name, seed, params, speed)
         run_dir = self.store.run_dir(run_id)
         run_dir.mkdir(parents=True, exist_ok=True)
@@ -189,8 +190,8 @@ class RunManager:
         status = row["status"]
         if status in TERMINAL_STATUSES:
             raise RunError(409, f"run {run_id} is {status}: it takes no more controls")
-        cls = RUN_KINDS.get(row["kind"])
-        refusal = cls.refuses(cmd) if cls is not None else None
+        spec = KINDS.get(row["kind"])
+        refusal = spec.refusal(cmd) if spec is not None else None
         if refusal is not None:  # e.g. pause or step on an experiment run
             raise RunError(409, f"run {run_id}: {refusal}")
         if status == "interrupted":

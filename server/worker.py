@@ -1,15 +1,14 @@
 """One run in one spawned process: the stepping loop, its controls and its checkpoints.
 
-Each kind of run is a class in ``RUN_KINDS`` with the same small interface
+Each kind of run is a class (its ``server.kinds.KINDS`` entry names it) with the same small interface
 (``LabRun``): ``step_chunk(n)`` advances exactly ``n`` primitive steps (fewer only at the
 end), ``checkpoint(folder)`` / ``restore(folder)`` save and load everything that determines
 the future, ``snapshot()`` is what a viewer sees, ``progress()`` what the run list shows,
 ``take_metrics()`` the rows logged since the last call, ``finish(status)`` the final
-artifacts. ``main`` drives any of them. Optional
-hooks: ``checkpoint_step()`` (the step the state a checkpoint writes belongs to),
-``refuses(cmd)`` (a control the kind does not take, answered 409), ``check_request`` (what
-the app checks at creation beyond the params model), ``close()`` (end helper threads and
-child processes before the worker exits).
+artifacts. ``main`` drives any of them. Optional hooks: ``checkpoint_step()`` (the step
+the state a checkpoint writes belongs to), ``check_request`` (what the app checks at
+creation beyond the params model), ``close()`` (end helper threads and child processes
+before the worker exits). Which controls a kind refuses is its ``server.kinds`` entry's.
 
 Kinds: ``walk`` and ``explore`` (random walks), ``options`` (TF / HC / A1 option training on
 a frozen GNG, ``OptionsRun``: the options' own blocking ``run`` executes in a helper thread
@@ -74,6 +73,7 @@ from collections import deque
 from pathlib import Path
 from typing import Any
 
+from server.kinds import KINDS
 from server.models import (
     SPEED_STEPS_PER_S,
 )
@@ -93,7 +93,6 @@ from server.run_walk import ExploreRun, WalkRun
 from server.snapshot_channel import SnapshotSender, write_final_snapshot
 
 __all__ = [
-    "RUN_KINDS",
     "ExperimentRun",
     "ExploreRun",
     "LabRun",
@@ -109,21 +108,12 @@ __all__ = [
     "write_checkpoint",
 ]
 
-RUN_KINDS: dict[str, type[LabRun]] = {
-    "explore": ExploreRun,
-    "walk": WalkRun,
-    "options": OptionsRun,
-    "navigate": NavigateRun,
-    "experiment": ExperimentRun,
-}
-"""kind -> run class. Keep in step with ``server.models.PARAMS_MODELS`` and ``RunCreate``."""
-
 
 def build_run(spec: dict[str, Any]) -> LabRun:
     """The run object a spec describes (fresh; ``main`` restores a checkpoint into it)."""
     from soda.sim.mapio import load_map
 
-    cls = RUN_KINDS[spec["kind"]]
+    cls = KINDS[spec["kind"]].run_class
     params = cls.params_model.model_validate(spec["params"])  # type: ignore[attr-defined]
     grid = load_map(spec["map_spec"], name=spec["map"])
     return cls(spec["run_id"], grid, spec["seed"], params, Path(spec["run_dir"]))
@@ -347,7 +337,7 @@ def _loop(
             pass
         for msg in msgs:
             cmd = msg.get("cmd")
-            refusal = run.refuses(str(cmd))
+            refusal = KINDS[run.kind].refusal(str(cmd))
             if refusal is not None:
                 ack(msg, refusal)
             elif cmd == "pause":

@@ -11,50 +11,10 @@
   const fmt = (n) => (n === undefined || n === null || n === "" ? "–" : Number(n).toLocaleString("en-US"));
   const listOf = (data, key) => (Array.isArray(data) ? data : (data && data[key]) || []);
 
-  // -- what a first-time user needs to know about each kind (thesis defaults) ----------------
-  // The server's GET /api/kinds, when present, overrides steps and speed.
-  const KINDS = {
-    explore: {
-      steps: 500000,
-      speed: "max",
-      hint:
-        "The robot wanders at random; every laser scan trains a Homeostatic Growing Neural Gas, " +
-        "whose units become its perceptual features. Thesis default: 500,000 steps in the T-Maze " +
-        "(Sec. 4.2, about 14 simulated hours). Try 20,000 steps for a quick look.",
-      stepsHint: "Thesis default: 500,000 (Sec. 4.2).",
-    },
-    walk: {
-      steps: 36000,
-      speed: "x1",
-      hint: "The same random walk with nothing learned: see the robot, its 180-beam laser and stalls.",
-      stepsHint: "36,000 steps = one simulated hour (0.1 s a step).",
-    },
-    options: {
-      episodes: 2000,
-      gng_steps: 500000,
-      speed: "max",
-      hint:
-        "On a frozen feature map (GNG), the robot learns options with Sarsa(λ): every episode " +
-        "starts at the same place and runs one option. Thesis default: 2000 episodes per start " +
-        "(Sec. 5.1). Try 200 episodes on a GNG of 20,000 steps for a quick look.",
-    },
-    navigate: {
-      episodes: 1000,
-      gng_steps: 500000,
-      speed: "max",
-      hint:
-        "On a frozen feature map (GNG), one agent learns with Sarsa(λ) to go from the start to " +
-        "the goal; the options learn along. Thesis default: 1000 episodes (Sec. 6.1). Try 50 " +
-        "episodes on a GNG of 20,000 steps for a quick look.",
-    },
-    experiment: {
-      speed: "max",
-      hint:
-        "Runs one of the thesis's experiments exactly as `soda experiment` does and saves " +
-        "results.json and its figures with the run. It cannot be paused or stepped; stop ends it. " +
-        "The robot is not shown: the experiment runs many robots at once.",
-    },
-  };
+  // -- the kinds of run: GET /api/kinds (the server's registry) is the only list --------------
+  // kind -> {label, hint, speed, steps, episodes, gng_steps, stepsHint, pausable, steppable,
+  // speed_control}, filled by loadKinds.
+  const KINDS = {};
   const OPTION_HINTS = {
     tf: "TF: follow a trajectory in direction a_i while the start's winning feature stays the winner (Sec. 3.3; Sec. 5.1: forward, Top-3 states).",
     hc: "HC: climb the start's winning feature to a local maximum, a distinctive state (Sec. 3.4; Sec. 5.2: Top-4 states).",
@@ -124,7 +84,8 @@
 
   function applyKindDefaults() {
     const kind = kindOf();
-    const k = KINDS[kind] || KINDS.explore;
+    const k = KINDS[kind];
+    if (!k) return; // the kinds are not loaded yet
     if (k.steps !== undefined) $("#f-steps").value = k.steps;
     if (k.episodes !== undefined) $("#f-episodes").value = k.episodes;
     if (k.gng_steps !== undefined) $("#f-gng-steps").value = k.gng_steps;
@@ -203,17 +164,30 @@
   async function loadKinds() {
     try {
       const data = await api("GET", "/api/kinds");
+      const menu = $("#f-kind");
+      const keepKind = menu.value;
+      menu.textContent = "";
       for (const info of listOf(data, "kinds")) {
-        const k = KINDS[info.kind];
-        if (!k) continue;
         const d = info.defaults || {};
-        const steps = d.steps ?? (d.params || {}).steps;
-        if (Number.isInteger(steps)) k.steps = steps;
+        const props = (info.params_schema && info.params_schema.properties) || {};
+        const k = (KINDS[info.kind] = {
+          label: info.label,
+          hint: info.hint,
+          speed: info.default_speed,
+          pausable: info.pausable,
+          steppable: info.steppable,
+          speed_control: info.speed_control,
+          stepsHint: props.steps && props.steps.description,
+        });
+        if (Number.isInteger(d.steps)) k.steps = d.steps;
         if (Number.isInteger(d.episodes)) k.episodes = d.episodes;
         if (Number.isInteger(d.gng_steps)) k.gng_steps = d.gng_steps;
-        if (info.default_speed) k.speed = info.default_speed;
+        const opt = document.createElement("option");
+        opt.value = info.kind;
+        opt.textContent = info.label || info.kind;
+        menu.appendChild(opt);
         const which = info.params_schema && info.params_schema.properties && info.params_schema.properties.which;
-        if (info.kind === "experiment" && which && Array.isArray(which.enum)) {
+        if (which && Array.isArray(which.enum)) {
           const sel = $("#f-which");
           const keep = sel.value;
           sel.textContent = "";
@@ -226,8 +200,9 @@
           sel.value = which.enum.includes(keep) ? keep : which.enum[0];
         }
       }
-    } catch (_) {
-      // An older server without /api/kinds: the built-in thesis defaults above stand.
+      if (KINDS[keepKind]) menu.value = keepKind;
+    } catch (e) {
+      $("#kind-hint").textContent = "Could not load the kinds of run: " + e.message;
     }
     applyKindDefaults();
   }
@@ -365,8 +340,8 @@
     }
     if (seed === null) return;
     const body = { kind, seed, params };
-    if (kind !== "experiment") body.map = $("#f-map").value; // an experiment has its own map
-    if (state.formSpeed && kind !== "experiment") body.speed = state.formSpeed;
+    if (!$("#map-row").hidden) body.map = $("#f-map").value; // an experiment has its own map
+    if (state.formSpeed && KINDS[kind] && KINDS[kind].speed_control) body.speed = state.formSpeed;
     const btn = $("#start-btn");
     btn.disabled = true;
     btn.textContent = "Starting…";
@@ -527,16 +502,16 @@
 
     const s = run.status;
     const live = !TERMINAL.has(s);
-    const experiment = run.kind === "experiment"; // runs to its end: no pause, step or speed
+    const can = KINDS[run.kind] || { pausable: true, steppable: true, speed_control: true };
     const enable = {
-      pause: !experiment && (s === "running" || s === "queued"),
+      pause: can.pausable && (s === "running" || s === "queued"),
       resume: s === "paused" || s === "interrupted",
-      step: !experiment && s === "paused",
+      step: can.steppable && s === "paused",
       stop: live,
     };
     for (const b of document.querySelectorAll("#control-card [data-cmd]")) b.disabled = !enable[b.dataset.cmd];
     for (const b of document.querySelectorAll("#sel-speeds button")) {
-      b.disabled = !live || experiment;
+      b.disabled = !live || !can.speed_control;
       b.classList.toggle("active", b.dataset.speed === run.speed);
     }
     if (TERMINAL.has(s)) closeEvents();
