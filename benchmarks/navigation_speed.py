@@ -37,7 +37,7 @@ import numpy as np
 from soda.learn.explore import ExploreConfig, explore
 from soda.learn.navigation import NavigationAgent
 from soda.learn.options import Percept
-from soda.sim.env import ACES_MAX_STEPS, resolve_task
+from soda.sim.env import resolve_task
 from soda.sim.mapio import load_map
 from soda.sim.motor import A0
 
@@ -67,8 +67,7 @@ def bench_map(map_name: str, steps: int, profile: bool) -> list[dict]:
     grid = load_map(map_name)
     gng = explore(grid, ExploreConfig(steps=500_000)).gng
     percept = Percept(gng)
-    timeout = ACES_MAX_STEPS if map_name.startswith("aces") else None
-    task = resolve_task(grid, max_steps=timeout)
+    task = resolve_task(grid)  # the map's own time-out (ACES: 30,000, Sec. 6.3)
     rows = []
     warm = NavigationAgent(grid, task, percept, "A0", 0)
     warm.run_episode()  # compile (cached on disk)

@@ -127,6 +127,7 @@ soda:
   robot_radius_m: 0.2
   goal_radius_m: 0.5
   xy_bin_m: 10.0
+  timeout_steps: 30000
   path_estimates:
     start->goal:
       length_m: 52.07

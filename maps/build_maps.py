@@ -250,6 +250,7 @@ def build_aces4() -> OccupancyGrid:
         "robot_radius_m": ROBOT_RADIUS,
         "goal_radius_m": GOAL_RADIUS,
         "xy_bin_m": 10.0,
+        "timeout_steps": 30_000,  # Sec. 6.3: an episode's time-out on the ACES floor
     }
     return to_grid(free, meta)
 

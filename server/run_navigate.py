@@ -32,27 +32,18 @@ from soda.learn.options import (
     OptionResult,
     Percept,
 )
-from soda.sim.env import ACES_MAX_STEPS, DEFAULT_MAX_STEPS, NavTask, resolve_task
+from soda.sim.env import NavTask, resolve_task
 from soda.sim.grid import OccupancyGrid
 from soda.sim.world import BatchWorld
 
 
-def navigation_timeout(grid: OccupancyGrid, max_steps: int | None) -> int:
-    """An episode's time-out: ``max_steps``, else the map's ``timeout_steps``, else the
-    thesis's (ACES 30,000, Sec. 6.3; otherwise the T-Maze's 10,000, Sec. 6.1), as E6 does."""
-    if max_steps is not None:
-        return int(max_steps)
-    if grid.meta.get("timeout_steps") is not None:
-        return int(grid.meta["timeout_steps"])
-    return ACES_MAX_STEPS if grid.name.startswith("aces") else DEFAULT_MAX_STEPS
-
-
 def navigation_task(grid: OccupancyGrid, params: NavigateParams) -> NavTask:
-    """The task a navigate run's params name (``soda.sim.env.resolve_task``; ValueError)."""
-    return resolve_task(
-        grid, start=params.start, goal=params.goal,
-        max_steps=navigation_timeout(grid, params.max_steps),
-    )  # fmt: skip
+    """The task a navigate run's params name (``soda.sim.env.resolve_task``; ValueError).
+
+    The time-out: ``params.max_steps``, else the map's ``timeout_steps`` (ACES 30,000, Sec.
+    6.3), else the thesis's 10,000 (Sec. 6.1): ``resolve_task`` decides, alone.
+    """
+    return resolve_task(grid, start=params.start, goal=params.goal, max_steps=params.max_steps)
 
 
 class _AnnouncedOptions:

@@ -87,7 +87,7 @@ from server.run_base import (
     write_checkpoint,
 )
 from server.run_experiment import ExperimentRun
-from server.run_navigate import NavigateRun, navigation_task, navigation_timeout
+from server.run_navigate import NavigateRun, navigation_task
 from server.run_options import OptionsRun, start_pose_of
 from server.run_walk import ExploreRun, WalkRun
 from server.snapshot_channel import SnapshotSender, write_final_snapshot
@@ -103,7 +103,6 @@ __all__ = [
     "latest_checkpoint",
     "main",
     "navigation_task",
-    "navigation_timeout",
     "start_pose_of",
     "write_checkpoint",
 ]

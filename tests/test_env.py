@@ -16,6 +16,7 @@ from soda.sim.env import (
     SodaNavVectorEnv,
     nav_reward,
     register_envs,
+    resolve_task,
 )
 from soda.sim.mapio import builtin_map_names, load_map
 from soda.sim.motor import A0
@@ -227,3 +228,21 @@ def test_vector_continuous_actions_and_spaces():
     for _ in range(5):
         obs, rewards, *_ = vec.step(vec.action_space.sample())
         assert obs in vec.observation_space and rewards.shape == (4,)
+
+
+def test_the_time_out_is_a_map_fact_read_by_resolve_task():
+    from dataclasses import replace
+
+    aces = load_map("aces4")
+    assert aces.meta["timeout_steps"] == 30_000  # Sec. 6.3, in maps/aces4.yaml
+    assert resolve_task(aces).max_steps == 30_000
+    assert resolve_task(aces, max_steps=123).max_steps == 123
+    # The name decides nothing: the same floor under another name keeps its time-out, and a
+    # map called aces-something without the fact gets the thesis's default.
+    renamed = replace(aces, meta={**aces.meta, "name": "my-floor"})
+    assert resolve_task(renamed).max_steps == 30_000
+    tmaze = load_map("tmaze")
+    bare = replace(tmaze, meta={**tmaze.meta, "name": "aces-like"})
+    assert bare.name == "aces-like" and "timeout_steps" not in bare.meta
+    assert resolve_task(bare).max_steps == 10_000
+    assert gym.make("soda/ACES4-v0").unwrapped.task.max_steps == 30_000

@@ -103,7 +103,8 @@ class NavExperimentConfig:
     gng_steps: int = 500_000
     """Exploration steps per GNG (Sec. 4.2: 500,000 in the T-Maze)."""
     max_steps: int | None = None
-    """Time-out in primitive steps; None: the thesis's (T-Maze 10,000, ACES 30,000)."""
+    """Time-out in primitive steps; None: the map's ``timeout_steps`` (ACES 30,000, Sec. 6.3),
+    else the thesis's 10,000 (Sec. 6.1), as ``soda.sim.env.resolve_task`` reads them."""
     checkpoint_every: int = 100
     """Episodes between two checkpoints of an agent (plumbing)."""
     record_last: int = 3
@@ -119,11 +120,10 @@ class NavExperimentConfig:
     hc: HCParams = field(default_factory=HCParams)
 
     def timeout(self) -> int:
-        if self.max_steps is not None:
-            return int(self.max_steps)
-        from soda.sim.env import ACES_MAX_STEPS, DEFAULT_MAX_STEPS
+        from soda.sim.env import resolve_task
+        from soda.sim.mapio import load_map
 
-        return ACES_MAX_STEPS if self.map_name.startswith("aces") else DEFAULT_MAX_STEPS
+        return resolve_task(load_map(self.map_name), max_steps=self.max_steps).max_steps
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)

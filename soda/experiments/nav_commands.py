@@ -257,15 +257,14 @@ def bench_agent(
     from soda.learn.explore import ExploreConfig, explore
     from soda.learn.navigation import NavigationAgent
     from soda.learn.options import Percept
-    from soda.sim.env import ACES_MAX_STEPS, resolve_task
+    from soda.sim.env import resolve_task
     from soda.sim.mapio import load_map
     from soda.sim.motor import A0
 
     grid = load_map(map_name)
     gng = explore(grid, ExploreConfig(steps=gng_steps, seed=seed)).gng
     percept = Percept(gng)
-    timeout = ACES_MAX_STEPS if map_name.startswith("aces") else None
-    task = resolve_task(grid, max_steps=timeout)
+    task = resolve_task(grid)  # the map's own time-out (ACES: 30,000, Sec. 6.3)
     agent = NavigationAgent(grid, task, percept, kind, seed)
     agent.run_episode(reference=reference)  # compiles the kernels (cached on disk)
     c0, w0, s0 = time.process_time(), time.perf_counter(), agent.clock

@@ -51,9 +51,8 @@ from soda.sim.world import BatchWorld
 DEFAULT_GOAL_RADIUS_M = 0.5
 """Sec. 6.1: reached when the robot's centroid passes within 500 mm of the target point."""
 DEFAULT_MAX_STEPS = 10_000
-"""Sec. 6.1: T-Maze episodes time out after 10,000 primitive steps (ACES: 30,000, Sec. 6.3)."""
-ACES_MAX_STEPS = 30_000
-"""Sec. 6.3: the ACES time-out."""
+"""Sec. 6.1: T-Maze episodes time out after 10,000 primitive steps. A map whose metadata
+records ``timeout_steps`` has its own (``maps/aces4.yaml``: 30,000, Sec. 6.3)."""
 ACES_XY_BIN_M = 10.0
 """Sec. 6.3: "the x and y positions were tiled into ten-meter bins"."""
 RENDER_MAX_SIDE_PX = 800
@@ -716,7 +715,7 @@ class SodaNavVectorEnv(VectorEnv):
 
 ENV_IDS = {
     "soda/TMaze-v0": {"map": "tmaze"},
-    "soda/ACES4-v0": {"map": "aces4", "xy_bin": ACES_XY_BIN_M, "max_steps": ACES_MAX_STEPS},
+    "soda/ACES4-v0": {"map": "aces4", "xy_bin": ACES_XY_BIN_M},  # time-out: the map's
 }
 """Registered ids and their keyword arguments (T-Maze: Sec. 6.1; ACES: Sec. 6.3)."""
 
