@@ -53,6 +53,7 @@ import numpy as np
 from fastapi import APIRouter, Query
 from pydantic import BaseModel, Field
 
+from server.errors import ApiError
 from soda.learn.activation_map import (
     DEFAULT_HEADINGS,
     ActivationField,
@@ -142,14 +143,8 @@ class PolicyResetBody(BaseModel):
 # -- what a run offers (plumbing: files of the run folder) -------------------------------------
 
 
-class DemoError(Exception):
+class DemoError(ApiError):
     """An answer other than 200: ``status``, ``loc`` (for 422: the field) and the message."""
-
-    def __init__(self, status: int, message: str, loc: list[Any] | None = None) -> None:
-        super().__init__(message)
-        self.status = status
-        self.message = message
-        self.loc = loc
 
 
 @dataclass
@@ -340,11 +335,7 @@ def build_router(store: Any, maps: Any, manager: Any) -> APIRouter:
     field_lock = threading.Lock()  # one field cast at a time (2 cores: no point in more)
 
     def fail(exc: DemoError) -> Any:
-        from server.app import _error, unprocessable  # here: app.py imports this module
-
-        if exc.status == 422:
-            return unprocessable(exc.loc or ["body"], exc.message)
-        return _error(exc.status, exc.message)
+        return exc.response()
 
     # -- loading -------------------------------------------------------------------------
     def demo_of(run_id: str) -> _RunDemo:

@@ -54,6 +54,7 @@ from fastapi import APIRouter, Body, File, Form, Query, UploadFile
 from fastapi.responses import JSONResponse, Response
 from pydantic import BaseModel, ConfigDict, Field
 
+from server.errors import error_response, unprocessable_many
 from server.store import MapConflict, MapFieldError, grid_rle
 from soda.sim import map_checks
 from soda.sim.grid import FREE, UNKNOWN, MapError, OccupancyGrid
@@ -132,19 +133,6 @@ class Unprocessable(Exception):
     def __init__(self, errors: list[tuple[list[Any], str]]) -> None:
         super().__init__("; ".join(m for _, m in errors))
         self.errors = errors
-
-
-def _unprocessable(errors: list[tuple[list[Any], str]]) -> JSONResponse:
-    detail, parts = [], []
-    for loc, msg in errors:
-        detail.append({"loc": loc, "msg": msg, "type": "value_error"})
-        field = ".".join(str(p) for p in loc[1:] or loc)
-        parts.append(f"{field}: {msg}")
-    return JSONResponse({"detail": detail, "message": "; ".join(parts)}, status_code=422)
-
-
-def _error(status: int, message: str) -> JSONResponse:
-    return JSONResponse({"detail": message}, status_code=status)
 
 
 def _iso(t: float) -> str:
@@ -369,13 +357,13 @@ def build_router(store: Any, maps: Any, manager: Any) -> APIRouter:
                 (world.filename if world is not None else None) or "map.world",
             )
         except MapFieldError as exc:
-            return _unprocessable([(["body", exc.field], str(exc))])
+            return unprocessable_many([(["body", exc.field], str(exc))])
         except MapError as exc:
             field = "yaml" if yaml is not None else "world" if world is not None else "image"
-            return _unprocessable([(["body", field], str(exc))])
+            return unprocessable_many([(["body", field], str(exc))])
         size = map_checks.check_size(grid.rows, grid.cols, grid.resolution)
         if size:
-            return _unprocessable([(["body", "image"], p.msg) for p in size])
+            return unprocessable_many([(["body", "image"], p.msg) for p in size])
         notes = [str(n) for n in grid.meta.get("import_notes", [])]
         return {
             "name": draft_name,
@@ -435,33 +423,33 @@ def build_router(store: Any, maps: Any, manager: Any) -> APIRouter:
         run kind and ``soda`` command. Built-in maps are never replaced (403); an existing
         user map only with ``overwrite`` (else 409), and its old version is kept."""
         if not maps.valid_name(name):
-            return _unprocessable([(["path", "name"], _name_problems(name)[0]["msg"])])
+            return unprocessable_many([(["path", "name"], _name_problems(name)[0]["msg"])])
         if name in maps.builtin_names():
-            return _error(403, f"'{name}' is a built-in map: it cannot be replaced; save your copy under another name")  # fmt: skip
+            return error_response(403, f"'{name}' is a built-in map: it cannot be replaced; save your copy under another name")  # fmt: skip
         # The content first: a map that cannot be saved should not ask to replace another.
         try:
             grid = draft_grid(body, name)
         except Unprocessable as exc:
-            return _unprocessable(exc.errors)
+            return unprocessable_many(exc.errors)
         problems = _problems(grid)
         bad = map_checks.errors(problems)
         if bad:
-            return _unprocessable([(_body_loc(p.loc), p.msg) for p in bad])
+            return unprocessable_many([(_body_loc(p.loc), p.msg) for p in bad])
         exists = name in maps.user_names()
         if exists and not body.overwrite:
-            return _error(409, f"a user map '{name}' exists already: confirm to overwrite it (send overwrite: true); the old one is kept as a version")  # fmt: skip
+            return error_response(409, f"a user map '{name}' exists already: confirm to overwrite it (send overwrite: true); the old one is kept as a version")  # fmt: skip
         if exists:
             busy = store.runs_using_map(name, ("queued", "running", "paused"))
             if busy:
-                return _error(409, f"map {name!r} is in use by run(s) {', '.join(busy)}: stop them first, or save under another name")  # fmt: skip
+                return error_response(409, f"map {name!r} is in use by run(s) {', '.join(busy)}: stop them first, or save under another name")  # fmt: skip
         try:
             info = maps.save_grid(name, grid, overwrite=body.overwrite)
         except MapFieldError as exc:
-            return _unprocessable([(["path", exc.field], str(exc))])
+            return unprocessable_many([(["path", exc.field], str(exc))])
         except MapConflict as exc:
-            return _error(exc.status, str(exc))
+            return error_response(exc.status, str(exc))
         except MapError as exc:
-            return _unprocessable([(["body"], str(exc))])
+            return unprocessable_many([(["body"], str(exc))])
         info["warnings"] = [_problem_out(p) for p in problems if p.severity == "warning"]
         return JSONResponse(info, status_code=200 if info["previous_version"] else 201)
 
@@ -470,26 +458,28 @@ def build_router(store: Any, maps: Any, manager: Any) -> APIRouter:
         """What the robot's laser reads at a pose (noise off: the exact caster of every run)
         and whether its disc fits there; ``angles`` are world angles in radians."""
         if (body.map is None) == (body.grid is None):
-            return _unprocessable([(["body", "map"], "give either a saved map's name ('map') or a draft ('grid' + 'resolution')")])  # fmt: skip
+            return unprocessable_many([(["body", "map"], "give either a saved map's name ('map') or a draft ('grid' + 'resolution')")])  # fmt: skip
         if body.map is not None:
             try:
                 grid = maps.load(body.map)
             except KeyError:
-                return _error(404, f"no map named {body.map!r} (GET /api/maps lists them)")
+                return error_response(404, f"no map named {body.map!r} (GET /api/maps lists them)")
             except MapError as exc:
-                return _unprocessable([(["body", "map"], f"map {body.map!r} cannot be read: {exc}")])  # fmt: skip
+                return unprocessable_many([(["body", "map"], f"map {body.map!r} cannot be read: {exc}")])  # fmt: skip
         else:
             if body.resolution is None:
-                return _unprocessable([(["body", "resolution"], "field required with a 'grid'")])
+                return unprocessable_many(
+                    [(["body", "resolution"], "field required with a 'grid'")]
+                )
             draft = MapDraft(grid=body.grid, resolution=body.resolution, origin=body.origin)  # type: ignore[arg-type]
             try:
                 grid = draft_grid(draft)
             except Unprocessable as exc:
-                return _unprocessable(exc.errors)
+                return unprocessable_many(exc.errors)
         x, y = body.pose[0], body.pose[1]
         if not grid.contains(x, y):
             xmin, xmax, ymin, ymax = grid.extent
-            return _unprocessable([(["body", "pose"], f"({x:g}, {y:g}) is outside the map (x in [{xmin:g}, {xmax:g}), y in [{ymin:g}, {ymax:g}))")])  # fmt: skip
+            return unprocessable_many([(["body", "pose"], f"({x:g}, {y:g}) is outside the map (x in [{xmin:g}, {xmax:g}), y in [{ymin:g}, {ymax:g}))")])  # fmt: skip
         radius = body.robot_radius_m or map_checks.robot_radius(grid.meta)
         return scan(grid, body.pose, radius, geometries.get(grid))
 
@@ -498,7 +488,7 @@ def build_router(store: Any, maps: Any, manager: Any) -> APIRouter:
         """The kept versions of a user map, oldest first (each overwrite keeps one)."""
         kept = maps.versions(name)
         if not kept and maps.resolve(name) is None:
-            return _error(404, f"no map named {name!r} (GET /api/maps lists them)")
+            return error_response(404, f"no map named {name!r} (GET /api/maps lists them)")
         return {
             "name": name,
             "versions": [
@@ -526,7 +516,9 @@ def build_router(store: Any, maps: Any, manager: Any) -> APIRouter:
         files = maps.files(name, version)
         if files is None:
             what = f"version {version} of map {name!r}" if version else f"map {name!r}"
-            return _error(404, f"no {what} (GET /api/maps/{name}/versions lists the kept ones)")
+            return error_response(
+                404, f"no {what} (GET /api/maps/{name}/versions lists the kept ones)"
+            )
         stem = name if version is None else f"{name}-v{version}"
         data = map_zip(*files, stem)
         return Response(

@@ -62,10 +62,11 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 import soda
 from server import api_demo, api_editor
 from server import models as m
+from server.errors import ApiError, error_body, error_response, unprocessable, validation_body
 from server.kinds import KINDS, RunCreate
 from server.runs import RunError, RunManager
 from server.scene_feed import SceneFeeder
-from server.store import MapConflict, MapFieldError, MapStore, Store, grid_png, grid_rle
+from server.store import MapStore, Store, grid_png, grid_rle
 from soda.sim.grid import MapError
 
 log = logging.getLogger("soda.server")
@@ -96,24 +97,9 @@ def _run_out(row: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def unprocessable(loc: list[Any], msg: str) -> JSONResponse:
-    """A 422 shaped like FastAPI's own validation errors."""
-    field = ".".join(str(p) for p in loc[1:] or loc)
-    return JSONResponse(
-        {
-            "detail": [{"loc": loc, "msg": msg, "type": "value_error"}],
-            "message": f"{field}: {msg}",
-        },
-        status_code=422,
-    )
-
-
-def _error(status: int, message: str) -> JSONResponse:
-    return JSONResponse({"detail": message}, status_code=status)
-
-
-def _clean_errors(errors: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], str]:
-    out, parts = [], []
+def _clean_errors(errors: list[dict[str, Any]]) -> list[tuple[list[Any], str, str]]:
+    """FastAPI's validation errors as ``(loc, msg, type)``, in the lab's words."""
+    out = []
     for e in errors:
         loc = list(e.get("loc", ()))
         # Drop the union tag pydantic puts after "body" for a discriminated run body.
@@ -133,10 +119,8 @@ def _clean_errors(errors: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], s
         elif kind == "union_tag_not_found":
             loc = ["body", "kind"]
             msg = f"field required: one of {kinds}"
-        out.append({"loc": loc, "msg": msg, "type": kind})
-        field = ".".join(str(p) for p in loc[1:]) if len(loc) > 1 else ".".join(map(str, loc))
-        parts.append(f"{field or 'body'}: {msg}")
-    return out, "; ".join(parts)
+        out.append((loc, msg, kind))
+    return out
 
 
 # -- access token (plumbing: a pure ASGI middleware, so websockets are covered too) ----------
@@ -211,7 +195,7 @@ class UploadLimit:
             if length.isdigit() and int(length) > self.limit:
                 mb = self.limit / (1024 * 1024)
                 response = JSONResponse(
-                    {"detail": f"upload too large: {int(length):,} bytes, at most {mb:g} MB"},
+                    error_body(f"upload too large: {int(length):,} bytes, at most {mb:g} MB"),
                     status_code=413,
                     headers={"Connection": "close"},
                 )
@@ -318,19 +302,22 @@ def create_app(
 
     @app.exception_handler(RequestValidationError)
     async def on_validation(_: Request, exc: RequestValidationError) -> JSONResponse:
-        detail, message = _clean_errors(list(exc.errors()))
-        return JSONResponse({"detail": detail, "message": message}, status_code=422)
+        return JSONResponse(validation_body(_clean_errors(list(exc.errors()))), status_code=422)
 
     @app.exception_handler(StarletteHTTPException)
     async def on_http(_: Request, exc: StarletteHTTPException) -> JSONResponse:
         detail = exc.detail
         if exc.status_code == 413:
             detail = f"upload too large: at most {max_upload_bytes / (1024 * 1024):g} MB"
-        return JSONResponse({"detail": detail}, status_code=exc.status_code, headers=exc.headers)
+        if isinstance(detail, str):
+            body = error_body(detail)
+        else:
+            body = {"detail": detail, "message": str(detail)}
+        return JSONResponse(body, status_code=exc.status_code, headers=exc.headers)
 
-    @app.exception_handler(RunError)
-    async def on_run_error(_: Request, exc: RunError) -> JSONResponse:
-        return _error(exc.status, exc.message)
+    @app.exception_handler(ApiError)
+    async def on_api_error(_: Request, exc: ApiError) -> JSONResponse:
+        return exc.response()
 
     api = APIRouter(prefix="/api")
 
@@ -349,9 +336,9 @@ def create_app(
         try:
             return maps.info(name)
         except KeyError:
-            return _error(404, f"no map named {name!r} (GET /api/maps lists them)")
+            return error_response(404, f"no map named {name!r} (GET /api/maps lists them)")
         except MapError as exc:
-            return _error(500, f"map {name!r} cannot be read: {exc}")
+            return error_response(500, f"map {name!r} cannot be read: {exc}")
 
     @api.get("/maps", response_model=m.MapList, tags=["maps"])
     def list_maps() -> dict[str, Any]:
@@ -417,11 +404,7 @@ def create_app(
                 resolution,
                 overwrite,
             )
-        except MapFieldError as exc:
-            return unprocessable(["body", exc.field], str(exc))
-        except MapConflict as exc:
-            return _error(exc.status, str(exc))
-        except MapError as exc:
+        except MapError as exc:  # (MapFieldError and MapConflict are ApiErrors: answered as such)
             return unprocessable(["body", "yaml" if yaml is not None else "image"], str(exc))
         return JSONResponse(info, status_code=201)
 
@@ -429,13 +412,11 @@ def create_app(
     def delete_map(name: str) -> Response:
         busy = store.runs_using_map(name, ("queued", "running", "paused"))
         if busy and name not in maps.builtin_names():
-            return _error(409, f"map {name!r} is in use by run(s) {', '.join(busy)}: stop them first")  # fmt: skip
+            return error_response(409, f"map {name!r} is in use by run(s) {', '.join(busy)}: stop them first")  # fmt: skip
         try:
-            maps.delete(name)
-        except MapConflict as exc:
-            return _error(exc.status, str(exc))
+            maps.delete(name)  # MapConflict: an ApiError (403 or 409)
         except KeyError:
-            return _error(404, f"no user map named {name!r}")
+            return error_response(404, f"no user map named {name!r}")
         return Response(status_code=204)
 
     # -- runs -----------------------------------------------------------------------------
@@ -573,7 +554,7 @@ def create_app(
         folder = store.run_dir(run_id).resolve()
         path = (folder / name).resolve() if ARTIFACT_NAME.match(name) else None
         if path is None or path.parent != folder or not path.is_file():
-            return _error(404, f"run {run_id} has no artifact {name!r}")
+            return error_response(404, f"run {run_id} has no artifact {name!r}")
         # Figures and text open in the browser (the lab page links them); the rest downloads.
         inline = path.suffix.lower() in INLINE_ARTIFACTS
         return FileResponse(
@@ -652,7 +633,7 @@ def create_app(
         """Show this run in the scene (until another run starts or is watched)."""
         run_or_404(body.run_id)
         if feeder is None:
-            return _error(409, "this server has no live scene")
+            return error_response(409, "this server has no live scene")
         feeder.watch(body.run_id)
         # Answer once the scene shows it (a moment: the feeder polls at 60 Hz, the scene
         # draws at 30), or say truthfully what it still shows (a queued run has nothing).

@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from server.errors import ApiError
 from server.kinds import KINDS
 from server.models import TERMINAL_STATUSES
 from server.snapshot_channel import SnapshotReceiver
@@ -58,13 +59,8 @@ PROGRESS_WRITE_S = 1.0
 HEARTBEAT_WRITE_S = 2.0
 
 
-class RunError(Exception):
+class RunError(ApiError):
     """A control that cannot be applied: ``status`` is the HTTP status to answer with."""
-
-    def __init__(self, status: int, message: str) -> None:
-        super().__init__(message)
-        self.status = status
-        self.message = message
 
 
 @dataclass

@@ -43,6 +43,7 @@ import numpy as np
 import yaml
 
 import soda
+from server.errors import ApiError
 from server.models import MAP_NAME_PATTERN
 from soda.sim.grid import FREE, OCCUPIED, UNKNOWN, MapError, OccupancyGrid
 from soda.sim.mapio import IMAGE_SUFFIXES, builtin_map_names, load_map, maps_dir, save_ros
@@ -255,19 +256,15 @@ def _row(row: sqlite3.Row) -> dict[str, Any]:
 # ------------------------------------------------------------------------------------------
 
 
-class MapConflict(Exception):
+class MapConflict(ApiError):
     """An upload or deletion that would touch a map it may not (HTTP 403 or 409)."""
 
-    def __init__(self, status: int, message: str) -> None:
-        super().__init__(message)
-        self.status = status
 
-
-class MapFieldError(ValueError):
+class MapFieldError(ApiError, ValueError):
     """A bad upload field: ``field`` names it (HTTP 422)."""
 
     def __init__(self, field: str, message: str) -> None:
-        super().__init__(message)
+        super().__init__(422, message, ["body", field])
         self.field = field
 
 
