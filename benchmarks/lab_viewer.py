@@ -29,7 +29,7 @@ Starts one ``soda serve`` on a free port with a temporary data folder, then meas
 3. **The scene alone**: CPU share of ``LabScene`` in this process at 30 updates/s, with no
    client and with one websocket client (``scene_cpu``).
 
-Prints Markdown tables (for ``docs/benchmarks-lab.md``). Timings vary with the machine's
+Prints Markdown tables (for ``docs/benchmarks.md``, "The web lab"). Timings vary with the machine's
 other load; the on/off pairing is what makes the ratio meaningful.
 """
 
@@ -293,7 +293,7 @@ def scene_cpu(seconds: float) -> dict[str, float]:
     at 100 Hz (the writer applies at most 30 Hz); with no client, then with one websocket
     client on viser's own port.
     """
-    from server.scene import LabScene
+    from server.scene.scene import LabScene
     from soda.sim.mapio import load_map
 
     scene = LabScene()

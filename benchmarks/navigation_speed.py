@@ -18,7 +18,7 @@ Every agent learns from scratch (options untrained), episodes from the map's fir
 ``--profile`` prints cProfile's top entries for the Python A0 loop and the A1 agent.
 ``--runner`` times the local runner on 4 A0 agents with 1 and 2 workers (wall clock, spawn
 and numba start-up included).
-Prints Markdown tables for ``docs/benchmarks-navigation.md``.
+Prints Markdown tables for ``docs/benchmarks.md`` ("The navigation agent").
 """
 
 from __future__ import annotations

@@ -1,11 +1,13 @@
 """The lab's FastAPI app: REST under ``/api``, server-sent events, the scene, the pages.
 
 ``create_app(data_dir, token=None)`` wires the store (``server.store``), the run manager
-(``server.runs``, one spawned worker per run), the live scene (``server.scene.LabScene`` with
-its websocket relay ``server.viser_relay``, both optional) and the static pages of
-``web_assets/`` (``index.html`` at ``/``).
+(``server.runs.manager``, one spawned worker per run), the live scene
+(``server.scene.scene.LabScene`` with its websocket relay ``server.scene.relay``, both
+optional), the routers of ``server.api`` (one module per resource; they find these parts on
+``app.state``) and the static pages of ``web_assets/`` (``index.html`` at ``/``).
 
-Endpoints (the OpenAPI schema at ``/openapi.json`` has every body and answer)::
+Endpoints (the OpenAPI schema at ``/openapi.json`` has every body and answer; the map
+editor's are in ``server.api.editor``, the teaching demo's in ``server.api.demo``)::
 
     GET    /api/health                    {"status": "ok", "version", "runs_active"}
     GET    /api/kinds                     run kinds, their params' JSON schema and defaults
@@ -15,7 +17,7 @@ Endpoints (the OpenAPI schema at ``/openapi.json`` has every body and answer)::
     POST   /api/maps                      multipart: name, image, yaml | resolution, overwrite
     DELETE /api/maps/{name}               user maps only (built-ins: 403)
     POST   /api/runs                      {"kind", "map", "seed", "params", "speed", "paused"} -> 201 {"id"}
-                                          kinds: GET /api/kinds (the registry, server.kinds)
+                                          kinds: GET /api/kinds (the registry, server.runs.kinds)
     GET    /api/runs                      every run, newest first
     GET    /api/runs/{id}                 status, progress (steps, episodes, ...), config, ...
     POST   /api/runs/{id}/pause|resume|step|stop
@@ -27,8 +29,9 @@ Endpoints (the OpenAPI schema at ``/openapi.json`` has every body and answer)::
     GET    /api/scene                     {"run_id", "snapshot_step", "watched", ...}: what the scene shows
     POST   /api/scene/watch               {"run_id"}: show that run (a live one, or an ended one's last state)
 
-Errors: every 4xx carries ``detail``; validation errors (422) list ``detail`` entries with
-``loc`` (the field) and ``msg`` (the problem), and ``message`` joins them in one line.
+Errors (``server.errors``): every error body has ``detail`` and a human ``message``, and
+``field`` where the problem is one field; validation errors (422) list ``detail`` entries
+with ``loc`` (the field) and ``msg`` (the problem), and ``message`` joins them in one line.
 
 Access: with a ``token``, every request (pages, REST, events, websockets) must carry it as
 ``Authorization: Bearer T``, ``?token=T`` or the ``soda_token`` cookie, which the app sets
@@ -39,62 +42,43 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import io
-import json
 import logging
-import re
 import secrets
 import threading
-import time
 from collections.abc import AsyncIterator
-from datetime import UTC, datetime
 from http.cookies import SimpleCookie
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Any
 from urllib.parse import parse_qs
 
-from fastapi import APIRouter, Body, FastAPI, File, Form, Query, Request, UploadFile
+from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import FileResponse, JSONResponse, Response, StreamingResponse
+from fastapi.responses import JSONResponse
 from starlette.datastructures import Headers, MutableHeaders
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 import soda
-from server import api_demo, api_editor
-from server import models as m
-from server.errors import ApiError, error_body, error_response, unprocessable, validation_body
-from server.kinds import KINDS, RunCreate
-from server.runs import RunError, RunManager
-from server.scene_feed import SceneFeeder
-from server.store import MapStore, Store, grid_png, grid_rle
+from server.api import demo as api_demo
+from server.api import editor as api_editor
+from server.api import lab as lab_api
+from server.api import maps as maps_api
+from server.api import runs as runs_api
+from server.api import scene as scene_api
+from server.api.maps import MAX_UPLOAD_BYTES
+from server.errors import ApiError, error_body, validation_body
+from server.runs.kinds import KINDS
+from server.runs.manager import RunManager
+from server.scene.feeder import SceneFeeder
+from server.store import MapStore, Store
 from soda.sim.grid import MapError
 
 log = logging.getLogger("soda.server")
 
-MAX_UPLOAD_BYTES = 20 * 1024 * 1024
 WEB_ASSETS = Path(__file__).resolve().parents[1] / "web_assets"
-ARTIFACT_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,200}$")
-END_STATUSES = (*m.TERMINAL_STATUSES, "interrupted")
-INLINE_ARTIFACTS = frozenset({".png", ".json", ".txt", ".log", ".csv"})
 TOKEN_COOKIE = "soda_token"
-WATCH_WAIT_S = 2.0
-"""How long ``POST /api/scene/watch`` waits for the scene to show the run it was told to."""
 
 
 # -- helpers ---------------------------------------------------------------------------------
-
-
-def _iso(t: float | None) -> str | None:
-    return None if t is None else datetime.fromtimestamp(t, UTC).isoformat(timespec="milliseconds")
-
-
-def _run_out(row: dict[str, Any]) -> dict[str, Any]:
-    return {
-        **row,
-        "heartbeat": _iso(row.get("heartbeat")),
-        "created": _iso(row["created"]),
-        "updated": _iso(row["updated"]),
-    }
 
 
 def _clean_errors(errors: list[dict[str, Any]]) -> list[tuple[list[Any], str, str]]:
@@ -222,7 +206,7 @@ def create_app(
 
     Args:
         token: when set, every request must carry it (see the module docstring).
-        scene: True: a ``server.scene.LabScene`` if it imports and starts (else none);
+        scene: True: a ``server.scene.scene.LabScene`` if it imports and starts (else none);
             False: none; any other object with ``set_map`` and ``update``: that one.
         max_concurrent: most runs with a live worker (default ``os.cpu_count()``).
         checkpoint_every_s: seconds between two scheduled checkpoints of a run.
@@ -244,7 +228,7 @@ def create_app(
     lab_scene: Any = None
     if scene is True:
         try:
-            from server.scene import LabScene
+            from server.scene.scene import LabScene
 
             def load_for_scene(name: str) -> Any:
                 try:
@@ -295,6 +279,7 @@ def create_app(
     app.state.scene = lab_scene
     app.state.feeder = feeder
     app.state.access_token = token
+    app.state.closed = closed
     app.state.close = close
     app.add_middleware(UploadLimit, limit=max_upload_bytes, paths=("/api/maps",))
     if token:  # added last, so it runs first
@@ -319,338 +304,14 @@ def create_app(
     async def on_api_error(_: Request, exc: ApiError) -> JSONResponse:
         return exc.response()
 
-    api = APIRouter(prefix="/api")
-
-    # -- health, kinds --------------------------------------------------------------------
-    @api.get("/health", response_model=m.Health, tags=["lab"])
-    def health() -> dict[str, Any]:
-        return {"status": "ok", "version": store.code_version, "runs_active": manager.active_count()}  # fmt: skip
-
-    @api.get("/kinds", response_model=m.KindList, tags=["runs"])
-    def kinds() -> dict[str, Any]:
-        """The kinds of run, each with its params' JSON schema and defaults (thesis values)."""
-        return {"kinds": [spec.info() for spec in KINDS.values()]}
-
-    # -- maps -----------------------------------------------------------------------------
-    def map_or_404(name: str) -> dict[str, Any] | JSONResponse:
-        try:
-            return maps.info(name)
-        except KeyError:
-            return error_response(404, f"no map named {name!r} (GET /api/maps lists them)")
-        except MapError as exc:
-            return error_response(500, f"map {name!r} cannot be read: {exc}")
-
-    @api.get("/maps", response_model=m.MapList, tags=["maps"])
-    def list_maps() -> dict[str, Any]:
-        out = []
-        for name in maps.names():
-            with contextlib.suppress(KeyError, MapError):
-                out.append(maps.info(name))
-        return {"maps": out}
-
-    @api.get("/maps/{name}", response_model=m.MapDetail, tags=["maps"], responses={404: {}})
-    def get_map(name: str) -> Any:
-        info = map_or_404(name)
-        if isinstance(info, JSONResponse):
-            return info
-        grid = maps.load(name)
-        meta = json.loads(json.dumps(grid.meta, default=str))
-        return {**info, "grid": grid_rle(grid), "meta": meta}
-
-    @api.get(
-        "/maps/{name}/image",
-        tags=["maps"],
-        response_class=Response,
-        responses={200: {"content": {"image/png": {}}}, 404: {}},
-    )
-    def get_map_image(name: str) -> Response:
-        info = map_or_404(name)
-        if isinstance(info, JSONResponse):
-            return info
-        return Response(grid_png(maps.load(name)), media_type="image/png")
-
-    @api.post(
-        "/maps",
-        status_code=201,
-        response_model=m.MapInfo,
-        tags=["maps"],
-        max_body_size=max_upload_bytes,
-        responses={409: {}, 413: {}, 422: {}},
-    )
-    async def upload_map(
-        request: Request,
-        image: Annotated[UploadFile, File(description="The map image (PGM, PNG, ...).")],
-        name: Annotated[str | None, Form(description="Map name; default: the YAML's or image's file stem.")] = None,
-        yaml: Annotated[UploadFile | None, File(description="A ROS map_server YAML (its 'image' key is replaced by the uploaded image).")] = None,
-        resolution: Annotated[float | None, Form(description="Metres per pixel, for a bare image.")] = None,
-        overwrite: Annotated[bool, Form(description="Replace a user map of that name.")] = False,
-    ) -> Any:  # fmt: skip
-        """Upload a ROS YAML + image, or an image + resolution (at most 20 MB in all)."""
-        if name is None and (await request.form()).get("name") == "":
-            name = ""  # sent empty (FastAPI reads that as absent): refused below
-        if name is None:
-            source = (yaml.filename if yaml is not None else None) or image.filename or ""
-            name = Path(source).stem
-        image_bytes = await image.read()
-        yaml_bytes = await yaml.read() if yaml is not None else None
-        try:
-            info = await asyncio.to_thread(
-                maps.save_upload,
-                name,
-                image_bytes,
-                image.filename or "",
-                yaml_bytes,
-                (yaml.filename if yaml is not None else None) or "map.yaml",
-                resolution,
-                overwrite,
-            )
-        except MapError as exc:  # (MapFieldError and MapConflict are ApiErrors: answered as such)
-            return unprocessable(["body", "yaml" if yaml is not None else "image"], str(exc))
-        return JSONResponse(info, status_code=201)
-
-    @api.delete("/maps/{name}", status_code=204, tags=["maps"], responses={403: {}, 404: {}, 409: {}})  # fmt: skip
-    def delete_map(name: str) -> Response:
-        busy = store.runs_using_map(name, ("queued", "running", "paused"))
-        if busy and name not in maps.builtin_names():
-            return error_response(409, f"map {name!r} is in use by run(s) {', '.join(busy)}: stop them first")  # fmt: skip
-        try:
-            maps.delete(name)  # MapConflict: an ApiError (403 or 409)
-        except KeyError:
-            return error_response(404, f"no user map named {name!r}")
-        return Response(status_code=204)
-
-    # -- runs -----------------------------------------------------------------------------
-    def _lookup_run(run_id: str) -> tuple[dict[str, Any], Path] | None:
-        row = manager.get(run_id)
-        return None if row is None else (row, store.run_dir(run_id))
-
-    def _check_request(body: Any) -> tuple[list[str], str] | None:
-        """The kind's checks that need the lab (e.g. an options run's gng_run and start)."""
-        spec = KINDS[body.kind]
-        problem = spec.creation_problem(body.paused, body.speed)
-        if problem is not None:
-            return problem
-        try:
-            return spec.run_class.check_request(
-                body.params, body.map, lambda: maps.load(body.map), _lookup_run
-            )
-        except (KeyError, MapError) as exc:
-            return ["map"], f"map {body.map!r} cannot be read: {exc}"
-
-    def run_or_404(run_id: str) -> dict[str, Any]:
-        row = manager.get(run_id)
-        if row is None:
-            raise RunError(404, f"no run with id {run_id!r}")
-        return row
-
-    @api.post("/runs", status_code=201, response_model=m.RunCreated, tags=["runs"], responses={422: {}})  # fmt: skip
-    def create_run(body: Annotated[RunCreate, Body()]) -> Any:
-        """Start a run (queued while every core is busy). Params default to the thesis's."""
-        if maps.resolve(body.map) is None:
-            names = ", ".join(maps.names())
-            return unprocessable(["body", "map"], f"unknown map {body.map!r} (available: {names})")
-        problem = _check_request(body)
-        if problem is not None:
-            return unprocessable(["body", *problem[0]], problem[1])
-        row = manager.create(
-            body.kind, body.map, body.seed, body.params.model_dump(), body.speed, body.paused
-        )
-        return JSONResponse({"id": row["id"], "status": "queued"}, status_code=201)
-
-    @api.get("/runs", response_model=m.RunList, tags=["runs"])
-    def list_runs() -> dict[str, Any]:
-        return {"runs": [_run_out(r) for r in manager.list()]}
-
-    @api.get("/runs/{run_id}", response_model=m.Run, tags=["runs"], responses={404: {}})
-    def get_run(run_id: str) -> dict[str, Any]:
-        return _run_out(run_or_404(run_id))
-
-    def _control(run_id: str, cmd: str, speed: str | None = None) -> dict[str, Any]:
-        row = manager.control(run_id, cmd, speed)
-        return {"id": row["id"], "status": row["status"], "progress": row["progress"]}
-
-    control_responses: dict[int | str, dict[str, Any]] = {404: {}, 409: {}}
-
-    @api.post("/runs/{run_id}/pause", response_model=m.ControlResult, tags=["runs"], responses=control_responses)  # fmt: skip
-    def pause_run(run_id: str) -> dict[str, Any]:
-        """Pause after the current chunk (a checkpoint is written); steps stop changing."""
-        return _control(run_id, "pause")
-
-    @api.post("/runs/{run_id}/resume", response_model=m.ControlResult, tags=["runs"], responses=control_responses)  # fmt: skip
-    def resume_run(run_id: str) -> dict[str, Any]:
-        """Resume a paused run, or restart an interrupted one from its last checkpoint."""
-        return _control(run_id, "resume")
-
-    @api.post("/runs/{run_id}/step", response_model=m.ControlResult, tags=["runs"], responses=control_responses)  # fmt: skip
-    def step_run(run_id: str) -> dict[str, Any]:
-        """Exactly one primitive step of a paused run; answers the progress after it."""
-        return _control(run_id, "step")
-
-    @api.post("/runs/{run_id}/stop", response_model=m.ControlResult, tags=["runs"], responses=control_responses)  # fmt: skip
-    def stop_run(run_id: str) -> dict[str, Any]:
-        """Stop for good (a checkpoint and the final artifacts are written)."""
-        return _control(run_id, "stop")
-
-    @api.post("/runs/{run_id}/speed", response_model=m.ControlResult, tags=["runs"], responses=control_responses)  # fmt: skip
-    def speed_run(run_id: str, body: m.SpeedRequest) -> dict[str, Any]:
-        """x1: real time (10 primitive steps/s); x10; max: as fast as possible."""
-        return _control(run_id, "speed", body.speed)
-
-    @api.get(
-        "/runs/{run_id}/metrics",
-        response_model=m.Metrics,
-        tags=["runs"],
-        responses={200: {"content": {"text/csv": {}}}, 404: {}},
-    )
-    def run_metrics(
-        run_id: str,
-        format: Annotated[str, Query(pattern="^(json|csv)$")] = "json",
-        key: Annotated[str | None, Query(max_length=100)] = None,
-    ) -> Any:
-        """Logged metrics: JSON series per key, or CSV rows ``step,episode,key,value``."""
-        row = run_or_404(run_id)
-        rows = store.metrics(run_id, key)
-        if format == "csv":
-            buf = io.StringIO()
-            buf.write("step,episode,key,value\n")
-            for r in rows:
-                v = "" if r["value"] is None else repr(float(r["value"]))
-                buf.write(f"{r['step']},{r['episode']},{r['key']},{v}\n")
-            return Response(
-                buf.getvalue(),
-                media_type="text/csv",
-                headers={"Content-Disposition": f'attachment; filename="{run_id}-metrics.csv"'},
-            )
-        series: dict[str, dict[str, list]] = {}
-        for r in rows:
-            s = series.setdefault(r["key"], {"step": [], "episode": [], "value": []})
-            s["step"].append(r["step"])
-            s["episode"].append(r["episode"])
-            s["value"].append(r["value"])
-        spec = KINDS.get(row["kind"])
-        definitions = dict(spec.run_class.definitions) if spec else {}
-        return {"run_id": run_id, "definitions": definitions, "series": series}
-
-    @api.get("/runs/{run_id}/artifacts", response_model=m.ArtifactList, tags=["runs"], responses={404: {}})  # fmt: skip
-    def list_artifacts(run_id: str) -> dict[str, Any]:
-        run_or_404(run_id)
-        folder = store.run_dir(run_id)
-        files = []
-        if folder.is_dir():
-            for p in sorted(folder.iterdir()):
-                if p.is_file() and ARTIFACT_NAME.match(p.name):
-                    st = p.stat()
-                    files.append({"name": p.name, "size": st.st_size, "modified": _iso(st.st_mtime)})  # fmt: skip
-        return {"run_id": run_id, "artifacts": files}
-
-    @api.get(
-        "/runs/{run_id}/artifacts/{name}",
-        tags=["runs"],
-        response_class=FileResponse,
-        responses={200: {"content": {"application/octet-stream": {}}}, 404: {}},
-    )
-    def get_artifact(run_id: str, name: str) -> Any:
-        run_or_404(run_id)
-        folder = store.run_dir(run_id).resolve()
-        path = (folder / name).resolve() if ARTIFACT_NAME.match(name) else None
-        if path is None or path.parent != folder or not path.is_file():
-            return error_response(404, f"run {run_id} has no artifact {name!r}")
-        # Figures and text open in the browser (the lab page links them); the rest downloads.
-        inline = path.suffix.lower() in INLINE_ARTIFACTS
-        return FileResponse(
-            path, filename=name, content_disposition_type="inline" if inline else "attachment"
-        )
-
-    @api.get(
-        "/runs/{run_id}/events",
-        tags=["runs"],
-        response_class=StreamingResponse,
-        responses={200: {"content": {"text/event-stream": {}}}, 404: {}},
-    )
-    async def run_events(run_id: str, request: Request) -> StreamingResponse:
-        """Server-sent events: ``status`` (on every change) and ``progress`` (at most 5 a
-        second) as JSON ``{"id", "status", "speed", "progress"}``; the stream ends when the
-        run is finished, failed, stopped or interrupted."""
-        first = await asyncio.to_thread(run_or_404, run_id)
-
-        async def stream() -> AsyncIterator[str]:
-            row: dict[str, Any] | None = first
-            last_status = last_progress = None
-            last_sent = time.monotonic()
-            yield "retry: 2000\n\n"
-            while row is not None:
-                doc = {
-                    "id": run_id,
-                    "status": row["status"],
-                    "speed": row["speed"],
-                    "progress": row["progress"],
-                }
-                if row["status"] != last_status:
-                    last_status = row["status"]
-                    yield f"event: status\ndata: {json.dumps(doc)}\n\n"
-                    last_sent = time.monotonic()
-                if row["progress"] != last_progress:
-                    last_progress = row["progress"]
-                    yield f"event: progress\ndata: {json.dumps(doc)}\n\n"
-                    last_sent = time.monotonic()
-                if row["status"] in END_STATUSES or closed.is_set():
-                    return
-                if time.monotonic() - last_sent > 15:
-                    yield ": keep-alive\n\n"
-                    last_sent = time.monotonic()
-                await asyncio.sleep(0.2)
-                if await request.is_disconnected():
-                    return
-                row = manager.get(run_id)
-
-        return StreamingResponse(
-            stream(),
-            media_type="text/event-stream",
-            headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
-        )
-
-    # -- scene ----------------------------------------------------------------------------
-    def scene_answer() -> dict[str, Any]:
-        # What the scene shows is what its writer applied last (``LabScene.shown``); a
-        # scene without that (a test's) shows what the feeder handed it.
-        shown = getattr(lab_scene, "shown", None) if feeder else None
-        if feeder is not None and shown is None:
-            shown = feeder.fed
-        return {
-            "run_id": shown[0] if shown else None,
-            "snapshot_step": shown[1] if shown else None,
-            "watched": feeder.watched if feeder else None,
-            "scene": lab_scene is not None,
-            "snapshots_fed": feeder.snapshots_fed if feeder else 0,
-        }
-
-    @api.get("/scene", response_model=m.SceneWatch, tags=["scene"])
-    def scene_state() -> dict[str, Any]:
-        return scene_answer()
-
-    @api.post("/scene/watch", response_model=m.SceneWatch, tags=["scene"], responses={404: {}, 409: {}})  # fmt: skip
-    def scene_watch(body: m.WatchRequest) -> Any:
-        """Show this run in the scene (until another run starts or is watched)."""
-        run_or_404(body.run_id)
-        if feeder is None:
-            return error_response(409, "this server has no live scene")
-        feeder.watch(body.run_id)
-        # Answer once the scene shows it (a moment: the feeder polls at 60 Hz, the scene
-        # draws at 30), or say truthfully what it still shows (a queued run has nothing).
-        deadline = time.monotonic() + WATCH_WAIT_S
-        answer = scene_answer()
-        while answer["run_id"] != body.run_id and time.monotonic() < deadline:
-            time.sleep(0.02)
-            answer = scene_answer()
-        return answer
-
-    app.include_router(api)
+    for router in (lab_api.router, maps_api.router, runs_api.router, scene_api.router):
+        app.include_router(router)
     app.include_router(api_editor.build_router(store, maps, manager))
     app.include_router(api_demo.build_router(store, maps, manager))
 
     if lab_scene is not None and scene is True:
         try:
-            from server.viser_relay import mount_viser
+            from server.scene.relay import mount_viser
 
             mount_viser(app, lab_scene)
         except Exception as exc:

@@ -74,7 +74,9 @@ def bind_socket(host: str, port: int) -> socket.socket:
         sock.bind((host, port))
     except OSError as exc:
         sock.close()
-        raise OSError(f"cannot listen on {host}:{port}: {exc.strerror or exc} (is another server using it? pick another --port)") from None  # fmt: skip
+        raise OSError(
+            f"cannot listen on {host}:{port}: {exc.strerror or exc} (is another server using it? pick another --port)"
+        ) from None
     sock.set_inheritable(True)
     return sock
 
@@ -96,7 +98,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
         print(f"soda: error: {exc}", file=sys.stderr)
         return 2
     if not 0 < args.scene_hz <= 120:
-        print(f"soda: error: --scene-hz must be in (0, 120], got {args.scene_hz:g}", file=sys.stderr)  # fmt: skip
+        print(
+            f"soda: error: --scene-hz must be in (0, 120], got {args.scene_hz:g}", file=sys.stderr
+        )
         sock.close()
         return 2
     port = sock.getsockname()[1]

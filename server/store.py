@@ -382,7 +382,10 @@ class MapStore:
         if not image:
             raise MapFieldError("image", "the image file is empty")
         if resolution is not None and not (math.isfinite(resolution) and resolution > 0):
-            raise MapFieldError("resolution", f"resolution must be a positive number of metres per pixel, got {resolution}")  # fmt: skip
+            raise MapFieldError(
+                "resolution",
+                f"resolution must be a positive number of metres per pixel, got {resolution}",
+            )
         if yaml_text is not None and world_text is not None:
             raise MapFieldError("world", "send a ROS YAML or a Stage world, not both")
         tmp = self.folder / f".upload-{secrets.token_hex(6)}"
@@ -399,7 +402,10 @@ class MapStore:
                         "yaml", f"{yaml_filename} is not valid YAML: {exc}"
                     ) from None
                 if not isinstance(doc, dict):
-                    raise MapFieldError("yaml", f"{yaml_filename} must be a mapping with 'image' and 'resolution' keys")  # fmt: skip
+                    raise MapFieldError(
+                        "yaml",
+                        f"{yaml_filename} must be a mapping with 'image' and 'resolution' keys",
+                    )
                 # The image is the uploaded file, whatever path the YAML names.
                 doc["image"] = img_path.name
                 yaml_path = tmp / "map.yaml"
@@ -410,14 +416,19 @@ class MapStore:
                 try:
                     text = world_text.decode("utf-8")
                 except UnicodeDecodeError:
-                    raise MapFieldError("world", f"{world_filename} is not a text file (not UTF-8)") from None  # fmt: skip
+                    raise MapFieldError(
+                        "world", f"{world_filename} is not a text file (not UTF-8)"
+                    ) from None
                 world_path = tmp / "map.world"
                 world_path.write_text(_stage_bitmap_to(text, image_filename, img_path.name))
                 names[str(world_path)] = world_filename
                 spec, res = world_path, resolution
             else:
                 if resolution is None:
-                    raise MapFieldError("resolution", "a bare image needs its resolution (metres per pixel), or send the ROS YAML too")  # fmt: skip
+                    raise MapFieldError(
+                        "resolution",
+                        "a bare image needs its resolution (metres per pixel), or send the ROS YAML too",
+                    )
                 spec, res = img_path, resolution
             try:
                 grid = load_map(spec, resolution=res, name=name)
@@ -444,7 +455,9 @@ class MapStore:
         if name in self.builtin_names():
             raise MapConflict(409, f"'{name}' is a built-in map: it cannot be replaced")
         if (self.folder / f"{name}.yaml").exists() and not overwrite:
-            raise MapConflict(409, f"a user map '{name}' exists already (send overwrite=true to replace it)")  # fmt: skip
+            raise MapConflict(
+                409, f"a user map '{name}' exists already (send overwrite=true to replace it)"
+            )
 
     @property
     def versions_folder(self) -> Path:
@@ -460,7 +473,10 @@ class MapStore:
         plus ``previous_version`` (N, or None for a new map). Raises MapFieldError,
         MapConflict (403 built-in, 409 exists), MapError."""
         if name in self.builtin_names():
-            raise MapConflict(403, f"'{name}' is a built-in map: it cannot be replaced; save your copy under another name")  # fmt: skip
+            raise MapConflict(
+                403,
+                f"'{name}' is a built-in map: it cannot be replaced; save your copy under another name",
+            )
         self._check_target_name(name, overwrite)
         grid = grid.copy()
         grid.meta["name"] = name

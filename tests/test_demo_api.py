@@ -1,4 +1,4 @@
-"""The teaching demos' REST endpoints (``server.api_demo``), in process (TestClient).
+"""The teaching demos' REST endpoints (``server.api.demo``), in process (TestClient).
 
 Real runs made through the lab's own API (spawned workers, a few seconds each): an explore
 run (the GNG), an options run (learned A1 options: TF and HC) and a navigate run (a learned

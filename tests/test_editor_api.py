@@ -1,4 +1,4 @@
-"""The map editor's endpoints (``server.api_editor``) in process (TestClient).
+"""The map editor's endpoints (``server.api.editor``) in process (TestClient).
 
 Save (201 new, 200 replaced keeping a version), never over a built-in (403), ask before
 replacing (409), refuse bad content with 422 naming the field, validate without saving, the

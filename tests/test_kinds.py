@@ -1,4 +1,4 @@
-"""The registry of run kinds (``server.kinds``): the one list every other part reads."""
+"""The registry of run kinds (``server.runs.kinds``): the one list every other part reads."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ from fastapi.testclient import TestClient
 from pydantic import BaseModel, Field, TypeAdapter, ValidationError
 
 from server.app import create_app
-from server.kinds import KINDS, KindSpec, RunCreate
-from server.run_base import LabRun
+from server.runs.base import LabRun
+from server.runs.kinds import KINDS, KindSpec, RunCreate
 
 
 @pytest.fixture(scope="module")

@@ -19,7 +19,7 @@ from fastapi.testclient import TestClient
 
 from server.app import create_app
 from server.models import EXPERIMENT_MAPS, EXPERIMENTS, OptionsParams
-from server.worker import OptionsRun, latest_checkpoint, write_checkpoint
+from server.runs.worker import OptionsRun, latest_checkpoint, write_checkpoint
 from soda.sim.mapio import load_map
 
 STEP_M = 0.025  # one A0 drive step (0.25 m/s x 0.1 s)

@@ -23,7 +23,7 @@ from test_lab_kinds import (
 )
 
 from server.models import NavigateParams
-from server.worker import NavigateRun, latest_checkpoint, navigation_task, write_checkpoint
+from server.runs.worker import NavigateRun, latest_checkpoint, navigation_task, write_checkpoint
 from soda.learn.gng import HomeostaticGNG
 from soda.learn.navigation import NavigationAgent
 from soda.learn.options import Percept

@@ -24,8 +24,8 @@ import numpy as np
 import pytest
 
 from server.models import ExploreParams, WalkParams
+from server.runs.worker import ExploreRun, WalkRun, latest_checkpoint, write_checkpoint
 from server.store import Store
-from server.worker import ExploreRun, WalkRun, latest_checkpoint, write_checkpoint
 from soda.learn.explore import explore
 from soda.learn.gng import HomeostaticGNG
 from soda.sim.mapio import load_map

@@ -1,7 +1,7 @@
 """The lab's viser scene without a browser: binding, drawing, rate limiting, controls, close.
 
 The scene geometry helpers get property tests (one invariant each); ``LabScene`` is driven
-with fake snapshots in the backend's format (``server/scene.py`` documents it).
+with fake snapshots in the backend's format (``server/scene/scene.py`` documents it).
 """
 
 from __future__ import annotations
@@ -24,8 +24,7 @@ from hypothesis.extra.numpy import arrays
 
 pytest.importorskip("viser")
 
-from server.scene import (
-    LabScene,
+from server.scene.geometry import (
     beam_angles,
     boxes_mesh,
     laser_fan,
@@ -33,6 +32,7 @@ from server.scene import (
     occupied_rectangles,
     polar_polygon,
 )
+from server.scene.scene import LabScene
 from soda.sim.mapio import load_map
 
 
@@ -154,9 +154,9 @@ def test_the_last_snapshot_is_what_the_scene_shows(scene: LabScene) -> None:
         scene.update(snapshot(i * 100, run_id="burst"))
     assert scene.wait_idle()
     assert scene.shown == ("burst", 4000)
-    assert "steps: **4,000**" in scene._status.content
-    assert "episodes: **40**" in scene._status.content
-    assert len(scene._plots["episode_length"].data[0]) == 41
+    assert "steps: **4,000**" in scene._panel.status.content
+    assert "episodes: **40**" in scene._panel.status.content
+    assert len(scene._panel.plots["episode_length"].data[0]) == 41
 
 
 def test_a_run_without_a_gng_hides_the_previous_runs_gallery(scene: LabScene) -> None:
@@ -177,9 +177,9 @@ def test_explore_curves_show_units_and_error_only(scene: LabScene) -> None:
               "quantisation_error": [0.3, None, 0.1]}  # fmt: skip
     scene.update(snapshot(2000, curves=curves))
     assert scene.wait_idle()
-    shown = {k for k, p in scene._plots.items() if p.visible}
+    shown = {k for k, p in scene._panel.plots.items() if p.visible}
     assert shown == {"units", "quantisation_error"}
-    assert list(scene._plots["units"].data[1]) == [2, 9, 24]
+    assert list(scene._panel.plots["units"].data[1]) == [2, 9, 24]
 
 
 @given(
@@ -285,9 +285,9 @@ def test_a_failing_on_control_is_reported_not_raised(scene: LabScene) -> None:
     assert scene.wait_idle()
     asyncio.run(scene._on_command_click(SimpleNamespace(target=SimpleNamespace(value="Stop"))))
     deadline = time.monotonic() + 5
-    while "finished" not in scene._control_note.content and time.monotonic() < deadline:
+    while "finished" not in scene._panel.control_note.content and time.monotonic() < deadline:
         time.sleep(0.02)
-    assert "run abc is finished" in scene._control_note.content
+    assert "run abc is finished" in scene._panel.control_note.content
 
 
 # -- pure geometry ------------------------------------------------------------------------
@@ -334,7 +334,7 @@ def relay_app(scene: LabScene):
     import uvicorn
     from fastapi import FastAPI
 
-    from server.viser_relay import mount_viser
+    from server.scene.relay import mount_viser
 
     app = FastAPI()
     mount_viser(app, scene, token="s3cret")

@@ -14,7 +14,7 @@ TF (the ablation of Sec. 6.2): the same without the HC step. The options start u
 and keep learning (their own Sarsa(lambda), Sec. 5.1-5.2) while navigation learns. The HC
 step stops by eq. 3.12 (``HCParams`` default); ``HCParams(signed_stop=True)`` uses Table
 3.3's signed form of the test, which makes A1 actions about 3x shorter here
-(``docs/reproduction-navigation.md``).
+(``docs/reproduction.md``, "High-level navigation").
 
 Reward per primitive step (Sec. 6.1, ``soda.sim.env.NavRewards``; exclusive outcomes):
 
@@ -53,7 +53,7 @@ in ``s`` and next decided in ``s'`` (counted over the whole run),
 (a terminal transition counts with ``s'`` the state at the goal; a pair seen once has entropy
 0 and counts in the mean, as in the thesis's "averaged over all pairs").
 
-Speed (plumbing, see ``docs/benchmarks-navigation.md``): A0 agents run each episode in one
+Speed (plumbing, see ``docs/benchmarks.md``, "The navigation agent"): A0 agents run each episode in one
 compiled kernel (``_a0_episode``: simulator step, winner, compass, Sarsa(lambda) on a dense
 table over all state codes) that replicates ``SarsaLambda`` bit for bit, random draws
 included (it draws from the learner's own ``numpy`` Generator); ``a0_episode_reference`` is

@@ -107,8 +107,8 @@ def test_scene_through_the_relay_shows_a_moving_robot(browser: object, tmp_path:
     import uvicorn
     from fastapi import FastAPI
 
-    from server.scene import LabScene
-    from server.viser_relay import mount_viser
+    from server.scene.relay import mount_viser
+    from server.scene.scene import LabScene
     from soda.sim.mapio import load_map
 
     scene = LabScene()

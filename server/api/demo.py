@@ -169,7 +169,7 @@ class _RunDemo:
 
 
 def _latest_checkpoint_dir(run_dir: Path) -> Path | None:
-    from server.run_base import latest_checkpoint
+    from server.runs.base import latest_checkpoint
 
     found = latest_checkpoint(run_dir)
     return found[0] if found else None
@@ -994,9 +994,9 @@ def build_router(store: Any, maps: Any, manager: Any) -> APIRouter:
 
 
 def _task_of(d: _RunDemo) -> Any:
-    """The navigate run's task, as the run built it (``server.run_navigate``)."""
+    """The navigate run's task, as the run built it (``server.runs.navigate``)."""
     from server.models import NavigateParams
-    from server.run_navigate import navigation_task
+    from server.runs.navigate import navigation_task
 
     return navigation_task(d.grid, NavigateParams(**d.config))
 

@@ -34,7 +34,7 @@ from fastapi import FastAPI, Request, WebSocket
 from fastapi.responses import RedirectResponse, Response
 
 if TYPE_CHECKING:
-    from server.scene import LabScene
+    from server.scene.scene import LabScene
 
 PREFIX = "/viser"
 MAX_MESSAGE_BYTES = 50 * 1024 * 1024  # what viser itself accepts

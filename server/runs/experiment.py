@@ -15,11 +15,11 @@ from server.models import (
     EXPERIMENT_MAPS,
     ExperimentParams,
 )
-from server.run_base import (
+from server.runs.base import (
     TARGET_CHUNK_S,
     LabRun,
-    _read_state_json,
-    _write_state_json,
+    read_state_json,
+    write_state_json,
 )
 
 
@@ -62,9 +62,17 @@ def run_soda_experiment(
     from soda.experiments import nav_commands
 
     args = argparse.Namespace(
-        which=which, scale=scale, seed=seed, workers=workers, out=out, backend="local",
-        address=None, routes=None, conditions=None, gng=None,
-    )  # fmt: skip
+        which=which,
+        scale=scale,
+        seed=seed,
+        workers=workers,
+        out=out,
+        backend="local",
+        address=None,
+        routes=None,
+        conditions=None,
+        gng=None,
+    )
     return nav_commands.run_experiment(args, progress)
 
 
@@ -81,7 +89,7 @@ class ExperimentRun(LabRun):
     params_model = ExperimentParams
     definitions: ClassVar[dict[str, str]] = {
         "episodes_done": "episodes (option runs, navigation episodes) the experiment has finished, over all its conditions",
-    }  # fmt: skip
+    }
 
     def __init__(self, run_id, grid, seed, params, run_dir):
         super().__init__(run_id, grid, seed, params, run_dir)
@@ -133,12 +141,21 @@ class ExperimentRun(LabRun):
         now = time.monotonic()
         if pr.episodes and (now - self._last_metric >= 1.0 or not self._thread.is_alive()):
             if not self._metrics or self._metrics[-1]["value"] != pr.episodes:
-                self._metrics.append({"step": self.steps, "episode": pr.episodes, "key": "episodes_done", "value": pr.episodes})  # fmt: skip
+                self._metrics.append(
+                    {
+                        "step": self.steps,
+                        "episode": pr.episodes,
+                        "key": "episodes_done",
+                        "value": pr.episodes,
+                    }
+                )
             self._last_metric = now
         self.wall_s += time.perf_counter() - t0
         if self._error is not None:
             err = self._error
-            raise RuntimeError(f"soda experiment {self.params.which} failed: {type(err).__name__}: {err}") from err  # fmt: skip
+            raise RuntimeError(
+                f"soda experiment {self.params.which} failed: {type(err).__name__}: {err}"
+            ) from err
 
     def take_metrics(self) -> list[dict[str, Any]]:
         rows, self._metrics = self._metrics, []
@@ -157,17 +174,27 @@ class ExperimentRun(LabRun):
 
     def snapshot(self) -> dict[str, Any]:
         return {
-            "run_id": self.run_id, "kind": self.kind, "map": self.grid.name,
-            "steps": self.steps, "episodes": self.episodes, "pose": None, "ranges": [],
-            "stall": False, "winner": None, "top_n": [], "gng": None, "curves": None,
-            "option": None, "dstates": [],
-        }  # fmt: skip
+            "run_id": self.run_id,
+            "kind": self.kind,
+            "map": self.grid.name,
+            "steps": self.steps,
+            "episodes": self.episodes,
+            "pose": None,
+            "ranges": [],
+            "stall": False,
+            "winner": None,
+            "top_n": [],
+            "gng": None,
+            "curves": None,
+            "option": None,
+            "dstates": [],
+        }
 
     def checkpoint(self, folder: Path) -> None:
-        _write_state_json(folder, self, {"restarts": self.restarts, "phase": self._progress.phase})
+        write_state_json(folder, self, {"restarts": self.restarts, "phase": self._progress.phase})
 
     def restore(self, folder: Path) -> None:
-        st = _read_state_json(folder, self.kind)
+        st = read_state_json(folder, self.kind)
         self.wall_s = st["wall_s"]
         self.restarts = int(st["extra"].get("restarts", 0)) + 1  # it starts again
 
@@ -205,7 +232,7 @@ class ExperimentRun(LabRun):
             "restarts": self.restarts,
             "wall_s": self.wall_s,
             "command": f"soda experiment {p.which} --scale {p.scale} --seed {self.seed} --workers {p.workers} --out {self.run_dir}",
-        }  # fmt: skip
+        }
         (self.run_dir / "experiment.json").write_text(
             json.dumps(summary, indent=2, default=str) + "\n"
         )

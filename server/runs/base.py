@@ -1,4 +1,4 @@
-"""The interface every lab run kind implements, and its checkpoint folders (see ``server.worker``)."""
+"""The interface every lab run kind implements, and its checkpoint folders (see ``server.runs.worker``)."""
 
 from __future__ import annotations
 
@@ -108,11 +108,11 @@ class LabRun:
         seconds when its cache is cold), so that controls answer promptly afterwards."""
 
 
-def _finite(x: float | None) -> float | None:
+def finite(x: float | None) -> float | None:
     return float(x) if x is not None and np.isfinite(x) else None
 
 
-def _write_state_json(
+def write_state_json(
     folder: Path,
     run: LabRun,
     extra: dict[str, Any],
@@ -131,7 +131,7 @@ def _write_state_json(
     (folder / "state.json").write_text(json.dumps(doc, indent=2) + "\n")
 
 
-def _read_state_json(folder: Path, kind: str) -> dict[str, Any]:
+def read_state_json(folder: Path, kind: str) -> dict[str, Any]:
     doc = json.loads((folder / "state.json").read_text())
     if doc.get("format") != CHECKPOINT_FORMAT or doc.get("version") != CHECKPOINT_VERSION:
         raise RuntimeError(f"{folder}: not a {CHECKPOINT_FORMAT} v{CHECKPOINT_VERSION} folder")

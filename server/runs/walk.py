@@ -14,12 +14,12 @@ from server.models import (
     ExploreParams,
     WalkParams,
 )
-from server.run_base import (
+from server.runs.base import (
     TOP_N,
     LabRun,
-    _finite,
-    _read_state_json,
-    _write_state_json,
+    finite,
+    read_state_json,
+    write_state_json,
 )
 from soda.learn.explore import DEFINITIONS as EXPLORE_DEFINITIONS
 from soda.learn.explore import ExploreConfig, random_actions
@@ -192,7 +192,7 @@ class WalkRun(_RandomWalk):
 
     def checkpoint(self, folder: Path) -> None:
         np.savez(folder / "state.npz", **self._world_state())
-        _write_state_json(
+        write_state_json(
             folder,
             self,
             {
@@ -203,7 +203,7 @@ class WalkRun(_RandomWalk):
         )
 
     def restore(self, folder: Path) -> None:
-        st = _read_state_json(folder, self.kind)
+        st = read_state_json(folder, self.kind)
         with np.load(folder / "state.npz", allow_pickle=False) as z:
             self._restore_world(z)
         self.steps, self.episodes, self.wall_s = st["steps"], st["episodes"], st["wall_s"]
@@ -362,7 +362,7 @@ class ExploreRun(_RandomWalk):
             "units": g.n_units if g else 0,
             "edges": g.n_edges if g else 0,
             "units_added": g.units_added if g else 0,
-            "quantisation_error": _finite(self.quantisation_error),
+            "quantisation_error": finite(self.quantisation_error),
             "stopped_early": self.stopped_early,
         }
 
@@ -379,7 +379,7 @@ class ExploreRun(_RandomWalk):
             snap["gng"] = {
                 "units": g.n_units,
                 "edges": g.n_edges,
-                "error": _finite(self.quantisation_error),
+                "error": finite(self.quantisation_error),
             }
         if self._curve:  # the live curves: units and quantisation error at each record
             steps, units, err = zip(*self._curve, strict=True)
@@ -387,7 +387,7 @@ class ExploreRun(_RandomWalk):
                 "x": list(steps),
                 "x_label": "step",
                 "units": list(units),
-                "quantisation_error": [_finite(e) for e in err],
+                "quantisation_error": [finite(e) for e in err],
             }
         return snap
 
@@ -420,21 +420,21 @@ class ExploreRun(_RandomWalk):
             window=self._window_scans(),
             samples=samples,
         )
-        _write_state_json(
+        write_state_json(
             folder,
             self,
             {
                 "win_n": self._win_n,
-                "quantisation_error": _finite(self.quantisation_error),
-                "growth_statistic": _finite(self.growth_statistic),
+                "quantisation_error": finite(self.quantisation_error),
+                "growth_statistic": finite(self.growth_statistic),
                 "stopped_early": self.stopped_early,
                 "reason": self.reason,
-                "curve": [[s, u, _finite(e)] for s, u, e in self._curve],
+                "curve": [[s, u, finite(e)] for s, u, e in self._curve],
             },
         )
 
     def restore(self, folder: Path) -> None:
-        st = _read_state_json(folder, self.kind)
+        st = read_state_json(folder, self.kind)
         self.gng = HomeostaticGNG.load(folder / "gng") if (folder / "gng.json").is_file() else None
         with np.load(folder / "state.npz", allow_pickle=False) as z:
             self._restore_world(z)
@@ -493,10 +493,10 @@ class ExploreRun(_RandomWalk):
                 "units_added": g.units_added,
                 "units_deleted": g.units_deleted,
                 "last_growth_step": g.last_growth_step,
-                "quantisation_error": _finite(self.quantisation_error),
-                "growth_statistic": _finite(self.growth_statistic),
-                "coverage_error": _finite(coverage),
-                "mean_edge_length_m": _finite(g.mean_edge_length),
+                "quantisation_error": finite(self.quantisation_error),
+                "growth_statistic": finite(self.growth_statistic),
+                "coverage_error": finite(coverage),
+                "mean_edge_length_m": finite(g.mean_edge_length),
             }
         (self.run_dir / "explore.json").write_text(json.dumps(summary, indent=2) + "\n")
         np.save(self.run_dir / "trail.npy", np.array(self.trail))

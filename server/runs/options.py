@@ -21,13 +21,13 @@ from server.models import (
     ExploreParams,
     OptionsParams,
 )
-from server.run_base import (
+from server.runs.base import (
     TOP_N,
     LabRun,
-    _read_state_json,
-    _write_state_json,
 )
-from server.run_walk import ExploreRun
+from server.runs.base import read_state_json as _read_state_json
+from server.runs.base import write_state_json as _write_state_json
+from server.runs.walk import ExploreRun
 from soda.learn.gng import HomeostaticGNG
 from soda.learn.hill_climbing import HCOptions, HCParams
 from soda.learn.options import (
@@ -751,3 +751,10 @@ class OptionsRun(_GNGPhaseRun):
 # ------------------------------------------------------------------------------------------
 # Navigation: one agent's episodes, one granted primitive step at a time
 # ------------------------------------------------------------------------------------------
+
+
+# The GNG-phase base and its step gate, shared with the navigate kind (server.runs.navigate).
+GNGPhaseRun = _GNGPhaseRun
+StepGate = _StepGate
+GatedWorld = _GatedWorld
+gng_run_problem = _gng_run_problem

@@ -13,20 +13,16 @@ import numpy as np
 from server.models import (
     NavigateParams,
 )
-from server.run_base import (
-    TOP_N,
-    _finite,
-    _read_state_json,
-    _write_state_json,
-)
-from server.run_options import (
-    DSTATE_POINTS,
-    _GatedWorld,
-    _gng_run_problem,
-    _GNGPhaseRun,
-    _StepGate,
-)
-from server.run_walk import ExploreRun
+from server.runs.base import TOP_N
+from server.runs.base import finite as _finite
+from server.runs.base import read_state_json as _read_state_json
+from server.runs.base import write_state_json as _write_state_json
+from server.runs.options import DSTATE_POINTS
+from server.runs.options import GatedWorld as _GatedWorld
+from server.runs.options import GNGPhaseRun as _GNGPhaseRun
+from server.runs.options import StepGate as _StepGate
+from server.runs.options import gng_run_problem as _gng_run_problem
+from server.runs.walk import ExploreRun
 from soda.learn.navigation import CONDITION_A0, EPISODE_DEFINITIONS, NavigationAgent
 from soda.learn.options import (
     OptionResult,

@@ -10,14 +10,14 @@ Life of a run (statuses as the API shows them)::
   keeps its slot (its process and state stay in memory). Further runs wait ``queued``, FIFO.
 - Workers are started only by the pump thread (one long-lived thread owns every process),
   with ``multiprocessing.get_context("spawn")`` (never fork a process that runs threads).
-- The pump drains every worker's status queue (``server.worker`` documents the messages),
+- The pump drains every worker's status queue (``server.runs.worker`` documents the messages),
   writes status, progress (at most once a second per run, plus at every status change),
   heartbeats and metrics into the store, wakes the callers waiting for an ``ack``, notices
   workers that died without a word (-> ``failed``) and starts queued runs.
 - Controls (pause, resume, step, speed, stop) are put on the worker's control queue and
   wait for its ``ack`` (a few seconds at most), so after ``pause`` returns the step count no
   longer changes, and ``step`` returns the progress after exactly one primitive step.
-- Snapshots: each worker writes them to its own pipe (``server.snapshot_channel``); the
+- Snapshots: each worker writes them to its own pipe (``server.scene.channel``); the
   pump is the one reader of every pipe, never waits on one, and keeps each run's newest
   snapshot in memory (``snapshot_source``), which the app's scene feeder takes from there.
   When a run ends its pipe is read to the end before the worker leaves the table; the run's
@@ -44,11 +44,11 @@ from pathlib import Path
 from typing import Any
 
 from server.errors import ApiError
-from server.kinds import KINDS
 from server.models import TERMINAL_STATUSES
-from server.snapshot_channel import SnapshotReceiver
+from server.runs.kinds import KINDS
+from server.runs.worker import latest_checkpoint
+from server.scene.channel import SnapshotReceiver
 from server.store import Store
-from server.worker import latest_checkpoint
 
 log = logging.getLogger("soda.server")
 
@@ -240,7 +240,9 @@ class RunManager:
         elif cmd == "speed":
             self.store.update_run(run_id, speed=speed)
         else:
-            raise RunError(409, f"run {run_id} is queued (waiting for a free core): '{cmd}' needs it started")  # fmt: skip
+            raise RunError(
+                409, f"run {run_id} is queued (waiting for a free core): '{cmd}' needs it started"
+            )
         return self.get(run_id)  # type: ignore[return-value]
 
     def _resume_interrupted(self, run_id: str) -> None:
@@ -329,9 +331,13 @@ class RunManager:
             if t == "started":
                 live["status"] = msg["status"]
                 self.store.update_run(
-                    rid, status=msg["status"], pid=msg["pid"], heartbeat=time.time(),
-                    progress=live["progress"], error=None,
-                )  # fmt: skip
+                    rid,
+                    status=msg["status"],
+                    pid=msg["pid"],
+                    heartbeat=time.time(),
+                    progress=live["progress"],
+                    error=None,
+                )
                 w.dirty_progress = None
             elif t == "metrics":
                 self.store.add_metrics(rid, msg["rows"])
@@ -417,7 +423,7 @@ class RunManager:
                 self._finalise(run_id, "failed", f"could not start: {type(exc).__name__}: {exc}")
 
     def _spawn(self, run_id: str, resume: bool, live: dict[str, Any]) -> None:
-        from server import worker
+        from server.runs import worker
 
         row = self.store.get_run(run_id)
         if row is None:

@@ -6,7 +6,7 @@ What it shows, in order of precedence:
   that run (the newest started run takes the scene over);
 - while that run has a worker, its newest snapshot, which the run manager's pump keeps in
   memory (``RunManager.snapshot_source``): the feeder only compares counters and copies,
-  so it cannot block on a worker (see ``server.snapshot_channel`` for the freeze this
+  so it cannot block on a worker (see ``server.scene.channel`` for the freeze this
   replaced);
 - once the run has no worker (ended, interrupted, or watched after a restart), the last
   snapshot the worker wrote to its folder (``final-snapshot.json``), shown once: its
@@ -27,7 +27,7 @@ import threading
 import time
 from typing import Any
 
-from server.snapshot_channel import read_final_snapshot
+from server.scene.channel import read_final_snapshot
 
 log = logging.getLogger("soda.server")
 

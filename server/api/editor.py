@@ -60,7 +60,16 @@ from soda.sim import map_checks
 from soda.sim.grid import FREE, UNKNOWN, MapError, OccupancyGrid
 
 MAX_BODY_BYTES = 20 * 1024 * 1024  # as the lab's map upload (server.app.MAX_UPLOAD_BYTES)
-MANAGED_META = ("name", "description", "starts", "targets", "tasks", "robot_radius_m", "goal_radius_m", "motor")  # fmt: skip
+MANAGED_META = (
+    "name",
+    "description",
+    "starts",
+    "targets",
+    "tasks",
+    "robot_radius_m",
+    "goal_radius_m",
+    "motor",
+)
 # Meta the editor drops on save: they describe the map as it was loaded or drawn first.
 STALE_META = ("source", "load_options", "import_notes", "path_estimates")
 GEOMETRY_CACHE = 8  # wall geometries kept for the scan preview (one per recent draft)
@@ -84,7 +93,9 @@ class GridCells(BaseModel):
     data: str | None = Field(None, description="base64, one byte per cell (encoding base64)")
 
 
-Pose = Annotated[list[float], Field(min_length=3, max_length=3, description="[x m, y m, theta deg]")]  # fmt: skip
+Pose = Annotated[
+    list[float], Field(min_length=3, max_length=3, description="[x m, y m, theta deg]")
+]
 Point = Annotated[list[float], Field(min_length=2, max_length=2, description="[x m, y m]")]
 Task = Annotated[list[str], Field(min_length=2, max_length=2, description="[start, target]")]
 
@@ -94,23 +105,28 @@ class MapDraft(_Strict):
 
     grid: GridCells
     resolution: float = Field(description="metres per cell")
-    origin: Point = Field(default_factory=lambda: [0.0, 0.0], description="world xy of cell (0, 0)'s lower-left corner, m")  # fmt: skip
+    origin: Point = Field(
+        default_factory=lambda: [0.0, 0.0],
+        description="world xy of cell (0, 0)'s lower-left corner, m",
+    )
     starts: dict[str, Pose] = Field(default_factory=dict, max_length=1000)
     targets: dict[str, Point] = Field(default_factory=dict, max_length=1000)
     tasks: list[Task] = Field(default_factory=list, max_length=1000)
     description: str = Field("", max_length=4000)
     robot_radius_m: float | None = Field(None, description="default 0.2 (Sec. 4.1)")
     goal_radius_m: float | None = Field(None, description="default 0.5 (Sec. 6.1)")
-    motor: dict[str, float] | None = Field(None, description="drive_mps, turn_dps (Tables 4.1-4.2)")  # fmt: skip
-    meta: dict[str, Any] = Field(default_factory=dict, description="other metadata, kept as given")  # fmt: skip
+    motor: dict[str, float] | None = Field(None, description="drive_mps, turn_dps (Tables 4.1-4.2)")
+    meta: dict[str, Any] = Field(default_factory=dict, description="other metadata, kept as given")
 
 
 class MapSave(MapDraft):
-    overwrite: bool = Field(False, description="replace a user map of that name (kept as a version)")  # fmt: skip
+    overwrite: bool = Field(
+        False, description="replace a user map of that name (kept as a version)"
+    )
 
 
 class MapValidate(MapDraft):
-    name: str | None = Field(None, max_length=200, description="also check the name to save under")  # fmt: skip
+    name: str | None = Field(None, max_length=200, description="also check the name to save under")
 
 
 class ScanRequest(_Strict):
@@ -155,13 +171,22 @@ def decode_cells(grid: GridCells) -> np.ndarray:
     n = rows * cols
     if grid.encoding == "base64":
         if grid.data is None:
-            raise Unprocessable([(["body", "grid", "data"], "field required for encoding 'base64'")])  # fmt: skip
+            raise Unprocessable(
+                [(["body", "grid", "data"], "field required for encoding 'base64'")]
+            )
         try:
             raw = base64.b64decode(grid.data, validate=True)
         except (binascii.Error, ValueError) as exc:
             raise Unprocessable([(["body", "grid", "data"], f"not base64: {exc}")]) from None
         if len(raw) != n:
-            raise Unprocessable([(["body", "grid", "data"], f"holds {len(raw)} cells, the grid has {rows} x {cols} = {n}")])  # fmt: skip
+            raise Unprocessable(
+                [
+                    (
+                        ["body", "grid", "data"],
+                        f"holds {len(raw)} cells, the grid has {rows} x {cols} = {n}",
+                    )
+                ]
+            )
         flat = np.frombuffer(raw, dtype=np.uint8)
         where = ["body", "grid", "data"]
     else:
@@ -171,19 +196,25 @@ def decode_cells(grid: GridCells) -> np.ndarray:
         try:
             code = np.asarray(grid.rle, dtype=np.int64)
         except (OverflowError, ValueError):
-            raise Unprocessable([(where, "values and counts must be small whole numbers")]) from None  # fmt: skip
+            raise Unprocessable(
+                [(where, "values and counts must be small whole numbers")]
+            ) from None
         if code.size % 2:
             raise Unprocessable([(where, "must be value, count pairs: its length is odd")])
         values, counts = code[0::2], code[1::2]
         if (counts <= 0).any() or (counts > n).any():
             raise Unprocessable([(where, "every count must be a positive number of cells")])
         if int(counts.sum()) != n:
-            raise Unprocessable([(where, f"covers {int(counts.sum())} cells, the grid has {rows} x {cols} = {n}")])  # fmt: skip
+            raise Unprocessable(
+                [(where, f"covers {int(counts.sum())} cells, the grid has {rows} x {cols} = {n}")]
+            )
         if ((values < 0) | (values > 2)).any():
-            raise Unprocessable([(where, "cell values must be 0 (free), 1 (occupied) or 2 (unknown)")])  # fmt: skip
+            raise Unprocessable(
+                [(where, "cell values must be 0 (free), 1 (occupied) or 2 (unknown)")]
+            )
         flat = np.repeat(values.astype(np.uint8), counts)
     if flat.size and int(flat.max()) > 2:
-        raise Unprocessable([(where, "cell values must be 0 (free), 1 (occupied) or 2 (unknown)")])  # fmt: skip
+        raise Unprocessable([(where, "cell values must be 0 (free), 1 (occupied) or 2 (unknown)")])
     return flat.reshape(rows, cols)
 
 
@@ -330,12 +361,31 @@ def build_router(store: Any, maps: Any, manager: Any) -> APIRouter:
         responses={413: {}, 422: {}},
     )
     async def parse_map(
-        image: Annotated[UploadFile, File(description="The map image (PGM, PNG, ...): a ROS map's, a Stage floorplan bitmap or a plain image.")],
-        yaml: Annotated[UploadFile | None, File(description="A ROS map_server YAML (its 'image' is the uploaded image).")] = None,
-        world: Annotated[UploadFile | None, File(description="A Stage .world file (its floorplan bitmap is the uploaded image).")] = None,
-        resolution: Annotated[float | None, Form(description="Metres per pixel: needed for a plain image; for a Stage world it replaces the scale from 'size'.")] = None,
-        name: Annotated[str | None, Form(max_length=200, description="Suggested map name; default: the file's stem.")] = None,
-    ) -> Any:  # fmt: skip
+        image: Annotated[
+            UploadFile,
+            File(
+                description="The map image (PGM, PNG, ...): a ROS map's, a Stage floorplan bitmap or a plain image."
+            ),
+        ],
+        yaml: Annotated[
+            UploadFile | None,
+            File(description="A ROS map_server YAML (its 'image' is the uploaded image)."),
+        ] = None,
+        world: Annotated[
+            UploadFile | None,
+            File(description="A Stage .world file (its floorplan bitmap is the uploaded image)."),
+        ] = None,
+        resolution: Annotated[
+            float | None,
+            Form(
+                description="Metres per pixel: needed for a plain image; for a Stage world it replaces the scale from 'size'."
+            ),
+        ] = None,
+        name: Annotated[
+            str | None,
+            Form(max_length=200, description="Suggested map name; default: the file's stem."),
+        ] = None,
+    ) -> Any:
         """Read an uploaded map for editing, without saving it (at most 20 MB in all)."""
         source = (yaml or world or image).filename or "imported"
         draft_name = name or Path(source).stem
@@ -376,7 +426,7 @@ def build_router(store: Any, maps: Any, manager: Any) -> APIRouter:
             "problems": [_problem_out(p) for p in _problems(grid)],
         }
 
-    @api.post("/maps/validate", tags=["editor"], max_body_size=MAX_BODY_BYTES, responses={422: {}})  # fmt: skip
+    @api.post("/maps/validate", tags=["editor"], max_body_size=MAX_BODY_BYTES, responses={422: {}})
     def validate_map(body: Annotated[MapValidate, Body()]) -> Any:
         """Every problem (errors block a save) and warning of a draft; saves nothing."""
         try:
@@ -402,7 +452,7 @@ def build_router(store: Any, maps: Any, manager: Any) -> APIRouter:
             msg = f"'{name}' is a built-in map: save your copy under another name"
             return [{"loc": ["body", "name"], "msg": msg, "severity": "error"}]
         if name in maps.user_names():
-            msg = f"a user map '{name}' exists: saving replaces it (after you confirm) and keeps the old one as a version"  # fmt: skip
+            msg = f"a user map '{name}' exists: saving replaces it (after you confirm) and keeps the old one as a version"
             return [{"loc": ["body", "name"], "msg": msg, "severity": "warning"}]
         return []
 
@@ -425,7 +475,10 @@ def build_router(store: Any, maps: Any, manager: Any) -> APIRouter:
         if not maps.valid_name(name):
             return unprocessable_many([(["path", "name"], _name_problems(name)[0]["msg"])])
         if name in maps.builtin_names():
-            return error_response(403, f"'{name}' is a built-in map: it cannot be replaced; save your copy under another name")  # fmt: skip
+            return error_response(
+                403,
+                f"'{name}' is a built-in map: it cannot be replaced; save your copy under another name",
+            )
         # The content first: a map that cannot be saved should not ask to replace another.
         try:
             grid = draft_grid(body, name)
@@ -437,11 +490,17 @@ def build_router(store: Any, maps: Any, manager: Any) -> APIRouter:
             return unprocessable_many([(_body_loc(p.loc), p.msg) for p in bad])
         exists = name in maps.user_names()
         if exists and not body.overwrite:
-            return error_response(409, f"a user map '{name}' exists already: confirm to overwrite it (send overwrite: true); the old one is kept as a version")  # fmt: skip
+            return error_response(
+                409,
+                f"a user map '{name}' exists already: confirm to overwrite it (send overwrite: true); the old one is kept as a version",
+            )
         if exists:
             busy = store.runs_using_map(name, ("queued", "running", "paused"))
             if busy:
-                return error_response(409, f"map {name!r} is in use by run(s) {', '.join(busy)}: stop them first, or save under another name")  # fmt: skip
+                return error_response(
+                    409,
+                    f"map {name!r} is in use by run(s) {', '.join(busy)}: stop them first, or save under another name",
+                )
         try:
             info = maps.save_grid(name, grid, overwrite=body.overwrite)
         except MapFieldError as exc:
@@ -453,19 +512,30 @@ def build_router(store: Any, maps: Any, manager: Any) -> APIRouter:
         info["warnings"] = [_problem_out(p) for p in problems if p.severity == "warning"]
         return JSONResponse(info, status_code=200 if info["previous_version"] else 201)
 
-    @api.post("/maps/scan", tags=["editor"], max_body_size=MAX_BODY_BYTES, responses={404: {}, 422: {}})  # fmt: skip
+    @api.post(
+        "/maps/scan", tags=["editor"], max_body_size=MAX_BODY_BYTES, responses={404: {}, 422: {}}
+    )
     def scan_map(body: Annotated[ScanRequest, Body()]) -> Any:
         """What the robot's laser reads at a pose (noise off: the exact caster of every run)
         and whether its disc fits there; ``angles`` are world angles in radians."""
         if (body.map is None) == (body.grid is None):
-            return unprocessable_many([(["body", "map"], "give either a saved map's name ('map') or a draft ('grid' + 'resolution')")])  # fmt: skip
+            return unprocessable_many(
+                [
+                    (
+                        ["body", "map"],
+                        "give either a saved map's name ('map') or a draft ('grid' + 'resolution')",
+                    )
+                ]
+            )
         if body.map is not None:
             try:
                 grid = maps.load(body.map)
             except KeyError:
                 return error_response(404, f"no map named {body.map!r} (GET /api/maps lists them)")
             except MapError as exc:
-                return unprocessable_many([(["body", "map"], f"map {body.map!r} cannot be read: {exc}")])  # fmt: skip
+                return unprocessable_many(
+                    [(["body", "map"], f"map {body.map!r} cannot be read: {exc}")]
+                )
         else:
             if body.resolution is None:
                 return unprocessable_many(
@@ -479,7 +549,14 @@ def build_router(store: Any, maps: Any, manager: Any) -> APIRouter:
         x, y = body.pose[0], body.pose[1]
         if not grid.contains(x, y):
             xmin, xmax, ymin, ymax = grid.extent
-            return unprocessable_many([(["body", "pose"], f"({x:g}, {y:g}) is outside the map (x in [{xmin:g}, {xmax:g}), y in [{ymin:g}, {ymax:g}))")])  # fmt: skip
+            return unprocessable_many(
+                [
+                    (
+                        ["body", "pose"],
+                        f"({x:g}, {y:g}) is outside the map (x in [{xmin:g}, {xmax:g}), y in [{ymin:g}, {ymax:g}))",
+                    )
+                ]
+            )
         radius = body.robot_radius_m or map_checks.robot_radius(grid.meta)
         return scan(grid, body.pose, radius, geometries.get(grid))
 

@@ -1,7 +1,7 @@
 """The registry of run kinds: one ``KindSpec`` per kind, read by everything that lists kinds.
 
 A kind is its params model (``server.models``), its run class (``server.run_*``, the
-``LabRun`` interface of ``server.run_base``), its default speed and its capabilities:
+``LabRun`` interface of ``server.runs.base``), its default speed and its capabilities:
 whether it can be paused, single-stepped and have its speed changed. The request body
 union (``RunCreate``), the run manager, the worker, the controls' refusals, ``GET
 /api/kinds`` and the lab page (which builds its kind menu, hints and buttons from that
@@ -19,11 +19,11 @@ from typing import Annotated, Any, Literal, Union
 from pydantic import BaseModel, Field, create_model
 
 from server import models as m
-from server.run_base import LabRun
-from server.run_experiment import ExperimentRun
-from server.run_navigate import NavigateRun
-from server.run_options import OptionsRun
-from server.run_walk import ExploreRun, WalkRun
+from server.runs.base import LabRun
+from server.runs.experiment import ExperimentRun
+from server.runs.navigate import NavigateRun
+from server.runs.options import OptionsRun
+from server.runs.walk import ExploreRun, WalkRun
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,8 @@ The camera looks straight down (the problem is 2-D): the "Top-down 2-D view" che
 it so (pan and zoom stay free; a rotation snaps back), unticked the orbit is free. Every
 browser's camera is fitted to the map again when its window changes size.
 
-Threads (the measured viser facts in ARCHITECTURE.md decide this): ``update(snapshot)`` only
+Threads (measured: a viser handle assignment costs 0.2-0.3 ms in the caller, one batched
+node per kind of object is cheap, thousands of separate ones are not): ``update(snapshot)`` only
 stores the newest snapshot under a lock (latest wins, never blocks the caller); ONE writer
 thread applies it at most ``max_hz`` times a second inside ``server.atomic()``, assigning
 only what changed. ``set_map`` and ``set_prototypes`` compute their arrays in the caller's
@@ -55,23 +56,31 @@ import queue
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from soda.sim.grid import OCCUPIED, UNKNOWN, OccupancyGrid
+from server.scene.geometry import (
+    Gallery,
+    MapGeometry,
+    disc_mesh,
+    gallery,
+    is_top_down,
+    laser_fan,
+    laser_segments,
+    map_geometry,
+    polar_polygon,
+    scene_frame,
+    square_outlines,
+    yaw_wxyz,
+)
+from server.scene.mapnodes import NO_SEG, draw_map
+from server.scene.panel import SPEEDS, ScenePanel
+from soda.sim.grid import OccupancyGrid
 
 ControlCallback = Callable[[str, str, Any], None]
 """``on_control(run_id, command, value)``: command is pause|resume|step|stop|speed."""
 
-SPEEDS = ("x1", "x10", "max")
-"""Speed buttons; the label is the value passed to ``on_control(run_id, "speed", value)``
-(the REST API's ``{"speed": "x1" | "x10" | "max"}``)."""
-
-COMMANDS = ("pause", "resume", "step", "stop")
-
-WALL_HEIGHT_M = 0.3
 WINNER_RADIUS = 0.9  # m, the winner's polar plot beside the robot
 TRAIL_CHUNKS = 8  # fixed node names /trail/0 .. /trail/7
 TRAIL_CHUNK_POINTS = 250  # so the trail holds the last 2000 distinct positions
@@ -79,23 +88,9 @@ TRAIL_MIN_STEP_M = 0.02  # a new trail point only after the robot moved this far
 PANEL_PX = 325  # width of viser's docked control panel ("medium"), CSS pixels
 STATUS_HZ = 4.0  # the text panel changes at most this often
 CURVES_HZ = 2.0  # the uPlot curves are resent at most this often
-TOP_DOWN_TOLERANCE = 0.02  # rad: a camera further than this from straight down is turned back
-AXIS_PX = 64  # width of a curve's y-axis labels ("10,000" fits; the default clipped it)
 
-CURVES: dict[str, tuple[str, str, str]] = {
-    "episode_length": ("Episode length (steps)", "steps", "#1e78e6"),
-    "reward": ("Reward per episode", "reward", "#e0601e"),
-    "units": ("GNG units", "units", "#2a9d4b"),
-    "quantisation_error": ("Quantisation error (relative)", "error", "#b03ab0"),
-}
-"""The live curves a snapshot may carry: key -> (title, series label, colour)."""
 
 # Colours (RGB 0-255).
-FLOOR = (246, 246, 242)
-WALL = (70, 76, 88)
-UNKNOWN_COLOUR = (190, 190, 190)
-TARGET = (40, 160, 70)
-START = (40, 110, 200)
 ROBOT = (30, 90, 200)
 ROBOT_STALLED = (220, 40, 40)
 LASER = (240, 120, 90)
@@ -105,285 +100,6 @@ DSTATE = (200, 40, 170)
 PROTO = (60, 60, 60)
 WINNER = (220, 40, 40)
 TOP_N = (245, 190, 0)
-
-
-# -- pure geometry (arrays in, arrays out) -----------------------------------------------
-
-
-def yaw_wxyz(theta: float) -> np.ndarray:
-    """Quaternion (w, x, y, z) of a rotation by ``theta`` radians about +z."""
-    return np.array([math.cos(theta / 2), 0.0, 0.0, math.sin(theta / 2)])
-
-
-def beam_angles(n: int) -> np.ndarray:
-    """Beam i's angle in the robot frame: -90 deg + i * 180/(n-1) deg (beam 0 on the right)."""
-    return np.linspace(-math.pi / 2, math.pi / 2, n) if n > 1 else np.zeros(n)
-
-
-def laser_segments(ranges: np.ndarray, z: float = 0.06) -> np.ndarray:
-    """(n, 2, 3) float32 segments from the robot's centre to each beam's end, robot frame."""
-    r = np.asarray(ranges, dtype=np.float64)
-    a = beam_angles(r.shape[0])
-    seg = np.zeros((r.shape[0], 2, 3), dtype=np.float32)
-    seg[:, :, 2] = z
-    seg[:, 1, 0] = r * np.cos(a)
-    seg[:, 1, 1] = r * np.sin(a)
-    return seg
-
-
-def laser_fan(x: float, y: float, theta: float, ranges: np.ndarray, z: float = 0.06) -> np.ndarray:
-    """(n, 2, 3) float32 beam segments in the world frame, from the pose (x, y, theta)."""
-    seg = laser_segments(ranges, z).astype(np.float64)
-    c, s = math.cos(theta), math.sin(theta)
-    px, py = seg[..., 0].copy(), seg[..., 1].copy()
-    seg[..., 0] = x + c * px - s * py
-    seg[..., 1] = y + s * px + c * py
-    return seg.astype(np.float32)
-
-
-def _is_top_down(position: Any, look_at: Any) -> bool:
-    """Whether a camera at ``position`` looking at ``look_at`` looks (nearly) straight down."""
-    v = np.asarray(look_at, dtype=np.float64) - np.asarray(position, dtype=np.float64)
-    n = float(np.linalg.norm(v))
-    return n > 0 and math.acos(max(-1.0, min(1.0, -v[2] / n))) <= TOP_DOWN_TOLERANCE
-
-
-def polar_polygon(values: np.ndarray, radius: float, z: float = 0.0) -> np.ndarray:
-    """(n-1, 2, 3) float32 segments joining the beam ends of a scan-like vector.
-
-    ``values`` is scaled so its largest entry reaches ``radius`` (a prototype's shape, not
-    its metres, is what the eye compares).
-    """
-    v = np.asarray(values, dtype=np.float64)
-    peak = float(np.max(np.abs(v))) if v.size else 0.0
-    v = v * (radius / peak) if peak > 0 else v
-    a = beam_angles(v.shape[0])
-    pts = np.stack([v * np.cos(a), v * np.sin(a), np.full_like(v, z)], axis=1)
-    return np.stack([pts[:-1], pts[1:]], axis=1).astype(np.float32)
-
-
-def occupied_rectangles(mask: np.ndarray) -> np.ndarray:
-    """Cover ``mask`` (rows, cols) with disjoint rectangles: (R, 4) int [row0, row1, col0, col1).
-
-    Row runs first, then identical runs in consecutive rows merge upwards; clean maps give
-    a handful of rectangles, SLAM maps a few thousand (a mesh of 10 triangles each).
-    """
-    m = np.asarray(mask, dtype=bool)
-    rows, cols = m.shape
-    padded = np.zeros((rows, cols + 2), dtype=np.int8)
-    padded[:, 1:-1] = m
-    diff = np.diff(padded, axis=1)
-    starts = np.argwhere(diff == 1)
-    stops = np.argwhere(diff == -1)
-    open_: dict[tuple[int, int], int] = {}  # (c0, c1) -> row0 of a rectangle still growing
-    out: list[tuple[int, int, int, int]] = []
-    by_row: dict[int, list[tuple[int, int]]] = {}
-    for (r, s), (_, e) in zip(starts, stops, strict=True):
-        by_row.setdefault(int(r), []).append((int(s), int(e)))
-    for r in range(rows + 1):
-        runs = set(by_row.get(r, ()))
-        for key in [k for k in open_ if k not in runs]:
-            out.append((open_.pop(key), r, key[0], key[1]))
-        for key in runs:
-            open_.setdefault(key, r)
-    return np.asarray(out, dtype=np.int64).reshape(-1, 4)
-
-
-def boxes_mesh(
-    rects: np.ndarray, z0: float, z1: float, sides: bool = True
-) -> tuple[np.ndarray, np.ndarray]:
-    """One mesh of axis-aligned boxes. ``rects`` (R, 4) = x0, x1, y0, y1 in metres.
-
-    Returns float32 vertices (8R, 3) and uint32 faces (10R or 2R, 3): top and, with
-    ``sides``, four walls (the bottom is never seen from above).
-    """
-    r = np.asarray(rects, dtype=np.float64).reshape(-1, 4)
-    x0, x1, y0, y1 = r[:, 0], r[:, 1], r[:, 2], r[:, 3]
-    corners = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
-    verts = np.empty((r.shape[0], 8, 3), dtype=np.float32)
-    for k, (x, y) in enumerate(corners):
-        verts[:, k] = np.stack([x, y, np.full_like(x, z0)], axis=1)
-        verts[:, k + 4] = np.stack([x, y, np.full_like(x, z1)], axis=1)
-    tri = [(4, 5, 6), (4, 6, 7)]  # top, counter-clockwise seen from above
-    if sides:
-        tri += [(0, 1, 5), (0, 5, 4), (1, 2, 6), (1, 6, 5)]
-        tri += [(2, 3, 7), (2, 7, 6), (3, 0, 4), (3, 4, 7)]
-    base = (np.arange(r.shape[0], dtype=np.uint32) * 8)[:, None, None]
-    faces = (np.asarray(tri, dtype=np.uint32)[None] + base).reshape(-1, 3)
-    return verts.reshape(-1, 3), faces
-
-
-def grid_rect_mesh(
-    grid: OccupancyGrid, mask: np.ndarray, z0: float, z1: float, sides: bool = True
-) -> tuple[np.ndarray, np.ndarray]:
-    """``boxes_mesh`` of the merged rectangles of ``mask``, in world metres."""
-    rc = occupied_rectangles(mask)
-    ox, oy = grid.origin
-    res = grid.resolution
-    rects = np.stack(
-        [ox + rc[:, 2] * res, ox + rc[:, 3] * res, oy + rc[:, 0] * res, oy + rc[:, 1] * res],
-        axis=1,
-    )
-    return boxes_mesh(rects, z0, z1, sides)
-
-
-def disc_mesh(radius: float, z0: float, z1: float, n: int = 32) -> tuple[np.ndarray, np.ndarray]:
-    """A flat cylinder (prism over an n-gon) centred on the origin."""
-    a = np.linspace(0.0, 2 * math.pi, n, endpoint=False)
-    ring = np.stack([radius * np.cos(a), radius * np.sin(a)], axis=1)
-    verts = np.concatenate(
-        [
-            np.column_stack([ring, np.full(n, z0)]),
-            np.column_stack([ring, np.full(n, z1)]),
-            [[0.0, 0.0, z1]],
-        ]
-    ).astype(np.float32)
-    top = [(2 * n, n + i, n + (i + 1) % n) for i in range(n)]
-    side = [(i, (i + 1) % n, n + (i + 1) % n) for i in range(n)]
-    side += [(i, n + (i + 1) % n, n + i) for i in range(n)]
-    return verts, np.asarray(top + side, dtype=np.uint32)
-
-
-def square_outlines(centres: np.ndarray, half: float, z: float) -> np.ndarray:
-    """(4k, 2, 3) float32 segments: a square of side 2*half around each centre (k, 2)."""
-    c = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
-    off = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=np.float64) * half
-    corners = c[:, None, :] + off[None]  # (k, 4, 2)
-    nxt = np.roll(corners, -1, axis=1)
-    seg = np.stack([corners, nxt], axis=2).reshape(-1, 2, 2)
-    return np.concatenate([seg, np.full((*seg.shape[:2], 1), z)], axis=2).astype(np.float32)
-
-
-def gallery_box(extent: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
-    """(x0, x1, y0, y1) of the region the prototype gallery fills beside the map.
-
-    A band below a wide map (width >= height), a column right of a tall one, 45 % of the
-    map's short side deep, so map and gallery together stay close to square on screen.
-    """
-    xmin, xmax, ymin, ymax = extent
-    w, h = xmax - xmin, ymax - ymin
-    if w >= h:
-        gap = 0.12 * h
-        return xmin, xmax, ymin - gap - 0.45 * h, ymin - gap
-    gap = 0.08 * w
-    return xmax + gap, xmax + gap + 0.45 * w, ymin, ymax
-
-
-@dataclass(frozen=True)
-class GalleryLayout:
-    """Where each prototype's polar plot sits: n square cells packed in ``gallery_box``."""
-
-    centres: np.ndarray  # (n, 2) cell centres, m
-    cell: float  # cell side, m
-    title_xy: tuple[float, float]  # the title's anchor (bottom-left), just above the box
-
-
-def gallery_layout(n: int, extent: tuple[float, float, float, float]) -> GalleryLayout:
-    """Row-major cells, as large as lets all ``n`` fit in the gallery's box."""
-    x0, x1, y0, y1 = gallery_box(extent)
-    bw, bh = x1 - x0, y1 - y0
-    cell = min(bh, bw, math.sqrt(bw * bh / max(n, 1)))
-    while int(bw // cell) * int(bh // cell) < n:
-        cell *= 0.97
-    cols = max(1, int(bw // cell))
-    idx = np.arange(n)
-    centres = np.stack(
-        [x0 + (idx % cols + 0.5) * cell, y1 - (idx // cols + 0.5) * cell], axis=1
-    ).reshape(-1, 2)
-    return GalleryLayout(centres, cell, (x0, y1 + 0.02 * bh))
-
-
-def scene_frame(
-    extent: tuple[float, float, float, float], aspect: float = 1.0
-) -> tuple[np.ndarray, np.ndarray]:
-    """Top-down camera (position, look_at) framing the map and its gallery.
-
-    ``aspect`` is the canvas's width / height; the vertical field of view is viser's
-    default 75 deg. The camera sits a hair south of straight overhead so the orbit controls
-    keep +z up (and the map's north at the top of the screen).
-    """
-    gx0, gx1, gy0, gy1 = gallery_box(extent)
-    xmin, xmax = min(extent[0], gx0), max(extent[1], gx1)
-    ymin, ymax = min(extent[2], gy0), max(extent[3], gy1)
-    cx, cy = (xmin + xmax) / 2, (ymin + ymax) / 2
-    t = math.tan(math.radians(75.0) / 2)
-    a = aspect if math.isfinite(aspect) and aspect > 0.1 else 1.0
-    height = 1.15 * max((ymax - ymin) / 2 / t, (xmax - xmin) / 2 / (t * a))
-    return np.array([cx, cy - 1e-3 * height, height]), np.array([cx, cy, 0.0])
-
-
-@dataclass(frozen=True)
-class _MapGeometry:
-    """Everything ``set_map`` precomputes in the caller's thread."""
-
-    name: str
-    extent: tuple[float, float, float, float]
-    walls: tuple[np.ndarray, np.ndarray]
-    unknown: tuple[np.ndarray, np.ndarray] | None
-    targets: dict[str, tuple[float, float]]
-    start_arrows: np.ndarray  # (k, 2, 3)
-    robot_radius: float
-
-
-@dataclass(frozen=True)
-class _Gallery:
-    weights: np.ndarray  # (n, d)
-    ids: tuple[int, ...]
-    run_id: str | None  # the run whose GNG this is (None: any)
-    extent: tuple[float, float, float, float]  # of the map it was laid out beside
-    layout: GalleryLayout
-    plots: np.ndarray  # (n * (d-1), 2, 3)
-
-
-def _gallery(
-    weights: np.ndarray, ids: Sequence[int], run_id: str | None, extent: tuple[float, ...]
-) -> _Gallery:
-    layout = gallery_layout(weights.shape[0], extent)  # type: ignore[arg-type]
-    plots = [
-        polar_polygon(weights[i], 0.42 * layout.cell)
-        + np.array([*layout.centres[i], 0.02], dtype=np.float32)
-        for i in range(weights.shape[0])
-    ]
-    return _Gallery(
-        weights=weights,
-        ids=tuple(int(i) for i in ids),
-        run_id=run_id,
-        extent=tuple(extent),  # type: ignore[arg-type]
-        layout=layout,
-        plots=np.concatenate(plots) if plots else np.zeros((0, 2, 3), np.float32),
-    )
-
-
-def _map_geometry(grid: OccupancyGrid) -> _MapGeometry:
-    walls = grid_rect_mesh(grid, grid.cells == OCCUPIED, 0.0, WALL_HEIGHT_M)
-    unknown = None
-    if (grid.cells == UNKNOWN).any():
-        unknown = grid_rect_mesh(grid, grid.cells == UNKNOWN, 0.0, 0.01, sides=False)
-    targets = {
-        str(k): (float(v[0]), float(v[1])) for k, v in (grid.meta.get("targets") or {}).items()
-    }
-    arrows: list[list[list[float]]] = []
-    for x, y, th_deg in (list(v)[:3] for v in (grid.meta.get("starts") or {}).values()):
-        th = math.radians(float(th_deg))
-        tip = (x + 0.45 * math.cos(th), y + 0.45 * math.sin(th))
-        arrows.append([[x, y, 0.03], [tip[0], tip[1], 0.03]])
-        for side in (-1, 1):
-            b = th + math.pi + side * 0.5
-            arrows.append(
-                [
-                    [tip[0], tip[1], 0.03],
-                    [tip[0] + 0.15 * math.cos(b), tip[1] + 0.15 * math.sin(b), 0.03],
-                ]
-            )
-    return _MapGeometry(
-        name=grid.name,
-        extent=grid.extent,
-        walls=walls,
-        unknown=unknown,
-        targets=targets,
-        start_arrows=np.asarray(arrows, dtype=np.float32).reshape(-1, 2, 3),
-        robot_radius=float(grid.meta.get("robot_radius_m", 0.2)),
-    )
 
 
 def _builtin_map_loader(name: str) -> OccupancyGrid | None:
@@ -438,7 +154,7 @@ class LabScene:
         self._closing = threading.Event()
         self._pending: dict[str, Any] | None = None
         self._busy = False  # the writer is applying what it took
-        self._pending_map: _MapGeometry | None = None
+        self._pending_map: MapGeometry | None = None
         self._pending_gallery: tuple[np.ndarray, tuple[int, ...], str | None] | None = None
         self._controls: queue.Queue[tuple[str, str, Any]] = queue.Queue(maxsize=64)
 
@@ -450,8 +166,8 @@ class LabScene:
         self._shown: tuple[str, int] | None = None
 
         # Writer-thread state (only the writer touches these after __init__).
-        self._map: _MapGeometry | None = None
-        self._gallery: _Gallery | None = None
+        self._map: MapGeometry | None = None
+        self._gallery: Gallery | None = None
         self._run_id: str | None = None
         self._last_status = 0.0
         self._last_curves = 0.0
@@ -504,7 +220,7 @@ class LabScene:
 
     def set_map(self, grid: OccupancyGrid) -> None:
         """Draw ``grid`` (walls, floor, targets, starts) and point the camera at it."""
-        geo = _map_geometry(grid)
+        geo = map_geometry(grid)
         with self._lock:
             self._pending_map = geo
             self._wake.set()
@@ -580,57 +296,11 @@ class LabScene:
 
     # -- GUI (built once; callbacks only enqueue) ----------------------------------------
     def _build_static(self) -> None:
-        import viser.uplot
-
         server = self._server
         server.scene.set_up_direction("+z")
-        server.gui.configure_theme(
-            control_width="medium", dark_mode=False, show_logo=False, show_share_button=False
+        self._panel = ScenePanel(
+            server, self._on_command_click, self._on_speed_click, self._refit_all
         )
-        server.gui.main_panel.dock_right()  # beside the canvas, not over the gallery
-        self._title = server.gui.add_markdown(_NO_RUN_TEXT)
-        with server.gui.add_folder("Run controls"):
-            self._buttons = server.gui.add_button_group("Run", ("Pause", "Resume", "Step", "Stop"))
-            self._speed = server.gui.add_button_group("Speed", SPEEDS)
-            self._control_note = server.gui.add_markdown("")
-        self._buttons.on_click(self._on_command_click)
-        self._speed.on_click(self._on_speed_click)
-        with server.gui.add_folder("Progress"):
-            self._status = server.gui.add_markdown("")
-        # Hidden until a run sends curves: empty plots only puzzle people. One plot per
-        # kind of curve (CURVES), each shown only while the watched run sends it.
-        self._curves = server.gui.add_folder("Learning curves", visible=False)
-        self._plots: dict[str, Any] = {}
-        with self._curves:
-            empty = (np.zeros(0), np.zeros(0))
-            for key, (title, label, colour) in CURVES.items():
-                self._plots[key] = server.gui.add_uplot(
-                    empty,
-                    (
-                        viser.uplot.Series(label="x"),
-                        viser.uplot.Series(label=label, stroke=colour, width=2),
-                    ),
-                    title=title,
-                    scales={
-                        "x": viser.uplot.Scale(time=False, auto=True),
-                        "y": viser.uplot.Scale(auto=True),
-                    },
-                    axes=(viser.uplot.Axis(), viser.uplot.Axis(size=AXIS_PX)),
-                    aspect=2.0,
-                    visible=False,
-                )
-        with server.gui.add_folder("View", expand_by_default=False):
-            self._top_down = server.gui.add_checkbox(
-                "Top-down 2-D view",
-                True,
-                hint="Keep the camera looking straight down (pan and zoom stay free); "
-                "untick for a free 3-D orbit.",
-            )
-            self._reframe = server.gui.add_button("Fit the map")
-        self._top_down.on_update(self._refit_all)
-        self._reframe.on_click(self._refit_all)
-        with server.gui.add_folder("What you see", expand_by_default=False):
-            server.gui.add_markdown(_LEGEND_TEXT)
 
         scene = server.scene
         self._robot = scene.add_frame("/robot", show_axes=False, visible=False)
@@ -717,7 +387,7 @@ class LabScene:
         self._gallery_title = scene.add_label(
             "/gallery/title", "", visible=False, anchor="bottom-left", font_screen_scale=0.9
         )
-        self._apply_gui_run(None)
+        self._panel.show_run(None)
 
     def _on_client_connect(self, client: Any) -> None:
         self._ask_camera(client, "fit")  # only enqueue: the writer fits its camera
@@ -729,7 +399,7 @@ class LabScene:
         size = (int(camera.image_width), int(camera.image_height))
         if self._client_sizes.get(client.client_id) != size:
             self._ask_camera(client, "fit")
-        elif self._top_down.value and not _is_top_down(camera.position, camera.look_at):
+        elif self._panel.top_down.value and not is_top_down(camera.position, camera.look_at):
             self._ask_camera(client, "top_down")
 
     def _ask_camera(self, client: Any, action: str) -> None:
@@ -766,14 +436,14 @@ class LabScene:
                 continue
             cb = self.on_control
             if cb is None:
-                self._control_note.content = "*No backend is attached to these buttons.*"
+                self._panel.control_note.content = "*No backend is attached to these buttons.*"
                 continue
             try:
                 cb(run_id, command, value)
                 shown = command if value is None else f"{command} {value}"
-                self._control_note.content = f"Sent **{shown}** to run `{run_id}`."
+                self._panel.control_note.content = f"Sent **{shown}** to run `{run_id}`."
             except Exception as exc:  # the backend's message, shown where the user clicked
-                self._control_note.content = f"**{command} failed:** {exc}"
+                self._panel.control_note.content = f"**{command} failed:** {exc}"
 
     # -- the writer --------------------------------------------------------------------
     def _write_loop(self) -> None:
@@ -798,7 +468,7 @@ class LabScene:
                     if geo is not None:
                         self._apply_map(geo)
                     if gal is not None:
-                        self._apply_gallery(_gallery(*gal, (self._map or _NO_MAP).extent))
+                        self._apply_gallery(gallery(*gal, (self._map or _NO_MAP).extent))
                     for client, action in clients.values():
                         if action == "fit":
                             self._frame_client(client)
@@ -830,68 +500,13 @@ class LabScene:
         if grid is None:
             self._unloadable.add(name)  # tried once; the backend may still call set_map
             return
-        self._apply_map(_map_geometry(grid))
+        self._apply_map(map_geometry(grid))
         if self._gallery is not None:  # re-place the gallery beside the new map
             self._apply_gallery(self._gallery)
 
-    def _apply_map(self, geo: _MapGeometry) -> None:
+    def _apply_map(self, geo: MapGeometry) -> None:
         scene = self._server.scene
-        xmin, xmax, ymin, ymax = geo.extent
-        floor = np.array([[xmin, xmax, ymin, ymax]])
-        scene.add_mesh_simple(
-            "/map/floor",
-            *boxes_mesh(floor, -0.02, -0.001, sides=False),
-            color=FLOOR,
-            receive_shadow=False,
-            cast_shadow=False,
-        )
-        if geo.walls[1].shape[0]:
-            scene.add_mesh_simple(
-                "/map/walls",
-                *geo.walls,
-                color=WALL,
-                flat_shading=True,
-                cast_shadow=False,
-                receive_shadow=False,
-            )
-        if geo.unknown is not None:
-            scene.add_mesh_simple(
-                "/map/unknown",
-                *geo.unknown,
-                color=UNKNOWN_COLOUR,
-                cast_shadow=False,
-                receive_shadow=False,
-            )
-        else:
-            scene.add_mesh_simple("/map/unknown", *_EMPTY_MESH, color=UNKNOWN_COLOUR, visible=False)
-        pts = np.array([[x, y, 0.02] for x, y in geo.targets.values()], dtype=np.float32)
-        scene.add_point_cloud(
-            "/map/targets",
-            pts.reshape(-1, 3) if pts.size else np.zeros((1, 3), np.float32),
-            TARGET,
-            point_size=0.35,
-            point_shape="circle",
-            precision="float32",
-            visible=bool(pts.size),
-        )
-        for name in list(self._target_labels):  # names are the map's own: bounded
-            if name not in geo.targets:
-                self._target_labels.pop(name).remove()
-        for name, (x, y) in geo.targets.items():
-            self._target_labels[name] = scene.add_label(
-                f"/map/target_labels/{_safe(name)}",
-                name,
-                position=(x, y + 0.25, 0.35),
-                anchor="bottom-center",
-                font_screen_scale=0.75,
-            )
-        scene.add_line_segments(
-            "/map/starts",
-            geo.start_arrows if geo.start_arrows.size else _NO_SEG,
-            START,
-            thickness=0.04,
-            visible=bool(geo.start_arrows.size),
-        )
+        draw_map(scene, geo, self._target_labels)
         verts, faces = disc_mesh(geo.robot_radius, 0.0, 0.12)
         self._body = scene.add_mesh_simple(
             "/robot/body", verts, faces, color=ROBOT, cast_shadow=False, receive_shadow=False
@@ -935,10 +550,10 @@ class LabScene:
             cam.position = look + np.array([0.0, -1e-3 * d, d])
             cam.look_at = look
 
-    def _apply_gallery(self, gal: _Gallery) -> None:
+    def _apply_gallery(self, gal: Gallery) -> None:
         extent = (self._map or _NO_MAP).extent
         if gal.extent != extent:  # the map changed since the caller laid it out
-            gal = _gallery(gal.weights, gal.ids, gal.run_id, extent)
+            gal = gallery(gal.weights, gal.ids, gal.run_id, extent)
         self._gallery = gal
         self._gallery_plots.points = gal.plots if gal.plots.size else _NO_SEG
         self._gallery_plots.visible = bool(gal.plots.size)
@@ -957,21 +572,12 @@ class LabScene:
         self._sig.pop("highlight", None)
         self._sig.pop("winner", None)
 
-    def _apply_gui_run(self, snap: dict[str, Any] | None) -> None:
-        if snap is None:
-            self._title.content = _NO_RUN_TEXT
-            return
-        self._title.content = (
-            f"**Watching run `{snap.get('run_id')}`**: {snap.get('kind', '?')} on map "
-            f"**{snap.get('map', '?')}**. The buttons below control this run, like the lab page."
-        )
-
     def _apply_snapshot(self, snap: dict[str, Any]) -> None:
         run_id = snap.get("run_id")
         if run_id != self._run_id:
             self._reset_run_state()
             self._run_id = None if run_id is None else str(run_id)
-            self._apply_gui_run(snap)
+            self._panel.show_run(snap)
             gal = self._gallery
             if gal is not None and gal.run_id is not None and gal.run_id != self._run_id:
                 self._clear_gallery()  # an earlier run's GNG (this one may have none)
@@ -1015,15 +621,12 @@ class LabScene:
         late = False
         if now - self._last_status >= 1.0 / STATUS_HZ:
             self._last_status = now
-            text = _status_text(snap)
-            if self._sig.get("status") != text:
-                self._status.content = text
-                self._sig["status"] = text
+            self._panel.show_status(snap)
         else:
             late = True
         if now - self._last_curves >= 1.0 / CURVES_HZ:
             self._last_curves = now
-            self._apply_curves(snap.get("curves"))
+            self._panel.show_curves(snap.get("curves"))
         else:
             late = True
         self._throttled = snap if late else None
@@ -1040,11 +643,7 @@ class LabScene:
         self._winner.visible = False
         self._winner_label.visible = False
         self._gallery_marks.visible = False
-        self._curves.visible = False
-        empty = (np.zeros(0), np.zeros(0))
-        for plot in self._plots.values():
-            plot.data = empty
-            plot.visible = False
+        self._panel.reset()
         self._throttled = None
 
     def _extend_trail(self, x: float, y: float) -> None:
@@ -1145,31 +744,8 @@ class LabScene:
             self._winner_label.visible = False
             self._sig["winner"] = None
 
-    def _apply_curves(self, curves: dict[str, Sequence[float]] | None) -> None:
-        if not curves or not curves.get("x"):
-            return
-        xs = curves["x"]
-        keys = [k for k in CURVES if curves.get(k)]
-        sig = (len(xs), xs[-1], tuple((k, len(curves[k])) for k in keys))
-        if sig == self._sig.get("curves"):
-            return
-        self._sig["curves"] = sig
-        if not self._curves.visible:
-            self._curves.visible = True
-        x = np.asarray(xs, dtype=np.float64)
-        for key, plot in self._plots.items():
-            if key not in keys:
-                if plot.visible:
-                    plot.visible = False
-                continue
-            y = np.asarray([np.nan if v is None else v for v in curves[key]], dtype=np.float64)
-            n = min(len(x), len(y))
-            plot.data = (x[:n], y[:n])
-            if not plot.visible:
-                plot.visible = True
 
-
-_NO_MAP = _MapGeometry(
+_NO_MAP = MapGeometry(
     "",
     (0.0, 10.0, 0.0, 6.0),
     (np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint32)),
@@ -1178,55 +754,12 @@ _NO_MAP = _MapGeometry(
     np.zeros((0, 2, 3), np.float32),
     0.2,
 )
-_EMPTY_MESH = (np.zeros((3, 3), np.float32), np.array([[0, 1, 2]], np.uint32))
-_NO_SEG = np.zeros((1, 2, 3), np.float32)
-
-_NO_RUN_TEXT = (
-    "**No run is being watched.** Start a run on the lab page, or pick one in its run list: "
-    "the robot, its laser and what it learns appear here."
-)
-_LEGEND_TEXT = """
-- **Blue disc**: the robot (red while stalled against a wall); white tick: its heading.
-- **Orange fan**: the 180-beam laser scan, beam 0 on the robot's right.
-- **Light-blue dots**: where the robot has been (the last 2000 positions).
-- **Green dots**: the map's targets; **blue arrows**: its start poses.
-- **Magenta diamonds**: distinctive states reached so far.
-- **Blue / orange line**: the current option's path (trajectory-following / hill-climbing).
-- **Red polar plot** beside the robot: the prototype of the winning GNG unit, i.e. the
-  perceptual feature that best matches the current scan.
-- **Gallery** to the right of the map: every GNG prototype; yellow boxes mark the Top-n
-  units, the red box the winner.
-"""
-
-
-def _status_text(snap: dict[str, Any]) -> str:
-    lines = [
-        f"- steps: **{int(snap.get('steps') or 0):,}**",
-        f"- episodes: **{int(snap.get('episodes') or 0):,}**",
-    ]
-    gng = snap.get("gng")
-    if gng:
-        err = gng.get("error")
-        err_s = f"{float(err):.4f}" if isinstance(err, int | float) else "n/a"
-        lines.append(
-            f"- GNG: **{gng.get('units', '?')}** units, {gng.get('edges', '?')} edges, "
-            f"error {err_s}"
-        )
-    if snap.get("winner") is not None:
-        top = ", ".join(str(u) for u in (snap.get("top_n") or ())[:8])
-        lines.append(f"- winner: unit **{snap['winner']}**; Top-n: {top or 'none'}")
-    if snap.get("stall"):
-        lines.append("- **stalled** against a wall")
-    return "\n".join(lines)
+_NO_SEG = NO_SEG
 
 
 def _segment_colours(rgb: tuple[int, int, int], n: int) -> np.ndarray:
     """(n, 2, 3) uint8: one colour for every end of n line segments."""
     return np.broadcast_to(np.array(rgb, np.uint8), (n, 2, 3)).copy()
-
-
-def _safe(name: str) -> str:
-    return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in name)[:64]
 
 
 def _accepts(host: str, port: int) -> bool:

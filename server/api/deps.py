@@ -1,0 +1,48 @@
+"""The lab's parts as FastAPI dependencies, read from ``app.state`` (``server.app`` sets them).
+
+A route asks for what it uses: ``store: StoreDep``, ``maps: MapsDep``, ``manager:
+ManagerDep``, ``feeder: FeederDep`` (None without a live scene), ``scene: SceneDep``.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Annotated, Any
+
+from fastapi import Depends, Request
+
+from server.runs.manager import RunManager
+from server.store import MapStore, Store
+
+
+def get_store(request: Request) -> Store:
+    return request.app.state.store
+
+
+def get_maps(request: Request) -> MapStore:
+    return request.app.state.maps
+
+
+def get_manager(request: Request) -> RunManager:
+    return request.app.state.manager
+
+
+def get_feeder(request: Request) -> Any:
+    return request.app.state.feeder
+
+
+def get_scene(request: Request) -> Any:
+    return request.app.state.scene
+
+
+def get_closed(request: Request) -> threading.Event:
+    """Set once the app is shutting down (long-lived answers end)."""
+    return request.app.state.closed
+
+
+StoreDep = Annotated[Store, Depends(get_store)]
+MapsDep = Annotated[MapStore, Depends(get_maps)]
+ManagerDep = Annotated[RunManager, Depends(get_manager)]
+FeederDep = Annotated[Any, Depends(get_feeder)]
+SceneDep = Annotated[Any, Depends(get_scene)]
+ClosedDep = Annotated[threading.Event, Depends(get_closed)]

@@ -1,0 +1,111 @@
+"""The server's shape: no import circles (lazy imports included), no module importing
+another module's private names, no module much over 800 lines."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SERVER = ROOT / "server"
+MAX_LINES = 800
+TOO_LONG_FOR_NOW = {"server.api.demo"}
+"""Modules still over the limit: the teaching demo's router, which the option engine's
+rewrite (issue 8) is changing at the same time; split it once that has landed."""
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for p in sorted(SERVER.rglob("*.py")):
+        parts = p.relative_to(ROOT).with_suffix("").parts
+        name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+        out[name] = p
+    return out
+
+
+def _imports(name: str, path: Path, known: set[str]) -> list[tuple[str, list[str], int]]:
+    """(module, names, line) of every server import in ``path``, wherever it sits."""
+    tree = ast.parse(path.read_text())
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out += [(a.name, [], node.lineno) for a in node.names if a.name in known]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            if node.module in known:
+                names = [a.name for a in node.names]
+                subs = [f"{node.module}.{n}" for n in names if f"{node.module}.{n}" in known]
+                if subs:  # from server.api import demo: the submodule is the import
+                    out += [(s, [], node.lineno) for s in subs]
+                    names = [n for n in names if f"{node.module}.{n}" not in known]
+                if names:
+                    out.append((node.module, names, node.lineno))
+    return out
+
+
+def test_no_module_imports_another_modules_private_names() -> None:
+    mods = _modules()
+    bad = [
+        f"{name}:{line} imports {target}.{n}"
+        for name, path in mods.items()
+        for target, names, line in _imports(name, path, set(mods))
+        for n in names
+        if n.startswith("_") and target != name
+    ]
+    assert bad == []
+
+
+def test_no_import_circles() -> None:
+    mods = _modules()
+    graph = {
+        name: {t for t, _, _ in _imports(name, path, set(mods)) if t != name}
+        for name, path in mods.items()
+    }
+    # A package's __init__ is imported on the way to its submodules: ignore that edge.
+    for name in graph:
+        graph[name] = {t for t in graph[name] if not name.startswith(t + ".")}
+    state: dict[str, int] = {}
+    cycles: list[list[str]] = []
+
+    def visit(n: str, stack: list[str]) -> None:
+        state[n] = 1
+        for t in sorted(graph.get(n, ())):
+            if state.get(t) == 1:
+                cycles.append([*stack[stack.index(t) :], t] if t in stack else [n, t])
+            elif t not in state:
+                visit(t, [*stack, t])
+        state[n] = 2
+
+    for n in sorted(graph):
+        if n not in state:
+            visit(n, [n])
+    assert cycles == []
+
+
+def test_no_server_module_is_much_over_800_lines() -> None:
+    long = {
+        name: len(path.read_text().splitlines())
+        for name, path in _modules().items()
+        if len(path.read_text().splitlines()) > MAX_LINES
+    }
+    assert set(long) <= TOO_LONG_FOR_NOW, long
+
+
+def test_every_server_import_names_a_module_of_this_tree() -> None:
+    # A stale path (e.g. ``from server import worker`` after a move) would be found through
+    # another checkout on the path, or fail only when a worker starts.
+    mods = _modules()
+    dangling = []
+    for name, path in mods.items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                if node.module.split(".")[0] != "server":
+                    continue
+                for a in node.names:
+                    full = f"{node.module}.{a.name}"
+                    if node.module not in mods or (node.module == "server" and full not in mods):
+                        dangling.append(f"{name}:{node.lineno} from {node.module} import {a.name}")
+            elif isinstance(node, ast.Import):
+                for a in node.names:
+                    if a.name.split(".")[0] == "server" and a.name not in mods:
+                        dangling.append(f"{name}:{node.lineno} import {a.name}")
+    assert dangling == []
