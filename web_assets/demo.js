@@ -1,12 +1,11 @@
 // SODA Lab teaching demo: units (prototypes), activation maps, hill-climbing, trajectory
 // following and a learned A1 policy, for a run with a trained GNG. Plain JavaScript, no build
 // step, no CDN; every figure is drawn here on a <canvas>. Talks to /api/runs/{id}/demo/...
-// (server/api_demo.py). window.demoState holds what the page shows (the browser tests read it).
-"use strict";
+// (server/api/demo.py). window.demoState holds what the page shows (the browser tests read it).
+import { api } from "./api.js";
+import { drawLaserFan, drawRobot as drawRobotDisc, gridImage } from "./mapview.js";
 
 (() => {
-  // -- plumbing: the token and JSON requests (common.js) ------------------------------------
-  const { api } = window.SodaLab;
 
   const $ = (sel) => document.querySelector(sel);
   const el = (tag, attrs = {}, text) => {
@@ -168,26 +167,13 @@
       return;
     }
     const { rows, cols, rle, values } = m.grid;
-    const c = document.createElement("canvas");
-    c.width = cols;
-    c.height = rows;
-    const g = c.getContext("2d");
-    const img = g.createImageData(cols, rows);
     const colour = { [values.free]: [255, 255, 255], [values.occupied]: [82, 90, 107], [values.unknown]: [214, 218, 226] };
+    const cells = new Uint8Array(rows * cols);
     let k = 0;
-    for (let q = 0; q < rle.length; q += 2) {
-      const rgb = colour[rle[q]] || [214, 218, 226];
-      for (let n = 0; n < rle[q + 1]; n++, k++) {
-        const r = Math.floor(k / cols), col = k % cols;
-        const o = ((rows - 1 - r) * cols + col) * 4;
-        img.data[o] = rgb[0];
-        img.data[o + 1] = rgb[1];
-        img.data[o + 2] = rgb[2];
-        img.data[o + 3] = 255;
-      }
-    }
-    g.putImageData(img, 0, 0);
-    mapImg = c;
+    for (let q = 0; q < rle.length; q += 2) cells.fill(rle[q], k, (k += rle[q + 1]));
+    const grid = gridImage(rows, cols, (v) => colour[v] || [214, 218, 226]);
+    grid.paint(cells, 0, 0, rows - 1, cols - 1);
+    mapImg = grid.img;
     draw();
   }
 
@@ -401,36 +387,13 @@
   }
 
   function drawRobot(g, pose, ranges) {
-    const [px, py] = toPx(pose.x, pose.y);
     const th = (pose.theta_deg * Math.PI) / 180;
     if (ranges && S.info) {
-      // The laser fan: each beam from the centre to where it hit (screen y points down).
-      const angles = S.info.laser.beam_angles_deg;
-      g.fillStyle = "rgba(235, 90, 60, 0.13)";
-      g.strokeStyle = "rgba(235, 90, 60, 0.75)";
-      g.lineWidth = 1;
-      g.beginPath();
-      g.moveTo(px, py);
-      for (let b = 0; b < ranges.length; b++) {
-        const a = th + (angles[b] * Math.PI) / 180;
-        g.lineTo(px + ranges[b] * scale * Math.cos(a), py - ranges[b] * scale * Math.sin(a));
-      }
-      g.closePath();
-      g.fill();
-      g.stroke();
+      // The laser fan: each beam from the centre to where it hit.
+      const angles = S.info.laser.beam_angles_deg.map((d) => th + (d * Math.PI) / 180);
+      drawLaserFan(g, toPx, pose.x, pose.y, ranges, angles);
     }
-    const r = S.info.robot.radius * scale;
-    g.fillStyle = "#1e5ac8";
-    g.strokeStyle = "#fff";
-    g.lineWidth = 2;
-    g.beginPath();
-    g.arc(px, py, Math.max(r, 5), 0, 2 * Math.PI);
-    g.fill();
-    g.stroke();
-    g.beginPath();
-    g.moveTo(px, py);
-    g.lineTo(px + Math.max(r, 5) * 1.6 * Math.cos(th), py - Math.max(r, 5) * 1.6 * Math.sin(th));
-    g.stroke();
+    drawRobotDisc(g, toPx, pose.x, pose.y, th, Math.max(S.info.robot.radius * scale, 5));
   }
 
   function drawPolicyPaths(g) {

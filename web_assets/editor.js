@@ -2,13 +2,12 @@
 // Plain JavaScript and a 2-D canvas, no build step, no CDN. The map is a grid of cells
 // (0 free, 1 wall, 2 unknown; row 0 at the bottom, as GET /api/maps/{name} gives it); the
 // view shows it from above with x to the right and y up, in metres. The server checks and
-// stores it (server/api_editor.py): POST /api/maps/validate, PUT /api/maps/{name},
+// stores it (server/api/editor.py): POST /api/maps/validate, PUT /api/maps/{name},
 // POST /api/maps/scan (the simulator's own laser), POST /api/maps/parse (imports).
-"use strict";
+import { api, withToken } from "./api.js";
+import { drawLaserFan, gridImage } from "./mapview.js";
 
 (() => {
-  // -- plumbing: the token and JSON requests (common.js) ------------------------------------
-  const { withToken, api } = window.SodaLab;
 
   const $ = (sel) => document.querySelector(sel);
   const FREE = 0, WALL = 1, UNKNOWN = 2;
@@ -39,8 +38,8 @@
     dirty: false, tool: "line", paint: WALL, size: 2, filled: true,
     undo: [], redo: [], probe: null, problems: [], view: null, seq: 0, validating: false,
   };
-  let img = null; // offscreen canvas: one pixel per cell, top row first
-  let imgData = null;
+  let img = null; // offscreen canvas: one pixel per cell, top row first (mapview.gridImage)
+  let grid = null;
   let rleCache = null;
 
   // -- cells ---------------------------------------------------------------------------------
@@ -50,28 +49,14 @@
     S.res = res;
     S.origin = [origin[0], origin[1]];
     S.cells = cells;
-    img = document.createElement("canvas");
-    img.width = cols;
-    img.height = rows;
-    imgData = img.getContext("2d").createImageData(cols, rows);
+    grid = gridImage(rows, cols, (v) => COLORS[v] || COLORS[UNKNOWN]);
+    img = grid.img;
     paintImage(0, 0, rows - 1, cols - 1);
     rleCache = null;
   }
 
   function paintImage(r0, c0, r1, c1) {
-    const d = imgData.data;
-    for (let r = r0; r <= r1; r++) {
-      const y = S.rows - 1 - r;
-      for (let c = c0; c <= c1; c++) {
-        const rgb = COLORS[S.cells[r * S.cols + c]] || COLORS[UNKNOWN];
-        const k = (y * S.cols + c) * 4;
-        d[k] = rgb[0];
-        d[k + 1] = rgb[1];
-        d[k + 2] = rgb[2];
-        d[k + 3] = 255;
-      }
-    }
-    img.getContext("2d").putImageData(imgData, 0, 0, c0, S.rows - 1 - r1, c1 - c0 + 1, r1 - r0 + 1);
+    grid.paint(S.cells, r0, c0, r1, c1);
   }
 
   function decodeRle(grid) {
@@ -524,32 +509,12 @@
     const [px, py] = toPx(p.pose[0], p.pose[1]);
     ctx.save();
     if (p.ranges) {
-      ctx.beginPath();
-      ctx.moveTo(px, py);
-      for (let i = 0; i < p.ranges.length; i++) {
-        const x = p.pose[0] + p.ranges[i] * Math.cos(p.angles[i]);
-        const y = p.pose[1] + p.ranges[i] * Math.sin(p.angles[i]);
-        const [qx, qy] = toPx(x, y);
-        ctx.lineTo(qx, qy);
-      }
-      ctx.closePath();
-      ctx.fillStyle = "rgba(235, 90, 60, 0.13)";
-      ctx.fill();
-      ctx.strokeStyle = "rgba(235, 90, 60, 0.55)";
-      ctx.lineWidth = 1;
-      for (let i = 0; i < p.ranges.length; i += 6) {
-        const [qx, qy] = toPx(p.pose[0] + p.ranges[i] * Math.cos(p.angles[i]), p.pose[1] + p.ranges[i] * Math.sin(p.angles[i]));
-        ctx.beginPath();
-        ctx.moveTo(px, py);
-        ctx.lineTo(qx, qy);
-        ctx.stroke();
-      }
-      ctx.fillStyle = "#eb5a3c";
-      for (let i = 0; i < p.ranges.length; i++) {
-        if (p.ranges[i] >= p.max_range) continue;
-        const [qx, qy] = toPx(p.pose[0] + p.ranges[i] * Math.cos(p.angles[i]), p.pose[1] + p.ranges[i] * Math.sin(p.angles[i]));
-        ctx.fillRect(qx - 1.5, qy - 1.5, 3, 3);
-      }
+      drawLaserFan(ctx, toPx, p.pose[0], p.pose[1], p.ranges, p.angles, {
+        every: 6,
+        hits: true,
+        maxRange: p.max_range,
+        line: "rgba(235, 90, 60, 0.55)",
+      });
     }
     const fits = p.fits !== false;
     const color = p.fits === undefined ? "#5d6678" : fits ? "#1f8a4c" : "#c0392b";

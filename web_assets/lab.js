@@ -1,11 +1,9 @@
 // SODA Lab page: run list, new-run form, controls for the selected run, the live scene.
 // Plain JavaScript, no build step, no CDN. Talks to the REST API under /api; the scene is
 // viser's own client in an iframe, connected through the app's websocket relay (/viser/ws).
-"use strict";
+import { TOKEN, api, messageOf, withToken } from "./api.js";
 
 (() => {
-  // -- plumbing: the token and JSON requests (common.js) ------------------------------------
-  const { TOKEN, withToken, messageOf, api } = window.SodaLab;
 
   const $ = (sel) => document.querySelector(sel);
   const fmt = (n) => (n === undefined || n === null || n === "" ? "–" : Number(n).toLocaleString("en-US"));
