@@ -21,7 +21,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from soda.argtypes import non_negative_int, positive_int
+from soda.argtypes import add_hc_stop, non_negative_int, positive_int
 
 SCALE_CHOICES = ("quick", "full", "tiny")
 """``tiny`` (hidden from --help) is the smoke tests' size."""
@@ -55,13 +55,7 @@ def configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
         metavar="PATH",
         help="a saved GNG (NAME.npz); default: train one from the seed, cached in --out",
     )
-    p.add_argument(
-        "--hc-stop",
-        choices=("abs", "signed"),
-        default="abs",
-        help="hc and navigation experiments: the HC k-Markov test, eq. 3.12's mean |delta f| "
-        "(abs, default) or Table 3.3's signed mean delta f (signed)",
-    )
+    add_hc_stop(p.add_argument)
     p.set_defaults(func=cmd_experiment)
     return p
 
@@ -132,8 +126,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
             )
         else:
             cfg = e52.SCALES[args.scale]
-            if getattr(args, "hc_stop", "abs") == "signed":  # Table 3.3's reading of eq. 3.12
-                cfg = replace(cfg, hc=replace(cfg.hc, signed_stop=True))
+            if getattr(args, "hc_stop", None):
+                cfg = replace(cfg, hc=replace(cfg.hc, stop=args.hc_stop))
             res = e52.run_hc_experiment(
                 cfg, args.out, progress=_Bar(bar, "E5.2 HC"),
                 log=lambda s: bar.console.print(s, highlight=False), **kw,

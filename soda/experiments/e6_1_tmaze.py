@@ -209,7 +209,7 @@ def make_figures(
         plot_learning_curves(
             run["agents"], out / "fig6_2_learning_curves.png", smooth=cfg.smooth,
             title=f"E6.1 (Fig. 6.2): T-Maze learning, {cfg.gngs} GNGs x {cfg.agents} agents "
-            f"per condition; A1's HC stop: {HC_STOP_LABELS[cfg.hc.signed_stop]}",
+            f"per condition; A1's HC stop: {HC_STOP_LABELS[cfg.hc.stop]}",
             timeout=cfg.timeout(), min_path=min_path,
         ).name
     ]  # fmt: skip

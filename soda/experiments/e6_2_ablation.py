@@ -210,7 +210,7 @@ def make_figures(
         plot_learning_curves(
             run["agents"], out / "fig6_5_learning_curves.png", smooth=cfg.smooth,
             title=f"E6.2 (Fig. 6.5): A1 vs TF-only vs A0, top-left -> bottom, {cfg.gngs} GNGs "
-            f"x {cfg.agents} agents; A1's HC stop: {HC_STOP_LABELS[cfg.hc.signed_stop]}",
+            f"x {cfg.agents} agents; A1's HC stop: {HC_STOP_LABELS[cfg.hc.stop]}",
             timeout=cfg.timeout(), ncols=1,
         ).name
     ]  # fmt: skip

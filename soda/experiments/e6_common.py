@@ -45,13 +45,19 @@ import numpy as np
 
 from soda.experiments.e5_common import mean_sd_sem, moving_average, provide_gng, rounded, welch
 from soda.experiments.runner import agent_seed, run_agents
+from soda.learn.action_stats import STAT_DEFINITIONS
 from soda.learn.hill_climbing import HCParams
 from soda.learn.navigation import (
     CONDITION_A0,
+    CONDITION_A1,
+    CONDITION_A1_ORACLE,
+    ENTROPY_PARTS,
     EPISODE_DEFINITIONS,
     EpisodeLog,
     EpisodeTrace,
     NavParams,
+    entropy_decomposition,
+    transition_entropy,
 )
 from soda.learn.trajectory_following import TFParams
 
@@ -59,10 +65,11 @@ CONDITION_LABELS = {
     "A0": "A0 (primitive actions)",
     "A1": "A1 (TF + HC)",
     "TF": "TF only (no HC)",
+    "A1-oracle": "A1 with the sampling climber (oracle HC)",
 }
-CONDITION_COLOURS = {"A0": "#c0392b", "A1": "#1f5fbf", "TF": "#27ae60"}
-HC_STOP_LABELS = {False: "eq. 3.12 mean |delta f|", True: "Table 3.3 signed mean delta f"}
-"""How the HC step of A1 stops (``HCParams.signed_stop``); shown in the summary rows."""
+CONDITION_COLOURS = {"A0": "#c0392b", "A1": "#1f5fbf", "TF": "#27ae60", "A1-oracle": "#8e44ad"}
+HC_STOP_LABELS = {"signed": "net progress (signed mean delta f)", "abs": "eq. 3.12 mean |delta f|"}
+"""How the HC step of A1 stops (``HCParams.stop``); shown in the summary rows."""
 
 DEFINITIONS = {
     "final_mean_steps": "mean over agents of the mean primitive steps of its last 50 "
@@ -75,8 +82,14 @@ DEFINITIONS = {
     "transition_entropy_bits": "mean over agents of the mean over its (s, a) pairs of the "
     "entropy in bits of the empirical P(s'|s,a), counted over the whole run (Sec. 6.2)",
     "visited_states": "mean over agents of the number of states in its navigation Q-table",
-    "hc_stop": "A1 rows: the k-Markov test ending the HC step, eq. 3.12 (mean |delta f| over "
-    "c_w steps < c_stop, the default) or Table 3.3's signed form (mean delta f < c_stop)",
+    "hc_stop": "A1 rows: the k-Markov test ending the HC step: net progress (signed mean "
+    "delta f over c_w steps < c_stop, the default) or eq. 3.12 as printed (mean |delta f|)",
+    "transition_entropy_winner_bits": "as transition_entropy_bits with s' seen as its winner "
+    "alone (stall and compass dropped)",
+    "entropy_decomposition": "mean over agents of the transition entropy with s' seen as its "
+    "winner, as (stall, winner), and whole; plug-in and Miller-Madow-corrected "
+    "((m - 1) / (2 N ln 2) bits added per (s, a) pair with m outcomes seen in N decisions)",
+    **{k: f"mean over agents of its {k}: {v}" for k, v in STAT_DEFINITIONS.items()},
     "learning_curve": "per agent the trailing moving average (window smooth) of primitive "
     "steps per episode; mean over agents, band +- one standard error across agents",
     "p_final_steps": "Welch two-sided t-test of the per-agent final means against those of the "
@@ -198,7 +211,7 @@ def _task_signature(task: dict[str, Any]) -> dict[str, Any]:
     sig["nav"] = asdict(NavParams(**task["nav"]))
     if task["condition"] != CONDITION_A0:
         sig["tf"] = asdict(TFParams(**task["tf"]))
-    if task["condition"] == "A1":
+    if task["condition"] in (CONDITION_A1, CONDITION_A1_ORACLE):
         sig["hc"] = asdict(HCParams(**task["hc"]))
     return rounded(sig)
 
@@ -299,6 +312,9 @@ def run_agent_task(task: dict[str, Any], report: Callable[[int], None]) -> dict[
         "log": log.to_json(),
         "visited_states": agent.n_states(),
         "transition_entropy_bits": agent.transition_entropy(),
+        "transition_entropy_winner_bits": transition_entropy(counts, ENTROPY_PARTS["winner"]),
+        "entropy_decomposition": entropy_decomposition(counts),
+        "action_stats": agent.stats.summary(),
         "transition_pairs": len({(s, a) for s, a, _ in counts}),
         "primitive_steps": agent.clock,
         "options": 0 if agent.tf is None else len(agent.tf) + (len(agent.hc) if agent.hc else 0),
@@ -514,7 +530,12 @@ def summarise(
                 "abstract_actions_per_success_sem": sem_abstract,
                 "transition_entropy_bits": float(np.mean(ent)) if ent else None,
                 "visited_states": float(np.mean([a["visited_states"] for a in agents])),
-                "hc_stop": None if cond != "A1" else HC_STOP_LABELS[cfg.hc.signed_stop],
+                "transition_entropy_winner_bits": _mean_of(
+                    agents, "transition_entropy_winner_bits"
+                ),
+                "entropy_decomposition": _mean_decomposition(agents),
+                **{k: _mean_of(agents, "action_stats", k) for k in STAT_DEFINITIONS},
+                "hc_stop": HC_STOP_LABELS[cfg.hc.stop] if cond in HC_CONDITIONS else None,
                 "first_success_episode_median": _median_first_success(agents),
                 "primitive_steps_total": int(sum(a["primitive_steps"] for a in agents)),
                 "agent_wall_s_total": float(sum(a["wall_s"] for a in agents)),
@@ -531,6 +552,33 @@ def summarise(
                     t, p = welch(finals[(route, c1)], finals[(route, c2)])
                 tests.append({"route": route, "a": c1, "b": c2, "welch_t": t, "p_final_steps": p})
     return rows, tests
+
+
+HC_CONDITIONS = (CONDITION_A1, CONDITION_A1_ORACLE)
+"""Conditions whose actions end with an HC step."""
+
+
+def _mean_of(agents: list[dict[str, Any]], *keys: str) -> float | None:
+    """Mean over agents of ``agent[k0][k1]...``, skipping agents where it is missing or None
+    (A0 agents have no action statistics)."""
+    vals = []
+    for a in agents:
+        v: Any = a
+        for k in keys:
+            v = v.get(k) if isinstance(v, dict) else None
+        if v is not None and math.isfinite(float(v)):
+            vals.append(float(v))
+    return float(np.mean(vals)) if vals else None
+
+
+def _mean_decomposition(agents: list[dict[str, Any]]) -> dict[str, dict[str, float | None]]:
+    return {
+        part: {
+            est: _mean_of(agents, "entropy_decomposition", part, est)
+            for est in ("plugin", "miller_madow")
+        }
+        for part in ENTROPY_PARTS
+    }
 
 
 def _median_first_success(agents: list[dict[str, Any]]) -> float | None:

@@ -3,7 +3,7 @@
 
     soda experiment tmaze    --scale quick|full --seed S --out DIR [--workers N]
                              [--backend local|ray] [--address ADDR] [--routes A-B,...]
-                             [--conditions A0,A1[,TF]] [--hc-stop abs|signed]
+                             [--conditions A0,A1[,TF]] [--hc-stop signed|abs]
                              [--gngs N] [--agents N] [--episodes N]
     soda experiment ablation --scale quick|full ...   (E6.2, A1 vs TF-only vs A0)
     soda experiment aces     --scale quick|full ...   (E6.3, aces4, A0 vs A1)
@@ -37,7 +37,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from soda.argtypes import non_negative_int, positive_int
+from soda.argtypes import add_hc_stop, non_negative_int, positive_int
 
 NAV_EXPERIMENTS = ("tmaze", "ablation", "aces")
 SCALE_CHOICES = ("quick", "full", "tiny")
@@ -55,10 +55,14 @@ def _routes(text: str) -> list[tuple[str, str]]:
 
 
 def _conditions(text: str) -> tuple[str, ...]:
+    from soda.learn.navigation import CONDITIONS  # lazily: `soda --help` stays fast
+
     conds = tuple(c.strip() for c in text.split(",") if c.strip())
-    bad = [c for c in conds if c not in ("A0", "A1", "TF")]
+    bad = [c for c in conds if c not in CONDITIONS]
     if bad or not conds:
-        raise argparse.ArgumentTypeError(f"conditions are a comma list of A0, A1, TF; got '{text}'")
+        raise argparse.ArgumentTypeError(
+            f"conditions are a comma list of {', '.join(CONDITIONS)}; got '{text}'"
+        )
     return conds
 
 
@@ -83,15 +87,14 @@ def _add_options(p: argparse.ArgumentParser) -> None:
     add("--routes", type=_routes, default=None, metavar="A-B,...",
         help="navigation experiments: only these start-goal routes, e.g. top_left-bottom")  # fmt: skip
     add("--conditions", type=_conditions, default=None, metavar="A0,A1,TF",
-        help="navigation experiments: run these conditions instead of the experiment's")  # fmt: skip
+        help="navigation experiments: run these conditions instead of the experiment's "
+        "(A1-oracle: A1 with the sampling climber as its HC step)")  # fmt: skip
     for flag, what in (("--gngs", "GNGs (feature sets)"), ("--agents", "agents per GNG and condition"),
                        ("--episodes", "episodes per agent")):  # fmt: skip
         add(flag, type=positive_int, default=None, metavar="N",
             help=f"navigation experiments: {what} instead of the scale's (a reduced run "
             "re-run with the full scale's numbers continues where it stopped)")  # fmt: skip
-    add("--hc-stop", choices=("abs", "signed"), default="abs",
-        help="hc and navigation experiments: the HC k-Markov test, eq. 3.12's mean |delta f| "
-        "(abs, default) or Table 3.3's signed mean delta f (signed)")  # fmt: skip
+    add_hc_stop(add)
 
 
 def configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -167,8 +170,8 @@ def run_experiment(args: argparse.Namespace, progress: Any = None) -> dict[str, 
     for field in ("gngs", "agents", "episodes"):
         if getattr(args, field, None):
             cfg = replace(cfg, **{field: getattr(args, field)})
-    if getattr(args, "hc_stop", "abs") == "signed":
-        cfg = replace(cfg, hc=replace(cfg.hc, signed_stop=True))
+    if getattr(args, "hc_stop", None):
+        cfg = replace(cfg, hc=replace(cfg.hc, stop=args.hc_stop))
     if getattr(args, "gng", None):
         raise ValueError("--gng is for the Ch. 5 experiments; navigation trains its own GNGs")
     runner = {

@@ -3,15 +3,35 @@
 Learned option HC_i (Sec. 3.4.2, Table 3.3), Sarsa(lambda) over ``Top^4(y)`` and A0:
 
     initiation   I_i = { y : argmax_j f_j(y) = i }                                    (3.14)
-    termination  beta_i = 1 iff (1 / c_w) sum_{k=0}^{c_w - 1} |Delta^{t-k} f_i| < c_stop   (3.12)
-                 with Delta^t f_i = f_i(y_t) - f_i(y_{t-1})                           (3.13)
+    termination  beta_i = 1 iff (f_i(y_t) - f_i(y_{t-c_w})) / c_w < c_stop   (net progress)
+                 i.e. (1 / c_w) sum_{k=0}^{c_w - 1} Delta^{t-k} f_i < c_stop, with
+                 Delta^t f_i = f_i(y_t) - f_i(y_{t-1})                                (3.13)
     pseudo-reward R_i = c_R1 Delta f_i - c_R2 if not terminal, f_i(y) if terminal     (3.15)
     actions      A_i = A0                                                             (3.16)
 
-**Decision:** HC_i ends only by eq. 3.12 (Table 3.3), not when ``y`` leaves I_i: it climbs
-f_i wherever that leads. Eq. 3.12 writes the test as ``ceil(c_stop - mean)``, which is 1 exactly when the mean is
-below ``c_stop`` (the mean of |Delta f| lies in [0, 1]). **Decision:** the window needs
-``c_w`` deltas, so the option takes at least ``c_w`` steps. Sarsa (Sec. 5.2.2): ``alpha 0.1,
+**Decision (the k-Markov stop, 2026-12-16; spec section 5).** Eq. 3.12 prints ``|Delta f|``
+inside the window mean; the text it formalises (Sec. 3.4.1) asks for a test that the greedy
+policy "hovers near the true local maximum ... with little net increase", and Sec. 5.2.3
+speaks of the "average change ... near zero": net progress. Measured here, the |Delta f|
+reading stops almost anywhere in a broad basin (one primitive step changes f by about
+0.006: 62 % of climbs stopped after exactly c_w steps, having gained +0.003) or never near a
+maximum (hovering keeps |Delta f| up); the thesis's own step budgets (about 26 primitive
+steps per A1 action, Fig. 6.5-6.7) fit only the net-progress reading. So the default is the
+signed window mean (``HCParams.stop = "signed"``); eq. 3.12 as printed is ``stop = "abs"``
+(``--hc-stop abs``), named in every results file. (Table 3.3 is no evidence either way: the
+seed text lost its absolute-value bars.)
+
+**Decision (stalls, our departure):** a stalled step never satisfies the stop test. A robot
+pushing on a wall does not move (spec section 1), its scan is frozen up to the laser noise
+and every delta is about 0, which is not a local maximum of f_i.
+
+**Decision:** HC_i ends only by the k-Markov test (or the safety cap), not when ``y`` leaves
+I_i: it climbs f_i wherever that leads, as Table 3.3 defines it. ``HCParams.end_on_exit``
+is the named variant that also ends it when the winner is no longer i (terminal reward
+``f_i(y)``, low there, so the option learns to stay), measured against the thesis-literal
+one in ``docs/reproduction.md``. Eq. 3.12 writes the test as ``ceil(c_stop - mean)``, which
+is 1 exactly when the mean is below ``c_stop``. **Decision:** the window needs ``c_w``
+deltas, so the option takes at least ``c_w`` steps. Sarsa (Sec. 5.2.2): ``alpha 0.1,
 gamma 0.997, lambda 0.9``, no epsilon, every Q initialised "optimistically" to 1.0. Options
 ``c_stop = 0.005, c_w = 10, c_R1 = 10, c_R2 = 0.001``; Top-3/4/5 are compared in Ch. 5.
 
@@ -40,8 +60,8 @@ Hand-coded climbers, both greedy in the feature-action delta (Table 3.2)
   is a primitive step and counts.
 - **linear predictive model** (Sec. 5.2.1, eq. 5.1-5.8): ``y_hat - y = A_a y + b_a`` per
   action (``LinearActionModel``), ``G_ij = f_i(y_hat_j) - f_i(y)`` (3.11); stop by the
-  k-Markov rule 3.12 like the learned option (Sec. 3.4.1: approximate models may never see
-  all-negative deltas).
+  k-Markov rule like the learned option, the same reading (``HCParams.stop``) and the same
+  stall rule (Sec. 3.4.1: approximate models may never see all-negative deltas).
 
 Safety caps (not in the thesis; truncations, cause "timeout"): ``max_steps`` primitive steps
 (2000) for the learned option and the model, ``max_steps_sampling`` (14000 = 7 x 2000: the
@@ -53,8 +73,9 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Iterator, Sequence
+from collections.abc import Generator, Iterator, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -63,6 +84,7 @@ from soda.learn.features import FeatureMap
 from soda.learn.gng import HomeostaticGNG, sqdist
 from soda.learn.options import (
     CAUSE_K_MARKOV,
+    CAUSE_LEFT_NEIGHBOURHOOD,
     CAUSE_NO_IMPROVEMENT,
     CAUSE_NOT_INITIATED,
     CAUSE_TIMEOUT,
@@ -70,9 +92,11 @@ from soda.learn.options import (
     KIND_HC_MODEL,
     KIND_HC_SAMPLING,
     OptionResult,
+    OptionSteps,
     Percept,
     as_percept,
     check_single_robot,
+    drive,
     learner_seed,
 )
 from soda.learn.sarsa import SarsaLambda, SarsaParams
@@ -80,13 +104,17 @@ from soda.sim.laser import LaserParams
 from soda.sim.motor import A0, MotorBasis
 from soda.sim.world import BatchWorld
 
+HC_STOPS = ("signed", "abs")
+"""Readings of the k-Markov stop (``HCParams.stop``): net progress, or eq. 3.12's |Delta f|."""
+
 
 @dataclass(frozen=True)
 class HCParams:
     """HC option parameters; defaults are the thesis's (Sec. 3.4, 5.2.2)."""
 
     c_stop: float = 0.005
-    """k-Markov threshold on the mean |Delta f_i| per step (activation units). Sec. 5.2.2."""
+    """k-Markov threshold on the window mean of Delta f_i per step (activation units; signed
+    or absolute, ``stop``). Sec. 5.2.2."""
     c_w: int = 10
     """k-Markov window (primitive steps). Sec. 5.2.2: 10."""
     c_r1: float = 10.0
@@ -108,17 +136,21 @@ class HCParams:
     max_steps_sampling: int = 14000
     """Safety cap on primitive steps of the sampling climber, sampling included (7 x
     ``max_steps``: it spends 2|A0| - 1 steps per move; not in the thesis)."""
-    signed_stop: bool = False
-    """k-Markov test on the *signed* deltas: stop when the mean of ``f_i(y_t) - f_i(y_{t-1})``
-    over the last ``c_w`` steps (the net rise over the window / c_w) is below ``c_stop``, as
-    Table 3.3 prints the test (no absolute value). False (default): eq. 3.12's ``|Delta f|``.
-    The learned option and the model climber honour it."""
+    stop: str = "signed"
+    """Reading of the k-Markov test (module docstring): ``"signed"`` (default), stop when the
+    net progress over the window, ``(f_i(y_t) - f_i(y_{t-c_w})) / c_w``, is below ``c_stop``;
+    ``"abs"``, eq. 3.12 as printed, the mean of ``|Delta f_i|``. The learned option and the
+    model climber honour it."""
+    end_on_exit: bool = False
+    """Variant, not the thesis's: HC_i also ends (terminal) when the winner is no longer i."""
 
     def __post_init__(self) -> None:
         if self.c_w < 1:
             raise ValueError(f"HCParams.c_w must be >= 1, got {self.c_w}")
         if self.top_n < 1:
             raise ValueError(f"HCParams.top_n must be >= 1, got {self.top_n}")
+        if self.stop not in HC_STOPS:
+            raise ValueError(f"HCParams.stop must be one of {HC_STOPS}, got {self.stop!r}")
         if self.max_steps < 1 or self.max_steps_sampling < 1:
             raise ValueError("HCParams.max_steps and max_steps_sampling must be >= 1")
         self.sarsa_params()  # validates the learning parameters
@@ -140,13 +172,14 @@ class HCParams:
 # --------------------------------------------------------------------------------------------
 
 
-def k_markov_stop(abs_deltas: Sequence[float], c_w: int = 10, c_stop: float = 0.005) -> bool:
-    """Eq. 3.12: True iff at least ``c_w`` deltas are known and the mean of the last ``c_w``
-    values of ``|f_i(y_t) - f_i(y_{t-1})|`` is below ``c_stop``."""
-    n = len(abs_deltas)
+def k_markov_stop(deltas: Sequence[float], c_w: int = 10, c_stop: float = 0.005) -> bool:
+    """The k-Markov test: True iff at least ``c_w`` deltas are known and the mean of the last
+    ``c_w`` of them is below ``c_stop``. Signed deltas ``f_i(y_t) - f_i(y_{t-1})`` give the
+    net-progress reading (the default), their absolute values eq. 3.12 as printed."""
+    n = len(deltas)
     if n < c_w:
         return False
-    window = abs_deltas if n == c_w else list(abs_deltas)[n - c_w :]
+    window = deltas if n == c_w else list(deltas)[n - c_w :]
     return sum(window) / c_w < c_stop
 
 
@@ -222,7 +255,24 @@ class HillClimbing:
         record_poses: bool = False,
         require_initiation: bool = True,
     ) -> OptionResult:
-        """Climb from the world's current scan until eq. 3.12 fires or ``max_steps``.
+        """Run the option to its end (``steps`` driven through; same arguments)."""
+        return drive(
+            self.steps(
+                world, learn=learn, record_poses=record_poses,
+                require_initiation=require_initiation,
+            )
+        )  # fmt: skip
+
+    def steps(
+        self,
+        world: BatchWorld,
+        *,
+        learn: bool = True,
+        record_poses: bool = False,
+        require_initiation: bool = True,
+    ) -> OptionSteps:
+        """Climb from the world's current scan until the k-Markov test fires (never on a
+        stalled step) or ``max_steps``, one primitive step per ``next()``.
 
         ``learn=False`` runs the frozen greedy policy (no backups; the table still gains a
         ``q_init`` row for an unseen state). ``require_initiation=False`` climbs even if i
@@ -234,6 +284,7 @@ class HillClimbing:
         sarsa = self.learner
         vel = world.motor.velocities(self.actions)[:, None, :]  # (4, 1, 2)
         c_w, c_stop, c_r1, c_r2 = p.c_w, p.c_stop, p.c_r1, p.c_r2
+        signed, end_on_exit = p.stop == "signed", p.end_on_exit
         start_pose = world.poses[0].copy()
         state, f = percept(world.ranges[0], n, irow)
         trace, winners = [f], [state[0]]
@@ -252,28 +303,34 @@ class HillClimbing:
         cause = CAUSE_TIMEOUT
         for _ in range(p.max_steps):
             res = world.step(vel[a])
+            yield res
             s2, f2 = percept(res.ranges[0], n, irow)
+            stall = bool(res.stall[0])
             acts.append(a)
-            stalls.append(bool(res.stall[0]))
+            stalls.append(stall)
             trace.append(f2)
             winners.append(s2[0])
             if poses is not None:
                 poses.append(res.poses[0].copy())
             d = f2 - f
             f = f2
-            window.append(d if p.signed_stop else abs(d))
-            if k_markov_stop(window, c_w, c_stop):  # eq. 3.12 (Table 3.3 if signed_stop)
-                rewards.append(f2)  # eq. 3.15, terminal
-                if learn:
-                    sarsa.update(state, a, f2, s2, None)
+            window.append(d if signed else abs(d))
+            if not stall and k_markov_stop(window, c_w, c_stop):
                 cause = CAUSE_K_MARKOV
-                break
-            r = c_r1 * d - c_r2
-            rewards.append(r)
-            a2 = sarsa.select(s2, greedy=True, advance_clock=learn)
+            elif end_on_exit and s2[0] != i:
+                cause = CAUSE_LEFT_NEIGHBOURHOOD
+            else:
+                r = c_r1 * d - c_r2
+                rewards.append(r)
+                a2 = sarsa.select(s2, greedy=True, advance_clock=learn)
+                if learn:
+                    sarsa.update(state, a, r, s2, a2)  # on the last allowed step: a truncation
+                state, a = s2, a2
+                continue
+            rewards.append(f2)  # eq. 3.15, terminal
             if learn:
-                sarsa.update(state, a, r, s2, a2)  # on the last allowed step: a truncation
-            state, a = s2, a2
+                sarsa.update(state, a, f2, s2, None)
+            break
         if learn:
             self.episodes += 1
         return _result(
@@ -316,8 +373,12 @@ class HCOptions:
 
     def run(self, world: BatchWorld, **kwargs: bool) -> OptionResult:
         """Run HC_i with i the current winner; ``kwargs`` as ``HillClimbing.run``."""
+        return drive(self.steps(world, **kwargs))
+
+    def steps(self, world: BatchWorld, **kwargs: bool) -> OptionSteps:
+        """The stepper of HC_i with i the winner of the world's scan when called."""
         i = self.percept.winner(world.ranges[0])
-        return self.option(i).run(world, **kwargs)
+        return self.option(i).steps(world, **kwargs)
 
     def __len__(self) -> int:
         return len(self._options)
@@ -358,7 +419,23 @@ def sampling_hc(
     a0: np.ndarray = A0,
     record_poses: bool = False,
 ) -> OptionResult:
-    """Hill-climb f_i by sampling every action's delta and undoing it (Table 3.2).
+    """The sampling climber run to its end (``sampling_hc_steps``, same arguments)."""
+    return drive(
+        sampling_hc_steps(world, features, feature, params, a0=a0, record_poses=record_poses)
+    )
+
+
+def sampling_hc_steps(
+    world: BatchWorld,
+    features: Percept | FeatureMap | HomeostaticGNG,
+    feature: int | None = None,
+    params: HCParams | None = None,
+    *,
+    a0: np.ndarray = A0,
+    record_poses: bool = False,
+) -> OptionSteps:
+    """Hill-climb f_i by sampling every action's delta and undoing it (Table 3.2), one
+    primitive step (a try, an undo or a move) per ``next()``.
 
     ``feature`` defaults to the current winner. See the module docstring for the rules;
     ``result.sampling_steps`` counts the try-and-undo steps, ``steps - sampling_steps`` the
@@ -379,8 +456,9 @@ def sampling_hc(
     stalls: list[bool] = []
     poses = [start_pose] if record_poses else None
 
-    def step(a: int) -> float:
+    def step(a: int) -> Generator[Any, None, float]:
         res = world.step(vel[a])
+        yield res
         top, f = percept(res.ranges[0], 1, irow)
         acts.append(a)
         stalls.append(bool(res.stall[0]))
@@ -401,7 +479,7 @@ def sampling_hc(
             if jj == cached:
                 G[jj] = cached_g
                 continue
-            f1 = step(jj)
+            f1 = yield from step(jj)
             sampling += 1
             if stalls[-1]:
                 # A blocked try leaves the robot where it was (Stage reverts the whole move):
@@ -410,13 +488,13 @@ def sampling_hc(
                 f = f1
                 continue
             G[jj] = f1 - f  # eq. 3.8, from the scan just before this try
-            f = step(int(rev[jj]))  # undo
+            f = yield from step(int(rev[jj]))  # undo
             sampling += 1
         w = int(np.argmax(G))
         if G[w] <= 0.0:
             cause = CAUSE_NO_IMPROVEMENT
             break
-        f_new = step(w)
+        f_new = yield from step(w)
         cached, cached_g = int(rev[w]), -(f_new - f)
         f = f_new
     res = _result(
@@ -590,7 +668,23 @@ def model_hc(
     model: LinearActionModel | None = None,
     record_poses: bool = False,
 ) -> OptionResult:
-    """Hill-climb f_i greedily on deltas predicted by the linear model (eq. 3.10-3.11).
+    """The model climber run to its end (``model_hc_steps``, same arguments)."""
+    return drive(
+        model_hc_steps(world, features, feature, params, model=model, record_poses=record_poses)
+    )
+
+
+def model_hc_steps(
+    world: BatchWorld,
+    features: Percept | FeatureMap | HomeostaticGNG,
+    feature: int | None = None,
+    params: HCParams | None = None,
+    *,
+    model: LinearActionModel | None = None,
+    record_poses: bool = False,
+) -> OptionSteps:
+    """Hill-climb f_i greedily on deltas predicted by the linear model (eq. 3.10-3.11), one
+    primitive step per ``next()``.
 
     ``feature`` defaults to the current winner; ``model`` to ``LinearActionModel.for_world``.
     Stops by eq. 3.12 (``HCParams.c_w``, ``c_stop``) or after ``max_steps``. ``rewards`` are
@@ -619,6 +713,7 @@ def model_hc(
     stalls: list[bool] = []
     poses = [start_pose] if record_poses else None
     window: deque[float] = deque(maxlen=p.c_w)
+    signed = p.stop == "signed"
     err = 0.0
     cause = CAUSE_TIMEOUT
     for _ in range(p.max_steps):
@@ -626,19 +721,21 @@ def model_hc(
         _predicted_activations(y_hat, w_i, inv_s2, f_hat)
         a = int(np.argmax(f_hat))  # argmax of G = f_hat - f(y) (eq. 3.11)
         res = world.step(vel[a])
+        yield res
         y2 = res.ranges[0]
+        stall = bool(res.stall[0])
         err += float(np.abs(y_hat[a] - y2).mean())
         top, f2 = percept(y2, 1, irow)
         acts.append(a)
-        stalls.append(bool(res.stall[0]))
+        stalls.append(stall)
         trace.append(f2)
         winners.append(top[0])
         if poses is not None:
             poses.append(res.poses[0].copy())
-        window.append(f2 - f if p.signed_stop else abs(f2 - f))
+        window.append(f2 - f if signed else abs(f2 - f))
         f = f2
         y[:] = y2
-        if k_markov_stop(window, p.c_w, p.c_stop):  # eq. 3.12 (Table 3.3 if signed_stop)
+        if not stall and k_markov_stop(window, p.c_w, p.c_stop):
             cause = CAUSE_K_MARKOV
             break
     out = _result(

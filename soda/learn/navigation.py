@@ -8,13 +8,17 @@ step, the eight-point compass (``soda.sim.sensors``) and the winner of the curre
     s = <stall, compass, x-bin, y-bin, winner>                ACES, 10 m    (Sec. 6.3)
 
 Actions. A0: the four primitive actions. A1 (Sec. 3.1 step 5): in a state whose winner is
-j, action i runs the option TF_ij (``trajectory_following``) and then HC_k on whichever
-unit k wins when TF ends (``hill_climbing``): ``|A1| = |A0| = 4`` actions in every state.
-TF (the ablation of Sec. 6.2): the same without the HC step. The options start untrained
-and keep learning (their own Sarsa(lambda), Sec. 5.1-5.2) while navigation learns. The HC
-step stops by eq. 3.12 (``HCParams`` default); ``HCParams(signed_stop=True)`` uses Table
-3.3's signed form of the test, which makes A1 actions about 3x shorter here
-(``docs/reproduction-navigation.md``).
+j, action i runs the option TF_ij and then HC_k on whichever unit k wins when TF ends,
+composed once in ``soda.learn.high_level``: ``|A1| = |A0| = 4`` actions in every state.
+TF (the ablation of Sec. 6.2): the same without the HC step. A1-oracle: A1 with the
+sampling climber as the HC step (it ends at a local maximum; the settling experiment of
+``docs/reproduction.md``). The options start untrained and keep learning (their own
+Sarsa(lambda), Sec. 5.1-5.2) while navigation learns. The HC step stops by the net-progress
+k-Markov test (``HCParams.stop``; eq. 3.12's |delta f| is ``stop="abs"``).
+
+The agent is driven in three ways, all over the same code: ``run_episode`` (experiments),
+``episode_steps`` (a stepper of one episode, one primitive step per ``next()``: the lab's
+runs), and ``decide`` / ``act`` (one decision at a time: the teaching demo's policy).
 
 Reward per primitive step (Sec. 6.1, ``soda.sim.env.NavRewards``; exclusive outcomes):
 
@@ -53,13 +57,16 @@ in ``s`` and next decided in ``s'`` (counted over the whole run),
 (a terminal transition counts with ``s'`` the state at the goal; a pair seen once has entropy
 0 and counts in the mean, as in the thesis's "averaged over all pairs").
 
-Speed (plumbing, see ``docs/benchmarks-navigation.md``): A0 agents run each episode in one
+Speed (plumbing, see ``docs/benchmarks.md``): A0 agents run each episode in one
 compiled kernel (``_a0_episode``: simulator step, winner, compass, Sarsa(lambda) on a dense
 table over all state codes) that replicates ``SarsaLambda`` bit for bit, random draws
 included (it draws from the learner's own ``numpy`` Generator); ``a0_episode_reference`` is
 the readable Python version over ``SarsaLambda`` and the tests pin the two together. A1 and
-TF agents run the options' Python loops (``TFOptions``, ``HCOptions``) through ``GoalWatch``,
-a view of the world that applies the goal test and the step budget after every step.
+TF agents run the options' steppers through ``GoalWatch``, a view of the world that applies
+the goal test and the step budget after every step and says when to cut the action off.
+
+Funnelling statistics of the finished actions (``soda.learn.action_stats``: end-point spread,
+null actions, ping-pong, HC winner changes) are counted as the agent runs.
 """
 
 from __future__ import annotations
@@ -67,7 +74,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
-from collections.abc import Hashable, Mapping
+from collections.abc import Callable, Generator, Hashable, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -76,10 +83,18 @@ import numpy as np
 from numba import njit, types
 from numba.typed import Dict as NumbaDict
 
+from soda.learn.action_stats import ActionStats
 from soda.learn.features import FeatureMap, winner_index
 from soda.learn.gng import HomeostaticGNG
+from soda.learn.high_level import (
+    HC_LEARNED,
+    HC_SAMPLING,
+    ActionOutcome,
+    ActionProgress,
+    HighLevelActions,
+)
 from soda.learn.hill_climbing import HCOptions, HCParams
-from soda.learn.options import Percept, as_percept, learner_seed
+from soda.learn.options import Percept, as_percept, drive, learner_seed
 from soda.learn.sarsa import SarsaLambda, SarsaParams, smdp_return
 from soda.learn.trajectory_following import TFOptions, TFParams
 from soda.sim.env import NavTask
@@ -94,7 +109,12 @@ CONDITION_A1 = "A1"
 """SODA's high-level actions: TF_ij, then HC on the new winner (Sec. 3.1 step 5)."""
 CONDITION_TF = "TF"
 """The ablation of Sec. 6.2: TF_ij alone, no HC step."""
-CONDITIONS = (CONDITION_A0, CONDITION_A1, CONDITION_TF)
+CONDITION_A1_ORACLE = "A1-oracle"
+"""A1 with the sampling climber as the HC step (it provably ends at a local maximum of f_k;
+``soda.learn.high_level.HC_SAMPLING``): the settling experiment, not the thesis's."""
+CONDITIONS = (CONDITION_A0, CONDITION_A1, CONDITION_TF, CONDITION_A1_ORACLE)
+HC_METHOD_OF = {CONDITION_A1: HC_LEARNED, CONDITION_TF: None, CONDITION_A1_ORACLE: HC_SAMPLING}
+"""The HC step of each options condition (``HighLevelActions``)."""
 
 N_COMPASS = 8
 """Sectors of the eight-point compass (``soda.sim.sensors.compass``)."""
@@ -160,25 +180,68 @@ def step_reward(reached: bool, stall: bool, task: NavTask) -> float:
     return float(r.goal if reached else (r.stall if stall else r.step))
 
 
-def pair_entropies(counts: Mapping[tuple[Any, int, Any], int]) -> dict[tuple[Any, int], float]:
-    """``{(s, a): H(s, a)}`` in bits from ``{(s, a, s'): n}`` (see the module docstring)."""
-    by_pair: dict[tuple[Any, int], list[int]] = {}
-    for (s, a, _s2), n in counts.items():
+def pair_entropies(
+    counts: Mapping[tuple[Any, int, Any], int],
+    project: Callable[[Any], Any] | None = None,
+    miller_madow: bool = False,
+) -> dict[tuple[Any, int], float]:
+    """``{(s, a): H(s, a)}`` in bits from ``{(s, a, s'): n}`` (see the module docstring).
+
+    ``project`` maps every ``s'`` to a coarser outcome first (e.g. its winner alone), so
+    the entropy is that of the projected ``P(proj(s')|s, a)``. ``miller_madow`` adds the
+    Miller-Madow bias correction ``(m - 1) / (2 N ln 2)`` bits, with ``m`` the outcomes seen
+    and ``N`` the count of the pair (the plug-in estimate is biased low for small N).
+    """
+    by_pair: dict[tuple[Any, int], dict[Any, int]] = {}
+    for (s, a, s2), n in counts.items():
         if n > 0:
-            by_pair.setdefault((s, a), []).append(int(n))
-    out = {}
-    for pair, ns in by_pair.items():
-        p = np.asarray(ns, dtype=np.float64)
-        p /= p.sum()
-        out[pair] = float(-(p * np.log2(p)).sum()) + 0.0  # + 0.0: -0.0 -> 0.0
-    return out
+            out = by_pair.setdefault((s, a), {})
+            key = s2 if project is None else project(s2)
+            out[key] = out.get(key, 0) + int(n)
+    result = {}
+    for pair, outcomes in by_pair.items():
+        ns = np.fromiter(outcomes.values(), dtype=np.float64)
+        total = ns.sum()
+        p = ns / total
+        h = float(-(p * np.log2(p)).sum()) + 0.0  # + 0.0: -0.0 -> 0.0
+        if miller_madow:
+            h += (len(ns) - 1) / (2.0 * total * math.log(2.0))
+        result[pair] = h
+    return result
 
 
-def transition_entropy(counts: Mapping[tuple[Any, int, Any], int]) -> float:
+def transition_entropy(
+    counts: Mapping[tuple[Any, int, Any], int],
+    project: Callable[[Any], Any] | None = None,
+    miller_madow: bool = False,
+) -> float:
     """Sec. 6.2: the mean over (s, a) pairs of the entropy in bits of the empirical
-    ``P(s'|s, a)``, from ``{(s, a, s'): count}``; NaN when nothing was counted."""
-    h = pair_entropies(counts)
+    ``P(s'|s, a)``, from ``{(s, a, s'): count}``; NaN when nothing was counted. ``project``
+    and ``miller_madow`` as ``pair_entropies``."""
+    h = pair_entropies(counts, project, miller_madow)
     return float(np.mean(list(h.values()))) if h else math.nan
+
+
+ENTROPY_PARTS = {
+    "winner": lambda s2: s2[-1],
+    "stall_winner": lambda s2: (s2[0], s2[-1]),
+    "full": None,
+}
+"""The decomposition of the transition entropy (E6.2): the outcome ``s'`` seen as its winner
+alone, as (stall, winner), and whole (stall, compass[, bins], winner)."""
+
+
+def entropy_decomposition(
+    counts: Mapping[tuple[Any, int, Any], int],
+) -> dict[str, dict[str, float]]:
+    """``{part: {"plugin": bits, "miller_madow": bits}}`` for every part of ``ENTROPY_PARTS``."""
+    return {
+        part: {
+            "plugin": transition_entropy(counts, proj),
+            "miller_madow": transition_entropy(counts, proj, miller_madow=True),
+        }
+        for part, proj in ENTROPY_PARTS.items()
+    }
 
 
 # --------------------------------------------------------------------------------------------
@@ -433,16 +496,13 @@ def _a0_episode(
 # --------------------------------------------------------------------------------------------
 
 
-class Cutoff(Exception):
-    """Raised out of an option's loop when the goal is reached or the step budget is spent."""
-
-
 class GoalWatch:
     """The world as an option sees it, plus the navigation task after every primitive step.
 
     ``step`` forwards to the world, then charges the step's reward, records the pose (when
-    recording) and raises ``Cutoff`` if the goal is reached or ``budget`` steps are spent.
-    Everything else (``poses``, ``ranges``, ``motor``, ...) is the world's.
+    recording) and sets ``cut`` when the goal is reached or ``budget`` steps are spent: the
+    driver then closes the action's stepper (``cut_off``). Everything else (``poses``,
+    ``ranges``, ``motor``, ...) is the world's.
     """
 
     def __init__(self, world: BatchWorld, task: NavTask, budget: int, record: bool) -> None:
@@ -457,6 +517,7 @@ class GoalWatch:
         self.n_steps = 0
         self.n_stalls = 0
         self.reached = False
+        self.cut = False
         self.rewards: list[float] = []  # of the action in progress
         self.trail: list[np.ndarray] | None = [world.poses[0].copy()] if record else None
 
@@ -476,10 +537,45 @@ class GoalWatch:
             self.trail.append(p[0].copy())
         if reached:
             self.reached = True
-            raise Cutoff
-        if self.n_steps >= self.budget:
-            raise Cutoff
+        self.cut = reached or self.n_steps >= self.budget
         return res
+
+
+def cut_off(steps: Generator[Any, None, Any], watch: GoalWatch) -> Generator[Any, None, Any]:
+    """Forward a stepper until it returns (its value) or the watch says cut (None): then it
+    is closed right after the step that reached the goal or spent the budget (**Decision,
+    the goal cut-off**, module docstring)."""
+    try:
+        while True:
+            res = next(steps)
+            yield res
+            if watch.cut:
+                return None
+    except StopIteration as stop:
+        return stop.value
+    finally:
+        steps.close()
+
+
+@dataclass
+class Decision:
+    """One decision of the navigation learner and what its action did (one SMDP step)."""
+
+    state: tuple[int, ...]
+    action: int
+    next_state: tuple[int, ...]
+    rewards: list[float]
+    """The primitive steps' rewards (tau = len)."""
+    reached: bool
+    """The goal was reached during the action."""
+    outcome: ActionOutcome | None
+    """The A1/TF action's parts (None for A0, or when the action was cut off)."""
+    progress: ActionProgress | None
+    """Where a cut-off A1/TF action stood (its TF result, where HC began)."""
+
+    @property
+    def steps(self) -> int:
+        return len(self.rewards)
 
 
 # --------------------------------------------------------------------------------------------
@@ -538,12 +634,13 @@ class NavigationAgent:
         self.world = BatchWorld(grid, 1, seeds["world"])
         self._vel = self.world.motor.velocities(A0)[:, None, :]  # (4, 1, 2) v m/s, w rad/s
         self.learner = SarsaLambda(len(A0), self.params.sarsa_params(), seed=seeds["navigation"])
-        self.tf: TFOptions | None = None
-        self.hc: HCOptions | None = None
+        self.actions: HighLevelActions | None = None
         if condition != CONDITION_A0:
-            self.tf = TFOptions(self.percept, tf_params, seeds["tf"])
-            if condition == CONDITION_A1:
-                self.hc = HCOptions(self.percept, hc_params, seeds["hc"])
+            self.actions = HighLevelActions(
+                self.percept, HC_METHOD_OF[condition], tf_params, hc_params,
+                seeds["tf"], seeds["hc"],
+            )  # fmt: skip
+        self.stats = ActionStats()
         self.clock = 0
         self.episodes = 0
         self._transitions: dict[tuple[Hashable, int, Hashable], int] = {}
@@ -556,6 +653,16 @@ class NavigationAgent:
         self._dense: _DenseTable | None = None
         if condition == CONDITION_A0:
             self._dense = _DenseTable(self)
+
+    @property
+    def tf(self) -> TFOptions | None:
+        """The options TF_ij (A1, TF, A1-oracle), else None."""
+        return self.actions.tf if self.actions is not None else None
+
+    @property
+    def hc(self) -> HCOptions | None:
+        """The learned options HC_k (A1), else None."""
+        return self.actions.hc if self.actions is not None else None
 
     # -- state --------------------------------------------------------------------------
 
@@ -601,14 +708,121 @@ class NavigationAgent:
         ``reference=True`` runs an A0 episode with the readable Python loop
         (``a0_episode_reference``) instead of the compiled kernel: same result, slower.
         """
-        self.world.reset(np.array([self.task.start]))
-        self.learner.start_episode()
+        if self.condition == CONDITION_A0 and not reference:
+            self._begin_episode()
+            ep = self._a0_compiled(record)
+            self.episodes += 1
+            return ep
+        return drive(self.episode_steps(record))
+
+    def episode_steps(self, record: bool = False) -> Generator[Any, None, Episode]:
+        """One learning episode as a stepper: one primitive step per ``next()``, the
+        ``Episode`` returned at the end (A0: the readable loop, ``a0_episode_reference``)."""
+        self._begin_episode()
         if self.condition == CONDITION_A0:
-            ep = a0_episode_reference(self, record) if reference else self._a0_compiled(record)
+            ep = yield from a0_episode_steps(self, record)
         else:
-            ep = self._options_episode(record)
+            ep = yield from self._options_episode_steps(record)
         self.episodes += 1
         return ep
+
+    def _begin_episode(self) -> None:
+        self.world.reset(np.array([self.task.start]))
+        self.learner.start_episode()
+
+    def decide(self, state: tuple[int, ...] | None = None, *, greedy: bool = False) -> int:
+        """The navigation learner's choice in ``state`` (default: the current one): epsilon-
+        greedy at the agent's primitive-step clock, or greedy. Does not advance the clock."""
+        sarsa = self.navigation_learner
+        sarsa.steps = self.clock
+        return sarsa.select(self.state() if state is None else state, greedy=greedy,
+                            advance_clock=False)  # fmt: skip
+
+    def act(
+        self, a: int, *, learn: bool = False, budget: int | None = None, record: bool = False
+    ) -> tuple[Decision, GoalWatch]:
+        """Run action ``a`` (A1/TF action, or one A0 step) from the current state to its end
+        or the goal, under ``budget`` primitive steps (default the task's time-out). The
+        options learn only if ``learn``; the navigation learner never does here (the episode
+        loop does that). Returns the decision and the watch (its ``trail`` if ``record``)."""
+        watch = GoalWatch(self.world, self.task, budget or self.task.max_steps, record)
+        return drive(self.act_steps(a, watch, learn=learn)), watch
+
+    def act_steps(
+        self, a: int, watch: GoalWatch, *, learn: bool = True
+    ) -> Generator[Any, None, Decision]:
+        """``act`` as a stepper over a given watch (its ``rewards`` are reset first)."""
+        s = self.state()
+        watch.rewards = []
+        outcome = prog = None
+        if self.actions is None:
+            yield watch.step(self._vel[a])
+        else:
+            prog = ActionProgress()
+            outcome = yield from cut_off(self.actions.steps(watch, a, learn=learn, progress=prog), watch)  # fmt: skip
+        s2 = self.state()
+        if outcome is not None and learn:
+            tf = outcome.tf
+            end = tuple(self.world.poses[0, :2].tolist())
+            tf_end = tuple(tf.end_pose[:2].tolist())
+            hc = None if outcome.hc is None else (outcome.hc.feature, outcome.hc.final_winner)
+            self.stats.add(int(s[-1]), a, int(s[1]), int(s2[-1]), end, tf_end, hc)
+        elif learn:
+            self.stats.end_episode()
+        return Decision(s, int(a), s2, watch.rewards, watch.reached, outcome, prog)
+
+    def _options_episode_steps(self, record: bool) -> Generator[Any, None, Episode]:
+        """An A1 or TF episode: decisions are options, each one SMDP step (eq. 2.9-2.10)."""
+        sarsa, task = self.learner, self.task
+        gamma = self.params.gamma
+        watch = GoalWatch(self.world, task, task.max_steps, record)
+        dec_steps: list[int] = []
+        dec_winners: list[int] = []
+        dec_actions: list[int] = []
+        hc_steps: list[int] = []
+        s = self.state()
+        a = self.decide(s)
+        decisions = 0
+        total = 0.0
+        self.stats.end_episode()
+        while True:
+            start = watch.n_steps
+            d = yield from self.act_steps(a, watch, learn=True)
+            if record:
+                dec_steps.append(start)
+                dec_winners.append(s[-1])
+                dec_actions.append(a)
+                hc_start = -1 if d.progress is None else d.progress.hc_start
+                hc_steps.append(-1 if hc_start < 0 else start + hc_start)
+            decisions += 1
+            total += sum(d.rewards)
+            rho, discount = smdp_return(d.rewards, gamma)
+            self.clock += d.steps
+            s2 = d.next_state
+            key = (s, a, s2)
+            self._transitions[key] = self._transitions.get(key, 0) + 1
+            if watch.reached:
+                sarsa.update(s, a, rho, s2, None)
+                break
+            if watch.n_steps >= task.max_steps:  # time-out: a truncation
+                a2 = sarsa.select(s2, greedy=True, advance_clock=False)
+                sarsa.update(s, a, rho, s2, a2, discount=discount)
+                break
+            a2 = self.decide(s2)
+            sarsa.update(s, a, rho, s2, a2, discount=discount)
+            s, a = s2, a2
+        sarsa.steps = self.clock
+        trace = None
+        if record:
+            assert watch.trail is not None
+            trace = EpisodeTrace(
+                poses=np.array(watch.trail),
+                decision_steps=np.array(dec_steps, np.int64),
+                decision_winners=np.array(dec_winners, np.int64),
+                decision_actions=np.array(dec_actions, np.int64),
+                hc_steps=np.array(hc_steps, np.int64),
+            )
+        return Episode(watch.n_steps, decisions, total, watch.reached, watch.n_stalls, trace)
 
     def _a0_compiled(self, record: bool) -> Episode:
         d = self._dense
@@ -650,67 +864,6 @@ class NavigationAgent:
             )
         return Episode(int(steps), int(steps), float(total), bool(success), int(stalls), trace)
 
-    def _options_episode(self, record: bool) -> Episode:
-        """An A1 or TF episode: decisions are options, each one SMDP step (eq. 2.9-2.10)."""
-        assert self.tf is not None
-        sarsa, task = self.learner, self.task
-        gamma = self.params.gamma
-        watch = GoalWatch(self.world, task, task.max_steps, record)
-        dec_steps: list[int] = []
-        dec_winners: list[int] = []
-        dec_actions: list[int] = []
-        hc_steps: list[int] = []
-        s = self.state()
-        sarsa.steps = self.clock
-        a = sarsa.select(s, advance_clock=False)
-        decisions = 0
-        total = 0.0
-        while True:
-            watch.rewards = []
-            if record:
-                dec_steps.append(watch.n_steps)
-                dec_winners.append(s[-1])
-                dec_actions.append(a)
-                hc_steps.append(-1)
-            try:
-                self.tf.run(watch, a)  # TF_aj with j the current winner, learning
-                if self.hc is not None:
-                    if record:
-                        hc_steps[-1] = watch.n_steps
-                    self.hc.run(watch)  # HC on whichever unit wins now, learning
-            except Cutoff:
-                pass
-            decisions += 1
-            total += sum(watch.rewards)
-            rho, discount = smdp_return(watch.rewards, gamma)
-            self.clock += len(watch.rewards)
-            s2 = self.state()
-            key = (s, a, s2)
-            self._transitions[key] = self._transitions.get(key, 0) + 1
-            if watch.reached:
-                sarsa.update(s, a, rho, s2, None)
-                break
-            if watch.n_steps >= task.max_steps:  # time-out: a truncation
-                a2 = sarsa.select(s2, greedy=True, advance_clock=False)
-                sarsa.update(s, a, rho, s2, a2, discount=discount)
-                break
-            sarsa.steps = self.clock
-            a2 = sarsa.select(s2, advance_clock=False)
-            sarsa.update(s, a, rho, s2, a2, discount=discount)
-            s, a = s2, a2
-        sarsa.steps = self.clock
-        trace = None
-        if record:
-            assert watch.trail is not None
-            trace = EpisodeTrace(
-                poses=np.array(watch.trail),
-                decision_steps=np.array(dec_steps, np.int64),
-                decision_winners=np.array(dec_winners, np.int64),
-                decision_actions=np.array(dec_actions, np.int64),
-                hc_steps=np.array(hc_steps, np.int64),
-            )
-        return Episode(watch.n_steps, decisions, total, watch.reached, watch.n_stalls, trace)
-
     # -- checkpoints (plumbing) ---------------------------------------------------------
 
     def save(self, folder: str | Path, extra: Mapping[str, Any] | None = None) -> Path:
@@ -749,6 +902,7 @@ class NavigationAgent:
                 [list(s), int(a), list(s2), int(n)]
                 for (s, a, s2), n in self.transition_counts().items()
             ],
+            "action_stats": self.stats.to_json(),
         }
         (tmp / "agent.json").write_text(json.dumps(doc) + "\n")
         for name, extra_doc in (extra or {}).items():
@@ -781,6 +935,8 @@ class NavigationAgent:
                 opt = self.hc.option(int(key[0]))
             opt.learner = SarsaLambda.load(folder / "options" / name)
             opt.episodes = int(episodes)
+        if "action_stats" in doc:
+            self.stats = ActionStats.from_json(doc["action_stats"])
         counts = {(tuple(s), int(a), tuple(s2)): int(n) for s, a, s2, n in doc["transitions"]}
         if self._dense is not None:
             self._dense = _DenseTable(self)
@@ -790,8 +946,14 @@ class NavigationAgent:
 
 
 def a0_episode_reference(agent: NavigationAgent, record: bool = False) -> Episode:
+    """``a0_episode_steps`` run to its end (the world must have been reset)."""
+    return drive(a0_episode_steps(agent, record))
+
+
+def a0_episode_steps(agent: NavigationAgent, record: bool = False) -> Generator[Any, None, Episode]:
     """One A0 episode, written plainly over ``SarsaLambda`` (the specification of
-    ``_a0_episode``; the world must have been reset). Per primitive step::
+    ``_a0_episode``; the world must have been reset), one primitive step per ``next()``.
+    Per primitive step::
 
         apply a_t; r = reward(goal, stall); s' = state; count (s, a, s')
         goal:      Q(s,a) += alpha e delta with target r; end
@@ -810,7 +972,7 @@ def a0_episode_reference(agent: NavigationAgent, record: bool = False) -> Episod
     winners, actions = [s[-1]], [a]
     total, stalls, success, t = 0.0, 0, False, 0
     for t in range(1, task.max_steps + 1):
-        world.step(agent._vel[a])
+        yield world.step(agent._vel[a])
         reached = bool(math.hypot(world.poses[0, 0] - task.goal[0],
                                   world.poses[0, 1] - task.goal[1]) <= task.goal_radius)  # fmt: skip
         stall = bool(world.stall[0])

@@ -19,6 +19,16 @@ units' ``exp`` would underflow to 0 in 180-D anyway, but ``f_j`` is evaluated ex
 pseudo-rewards, winners, why it stopped); ``trajectory_following`` and ``hill_climbing``
 produce it, experiments and the lab read it.
 
+**One option engine.** Every option and climber (TF_ij, the open-loop macro, HC_i, the
+sampling and the linear-model climbers) is written once, as a *stepper*: a generator that
+takes one primitive step per ``next()``, yields that step's ``StepResult`` and returns its
+``OptionResult`` when it ends (``OptionSteps``). Whoever drives it decides how far to go:
+``drive`` runs it to the end (the options' ``run``), the navigation agent stops it at the
+goal (``close()`` at a yield: the step was taken, the option's learner makes no backup for
+it), the lab runs a granted number of steps between two requests. A yield comes right after
+``world.step`` and before the option looks at the new scan, so a stepper closed there has
+done exactly what an option interrupted inside ``world.step`` would have done.
+
 Stepping (plumbing): options call ``world.step(velocities)`` with the velocities of their
 motor vectors computed once, ``MotorBasis.velocities(u)``, which is exactly what
 ``world.step_motor(u[None])`` does on every call; it saves the multiplication per step.
@@ -27,7 +37,9 @@ motor vectors computed once, ``MotorBasis.velocities(u)``, which is exactly what
 from __future__ import annotations
 
 import math
+from collections.abc import Generator
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -52,7 +64,10 @@ KIND_HC_MODEL = "HC_model"
 CAUSE_WINNER_CHANGED = "winner_changed"
 """TF: the winner is no longer the option's feature j (eq. 3.5)."""
 CAUSE_K_MARKOV = "k_markov"
-"""HC (learned, model): mean |delta f_i| over the last c_w steps < c_stop (eq. 3.12)."""
+"""HC (learned, model): the k-Markov test fired: the window mean of delta f_i over the last
+c_w steps < c_stop (net progress by default, |delta f_i| for eq. 3.12 as printed)."""
+CAUSE_LEFT_NEIGHBOURHOOD = "left_neighbourhood"
+"""HC with ``HCParams.end_on_exit``: the winner is no longer i (a variant, not the thesis's)."""
 CAUSE_NO_IMPROVEMENT = "no_improvement"
 """HC sampling: every sampled delta G_ij <= 0 (eq. 3.9, as the text states it)."""
 CAUSE_TIMEOUT = "timeout"
@@ -63,7 +78,13 @@ CAUSE_NOT_INITIATED = "not_initiated"
 """The start scan's winner is not the option's feature: the option did not run (0 steps)."""
 
 TERMINAL_CAUSES = frozenset(
-    {CAUSE_WINNER_CHANGED, CAUSE_K_MARKOV, CAUSE_NO_IMPROVEMENT, CAUSE_STALL_LIMIT}
+    {
+        CAUSE_WINNER_CHANGED,
+        CAUSE_K_MARKOV,
+        CAUSE_NO_IMPROVEMENT,
+        CAUSE_STALL_LIMIT,
+        CAUSE_LEFT_NEIGHBOURHOOD,
+    }
 )
 """Causes that are the option's termination (its learner sees a terminal step); a timeout
 is a truncation (the learner bootstraps from the last state)."""
@@ -144,6 +165,20 @@ class OptionResult:
         if self.poses is None:
             raise ValueError("poses were not recorded (run with record_poses=True)")
         return float(np.hypot(*np.diff(self.poses[:, :2], axis=0).T).sum())
+
+
+OptionSteps = Generator[Any, None, OptionResult]
+"""A resumable run of an option: yields each primitive step's ``StepResult``, returns the
+``OptionResult`` (see the module docstring)."""
+
+
+def drive(steps: Generator[Any, None, Any]) -> Any:
+    """Run a stepper to its end and return what it returns."""
+    try:
+        while True:
+            next(steps)
+    except StopIteration as stop:
+        return stop.value
 
 
 # --------------------------------------------------------------------------------------------

@@ -55,9 +55,11 @@ from soda.learn.options import (
     KIND_TF,
     KIND_TF_MACRO,
     OptionResult,
+    OptionSteps,
     Percept,
     as_percept,
     check_single_robot,
+    drive,
     learner_seed,
 )
 from soda.learn.sarsa import SarsaLambda, SarsaParams
@@ -194,7 +196,19 @@ class TrajectoryFollowing:
         greedy: bool | None = None,
         record_poses: bool = False,
     ) -> OptionResult:
-        """Run the option from the world's current scan until it terminates or times out.
+        """Run the option to its end (``steps`` driven through; same arguments)."""
+        return drive(self.steps(world, learn=learn, greedy=greedy, record_poses=record_poses))
+
+    def steps(
+        self,
+        world: BatchWorld,
+        *,
+        learn: bool = True,
+        greedy: bool | None = None,
+        record_poses: bool = False,
+    ) -> OptionSteps:
+        """Run the option from the world's current scan until it terminates or times out,
+        one primitive step per ``next()`` (``options.OptionSteps``).
 
         ``learn``: Sarsa(lambda) backups after every step and the epsilon clock advances;
         ``learn=False`` evaluates the frozen policy (no backup, clock untouched; unseen states
@@ -229,6 +243,7 @@ class TrajectoryFollowing:
         cause = CAUSE_TIMEOUT
         for t in range(1, p.max_steps + 1):
             res = world.step(vel[a])
+            yield res
             stall = bool(res.stall[0])
             s2, f = percept(res.ranges[0], n, jrow)
             acts.append(a)
@@ -303,8 +318,12 @@ class TFOptions:
     def run(self, world: BatchWorld, i: int, **kwargs: bool) -> OptionResult:
         """Run TF_ij with j the current winner (always initiable); ``kwargs`` as
         ``TrajectoryFollowing.run``."""
+        return drive(self.steps(world, i, **kwargs))
+
+    def steps(self, world: BatchWorld, i: int, **kwargs: bool) -> OptionSteps:
+        """The stepper of TF_ij with j the winner of the world's scan when called."""
         j = self.percept.winner(world.ranges[0])
-        return self.option(i, j).run(world, **kwargs)
+        return self.option(i, j).steps(world, **kwargs)
 
     def __len__(self) -> int:
         return len(self._options)
@@ -329,7 +348,27 @@ def open_loop_tf(
     a0: np.ndarray = A0,
     record_poses: bool = False,
 ) -> OptionResult:
-    """The open-loop TF macro (Table 3.1, top): repeat a_i until the winner changes.
+    """The open-loop TF macro run to its end (``open_loop_tf_steps``, same arguments)."""
+    return drive(
+        open_loop_tf_steps(
+            world, features, i, max_steps=max_steps, stall_limit=stall_limit, a0=a0,
+            record_poses=record_poses,
+        )
+    )  # fmt: skip
+
+
+def open_loop_tf_steps(
+    world: BatchWorld,
+    features: Percept | FeatureMap | HomeostaticGNG,
+    i: int,
+    *,
+    max_steps: int = 2000,
+    stall_limit: int | None = 10,
+    a0: np.ndarray = A0,
+    record_poses: bool = False,
+) -> OptionSteps:
+    """The open-loop TF macro (Table 3.1, top): repeat a_i until the winner changes, one
+    primitive step per ``next()``.
 
     j is the winner of the current scan. ``max_steps`` and ``stall_limit`` are the safety
     limits of ``TFParams``. ``rewards`` are the eq. 3.6 pseudo-rewards TF_ij would have
@@ -351,6 +390,7 @@ def open_loop_tf(
     cause = CAUSE_TIMEOUT
     for _ in range(max_steps):
         res = world.step(vel)
+        yield res
         stall = bool(res.stall[0])
         top, f = percept(res.ranges[0], 1, jrow)
         trace.append(f)
