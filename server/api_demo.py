@@ -62,9 +62,9 @@ from soda.learn.activation_map import (
 from soda.learn.features import FeatureMap
 from soda.learn.gng import HomeostaticGNG
 from soda.learn.hill_climbing import HCParams, HillClimbing, model_hc, sampling_hc
-from soda.learn.navigation import Cutoff, GoalWatch
 from soda.learn.options import (
     CAUSE_K_MARKOV,
+    CAUSE_LEFT_NEIGHBOURHOOD,
     CAUSE_NO_IMPROVEMENT,
     CAUSE_NOT_INITIATED,
     CAUSE_STALL_LIMIT,
@@ -270,11 +270,13 @@ CAUSE_WORDS = {
     CAUSE_TIMEOUT: "timeout",
     CAUSE_STALL_LIMIT: "stall_limit",
     CAUSE_NOT_INITIATED: "not_initiated",
+    CAUSE_LEFT_NEIGHBOURHOOD: "left_neighbourhood",
 }
 
 
 HC_STOP_WORDS = {
     CAUSE_K_MARKOV: "it levelled off",
+    CAUSE_LEFT_NEIGHBOURHOOD: "it left its unit's region",
     CAUSE_NO_IMPROVEMENT: "no move helped",
     CAUSE_TIMEOUT: "safety cap",
 }
@@ -1015,33 +1017,27 @@ def _steps(n: int) -> str:
 
 
 def _a1_step(sess: dict[str, Any]) -> dict[str, Any]:
-    """One greedy decision of the navigation learner: TF_ij, then (A1) HC on the new winner."""
+    """One greedy decision of the navigation learner (``NavigationAgent.decide`` / ``act``:
+    TF_ij, then, for A1, HC on the new winner), no learning, labelled."""
     agent = sess["agent"]
     task = sess["task"]
     s = agent.state()
     j = int(s[-1])
     q = agent.learner.q(s)
-    a = agent.learner.select(s, greedy=True, advance_clock=False)
-    # The agent's own watch: navigation rewards per primitive step, cut at the goal.
-    watch = GoalWatch(agent.world, task, task.max_steps - sess["steps"], record=True)
-    tf_key = (a, j)
-    tf_learned = tf_key in sess["learned_tf"]
+    a = agent.decide(s, greedy=True)
+    d, watch = agent.act(a, budget=task.max_steps - sess["steps"], record=True)
+    prog = d.progress
+    tf_res = prog.tf if prog is not None else None
+    hc_res = d.outcome.hc if d.outcome is not None else None
+    tf_learned = (a, j) in sess["learned_tf"]
     hc_unit: int | None = None
     hc_learned = False
-    tf_res = hc_res = None
-    tf_steps = 0
-    try:
-        tf_res = agent.tf.option(a, j).run(watch, learn=False)
-        tf_steps = len(watch.rewards)
-        if agent.hc is not None:
-            hc_unit = int(agent.percept.winner(agent.world.ranges[0]))
-            hc_learned = hc_unit in sess["learned_hc"]
-            hc_res = agent.hc.option(hc_unit).run(watch, learn=False)
-    except Cutoff:
-        if tf_res is None:
-            tf_steps = len(watch.rewards)
-    steps = len(watch.rewards)
-    reward = float(sum(watch.rewards))
+    tf_steps = d.steps if tf_res is None else tf_res.steps
+    if agent.hc is not None and prog is not None and prog.hc_start >= 0:
+        hc_unit = int(prog.option[1])
+        hc_learned = hc_unit in sess["learned_hc"]
+    steps = d.steps
+    reward = float(sum(d.rewards))
     sess["steps"] += steps
     sess["reward"] += reward
     sess["decisions"] += 1

@@ -6,7 +6,7 @@ import json
 import os
 import shutil
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Generator
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -111,6 +111,55 @@ class LabRun:
     def warm_up(self) -> None:
         """Run every compiled kernel once on scratch copies (numba compiles on first call,
         seconds when its cache is cold), so that controls answer promptly afterwards."""
+
+
+class StepDriver:
+    """Takes a library stepper (a generator that takes one primitive step per ``next()``:
+    ``soda.learn.options.OptionSteps``, ``NavigationAgent.episode_steps``, ...) a granted
+    number of steps at a time, in the worker's own thread: ``advance(n)`` is exactly n
+    primitive steps (fewer only when the stepper ends), also in the middle of an option,
+    and ``on_step(result)`` sees each one. What the stepper does after the last granted
+    step (an option's backup, an episode's end) runs when the next grant begins."""
+
+    def __init__(self, steps: Generator[Any, None, Any], on_step: Callable[[Any], None]):
+        self._steps = steps
+        self._on_step = on_step
+        self.finished = False
+
+    def advance(self, n: int) -> int:
+        """Take up to ``n`` primitive steps; returns how many were taken."""
+        taken = 0
+        while taken < n and not self.finished:
+            try:
+                res = next(self._steps)
+            except StopIteration:
+                self.finished = True
+                break
+            taken += 1
+            self._on_step(res)
+        return taken
+
+    def close(self) -> None:
+        self._steps.close()
+
+
+def on_phase(
+    steps: Generator[Any, None, Any], progress: Any, begin_hc: Callable[[Any], None]
+) -> Generator[Any, None, Any]:
+    """Forward an A1 action's stepper (``HighLevelActions.steps`` with ``progress``),
+    calling ``begin_hc(progress)`` once, before the first step of its HC part is seen."""
+    seen_hc = False
+    try:
+        while True:
+            res = next(steps)
+            if not seen_hc and progress.phase == "HC":
+                seen_hc = True
+                begin_hc(progress)
+            yield res
+    except StopIteration as stop:
+        return stop.value
+    finally:
+        steps.close()
 
 
 def _finite(x: float | None) -> float | None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+from collections.abc import Generator
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -15,23 +16,19 @@ from server.models import (
 )
 from server.run_base import (
     TOP_N,
+    StepDriver,
     _finite,
     _read_state_json,
     _write_state_json,
 )
 from server.run_options import (
     DSTATE_POINTS,
-    _GatedWorld,
     _gng_run_problem,
     _GNGPhaseRun,
-    _StepGate,
 )
 from server.run_walk import ExploreRun
-from soda.learn.navigation import CONDITION_A0, EPISODE_DEFINITIONS, NavigationAgent
-from soda.learn.options import (
-    OptionResult,
-    Percept,
-)
+from soda.learn.navigation import EPISODE_DEFINITIONS, NavigationAgent
+from soda.learn.options import Percept
 from soda.sim.env import ACES_MAX_STEPS, DEFAULT_MAX_STEPS, NavTask, resolve_task
 from soda.sim.grid import OccupancyGrid
 from soda.sim.world import BatchWorld
@@ -55,46 +52,19 @@ def navigation_task(grid: OccupancyGrid, params: NavigateParams) -> NavTask:
     )  # fmt: skip
 
 
-class _AnnouncedOptions:
-    """An agent's ``TFOptions`` / ``HCOptions`` as the navigate run sees them: ``run`` first
-    tells the run which option starts (its trajectory, the learners it will touch) and, for
-    HC, marks where the climb ended (a distinctive state, also when the goal cut it off)."""
-
-    def __init__(self, options: Any, kind: str, run: NavigateRun) -> None:
-        self._options = options
-        self._kind = kind
-        self._run = run
-
-    def run(self, world: Any, *args: Any, **kwargs: Any) -> OptionResult:
-        winner = int(self._options.percept.winner(world.ranges[0]))
-        key = ("tf", int(args[0]), winner) if self._kind == "TF" else ("hc", winner)
-        self._run._begin_option(self._kind, key)
-        try:
-            return self._options.run(world, *args, **kwargs)
-        finally:
-            if self._kind == "HC":
-                self._run._dstates.append([float(v) for v in self._run.world.poses[0, :2]])
-
-    def __len__(self) -> int:
-        return len(self._options)
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._options, name)
-
-
 class NavigateRun(_GNGPhaseRun):
     """``navigate``: one navigation agent (``soda.learn.navigation``, Ch. 6) learning a
     start -> goal task on a frozen GNG: A1 (TF then HC, Sec. 3.1 step 5), TF alone (Sec. 6.2)
     or A0 (Sec. 6.1), under one Sarsa(lambda) learner (thesis parameters, ``NavParams``),
     the options learning along. The GNG phase is the options kind's (``_GNGPhaseRun``).
 
-    The agent's own episode loop (``NavigationAgent.run_episode``) runs in a helper thread
-    behind ``_StepGate``: the agent's world is a ``_GatedWorld``, so every primitive step,
-    also inside an A1 action, waits for a granted step; ``step_chunk(n)`` is exactly n
-    primitive steps and a paused run's ``step`` is one primitive step (at an episode boundary
-    the robot is first put back at the start). A0 agents run the library's readable Python
-    loop (``a0_episode_reference``; the same results as the compiled kernel, which cannot be
-    interrupted between steps, and slower) on a plain ``SarsaLambda`` table.
+    The agent's own episodes (``NavigationAgent.episode_steps``, the stepper ``run_episode``
+    drives) are taken a granted number of primitive steps at a time (``StepDriver``), so
+    ``step_chunk(n)`` is exactly n primitive steps, also inside an A1 action, and a paused
+    run's ``step`` is one primitive step (at an episode boundary the robot is first put back
+    at the start). A0 agents run the library's readable Python loop (``a0_episode_steps``;
+    the same results as the compiled kernel, which cannot be interrupted between steps, and
+    slower) on a plain ``SarsaLambda`` table.
 
     Checkpoints hold the state at the end of the last finished episode (a shadow agent that
     is brought up to date at every episode end: the navigation learner, the options touched,
@@ -127,7 +97,6 @@ class NavigateRun(_GNGPhaseRun):
         self._touched: set[tuple[Any, ...]] = set()  # option learners used since the memo
         self.nav_steps = 0
         self.agent: NavigationAgent | None = None
-        self._gate: _StepGate | None = None
         self._init_gng_phase()
 
     # -- set-up -----------------------------------------------------------------------------
@@ -171,12 +140,7 @@ class NavigateRun(_GNGPhaseRun):
         counter = self.world.steps.copy()
         self.world.reset(np.array([self.task.start]))
         self.world.steps[:] = counter
-        self._gate = _StepGate(self._work)
-        self.agent.world = _GatedWorld(self.world, self._gate, self._on_step)
-        if self.agent.tf is not None:
-            self.agent.tf = _AnnouncedOptions(self.agent.tf, "TF", self)  # type: ignore[assignment]
-        if self.agent.hc is not None:
-            self.agent.hc = _AnnouncedOptions(self.agent.hc, "HC", self)  # type: ignore[assignment]
+        self._driver = StepDriver(self._episodes(), self._on_step)
         self.phase = "navigate"
         self.total = 0
         self.percept(self.world.ranges[0], TOP_N, 0)  # compiles (or loads) the kernel now
@@ -190,25 +154,51 @@ class NavigateRun(_GNGPhaseRun):
 
     # -- stepping ---------------------------------------------------------------------------
     def _on_step(self, res: Any) -> None:
-        """After each primitive step of the agent (helper thread)."""
+        """After each primitive step of the agent."""
         self.steps += 1
         self.nav_steps += 1
         if self._current is not None:
             self._current["poses"].append([float(res.poses[0, 0]), float(res.poses[0, 1])])
 
-    def _begin_option(self, kind: str, key: tuple[Any, ...]) -> None:
-        self._touched.add(key)
-        x, y = (float(v) for v in self.world.poses[0, :2])
-        self._current = {"kind": kind, "poses": [[x, y]]}
+    def _begin_option(self, key: tuple[Any, ...], at: Any) -> None:
+        if key[0] in ("tf", "hc"):  # a learner the shadow must follow
+            self._touched.add(key)
+        kind = "TF" if key[0] == "tf" else "HC"
+        self._current = {"kind": kind, "poses": [[float(at[0]), float(at[1])]]}
 
-    def _work(self) -> None:
-        """The episodes (helper thread; parks in ``take`` and ``boundary``)."""
-        reference = self.params.condition == CONDITION_A0
+    def _episodes(self) -> Generator[Any, None, None]:
+        """The agent's episodes, one primitive step per ``next()`` (``StepDriver``)."""
         while self.episodes < self.n_episodes:
-            self._gate.boundary()
             self._current = None
-            ep = self.agent.run_episode(reference=reference)
+            ep = yield from self._watched(self.agent.episode_steps())
             self._end_episode(ep)
+
+    def _watched(self, steps: Generator[Any, None, Any]) -> Generator[Any, None, Any]:
+        """Forward the agent's steps, telling which option each one belongs to (the scene's
+        path, the learners to bring to the shadow) and marking where every HC step ended (a
+        distinctive state, also when the goal cut it off)."""
+        agent, world = self.agent, self.world
+        seen: tuple[Any, tuple[Any, ...]] | None = None  # (action progress, option key)
+        try:
+            while True:
+                before = world.poses[0, :2].copy()
+                res = next(steps)
+                prog = agent.current
+                if prog is not None and (
+                    seen is None or seen[0] is not prog or seen[1] != prog.option
+                ):
+                    if seen is not None and seen[1][0] == "hc":
+                        self._dstates.append([float(v) for v in before])
+                    at = prog.tf.end_pose if prog.phase == "HC" else before
+                    self._begin_option(prog.option, at)
+                    seen = (prog, prog.option)
+                yield res
+        except StopIteration as stop:
+            if seen is not None and seen[1][0] == "hc":
+                self._dstates.append([float(v) for v in world.poses[0, :2]])
+            return stop.value
+        finally:
+            steps.close()
 
     def _end_episode(self, ep: Any) -> None:
         self.episodes += 1
@@ -295,12 +285,7 @@ class NavigateRun(_GNGPhaseRun):
         if self._gng_restore(folder, st):
             return
         ex = st["extra"]
-        gated = self.agent.world
-        self.agent.world = self.world  # restore sets the world's counters: the real one's
-        try:
-            self.agent.restore(folder / "agent")
-        finally:
-            self.agent.world = gated
+        self.agent.restore(folder / "agent")
         self._shadow.restore(folder / "agent")
         self._records = json.loads((folder / "episodes.json").read_text())
         self._dstates = json.loads((folder / "dstates.json").read_text())
@@ -311,10 +296,6 @@ class NavigateRun(_GNGPhaseRun):
         self._memo = self._make_memo()
 
     # -- the end ------------------------------------------------------------------------------
-    def close(self) -> None:
-        if self._gate is not None:
-            self._gate.abort()
-
     def finish(self, status: str) -> None:
         self.close()
         p: NavigateParams = self.params
@@ -356,12 +337,7 @@ class NavigateRun(_GNGPhaseRun):
                     "mean_reward": float(np.mean([r["reward"] for r in last])),
                     "success_rate": float(np.mean([r["success"] for r in last])),
                 }
-            gated = a.world
-            a.world = self.world
-            try:
-                a.save(self.run_dir / "agent")  # the agent as it stands (mid-episode if stopped)
-            finally:
-                a.world = gated
+            a.save(self.run_dir / "agent")  # the agent as it stands (mid-episode if stopped)
             self._write_episodes_csv()
         (self.run_dir / "navigate.json").write_text(json.dumps(summary, indent=2) + "\n")
         if p.figures and self.phase == "navigate" and self._records:

@@ -1,5 +1,6 @@
-"""Run kind ``options`` (TF, HC or A1 option training), and the step gate that lets blocking
-library code take one primitive step at a time."""
+"""Run kind ``options`` (TF, HC or A1 option training), and the learning-phase base it shares
+with the ``navigate`` kind (``GNGPhaseRun``: a GNG phase, then a library stepper driven a
+granted number of primitive steps at a time)."""
 
 from __future__ import annotations
 
@@ -8,10 +9,9 @@ import csv
 import json
 import math
 import shutil
-import threading
 import time
 import zipfile
-from collections.abc import Callable
+from collections.abc import Generator
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -24,12 +24,15 @@ from server.models import (
 from server.run_base import (
     TOP_N,
     LabRun,
+    StepDriver,
     _read_state_json,
     _write_state_json,
+    on_phase,
 )
 from server.run_walk import ExploreRun
 from soda.learn.gng import HomeostaticGNG
-from soda.learn.hill_climbing import HCOptions, HCParams
+from soda.learn.high_level import HC_LEARNED, ActionProgress, HighLevelActions
+from soda.learn.hill_climbing import HCParams
 from soda.learn.options import (
     CAUSE_K_MARKOV,
     CAUSE_NO_IMPROVEMENT,
@@ -41,120 +44,10 @@ from soda.learn.options import (
     Percept,
 )
 from soda.learn.sarsa import SarsaLambda
-from soda.learn.trajectory_following import TFOptions, TFParams
+from soda.learn.trajectory_following import TFParams
 from soda.sim.grid import OccupancyGrid
 from soda.sim.poses import default_start, sample_free_poses
 from soda.sim.world import BatchWorld
-
-
-class _Abort(BaseException):
-    """Unwinds a parked helper thread (never caught by the options' code)."""
-
-
-class _StepGate:
-    """Runs ``work()`` in a helper thread that takes primitive steps only when granted.
-
-    ``work`` calls ``take()`` before every primitive step and may call ``boundary()`` between
-    episodes. Strictly alternating: ``grant(n)`` lets the helper go and returns once it has
-    taken ``n`` more steps (it is then parked just before its next step or at the next
-    boundary) or has finished; while the caller runs the helper is parked, so the two never
-    touch the shared state at the same time and no other lock is needed. ``abort()`` unwinds
-    a parked helper (``_Abort`` raised where it waits).
-    """
-
-    def __init__(self, work: Callable[[], None]) -> None:
-        self._work = work
-        self._cond = threading.Condition()
-        self._budget = 0
-        self._helper_turn = False
-        self._abort = False
-        self._thread: threading.Thread | None = None
-        self.finished = False
-        self.error: BaseException | None = None
-
-    def grant(self, n: int) -> int:
-        """Let the helper take up to ``n`` primitive steps; returns how many it took."""
-        if self.finished:
-            return 0
-        with self._cond:
-            self._budget = int(n)
-            self._helper_turn = True
-            if self._thread is None:
-                self._thread = threading.Thread(target=self._main, name="soda-option", daemon=True)
-                self._thread.start()
-            self._cond.notify_all()
-            while self._helper_turn:
-                self._cond.wait()
-            taken = int(n) - self._budget
-            self._budget = 0
-        if self.error is not None:
-            err = self.error
-            raise RuntimeError(f"the option loop failed: {type(err).__name__}: {err}") from err
-        return taken
-
-    def take(self) -> None:
-        """Helper side: before each primitive step (parks while no step is granted)."""
-        with self._cond:
-            self._wait_for_budget()
-            self._budget -= 1
-
-    def boundary(self) -> None:
-        """Helper side: between episodes, park if the grant is used up (takes nothing)."""
-        with self._cond:
-            self._wait_for_budget()
-
-    def _wait_for_budget(self) -> None:
-        while True:
-            if self._abort:
-                raise _Abort
-            if self._budget > 0:
-                return
-            self._helper_turn = False
-            self._cond.notify_all()
-            while not self._helper_turn and not self._abort:
-                self._cond.wait()
-
-    def _main(self) -> None:
-        try:
-            self._work()
-        except _Abort:
-            pass
-        except BaseException as exc:
-            self.error = exc
-        finally:
-            with self._cond:
-                self.finished = True
-                self._helper_turn = False
-                self._cond.notify_all()
-
-    def abort(self) -> None:
-        """Unwind the parked helper and wait for its thread (main side)."""
-        if self._thread is None or self.finished:
-            return
-        with self._cond:
-            self._abort = True
-            self._cond.notify_all()
-        self._thread.join(timeout=5)
-
-
-class _GatedWorld:
-    """The world as the options see it: ``step`` first asks the gate for a step, then
-    reports it (``on_step``); everything else is the wrapped ``BatchWorld``'s."""
-
-    def __init__(self, world: BatchWorld, gate: _StepGate, on_step: Callable[[Any], None]):
-        self._world = world
-        self._gate = gate
-        self._on_step = on_step
-
-    def step(self, commands: np.ndarray) -> Any:
-        self._gate.take()
-        res = self._world.step(commands)
-        self._on_step(res)
-        return res
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._world, name)
-
 
 OPTION_CAUSES = (
     CAUSE_WINNER_CHANGED,
@@ -231,6 +124,9 @@ class _GNGPhaseRun(LabRun):
             wr.writeheader()
             for r in self._records:
                 wr.writerow(r)
+
+    _driver: StepDriver | None = None
+    """The learning phase's stepper (set by ``_enter_learning``)."""
 
     def _init_gng_phase(self) -> None:
         p = self.params
@@ -342,12 +238,16 @@ class _GNGPhaseRun(LabRun):
         return self.phase == self.learn_phase and self.episodes >= self.n_episodes
 
     def step_chunk(self, n: int) -> None:
-        """GNG-phase steps first, the rest granted to the learner's helper thread."""
+        """GNG-phase steps first, the rest taken by the learning phase's stepper."""
         t0 = time.perf_counter()
         left = self._gng_chunk(int(n))
         if self.phase == self.learn_phase and left > 0 and not self.done():
-            self._gate.grant(left)
+            self._driver.advance(left)
         self.wall_s += time.perf_counter() - t0
+
+    def close(self) -> None:
+        if self._driver is not None:
+            self._driver.close()
 
     def _episode_snapshot(self, reward_key: str) -> dict[str, Any]:
         """The scene snapshot of the learning phase: the robot, the current option's path,
@@ -404,12 +304,13 @@ class OptionsRun(_GNGPhaseRun):
     - ``a1``: TF_ij, then HC_k with k the winner where TF ended (one A1 action).
 
     Noise comes from the world's running step counters (no episode replays another's), as in
-    E5.1. The options' own ``run`` executes in a helper thread behind ``_StepGate``: every
-    ``world.step`` waits for a granted step, so ``step_chunk(n)`` is exactly n primitive
-    steps, also in the middle of an option, and a paused run's ``step`` moves the robot one
-    primitive step along the option's policy (at an episode boundary the step first puts the
-    robot back at the start, then takes the new episode's first step). In the GNG phase a
-    step is one exploration step.
+    E5.1. The episodes are one stepper over the library's own option steppers (``tf``:
+    ``TFOptions.steps``, ``hc``: ``HCOptions.steps``, ``a1``: ``HighLevelActions.steps``),
+    driven by ``StepDriver``: ``step_chunk(n)`` is exactly n primitive steps, also in the
+    middle of an option, and a paused run's ``step`` moves the robot one primitive step
+    along the option's policy (at an episode boundary the step first puts the robot back at
+    the start, then takes the new episode's first step). In the GNG phase a step is one
+    exploration step.
     """
 
     kind = "options"
@@ -446,7 +347,6 @@ class OptionsRun(_GNGPhaseRun):
         self._dstates: list[list[float]] = []  # HC end points [x, y]
         self._current: dict[str, Any] = {"kind": "TF", "poses": []}
         self.option_steps = 0
-        self._gate: _StepGate | None = None
         self._init_gng_phase()
 
     # -- set-up -----------------------------------------------------------------------------
@@ -467,10 +367,14 @@ class OptionsRun(_GNGPhaseRun):
         p: OptionsParams = self.params
         self._load_gng()
         self.percept = Percept(self.gng)  # needs sigma > 0 (edges), eq. 3.1
-        self.tf = TFOptions(self.percept, TFParams(top_n=p.tf_top_n, max_steps=p.max_steps), seed=self.seed)  # fmt: skip
-        self.hc = HCOptions(self.percept, HCParams(top_n=p.hc_top_n, max_steps=p.max_steps), seed=self.seed)  # fmt: skip
-        self._gate = _StepGate(self._work)
-        self._gated = _GatedWorld(self.world, self._gate, self._on_step)
+        self.actions = HighLevelActions(
+            self.percept, HC_LEARNED,
+            TFParams(top_n=p.tf_top_n, max_steps=p.max_steps),
+            HCParams(top_n=p.hc_top_n, max_steps=p.max_steps),
+            tf_seed=self.seed, hc_seed=self.seed,
+        )  # fmt: skip
+        self.tf, self.hc = self.actions.tf, self.actions.hc
+        self._driver = StepDriver(self._episodes(), self._on_step)
         self._memo_learners: dict[str, tuple[SarsaLambda, int]] = {}
         self._memo = self._make_memo()
         self.phase = "options"
@@ -490,31 +394,37 @@ class OptionsRun(_GNGPhaseRun):
 
     # -- stepping ---------------------------------------------------------------------------
     def _on_step(self, res: Any) -> None:
-        """After each primitive step of an option (helper thread)."""
+        """After each primitive step of an option."""
         self.steps += 1
         self.option_steps += 1
         self._current["poses"].append([float(res.poses[0, 0]), float(res.poses[0, 1])])
 
-    def _begin_option(self, kind: str) -> None:
-        x, y = (float(v) for v in self.world.poses[0, :2])
+    def _begin_option(self, kind: str, at: np.ndarray | None = None) -> None:
+        x, y = (float(v) for v in (self.world.poses[0] if at is None else at)[:2])
         self._current = {"kind": kind, "poses": [[x, y]]}
 
-    def _work(self) -> None:
-        """The episodes (helper thread; parks in ``take`` and ``boundary``)."""
+    def _episodes(self) -> Generator[Any, None, None]:
+        """The episodes, one primitive step per ``next()`` (``StepDriver``)."""
         p: OptionsParams = self.params
         while self.episodes < self.n_episodes:
-            self._gate.boundary()
             self.world.reset(self._start_for(self.episodes)[None])
             results: list[tuple[str, OptionResult]] = []
-            if p.option in ("tf", "a1"):
-                self._begin_option("TF")
-                r = self.tf.run(self._gated, p.action, learn=True)
+            self._begin_option("HC" if p.option == "hc" else "TF")
+            if p.option == "tf":
+                r = yield from self.tf.steps(self.world, p.action, learn=True)
                 results.append((f"tf_a{p.action}_f{r.feature}", r))
-            if p.option in ("hc", "a1"):
-                self._begin_option("HC")
-                r = self.hc.run(self._gated, learn=True)
+            elif p.option == "hc":
+                r = yield from self.hc.steps(self.world, learn=True)
                 results.append((f"hc_f{r.feature}", r))
-                self._dstates.append([float(r.end_pose[0]), float(r.end_pose[1])])
+            else:
+                prog = ActionProgress()
+                steps = self.actions.steps(self.world, p.action, learn=True, progress=prog)
+                out = yield from on_phase(steps, prog, lambda pr: self._begin_option("HC", pr.tf.end_pose))  # fmt: skip
+                results.append((f"tf_a{p.action}_f{out.tf.feature}", out.tf))
+                results.append((f"hc_f{out.hc.feature}", out.hc))
+            if p.option != "tf":
+                end = results[-1][1].end_pose
+                self._dstates.append([float(end[0]), float(end[1])])
             self._end_episode(results)
 
     def _end_episode(self, results: list[tuple[str, OptionResult]]) -> None:
@@ -641,10 +551,6 @@ class OptionsRun(_GNGPhaseRun):
         self._memo = self._make_memo()
 
     # -- the end ------------------------------------------------------------------------------
-    def close(self) -> None:
-        if self._gate is not None:
-            self._gate.abort()
-
     def finish(self, status: str) -> None:
         self.close()
         p: OptionsParams = self.params
@@ -746,8 +652,3 @@ class OptionsRun(_GNGPhaseRun):
         ax2.set_title(f"learning curves, {self.episodes} episodes ({status})", fontsize=10)
         fig.tight_layout()
         fig.savefig(self.run_dir / "options.png", dpi=100)
-
-
-# ------------------------------------------------------------------------------------------
-# Navigation: one agent's episodes, one granted primitive step at a time
-# ------------------------------------------------------------------------------------------

@@ -212,14 +212,14 @@ def test_hc_tiny_run_and_workers_give_identical_summaries(tiny_gng, tmp_path):
     doc2 = json.loads((tmp_path / "w2" / "results.json").read_text())
     assert doc2["summary"] == doc["summary"]
     assert doc2["census"] == doc["census"]
-    assert doc["config"]["hc"]["signed_stop"] is False
+    assert doc["config"]["hc"]["stop"] == "signed"  # net progress, the default
     rc = commands.main([
-        "hc", "--scale", "tiny", "--seed", "2", "--out", str(tmp_path / "signed"),
-        "--gng", str(tiny_gng), "--hc-stop", "signed",
+        "hc", "--scale", "tiny", "--seed", "2", "--out", str(tmp_path / "abs"),
+        "--gng", str(tiny_gng), "--hc-stop", "abs",
     ])  # fmt: skip
     assert rc == 0
-    doc3 = json.loads((tmp_path / "signed" / "results.json").read_text())
-    assert doc3["config"]["hc"]["signed_stop"] is True  # Table 3.3's reading
+    doc3 = json.loads((tmp_path / "abs" / "results.json").read_text())
+    assert doc3["config"]["hc"]["stop"] == "abs"  # eq. 3.12 as printed
 
 
 def test_command_parser_plugs_into_a_parent_parser(tmp_path):

@@ -104,11 +104,11 @@ def _one_option_agent(tmaze, percept, gamma, steps):
     back = agent.world.motor.velocities(np.array([[-1.0, 0.0]]))
     zero = np.zeros((1, 2))
 
-    def scripted(watch, i, **kw):
+    def scripted(watch, i, **kw):  # a stand-in for HighLevelActions.steps
         for cmd in [back, back, zero][:steps]:
-            watch.step(cmd)
+            yield watch.step(cmd)
 
-    agent.tf.run = scripted
+    agent.actions.steps = scripted
     return agent
 
 
@@ -132,15 +132,16 @@ def test_goal_check_cuts_an_option_short(tmaze, percept):
     fwd = agent.world.motor.velocities(np.array([[1.0, 0.0]]))
     ran = []
 
-    def scripted(watch, i, **kw):
+    def scripted(watch, i, **kw):  # TF's stand-in: drives forward, far past the goal
         for _ in range(100):
-            watch.step(fwd)
+            yield watch.step(fwd)
             ran.append(1)
 
-    agent.tf.run = scripted
-    agent.hc.run = lambda watch, **kw: pytest.fail("HC must not start after the goal")
+    agent.tf.steps = scripted
+    agent.hc.steps = lambda watch, **kw: pytest.fail("HC must not start after the goal")
     ep = agent.run_episode(record=True)
-    assert ep.success and ep.decisions == 1 and ep.steps == len(ran) + 1 < 100  # cut mid-step
+    # cut right after the goal step, before the option looked at it
+    assert ep.success and ep.decisions == 1 and ep.steps == len(ran) + 1 < 100
     d = np.hypot(*(ep.trace.poses[:, :2] - task.goal).T)
     assert d[-1] <= task.goal_radius < d[-2]
     assert ep.reward == -(ep.steps - 1)  # the goal step earns 0
@@ -324,12 +325,14 @@ def test_tiny_experiment_command_writes_results(tmp_path, which, capsys):
     assert "must_show" in res and "thesis" in res
 
 
-def test_hc_signed_stop_is_table_3_3s_test(tmaze, percept):
-    """``HCParams.signed_stop``: the window holds signed deltas (Table 3.3's form)."""
+def test_hc_default_stop_is_net_progress(tmaze, percept):
+    """``HCParams.stop = "signed"`` (the default): the window holds signed deltas, so the
+    test is the net progress (f_t - f_{t-c_w}) / c_w < c_stop."""
     from soda.learn.hill_climbing import HCOptions, HCParams
     from soda.sim.world import BatchWorld
 
-    p = HCParams(signed_stop=True)
+    p = HCParams()
+    assert p.stop == "signed"
     world = BatchWorld(tmaze, seed=5)
     world.reset(np.array([[3.0, 5.0, 0.3]]))
     hc = HCOptions(percept, p, seed=1)

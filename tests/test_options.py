@@ -24,6 +24,7 @@ from soda.learn.hill_climbing import (
 )
 from soda.learn.options import (
     CAUSE_K_MARKOV,
+    CAUSE_LEFT_NEIGHBOURHOOD,
     CAUSE_NO_IMPROVEMENT,
     CAUSE_NOT_INITIATED,
     CAUSE_STALL_LIMIT,
@@ -277,6 +278,65 @@ def hc_starts(percept, tmaze, n: int):
     return out
 
 
+def _stops(r, p: HCParams) -> list[bool]:
+    """Where the k-Markov test of ``p`` fires along a climb's trace (never on a stall)."""
+    d = np.diff(r.trace)
+    d = d if p.stop == "signed" else np.abs(d)
+    return [
+        bool(k_markov_stop(d[:t], p.c_w, p.c_stop)) and not bool(r.stalls[t - 1])
+        for t in range(1, r.steps + 1)
+    ]
+
+
+def test_k_markov_readings_by_hand():
+    # A climb that hovers: +0.01, -0.01, ... Net progress 0 (signed stops), |delta f| 0.01
+    # (eq. 3.12 as printed does not stop, c_stop = 0.005).
+    hover = [0.01, -0.01] * 5
+    assert k_markov_stop(hover, 10, 0.005)
+    assert not k_markov_stop(np.abs(hover).tolist(), 10, 0.005)
+    # A slow steady rise of 0.004 per step: both readings stop.
+    rise = [0.004] * 10
+    assert k_markov_stop(rise, 10, 0.005) and k_markov_stop(rise, 10, 0.005)
+    assert not k_markov_stop(rise[:9], 10, 0.005)  # the window needs c_w deltas
+    with pytest.raises(ValueError, match="stop"):
+        HCParams(stop="net")
+
+
+@pytest.mark.parametrize("stop", ["signed", "abs"])
+def test_hc_never_stops_on_a_stalled_step(percept, tmaze, stop):
+    """Against a wall the scan freezes (every delta ~ 0), so the test alone would fire; a
+    stalled step is no maximum, so HC goes on until a free step passes the test."""
+    world = BatchWorld(tmaze, seed=3)
+    p = HCParams(stop=stop, max_steps=400)
+    hc = HCOptions(percept, p, seed=0)
+    exercised = 0
+    for k, y in enumerate(np.linspace(4.6, 5.4, 8)):
+        world.reset(np.array([[0.41, y, math.pi]]), steps=k * EPISODE)  # at the west wall
+        r = hc.run(world)
+        d = np.diff(r.trace) if stop == "signed" else np.abs(np.diff(r.trace))
+        blind = [k_markov_stop(d[:t], p.c_w, p.c_stop) for t in range(1, r.steps + 1)]
+        exercised += sum(b and st for b, st in zip(blind, r.stalls, strict=True))
+        stops = _stops(r, p)
+        assert not any(stops[:-1]) and stops[-1] == (r.cause == CAUSE_K_MARKOV)
+        assert not (r.cause == CAUSE_K_MARKOV and r.stalls[-1])
+    assert exercised > 0  # the rule was needed: the stall-blind test fired on a stall
+
+
+def test_hc_end_on_exit_variant_ends_when_the_winner_changes(percept, tmaze):
+    world = BatchWorld(tmaze, seed=8)
+    p = HCParams(end_on_exit=True)
+    hc = HCOptions(percept, p, seed=0)
+    seen = set()
+    for k, (pose, i) in enumerate(hc_starts(percept, tmaze, 12)):
+        world.reset(pose[None], steps=k * EPISODE)
+        r = hc.run(world)
+        seen.add(r.cause)
+        assert (r.winners[1:-1] == i).all()  # it never ran on outside I_i
+        if r.cause == CAUSE_LEFT_NEIGHBOURHOOD:
+            assert r.winners[-1] != i and r.rewards[-1] == r.trace[-1] and r.terminated
+    assert seen <= {CAUSE_K_MARKOV, CAUSE_LEFT_NEIGHBOURHOOD, CAUSE_TIMEOUT}
+
+
 def test_learned_hc_terminates_by_k_markov_with_shaping_rewards(percept, tmaze):
     world = BatchWorld(tmaze, seed=8)
     hc = HCOptions(percept, seed=0)
@@ -288,9 +348,9 @@ def test_learned_hc_terminates_by_k_markov_with_shaping_rewards(percept, tmaze):
         r = hc.run(world, record_poses=True)
         assert r.kind == KIND_HC and r.feature == i and r.winners[0] == i and r.learned
         causes.add(r.cause)
-        d = np.abs(np.diff(r.trace))
-        # Eq. 3.12 fires at the last step and at no earlier one.
-        stops = [k_markov_stop(d[:t], p.c_w, p.c_stop) for t in range(1, r.steps + 1)]
+        # The net-progress test fires at the last step and at no earlier one (never on a
+        # stalled step).
+        stops = _stops(r, p)
         assert not any(stops[:-1])
         assert stops[-1] == (r.cause == CAUSE_K_MARKOV)
         np.testing.assert_allclose(r.rewards, hc_rewards(r.trace, r.terminated, p))
@@ -372,8 +432,7 @@ def test_model_hc_stops_by_k_markov(percept, tmaze):
         r = model_hc(world, percept, params=p)
         assert r.kind == KIND_HC_MODEL and r.feature == i
         causes.append(r.cause)
-        d = np.abs(np.diff(r.trace))
-        stops = [k_markov_stop(d[:t], p.c_w, p.c_stop) for t in range(1, r.steps + 1)]
+        stops = _stops(r, p)
         assert not any(stops[:-1]) and stops[-1] == (r.cause == CAUSE_K_MARKOV)
         assert 0.0 <= r.info["mean_abs_prediction_error_m"] < 1.0
     assert CAUSE_K_MARKOV in causes

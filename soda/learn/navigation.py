@@ -641,6 +641,8 @@ class NavigationAgent:
                 seeds["tf"], seeds["hc"],
             )  # fmt: skip
         self.stats = ActionStats()
+        self.current: ActionProgress | None = None
+        """The A1/TF action in progress, or the last one (its option, TF result, HC start)."""
         self.clock = 0
         self.episodes = 0
         self._transitions: dict[tuple[Hashable, int, Hashable], int] = {}
@@ -758,7 +760,7 @@ class NavigationAgent:
         if self.actions is None:
             yield watch.step(self._vel[a])
         else:
-            prog = ActionProgress()
+            prog = self.current = ActionProgress()
             outcome = yield from cut_off(self.actions.steps(watch, a, learn=learn, progress=prog), watch)  # fmt: skip
         s2 = self.state()
         if outcome is not None and learn:
