@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import time
 from pathlib import Path
 from typing import Any, ClassVar
@@ -22,7 +21,7 @@ from server.run_base import (
     _write_state_json,
 )
 from soda.learn.explore import DEFINITIONS as EXPLORE_DEFINITIONS
-from soda.learn.explore import ExploreConfig, random_actions
+from soda.learn.explore import ExploreConfig, Explorer, random_actions
 from soda.learn.features import top_n_indices
 from soda.learn.gng import HomeostaticGNG
 from soda.sim.motor import A0
@@ -227,13 +226,9 @@ class WalkRun(_RandomWalk):
 class ExploreRun(_RandomWalk):
     """``explore``: Sec. 4.2's random walk training a Homeostatic-GNG on every scan.
 
-    The same rules as ``soda.learn.explore.explore`` (first two scans start the GNG, every
-    scan is trained on, the no-growth stop of Sec. 7.4, coverage samples every
-    ``ceil(steps / coverage_samples)`` steps), stepped in chunks the worker chooses.
-    ``quantisation_error`` at a record is taken over the scans since the previous record,
-    at most the last ``min(chunk, history_every)`` of them: the window ``explore()`` uses
-    with its default ``chunk = history_every``, and one that does not depend on how the
-    worker cut its chunks.
+    The library's own ``soda.learn.explore.Explorer`` (what ``explore()`` and ``soda
+    explore`` run), stepped in the chunks the worker chooses: the walk, the network, the
+    history records and the coverage samples are the library's whatever the chunking.
     """
 
     kind = "explore"
@@ -241,112 +236,45 @@ class ExploreRun(_RandomWalk):
     definitions: ClassVar[dict[str, str]] = {
         k: v for k, v in EXPLORE_DEFINITIONS.items() if k not in ("trail", "coverage_error")
     } | {
-        "quantisation_error": "mean over the scans y since the previous record (at most the "
-        "last min(chunk, history_every)) of ||y - w_s1(y)|| / ||y||, network after training "
-        "on them (dimensionless)",
         "wall_s": "seconds the worker spent stepping (simulator + GNG) so far",
     }
 
     def __init__(self, run_id, grid, seed, params, run_dir):
         super().__init__(run_id, grid, seed, params, run_dir)
         self.config: ExploreConfig = params.to_config(self.seed)  # validates
-        self.gng: HomeostaticGNG | None = None
-        dim = self.world.laser.n_beams
-        self._pending = np.empty((0, dim))  # scans walked before the GNG exists (< 2)
-        self._win_cap = min(params.chunk, params.history_every)
-        self._window = np.empty((self._win_cap, dim))  # ring buffer of recent scans
-        self._win_n = 0  # scans in the window since the previous record
-        self._stride = max(1, math.ceil(self.total / params.coverage_samples))
-        self._samples: list[np.ndarray] = []
-        self.quantisation_error: float | None = None
-        self.growth_statistic: float | None = None
-        self.stopped_early = False
-        self.reason = "steps"
+        self.explorer = Explorer(grid, self.config)
+        self.world = self.explorer.world
+        self.trail = self.explorer.trail
+        self._records_sent = 0  # history records already turned into metrics
+
+    @property
+    def gng(self) -> HomeostaticGNG | None:
+        return self.explorer.gng
+
+    @property
+    def stopped_early(self) -> bool:
+        return self.explorer.stopped_early
+
+    def _last(self, key: str) -> float | None:
+        col = self.explorer.history[key]
+        return _finite(col[-1]) if col else None
 
     def done(self) -> bool:
-        return self.steps >= self.total or self.stopped_early
-
-    def _expired(self) -> bool:
-        sa = self.config.stop_after
-        return (
-            sa is not None and self.gng is not None and self.steps - self.gng.last_growth_step >= sa
-        )
+        return self.explorer.done()
 
     def step_chunk(self, n: int) -> None:
         t0 = time.perf_counter()
-        left = min(n, self.total - self.steps)
-        while left > 0 and not self.done():
-            k = self._boundary(left)
-            sa = self.config.stop_after
-            if sa is not None and self.gng is not None:
-                # Never run past the earliest step at which the no-growth clock could expire.
-                k = max(1, min(k, self.gng.last_growth_step + sa - self.steps))
-            scans = self.world.rollout(self._velocities(k), record=True)[:, 0, :].astype(np.float64)
-            self._train(scans)
-            first = self.steps
-            self.steps += k
-            left -= k
-            self._keep(scans, first)
-            self._after_steps()
-            expired = self._expired()
-            if self.steps % self.params.history_every == 0 or self.steps >= self.total or expired:
-                self._record_now()
-            if expired:
-                self.stopped_early, self.reason = True, "no_growth"
+        self.explorer.advance(min(n, self.total - self.steps))
+        self.steps = self.explorer.steps
+        h = self.explorer.history
+        for k in range(self._records_sent, len(h["step"])):
+            for key in ("units", "edges", "units_added", "units_deleted",
+                        "quantisation_error", "growth_statistic", "wall_s"):  # fmt: skip
+                self._metrics.append(
+                    {"step": int(h["step"][k]), "episode": 0, "key": key, "value": h[key][k]}
+                )
+        self._records_sent = len(h["step"])
         self.wall_s += time.perf_counter() - t0
-
-    def _train(self, scans: np.ndarray) -> None:
-        if self.gng is None:
-            buf = np.concatenate([self._pending, scans])
-            if len(buf) < 2:
-                self._pending = buf
-                return
-            self.gng = HomeostaticGNG(
-                buf.shape[1], self.config.gng, seed=self.seed, init_weights=buf[:2]
-            )
-            self._pending = buf[:0]
-            self.gng.train(buf)
-        else:
-            self.gng.train(scans)
-
-    def _keep(self, scans: np.ndarray, first: int) -> None:
-        # Ring buffer of the latest scans for the quantisation error.
-        cap = self._win_cap
-        for row in scans[-cap:]:
-            self._window[self._win_n % cap] = row
-            self._win_n += 1
-        # Coverage samples: the scans of steps stride, 2 stride, ... (1-based).
-        off = (-(first + 1)) % self._stride
-        if off < len(scans):
-            self._samples.append(scans[off :: self._stride].astype(np.float32))
-
-    def _window_scans(self) -> np.ndarray:
-        cap = self._win_cap
-        m = min(self._win_n, cap)
-        end = self._win_n % cap
-        idx = (np.arange(end - m, end)) % cap
-        return self._window[idx]
-
-    def _record_now(self) -> None:
-        g = self.gng
-        if g is None:
-            return
-        win = self._window_scans()
-        self._win_n = 0
-        q = g.quantisation_error(win, relative=True) if len(win) else float("nan")
-        self.quantisation_error = q
-        self.growth_statistic = float(np.mean(g.params.beta * g.errors))
-        self._record(
-            {
-                "units": g.n_units,
-                "edges": g.n_edges,
-                "units_added": g.units_added,
-                "units_deleted": g.units_deleted,
-                "quantisation_error": q,
-                "growth_statistic": self.growth_statistic,
-                "wall_s": self.wall_s,
-            }
-        )
 
     def progress(self) -> dict[str, Any]:
         g = self.gng
@@ -355,7 +283,7 @@ class ExploreRun(_RandomWalk):
             "units": g.n_units if g else 0,
             "edges": g.n_edges if g else 0,
             "units_added": g.units_added if g else 0,
-            "quantisation_error": _finite(self.quantisation_error),
+            "quantisation_error": self._last("quantisation_error"),
             "stopped_early": self.stopped_early,
         }
 
@@ -372,7 +300,7 @@ class ExploreRun(_RandomWalk):
             snap["gng"] = {
                 "units": g.n_units,
                 "edges": g.n_edges,
-                "error": _finite(self.quantisation_error),
+                "error": self._last("quantisation_error"),
             }
         return snap
 
@@ -393,57 +321,24 @@ class ExploreRun(_RandomWalk):
     def checkpoint(self, folder: Path) -> None:
         if self.gng is not None:
             self.gng.save(folder / "gng", provenance={"run_id": self.run_id})
-        samples = (
-            np.concatenate(self._samples)
-            if self._samples
-            else np.empty((0, self.world.laser.n_beams), np.float32)
-        )
-        np.savez(
-            folder / "state.npz",
-            **self._world_state(),
-            pending=self._pending,
-            window=self._window_scans(),
-            samples=samples,
-        )
-        _write_state_json(
-            folder,
-            self,
-            {
-                "win_n": self._win_n,
-                "quantisation_error": _finite(self.quantisation_error),
-                "growth_statistic": _finite(self.growth_statistic),
-                "stopped_early": self.stopped_early,
-                "reason": self.reason,
-            },
-        )
+        arrays, doc = self.explorer.state()
+        np.savez(folder / "state.npz", **arrays)
+        _write_state_json(folder, self, {"explorer": doc, "records_sent": self._records_sent})
 
     def restore(self, folder: Path) -> None:
         st = _read_state_json(folder, self.kind)
-        self.gng = HomeostaticGNG.load(folder / "gng") if (folder / "gng.json").is_file() else None
+        gng = HomeostaticGNG.load(folder / "gng") if (folder / "gng.json").is_file() else None
         with np.load(folder / "state.npz", allow_pickle=False) as z:
-            self._restore_world(z)
-            self._pending = np.array(z["pending"], dtype=np.float64)
-            window = np.array(z["window"], dtype=np.float64)
-            samples = np.array(z["samples"], dtype=np.float32)
+            try:
+                self.explorer.restore(z, st["extra"]["explorer"], gng)
+            except ValueError as exc:
+                raise RuntimeError(f"checkpoint {folder}: {exc}") from None
         self.steps, self.episodes, self.wall_s = st["steps"], st["episodes"], st["wall_s"]
-        ex = st["extra"]
-        # Put the saved rows back where ``_window_scans`` reads them.
-        self._win_n = int(ex["win_n"])
-        end = self._win_n % self._win_cap
-        for i, row in enumerate(window):
-            self._window[(end - len(window) + i) % self._win_cap] = row
-        self._samples = [samples] if len(samples) else []
-        self.quantisation_error = ex["quantisation_error"]
-        self.growth_statistic = ex["growth_statistic"]
-        self.stopped_early = bool(ex["stopped_early"])
-        self.reason = ex["reason"]
-        if self.gng is not None and self.gng.steps != self.steps:
-            raise RuntimeError(
-                f"checkpoint {folder}: the GNG has {self.gng.steps} steps, the run {self.steps}"
-            )
+        self._records_sent = int(st["extra"]["records_sent"])
 
     def finish(self, status: str) -> None:
         g = self.gng
+        ex = self.explorer
         summary: dict[str, Any] = {
             "kind": self.kind,
             "map": self.grid.name,
@@ -451,8 +346,8 @@ class ExploreRun(_RandomWalk):
             "status": status,
             "steps": self.steps,
             "steps_requested": self.total,
-            "stopped_early": self.stopped_early,
-            "reason": self.reason,
+            "stopped_early": ex.stopped_early,
+            "reason": ex.reason,
             "stop_after": self.config.stop_after,
             "wall_s": self.wall_s,
             "definitions": dict(EXPLORE_DEFINITIONS),
@@ -462,28 +357,20 @@ class ExploreRun(_RandomWalk):
                 self.run_dir / "gng",
                 provenance={"run_id": self.run_id, "map": self.grid.name, "seed": self.seed},
             )
-            coverage = (
-                g.quantisation_error(np.concatenate(self._samples).astype(np.float64), True)
-                if self._samples
-                else None
-            )
+            res = ex.result()
             summary |= {
                 "units": g.n_units,
                 "edges": g.n_edges,
                 "units_added": g.units_added,
                 "units_deleted": g.units_deleted,
                 "last_growth_step": g.last_growth_step,
-                "quantisation_error": _finite(self.quantisation_error),
-                "growth_statistic": _finite(self.growth_statistic),
-                "coverage_error": _finite(coverage),
+                "quantisation_error": self._last("quantisation_error"),
+                "growth_statistic": self._last("growth_statistic"),
+                "coverage_error": _finite(res.coverage_error),
+                "visited_fraction": _finite(res.visited_fraction),
                 "mean_edge_length_m": _finite(g.mean_edge_length),
             }
         (self.run_dir / "explore.json").write_text(json.dumps(summary, indent=2) + "\n")
         np.save(self.run_dir / "trail.npy", np.array(self.trail))
         units = g.n_units if g else 0
         self._draw(f"{self.grid.name}: exploration, {self.steps} steps, {units} units ({status})")
-
-
-# ------------------------------------------------------------------------------------------
-# Options: an option's blocking loop, one granted primitive step at a time (plumbing)
-# ------------------------------------------------------------------------------------------

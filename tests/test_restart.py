@@ -64,9 +64,14 @@ def test_explore_resume_is_bit_identical(tmp_path):
     assert _same_gng(whole.gng, again.gng)
     assert np.array_equal(whole.world.poses, again.world.poses)
     assert np.array_equal(whole.world.steps, again.world.steps)
-    assert _metrics(whole.take_metrics()) == _metrics(first_rows + again.take_metrics())
+    rows = whole.take_metrics()
+    assert _metrics(rows) == _metrics(first_rows + again.take_metrics())
     ref = explore(grid, params.to_config(5))
     assert _same_gng(ref.gng, whole.gng)
+    # The lab's run is the library's explorer: the same history, record for record.
+    for key in ("units", "quantisation_error", "growth_statistic"):
+        assert [r["value"] for r in rows if r["key"] == key] == ref.history[key]
+    assert [r["step"] for r in rows if r["key"] == "units"] == ref.history["step"]
     assert np.allclose(ref.trail, np.array(whole.trail))
     for run in (whole, again):
         run.finish("finished")

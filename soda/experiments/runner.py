@@ -46,7 +46,8 @@ TaskFn = Callable[[dict[str, Any], Callable[[int], None]], Any]
 ProgressFn = Callable[[int, int], None]
 """``progress(task index, units just finished)``, called in the calling process."""
 
-CONDITION_CODES = {"A0": 0, "A1": 1, "TF": 2}
+CONDITION_CODES = {"A0": 0, "A1": 1, "TF": 2, "A1-oracle": 1}
+"""Seed codes; the oracle A1 shares A1's seeds (a paired comparison: same noise, same draws)."""
 
 
 def agent_seed(seed: int, route: int, condition: str | int, gng: int, agent: int) -> int:

@@ -27,9 +27,10 @@ Decisions (the thesis is silent on them):
 
 Logged quantities (one formula each; ``explore.json`` repeats them under ``definitions``):
 
-- ``quantisation_error``: mean over the scans ``y`` of the last chunk (every
-  ``error_stride``-th one, to keep logging cheap) of ``||y - w_s1(y)|| / ||y||``, with the
-  network as it stands after training on that chunk.
+- ``quantisation_error``: mean over the scans ``y`` since the previous record (at most the
+  last ``min(chunk, history_every)``, every ``error_stride``-th one from the oldest, to keep
+  logging cheap; with the default ``chunk = history_every``: the last chunk's) of
+  ``||y - w_s1(y)|| / ||y||``, with the network as it stands after training on them.
 - ``growth_statistic``: ``mean_i(beta E_i)``, the homeostatic quantity that step (ix)
   compares with ``error_threshold`` (in steady state, the mean relative error per input over
   the last ~1/beta inputs divided by the number of units).
@@ -69,8 +70,9 @@ STOP_NO_GROWTH = "no_growth"
 """Stop reason: no unit was added for ``stop_after`` steps (Sec. 7.4)."""
 
 DEFINITIONS = {
-    "quantisation_error": "mean over the last chunk's scans y (every error_stride-th) of "
-    "||y - w_s1(y)|| / ||y||, network after training on that chunk (dimensionless)",
+    "quantisation_error": "mean over the scans y since the previous record (at most the last "
+    "min(chunk, history_every), every error_stride-th from the oldest) of ||y - w_s1(y)|| / "
+    "||y||, network after training on them (dimensionless)",
     "growth_statistic": "mean_i(beta * E_i), compared with error_threshold every lambda steps "
     "(dimensionless)",
     "coverage_error": "mean over scans sampled evenly along the whole walk of "
@@ -222,104 +224,243 @@ def random_actions(seed: int, robot: int, first_step: int, n: int, n_actions: in
     return out
 
 
+class Explorer:
+    """Sec. 4.2's exploration as a resumable object: the one implementation of the walk.
+
+    ``advance(n)`` walks and trains up to ``n`` more steps (fewer at the end of the walk or
+    at the no-growth stop), in compiled chunks of at most ``config.chunk`` steps cut at the
+    next history record; ``explore()`` runs it to the end in one call, the lab's explore
+    run in the chunks its worker chooses (single steps included). Whatever the cut, the
+    walk, the network and the history are the same (the actions and the noise are pure
+    functions of the seed and the step; a scan walked before the network exists waits in
+    ``pending``). ``state()`` / ``restore()`` carry everything but the network across a
+    checkpoint.
+
+    The record's ``quantisation_error`` is taken over the scans since the previous record,
+    at most the last ``min(chunk, history_every)`` of them (``window``), every
+    ``error_stride``-th from the oldest: with the default ``chunk = history_every`` these are
+    exactly the last chunk's scans.
+    """
+
+    def __init__(self, grid: OccupancyGrid, config: ExploreConfig | None = None) -> None:
+        cfg = config if config is not None else ExploreConfig()
+        self.grid = grid
+        self.config = cfg
+        self.world = BatchWorld(grid, seed=cfg.seed)
+        if cfg.start == "map":
+            pose = np.array([default_start(grid)])
+        else:
+            pose = sample_free_poses(grid, 1, self.world.robot.radius + 0.05, seed=cfg.seed)
+        self.world.reset(pose)
+        # Velocities of the four primitive actions (4, 2) [v m/s, w rad/s] in this map's basis.
+        self.action_vel = self.world.motor.velocities(A0)
+        self.stride = max(1, math.ceil(cfg.steps / cfg.coverage_samples))
+        self.samples: list[np.ndarray] = []
+        self.trail: list[np.ndarray] = [self.world.poses[0].copy()]
+        self.history: dict[str, list[float]] = {k: [] for k in HISTORY_KEYS}
+        self.gng: HomeostaticGNG | None = None
+        dim = self.world.laser.n_beams
+        self.pending = np.empty((0, dim))  # scans walked before the network exists (< 2)
+        self._cap = min(cfg.chunk, cfg.history_every)
+        self._window = np.empty((self._cap, dim))  # ring buffer of the latest scans
+        self.window_n = 0  # scans in the window since the previous record
+        self.steps = 0
+        self.reason = STOP_STEPS
+        self.stopped_early = False
+        self.sim_s = self.gng_s = self.wall_s = 0.0
+
+    def done(self) -> bool:
+        return self.steps >= self.config.steps or self.stopped_early
+
+    def advance(self, n: int, progress: Callable[[ExploreProgress], None] | None = None) -> int:
+        """Walk and train up to ``n`` more steps; returns how many were walked."""
+        cfg = self.config
+        t_start = self.steps
+        t0 = time.perf_counter()
+        while self.steps - t_start < n and not self.done():
+            t = self.steps
+            k = min(n - (t - t_start), cfg.chunk, cfg.steps - t, cfg.history_every - t % cfg.history_every)  # fmt: skip
+            if cfg.stop_after is not None:
+                # Never run past the earliest step at which the no-growth clock could expire.
+                last = self.gng.last_growth_step if self.gng is not None else 0
+                k = max(1, min(k, last + cfg.stop_after - t))
+            t1 = time.perf_counter()
+            scans = _walk(self.world, self.action_vel, cfg.seed, t, k, cfg.pose_every, self.trail)
+            t2 = time.perf_counter()
+            self._train(scans)
+            t3 = time.perf_counter()
+            self.sim_s += t2 - t1
+            self.gng_s += t3 - t2
+            self.steps = t + k
+            self._keep(scans, t)
+            expired = (
+                self.steps < cfg.steps
+                and self.gng is not None
+                and _expired(self.gng, cfg.stop_after, self.steps)
+            )
+            if self.steps % cfg.history_every == 0 or self.steps == cfg.steps or expired:
+                self.wall_s += time.perf_counter() - t0
+                t0 = time.perf_counter()
+                self._record(progress)
+            if expired:
+                self.stopped_early, self.reason = True, STOP_NO_GROWTH
+        self.wall_s += time.perf_counter() - t0
+        return self.steps - t_start
+
+    def run(self, progress: Callable[[ExploreProgress], None] | None = None) -> ExploreResult:
+        """Walk to the end and return the result."""
+        self.advance(self.config.steps - self.steps, progress)
+        return self.result()
+
+    def result(self) -> ExploreResult:
+        assert self.gng is not None, "no scan has been trained on yet"
+        gng = self.gng
+        coverage = gng.quantisation_error(np.concatenate(self.samples), relative=True)
+        trail = np.array(self.trail)
+        return ExploreResult(
+            gng=gng,
+            config=self.config,
+            map_name=self.grid.name,
+            steps=self.steps,
+            stopped_early=self.stopped_early,
+            reason=self.reason,
+            history=self.history,
+            trail=trail,
+            coverage_error=coverage,
+            visited_fraction=visited_fraction(self.grid, trail, self.world.robot.radius),
+            wall_s=self.wall_s,
+            sim_s=self.sim_s,
+            gng_s=self.gng_s,
+        )
+
+    def window(self) -> np.ndarray:
+        """The scans the next record's quantisation error is taken over (oldest first)."""
+        m = min(self.window_n, self._cap)
+        end = self.window_n % self._cap
+        return self._window[np.arange(end - m, end) % self._cap]
+
+    def _train(self, scans: np.ndarray) -> None:
+        if self.gng is None:
+            buf = np.concatenate([self.pending, scans])
+            if len(buf) < 2:  # the first two scans start the network
+                self.pending = buf
+                return
+            self.gng = HomeostaticGNG(buf.shape[1], self.config.gng, seed=self.config.seed, init_weights=buf[:2])  # fmt: skip
+            self.pending = buf[:0]
+            scans = buf
+        self.gng.train(scans)
+
+    def _keep(self, scans: np.ndarray, first: int) -> None:
+        for row in scans[-self._cap :]:
+            self._window[self.window_n % self._cap] = row
+            self.window_n += 1
+        # Coverage samples: the scans of steps stride, 2 stride, ... (1-based).
+        off = (-(first + 1)) % self.stride
+        if off < len(scans):
+            self.samples.append(scans[off :: self.stride].astype(np.float32))
+
+    def _record(self, progress: Callable[[ExploreProgress], None] | None) -> None:
+        gng = self.gng
+        if gng is None:
+            return
+        win = self.window()
+        self.window_n = 0
+        q = gng.quantisation_error(win[:: self.config.error_stride], relative=True)
+        h = self.history
+        h["step"].append(self.steps)
+        h["units"].append(gng.n_units)
+        h["edges"].append(gng.n_edges)
+        h["units_added"].append(gng.units_added)
+        h["units_deleted"].append(gng.units_deleted)
+        h["quantisation_error"].append(q)
+        h["growth_statistic"].append(float(np.mean(gng.params.beta * gng.errors)))
+        h["wall_s"].append(self.wall_s)
+        if progress is not None:
+            progress(
+                ExploreProgress(
+                    self.steps, self.config.steps, gng.n_units, gng.n_edges, q,
+                    h["growth_statistic"][-1], self.wall_s,
+                )
+            )  # fmt: skip
+
+    # -- checkpoints (plumbing) ---------------------------------------------------------
+
+    def state(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """(arrays, JSON) of everything but the network, for ``restore``."""
+        w = self.world
+        samples = (
+            np.concatenate(self.samples)
+            if self.samples
+            else np.empty((0, w.laser.n_beams), np.float32)
+        )
+        arrays = {
+            "poses": w.poses.copy(),
+            "world_steps": w.steps.copy(),
+            "ranges": w.ranges.copy(),
+            "stall": w.stall.copy(),
+            "trail": np.array(self.trail).reshape(-1, 3),
+            "pending": self.pending,
+            "window": self.window(),
+            "samples": samples,
+        }
+        doc = {
+            "steps": self.steps,
+            "window_n": self.window_n,
+            "history": self.history,
+            "stopped_early": self.stopped_early,
+            "reason": self.reason,
+            "sim_s": self.sim_s,
+            "gng_s": self.gng_s,
+            "wall_s": self.wall_s,
+        }
+        return arrays, doc
+
+    def restore(self, arrays: Any, doc: dict[str, Any], gng: HomeostaticGNG | None) -> None:
+        """Put back what ``state`` gave (and the network saved beside it)."""
+        w = self.world
+        w.reset(arrays["poses"])
+        # After reset: it may consume a counter value for its scan; the saved one is exact.
+        w.steps[:] = arrays["world_steps"]
+        w.ranges[:] = arrays["ranges"]
+        w.stall[:] = arrays["stall"]
+        self.trail[:] = list(np.asarray(arrays["trail"]).reshape(-1, 3))
+        self.pending = np.array(arrays["pending"], dtype=np.float64)
+        window = np.array(arrays["window"], dtype=np.float64)
+        samples = np.array(arrays["samples"], dtype=np.float32)
+        self.samples = [samples] if len(samples) else []
+        self.steps = int(doc["steps"])
+        self.window_n = int(doc["window_n"])
+        end = self.window_n % self._cap
+        for i, row in enumerate(window):
+            self._window[(end - len(window) + i) % self._cap] = row
+        self.history = {k: list(doc["history"][k]) for k in HISTORY_KEYS}
+        self.stopped_early = bool(doc["stopped_early"])
+        self.reason = doc["reason"]
+        self.sim_s, self.gng_s, self.wall_s = doc["sim_s"], doc["gng_s"], doc["wall_s"]
+        self.gng = gng
+        if gng is not None and gng.steps != self.steps:
+            raise ValueError(f"the network has {gng.steps} steps, the exploration {self.steps}")
+
+
+HISTORY_KEYS = (
+    "step", "units", "edges", "units_added", "units_deleted", "quantisation_error",
+    "growth_statistic", "wall_s",
+)  # fmt: skip
+"""The columns of ``ExploreResult.history`` (one entry per record)."""
+
+
 def explore(
     grid: OccupancyGrid,
     config: ExploreConfig | None = None,
     progress: Callable[[ExploreProgress], None] | None = None,
 ) -> ExploreResult:
-    """Random walk over A0 on ``grid``, training a Homeostatic-GNG on every step's scan.
+    """Random walk over A0 on ``grid``, training a Homeostatic-GNG on every step's scan
+    (``Explorer`` run to its end).
 
     ``progress`` (optional) is called with every history record (every ``history_every``
     steps and at the end), e.g. to drive a progress bar.
     """
-    cfg = config if config is not None else ExploreConfig()
-    world = BatchWorld(grid, seed=cfg.seed)
-    if cfg.start == "map":
-        pose = np.array([default_start(grid)])
-    else:
-        pose = sample_free_poses(grid, 1, world.robot.radius + 0.05, seed=cfg.seed)
-    world.reset(pose)
-    # Velocities of the four primitive actions (4, 2) [v m/s, w rad/s] in this map's basis.
-    action_vel = world.motor.velocities(A0)
-    stride = max(1, math.ceil(cfg.steps / cfg.coverage_samples))
-    samples: list[np.ndarray] = []
-    trail = [world.poses[0].copy()]
-    hist: dict[str, list[float]] = {
-        k: []
-        for k in (
-            "step",
-            "units",
-            "edges",
-            "units_added",
-            "units_deleted",
-            "quantisation_error",
-            "growth_statistic",
-            "wall_s",
-        )
-    }
-    gng: HomeostaticGNG | None = None
-    sim_s = gng_s = 0.0
-    t0 = time.perf_counter()
-    t = 0  # steps walked so far
-    next_record = cfg.history_every
-    reason = STOP_STEPS
-    while t < cfg.steps:
-        n = min(cfg.chunk, cfg.steps - t, next_record - t)
-        if cfg.stop_after is not None:
-            # Never run past the earliest step at which the no-growth clock could expire.
-            last = gng.last_growth_step if gng is not None else 0
-            n = min(n, last + cfg.stop_after - t)
-        if gng is None:
-            n = max(n, 2)  # the first two scans start the GNG (steps >= 2 is checked)
-        t1 = time.perf_counter()
-        scans = _walk(world, action_vel, cfg.seed, t, n, cfg.pose_every, trail)
-        t2 = time.perf_counter()
-        if gng is None:
-            gng = HomeostaticGNG(scans.shape[1], cfg.gng, seed=cfg.seed, init_weights=scans[:2])
-        gng.train(scans)
-        t3 = time.perf_counter()
-        sim_s += t2 - t1
-        gng_s += t3 - t2
-        first, t = t, t + n
-        # Keep the scans of steps stride, 2 stride, ... (1-based) for the coverage error.
-        off = (-(first + 1)) % stride
-        if off < n:
-            samples.append(scans[off::stride].astype(np.float32))
-        expired = t < cfg.steps and _expired(gng, cfg.stop_after, t)
-        if t == next_record or t == cfg.steps or expired:
-            q = gng.quantisation_error(scans[:: cfg.error_stride], relative=True)
-            _record(hist, gng, t, q, time.perf_counter() - t0)
-            if t == next_record:
-                next_record += cfg.history_every
-            if progress is not None:
-                progress(
-                    ExploreProgress(
-                        t, cfg.steps, gng.n_units, gng.n_edges, q,
-                        hist["growth_statistic"][-1], hist["wall_s"][-1],
-                    )
-                )  # fmt: skip
-        if expired:
-            reason = STOP_NO_GROWTH
-            break
-    assert gng is not None
-    coverage = gng.quantisation_error(np.concatenate(samples), relative=True)
-    trail_arr = np.array(trail)
-    wall = time.perf_counter() - t0
-    return ExploreResult(
-        gng=gng,
-        config=cfg,
-        map_name=grid.name,
-        steps=t,
-        stopped_early=t < cfg.steps,
-        reason=reason,
-        history=hist,
-        trail=trail_arr,
-        coverage_error=coverage,
-        visited_fraction=visited_fraction(grid, trail_arr, world.robot.radius),
-        wall_s=wall,
-        sim_s=sim_s,
-        gng_s=gng_s,
-    )
+    return Explorer(grid, config).run(progress)
 
 
 def visited_fraction(
@@ -381,18 +522,6 @@ def _walk(
 
 def _expired(gng: HomeostaticGNG, stop_after: int | None, t: int) -> bool:
     return stop_after is not None and t - gng.last_growth_step >= stop_after
-
-
-def _record(hist: dict[str, list[float]], gng: HomeostaticGNG, t: int, q: float, wall: float):
-    p = gng.params
-    hist["step"].append(t)
-    hist["units"].append(gng.n_units)
-    hist["edges"].append(gng.n_edges)
-    hist["units_added"].append(gng.units_added)
-    hist["units_deleted"].append(gng.units_deleted)
-    hist["quantisation_error"].append(q)
-    hist["growth_statistic"].append(float(np.mean(p.beta * gng.errors)))
-    hist["wall_s"].append(wall)
 
 
 def _finite_or_none(x: float) -> float | None:
