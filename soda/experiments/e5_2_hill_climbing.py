@@ -550,16 +550,20 @@ def must_show(summary: list[dict[str, Any]], learned: str = "learned_top4") -> d
     sa = np.mean([rows[(u, _SAMPLING)]["mean_final_activation"] for u in feats])
     ls = np.mean([rows[(u, learned)]["mean_steps"] for u in feats])
     ss = np.mean([rows[(u, _SAMPLING)]["mean_steps"] for u in feats])
+    cheaper = [u for u, v in per.items() if v["step_ratio"] > 1.0]
     return {
         "learned": learned,
         "per_feature": per,
         "features_holding": [u for u, v in per.items() if v["holds"]],
+        "features_cheaper": cheaper,
+        "cheaper_on_most_features": len(cheaper) > len(per) / 2,
         "overall_activation_ratio": float(la / sa),
         "overall_step_ratio": float(ss / ls),
         "holds_overall": bool(la / sa >= 0.9 and ss / ls >= 3.0),
         "rule": "activation_ratio = learned / sampling mean final activation >= 0.9 (within "
         "10 % or above) and step_ratio = sampling / learned mean steps >= 3; overall: the "
-        "same on the means over the features",
+        "same on the means over the features; cheaper_on_most_features: step_ratio > 1 on more "
+        "than half of the features",
     }
 
 
