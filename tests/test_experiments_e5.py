@@ -258,3 +258,30 @@ def test_quick_scale_runs_from_nothing(which, tmp_path):
         assert len(doc["summary"]) == 6
     else:
         assert len(doc["summary"]) == 25
+
+
+def test_coverage_rule_by_hand():
+    """Sec. 4.2's rule made measurable: class-complete networks, and the largest threshold
+    for which every seed's network is class-complete."""
+    from types import SimpleNamespace
+
+    from soda.experiments.coverage import coverage_of
+
+    beams = np.arange(180)
+    dead_end = np.full(180, 1.0)  # everything within 2.5 m
+    junction = np.where((beams < 20) | (beams >= 160), 5.0, 3.0)  # open ahead and to a side
+    corridor = np.where((beams >= 60) & (beams < 120), 8.0, 1.0)  # far ahead, walls beside
+    wall = np.where((beams >= 60) & (beams < 120), 0.5, 3.0)  # a wall just ahead
+
+    class FakeGNG(SimpleNamespace):
+        def quantisation_errors(self, Y, relative=False):
+            d = np.sqrt(((Y[:, None, :] - self.weights_of_alive[None]) ** 2).sum(-1)).min(1)
+            return d / np.linalg.norm(Y, axis=1) if relative else d
+
+    full = np.stack([dead_end, junction, corridor, wall])
+    census = np.stack([dead_end, junction * 1.01])
+    got = coverage_of(FakeGNG(weights_of_alive=full, n_units=4), census)
+    assert got["class_complete"] and got["classes"]["wall"] == 1 and got["units"] == 4
+    assert got["q95_relative_error"] == pytest.approx(np.percentile([0.0, 0.01 / 1.01], 95))
+    part = coverage_of(FakeGNG(weights_of_alive=full[:3], n_units=3), census)
+    assert not part["class_complete"] and part["classes"]["wall"] == 0

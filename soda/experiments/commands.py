@@ -1,7 +1,11 @@
-"""``soda experiment tf|hc``: the Chapter-5 experiments from the command line.
+"""``soda experiment tf|hc|coverage``: the Chapter-4/5 experiments from the command line.
 
     soda experiment tf --scale quick|full --seed S --out DIR [--workers N] [--gng PATH]
     soda experiment hc --scale quick|full --seed S --out DIR [--workers N] [--gng PATH]
+    soda experiment coverage --scale quick|full --out DIR [--workers N] [--seeds N]
+
+``coverage`` applies Sec. 4.2's rule for the growth threshold (``coverage``: the largest
+threshold whose networks cover every view class, over ``--seeds`` explorations).
 
 ``tf`` is E5.1 (``e5_1_trajectory_following``), ``hc`` E5.2 (``e5_2_hill_climbing``).
 ``--scale full`` is the thesis's size (2000 episodes per start / 2000 starts per feature,
@@ -31,8 +35,15 @@ def configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """The experiment command's arguments on ``p``."""
     p.add_argument(
         "which",
-        choices=("tf", "hc"),
-        help="tf: E5.1 trajectory following (Sec. 5.1); hc: E5.2 hill climbing (Sec. 5.2)",
+        choices=("tf", "hc", "coverage"),
+        help="tf: E5.1 trajectory following (Sec. 5.1); hc: E5.2 hill climbing (Sec. 5.2); "
+        "coverage: Sec. 4.2's rule for the GNG growth threshold",
+    )
+    p.add_argument(
+        "--seeds",
+        type=positive_int,
+        default=None,
+        help="coverage: explorations per threshold instead of the scale's",
     )
     p.add_argument(
         "--scale",
@@ -118,6 +129,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         TimeElapsedColumn(),
         TimeRemainingColumn(),
     )
+    if args.which == "coverage":
+        return _cmd_coverage(args)
     kw = {"seed": args.seed, "workers": args.workers, "gng_path": args.gng, "scale": args.scale}
     with Progress(*columns, console=console, transient=not console.is_terminal) as bar:
         if args.which == "tf":
@@ -157,6 +170,30 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     out.print(
         f"GNG {g['source']}: {g['n_units']} units, sigma {g['sigma_m']:.2f} m; "
         f"{res['wall_s']:.0f} s; wrote {args.out}/results.json and {', '.join(res['figures'])}"
+    )
+    return 0
+
+
+def _cmd_coverage(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from soda.experiments import coverage
+
+    cfg = coverage.SCALES[args.scale]
+    if args.seeds:
+        cfg = replace(cfg, seeds=args.seeds)
+    res = coverage.run_coverage(
+        cfg, args.out, seed=args.seed, workers=args.workers, scale=args.scale
+    )
+    for r in res["summary"]:
+        print(
+            f"threshold {r['threshold']:g}: {r['units_mean']:.1f} units ({r['units_min']}-"
+            f"{r['units_max']}), class-complete {r['class_complete_count']}/{r['networks']}"
+            f" (missing: {', '.join(r['missing_classes']) or 'none'}), q95 relative error "
+            f"{r['q95_relative_error_mean']:.3f}"
+        )
+    print(
+        f"rule threshold: {res['rule_threshold']}; {res['wall_s']:.0f} s; wrote {args.out}/results.json"
     )
     return 0
 

@@ -159,6 +159,7 @@ def provide_gng(
     map_name: str = "tmaze",
     gng_path: str | Path | None = None,
     progress: Callable[[int, int], None] | None = None,
+    params: Any = None,
 ) -> tuple[Path, dict[str, Any]]:
     """The GNG an experiment runs on: (path of its ``.npz``, provenance for ``results.json``).
 
@@ -166,6 +167,8 @@ def provide_gng(
     here before with the same map, steps, seed and thesis parameters (``"source": "cached"``),
     else a fresh exploration (``soda.learn.explore``, thesis defaults, ``steps`` steps, this
     seed) saved there (``"source": "trained"``). ``progress(step, total)`` follows training.
+    ``params`` (a ``GNGParams``) replaces the thesis's GNG parameters (e.g. another growth
+    threshold); the cache key includes them.
     """
     from soda.learn.explore import ExploreConfig, explore
     from soda.learn.gng import GNGParams, HomeostaticGNG
@@ -187,7 +190,7 @@ def provide_gng(
     out_dir.mkdir(parents=True, exist_ok=True)
     base = out_dir / "gng"
     npz, js = base.with_name("gng.npz"), base.with_name("gng.json")
-    params = GNGParams()
+    params = params if params is not None else GNGParams()
     want = {"map": map_name, "steps": int(steps), "seed": int(seed), "params": asdict(params)}
     if npz.is_file() and js.is_file():
         try:

@@ -577,6 +577,10 @@ class HomeostaticGNG:
 
     def quantisation_error(self, Y: np.ndarray, relative: bool = False) -> float:
         """Mean over rows of ``||y - w_s1(y)||`` (unit of y), or of ``||y - w_s1|| / ||y||``."""
+        return float(np.mean(self.quantisation_errors(Y, relative)))
+
+    def quantisation_errors(self, Y: np.ndarray, relative: bool = False) -> np.ndarray:
+        """(N,) ``||y - w_s1(y)||`` per row of ``Y`` (N, dim), or ``||y - w_s1|| / ||y||``."""
         Y = np.ascontiguousarray(Y, dtype=np.float64)
         if Y.ndim == 1:
             Y = Y[None, :]
@@ -586,7 +590,7 @@ class HomeostaticGNG:
         d = np.sqrt(d2)
         if relative:
             d = d / np.linalg.norm(Y, axis=1)
-        return float(np.mean(d))
+        return d
 
     @property
     def steps(self) -> int:

@@ -143,6 +143,9 @@ class HCParams:
     model climber honour it."""
     end_on_exit: bool = False
     """Variant, not the thesis's: HC_i also ends (terminal) when the winner is no longer i."""
+    stop_when_stalled: bool = False
+    """Thesis-literal variant: the k-Markov test may fire on a stalled step too (default:
+    never, our departure; module docstring)."""
 
     def __post_init__(self) -> None:
         if self.c_w < 1:
@@ -285,6 +288,7 @@ class HillClimbing:
         vel = world.motor.velocities(self.actions)[:, None, :]  # (4, 1, 2)
         c_w, c_stop, c_r1, c_r2 = p.c_w, p.c_stop, p.c_r1, p.c_r2
         signed, end_on_exit = p.stop == "signed", p.end_on_exit
+        stall_ok = p.stop_when_stalled
         start_pose = world.poses[0].copy()
         state, f = percept(world.ranges[0], n, irow)
         trace, winners = [f], [state[0]]
@@ -315,7 +319,7 @@ class HillClimbing:
             d = f2 - f
             f = f2
             window.append(d if signed else abs(d))
-            if not stall and k_markov_stop(window, c_w, c_stop):
+            if (stall_ok or not stall) and k_markov_stop(window, c_w, c_stop):
                 cause = CAUSE_K_MARKOV
             elif end_on_exit and s2[0] != i:
                 cause = CAUSE_LEFT_NEIGHBOURHOOD
@@ -735,7 +739,7 @@ def model_hc_steps(
         window.append(f2 - f if signed else abs(f2 - f))
         f = f2
         y[:] = y2
-        if not stall and k_markov_stop(window, p.c_w, p.c_stop):
+        if (p.stop_when_stalled or not stall) and k_markov_stop(window, p.c_w, p.c_stop):
             cause = CAUSE_K_MARKOV
             break
     out = _result(
