@@ -32,6 +32,8 @@ from soda.sim.sensors import compass
 SUMMARY_KEYS = {
     "route", "condition", "agents", "episodes", "final_mean_steps", "final_sem_steps",
     "success_rate_last_100", "abstract_actions_per_success", "transition_entropy_bits",
+    "transition_entropy_winner_bits", "end_spread_m", "tf_end_spread_m", "null_action_rate",
+    "ping_pong_rate", "hc_winner_change_rate", "entropy_decomposition", "hc_stop",
 }  # fmt: skip
 
 
@@ -323,6 +325,26 @@ def test_tiny_experiment_command_writes_results(tmp_path, which, capsys):
     for f in res["figures"]:
         assert (out / f).stat().st_size > 1000
     assert "must_show" in res and "thesis" in res
+    for r in res["summary"]:
+        if r["condition"] == "A0":
+            assert r["end_spread_m"] is None and r["null_action_rate"] is None
+        else:
+            assert 0.0 <= r["null_action_rate"] <= 1.0 and r["end_spread_m"] >= 0.0
+        parts = r["entropy_decomposition"]
+        assert parts["winner"]["plugin"] <= parts["full"]["plugin"] + 1e-12
+        assert parts["full"]["miller_madow"] >= parts["full"]["plugin"]
+    if which == "ablation":
+        assert "a1_end_spread_below_tf" in res["must_show"]
+
+
+def test_oracle_condition_runs_and_is_labelled(tmp_path):
+    out = tmp_path / "oracle"
+    rc = nav_commands.main(["tmaze", "--scale", "tiny", "--out", str(out), "--seed", "1",
+                            "--conditions", "A1,A1-oracle"])  # fmt: skip
+    assert rc == 0
+    rows = {r["condition"]: r for r in json.loads((out / "results.json").read_text())["summary"]}
+    assert rows["A1-oracle"]["hc_stop"].startswith("sampling climber")
+    assert rows["A1"]["hc_stop"].startswith("net progress")
 
 
 def test_hc_default_stop_is_net_progress(tmaze, percept):

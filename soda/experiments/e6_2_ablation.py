@@ -42,6 +42,7 @@ from soda.experiments.e6_common import (
     route_name,
     run_navigation_experiment,
 )
+from soda.learn.navigation import ENTROPY_PARTS
 
 RESULTS_FORMAT = "soda-e6.2-ablation"
 ROUTE = ("top_left", "bottom")
@@ -200,6 +201,12 @@ def must_show(
         fa1 = [np.mean(a["log"]["steps"][-50:]) for a in groups[(route, "A1")]]
         ftf = [np.mean(a["log"]["steps"][-50:]) for a in groups[(route, "TF")]]
         out["p_final_steps_a1_vs_tf"] = welch(fa1, ftf)[1]
+        s1, s2 = a1.get("end_spread_m"), tf.get("end_spread_m")
+        out["end_spread_m"] = {"A1": s1, "TF": s2}
+        out["a1_end_spread_below_tf"] = s1 is not None and s2 is not None and s1 < s2
+        out["entropy_decomposition"] = {
+            c: rows[c]["entropy_decomposition"] for c in ("A1", "TF", "A0") if c in rows
+        }
     return out
 
 
@@ -261,4 +268,33 @@ def make_figures(
     fig.tight_layout()
     fig.savefig(out / "fig6_7_abstract_actions.png", dpi=110)
     figs.append("fig6_7_abstract_actions.png")
+    figs.append(plot_entropy_decomposition(run["summary"], out / "fig6_6b_entropy_parts.png"))
     return figs
+
+
+def plot_entropy_decomposition(summary: list[dict[str, Any]], path: Path) -> str:
+    """Transition entropy with s' seen as its winner, (stall, winner) and whole, per
+    condition; plug-in bars and Miller-Madow-corrected bars beside them."""
+    fig = _figure(6.4, 3.6)
+    ax = fig.add_subplot(1, 1, 1)
+    parts = list(ENTROPY_PARTS)
+    labels = {"winner": "winner", "stall_winner": "+ stall", "full": "+ compass (whole s')"}
+    rows = [r for r in summary if r.get("entropy_decomposition")]
+    width = 0.8 / max(1, 2 * len(rows))
+    for k, r in enumerate(rows):
+        d = r["entropy_decomposition"]
+        for e, est in enumerate(("plugin", "miller_madow")):
+            x = np.arange(len(parts)) + (2 * k + e - len(rows)) * width + width / 2
+            y = [d[p][est] if d[p][est] is not None else 0.0 for p in parts]
+            ax.bar(x, y, width, color=CONDITION_COLOURS.get(r["condition"], "#777"),
+                   alpha=1.0 if est == "plugin" else 0.45,
+                   label=f"{r['condition']}, {'plug-in' if est == 'plugin' else 'Miller-Madow'}")  # fmt: skip
+    ax.set_xticks(np.arange(len(parts)), [labels[p] for p in parts])
+    ax.set_ylabel("mean transition entropy, bits")
+    ax.set_title(
+        "E6.2: where the transition entropy comes from (s' seen coarser to whole)", fontsize=9
+    )
+    ax.legend(fontsize=6, ncols=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    return path.name

@@ -535,7 +535,7 @@ def summarise(
                 ),
                 "entropy_decomposition": _mean_decomposition(agents),
                 **{k: _mean_of(agents, "action_stats", k) for k in STAT_DEFINITIONS},
-                "hc_stop": HC_STOP_LABELS[cfg.hc.stop] if cond in HC_CONDITIONS else None,
+                "hc_stop": _hc_stop_label(cfg, cond),
                 "first_success_episode_median": _median_first_success(agents),
                 "primitive_steps_total": int(sum(a["primitive_steps"] for a in agents)),
                 "agent_wall_s_total": float(sum(a["wall_s"] for a in agents)),
@@ -554,8 +554,14 @@ def summarise(
     return rows, tests
 
 
-HC_CONDITIONS = (CONDITION_A1, CONDITION_A1_ORACLE)
-"""Conditions whose actions end with an HC step."""
+def _hc_stop_label(cfg: NavExperimentConfig, cond: str) -> str | None:
+    """How the HC step of the condition's actions stops (None without one)."""
+    if cond == CONDITION_A1:
+        stall = ", may stop on a stall" if cfg.hc.stop_when_stalled else ", never on a stall"
+        return HC_STOP_LABELS[cfg.hc.stop] + stall
+    if cond == CONDITION_A1_ORACLE:
+        return "sampling climber (oracle): every sampled delta <= 0"
+    return None
 
 
 def _mean_of(agents: list[dict[str, Any]], *keys: str) -> float | None:
