@@ -285,3 +285,13 @@ def test_coverage_rule_by_hand():
     assert got["q95_relative_error"] == pytest.approx(np.percentile([0.0, 0.01 / 1.01], 95))
     part = coverage_of(FakeGNG(weights_of_alive=full[:3], n_units=3), census)
     assert not part["class_complete"] and part["classes"]["wall"] == 0
+
+
+def test_funnel_command_tiny(tmp_path):
+    rc = commands.main(["funnel", "--scale", "tiny", "--out", str(tmp_path / "f")])
+    assert rc == 0
+    doc = json.loads((tmp_path / "f" / "results.json").read_text())
+    assert set(doc["climbers"]) == {"none", "sampling", "model"}
+    none = doc["climbers"]["none"]
+    assert none["hc_moved_m"] == 0.0 and none["f_gain"] == 0.0  # TF alone: no climb
+    assert doc["climbers"]["sampling"]["mean_steps"] > none["mean_steps"]

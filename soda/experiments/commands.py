@@ -3,9 +3,11 @@
     soda experiment tf --scale quick|full --seed S --out DIR [--workers N] [--gng PATH]
     soda experiment hc --scale quick|full --seed S --out DIR [--workers N] [--gng PATH]
     soda experiment coverage --scale quick|full --out DIR [--workers N] [--seeds N]
+    soda experiment funnel --scale quick|full --out DIR [--gng PATH]
 
 ``coverage`` applies Sec. 4.2's rule for the growth threshold (``coverage``: the largest
-threshold whose networks cover every view class, over ``--seeds`` explorations).
+threshold whose networks cover every view class, over ``--seeds`` explorations). ``funnel``
+measures whether the HC step concentrates where actions end (``funnel``).
 
 ``tf`` is E5.1 (``e5_1_trajectory_following``), ``hc`` E5.2 (``e5_2_hill_climbing``).
 ``--scale full`` is the thesis's size (2000 episodes per start / 2000 starts per feature,
@@ -35,9 +37,10 @@ def configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """The experiment command's arguments on ``p``."""
     p.add_argument(
         "which",
-        choices=("tf", "hc", "coverage"),
+        choices=("tf", "hc", "coverage", "funnel"),
         help="tf: E5.1 trajectory following (Sec. 5.1); hc: E5.2 hill climbing (Sec. 5.2); "
-        "coverage: Sec. 4.2's rule for the GNG growth threshold",
+        "coverage: Sec. 4.2's rule for the GNG growth threshold; funnel: does HC concentrate "
+        "where A1 actions end",
     )
     p.add_argument(
         "--seeds",
@@ -131,6 +134,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     )
     if args.which == "coverage":
         return _cmd_coverage(args)
+    if args.which == "funnel":
+        return _cmd_funnel(args)
     kw = {"seed": args.seed, "workers": args.workers, "gng_path": args.gng, "scale": args.scale}
     with Progress(*columns, console=console, transient=not console.is_terminal) as bar:
         if args.which == "tf":
@@ -195,6 +200,28 @@ def _cmd_coverage(args: argparse.Namespace) -> int:
     print(
         f"rule threshold: {res['rule_threshold']}; {res['wall_s']:.0f} s; wrote {args.out}/results.json"
     )
+    return 0
+
+
+FUNNEL_SCALES = {"full": (500_000, 300), "quick": (100_000, 60), "tiny": (5000, 3)}
+"""``soda experiment funnel``: (GNG exploration steps, random starts) per scale."""
+
+
+def _cmd_funnel(args: argparse.Namespace) -> int:
+    from soda.experiments.e5_common import provide_gng
+    from soda.experiments.funnel import run_funnel
+
+    gng_steps, starts = FUNNEL_SCALES[args.scale]
+    npz, _ = provide_gng(args.out, steps=gng_steps, seed=args.seed, gng_path=args.gng)
+    res = run_funnel(npz, args.out, starts=starts, seed=args.seed)
+    print(f"GNG {res['gng_units']} units, {starts} starts x 4 actions")
+    for m, r in res["climbers"].items():
+        print(
+            f"{m:9s} end spread {_fmt(r['end_spread_m'])} m (per TF-end winner "
+            f"{_fmt(r['end_spread_by_k_m'])} m); climb moved {r['hc_moved_m']:.3f} m, f gain "
+            f"{r['f_gain']:.3f}; {r['mean_steps']:.0f} steps per action"
+        )
+    print(f"{res['wall_s']:.0f} s; wrote {args.out}/results.json")
     return 0
 
 
