@@ -57,6 +57,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from server.store import MapConflict, MapFieldError, grid_rle
 from soda.sim import map_checks
 from soda.sim.grid import FREE, UNKNOWN, MapError, OccupancyGrid
+from soda.sim.mapio import load_yaml
 
 MAX_BODY_BYTES = 20 * 1024 * 1024  # as the lab's map upload (server.app.MAX_UPLOAD_BYTES)
 MANAGED_META = ("name", "description", "starts", "targets", "tasks", "robot_radius_m", "goal_radius_m", "motor")  # fmt: skip
@@ -69,13 +70,13 @@ GEOMETRY_CACHE = 8  # wall geometries kept for the scan preview (one per recent 
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
 
 
 class GridCells(BaseModel):
     """The cells, as ``GET /api/maps/{name}`` gives them (its extra keys are ignored)."""
 
-    model_config = ConfigDict(extra="ignore")
+    model_config = ConfigDict(extra="ignore", strict=True)
     encoding: Literal["rle", "base64"] = "rle"
     rows: int = Field(ge=1, le=10**7, description="cells along y (row 0 at the bottom)")
     cols: int = Field(ge=1, le=10**7, description="cells along x")
@@ -315,7 +316,7 @@ def scan(grid: OccupancyGrid, pose: list[float], radius: float, geometry: Any) -
 
 def map_zip(yaml_path: Path, image_path: Path, stem: str) -> bytes:
     """A zip of ``stem.yaml`` + ``stem.<image suffix>`` (the YAML's ``image`` renamed)."""
-    doc = yaml.safe_load(yaml_path.read_text(encoding="utf-8"))
+    doc = load_yaml(yaml_path.read_text(encoding="utf-8"), yaml_path.name)
     image_name = f"{stem}{image_path.suffix.lower()}"
     doc["image"] = image_name
     if isinstance(doc.get("soda"), dict):
@@ -373,9 +374,6 @@ def build_router(store: Any, maps: Any, manager: Any) -> APIRouter:
         except MapError as exc:
             field = "yaml" if yaml is not None else "world" if world is not None else "image"
             return _unprocessable([(["body", field], str(exc))])
-        size = map_checks.check_size(grid.rows, grid.cols, grid.resolution)
-        if size:
-            return _unprocessable([(["body", "image"], p.msg) for p in size])
         notes = [str(n) for n in grid.meta.get("import_notes", [])]
         return {
             "name": draft_name,

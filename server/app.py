@@ -47,7 +47,7 @@ import re
 import secrets
 import threading
 import time
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Iterable
 from datetime import UTC, datetime
 from http.cookies import SimpleCookie
 from pathlib import Path
@@ -61,9 +61,10 @@ from starlette.datastructures import Headers, MutableHeaders
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 import soda
-from server import api_demo, api_editor
+from server import api_demo, api_editor, faults
 from server import models as m
 from server.runs import RunError, RunManager
+from server.security import LOOPBACK_HOSTS, TEST_HOST, SecurityGate
 from server.store import MapConflict, MapFieldError, MapStore, Store, grid_png, grid_rle
 from server.worker import RUN_KINDS
 from soda.sim.grid import MapError
@@ -194,30 +195,6 @@ class TokenGate:
         await self.app(scope, receive, send)
 
 
-class UploadLimit:
-    """413 with a JSON message for a declared ``Content-Length`` over the limit, before any
-    byte is read. (Bodies without a length are cut by the route's ``max_body_size``.)"""
-
-    def __init__(self, app: Any, limit: int, paths: tuple[str, ...]) -> None:
-        self.app = app
-        self.limit = limit
-        self.paths = paths
-
-    async def __call__(self, scope: Any, receive: Any, send: Any) -> None:
-        if scope["type"] == "http" and scope.get("path") in self.paths:
-            length = Headers(scope=scope).get("content-length", "")
-            if length.isdigit() and int(length) > self.limit:
-                mb = self.limit / (1024 * 1024)
-                response = JSONResponse(
-                    {"detail": f"upload too large: {int(length):,} bytes, at most {mb:g} MB"},
-                    status_code=413,
-                    headers={"Connection": "close"},
-                )
-                await response(scope, receive, send)
-                return
-        await self.app(scope, receive, send)
-
-
 # -- the scene feeder ------------------------------------------------------------------------
 
 
@@ -316,6 +293,7 @@ def create_app(
     max_upload_bytes: int = MAX_UPLOAD_BYTES,
     close_on_shutdown: bool = True,
     scene_hz: float = 30.0,
+    allowed_hosts: Iterable[str] | None = None,
 ) -> FastAPI:
     """The lab app on ``data_dir``.
 
@@ -327,6 +305,8 @@ def create_app(
         checkpoint_every_s: seconds between two scheduled checkpoints of a run.
         max_upload_bytes: larger map uploads are refused with 413.
         scene_hz: most scene updates per second (``LabScene(max_hz=...)``).
+        allowed_hosts: the names the ``Host`` header may carry (``server.security``);
+            default: the loopback names and TestClient's.
         close_on_shutdown: the ASGI lifespan's end stops everything (``app.state.close``);
             False for hosts that cycle the lifespan (schemathesis does per test): then the
             caller calls ``app.state.close()``.
@@ -395,9 +375,15 @@ def create_app(
     app.state.feeder = feeder
     app.state.access_token = token
     app.state.close = close
-    app.add_middleware(UploadLimit, limit=max_upload_bytes, paths=("/api/maps",))
-    if token:  # added last, so it runs first
+    if token:
         app.add_middleware(TokenGate, token=token)
+    hosts = allowed_hosts if allowed_hosts is not None else (*LOOPBACK_HOSTS, TEST_HOST)
+    app.add_middleware(
+        SecurityGate, allowed_hosts=hosts, large_limit=max_upload_bytes
+    )  # runs first
+
+    faults.install(app)
+    faults.document_errors(app, token=bool(token))
 
     @app.exception_handler(RequestValidationError)
     async def on_validation(_: Request, exc: RequestValidationError) -> JSONResponse:
@@ -444,17 +430,17 @@ def create_app(
         except KeyError:
             return _error(404, f"no map named {name!r} (GET /api/maps lists them)")
         except MapError as exc:
-            return _error(500, f"map {name!r} cannot be read: {exc}")
+            return _error(409, f"map {name!r} exists but cannot be read (fix or delete it): {exc}")
 
     @api.get("/maps", response_model=m.MapList, tags=["maps"])
     def list_maps() -> dict[str, Any]:
-        out = []
-        for name in maps.names():
-            with contextlib.suppress(KeyError, MapError):
-                out.append(maps.info(name))
-        return {"maps": out}
+        """Every readable map; a file that cannot be read is listed under ``skipped``."""
+        out, skipped = maps.listing()
+        return {"maps": out, "skipped": skipped}
 
-    @api.get("/maps/{name}", response_model=m.MapDetail, tags=["maps"], responses={404: {}})
+    @api.get(
+        "/maps/{name}", response_model=m.MapDetail, tags=["maps"], responses={404: {}, 409: {}}
+    )
     def get_map(name: str) -> Any:
         info = map_or_404(name)
         if isinstance(info, JSONResponse):
@@ -467,7 +453,7 @@ def create_app(
         "/maps/{name}/image",
         tags=["maps"],
         response_class=Response,
-        responses={200: {"content": {"image/png": {}}}, 404: {}},
+        responses={200: {"content": {"image/png": {}}}, 404: {}, 409: {}},
     )
     def get_map_image(name: str) -> Response:
         info = map_or_404(name)

@@ -1,13 +1,15 @@
 """``soda serve``: the web lab on one port (registered through the ``soda.commands`` group).
 
     soda serve [--host 127.0.0.1] [--port 8000] [--data DIR] [--token T]
-               [--max-runs N] [--checkpoint-every S]
+               [--max-runs N] [--checkpoint-every S] [--allow-host NAME ...]
 
 Bound to 127.0.0.1 unless told otherwise; any other host needs an access token (``--token``,
 else one is generated and printed) that every request must carry. The port is bound before
 anything starts, so a busy port fails at once with a clear message (uvicorn is handed the
 bound socket: no race, and never a silent move to another port). One uvicorn worker, no
-reload: the run manager and the viser scene live in this one process.
+reload: the run manager and the viser scene live in this one process. Requests for another
+host name than the bound address's, loopback's or ``--allow-host``'s are refused
+(``server.security``).
 """
 
 from __future__ import annotations
@@ -50,6 +52,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=30.0,
         metavar="S",
         help="seconds between two scheduled checkpoints of a run (default 30)",
+    )
+    p.add_argument(
+        "--allow-host",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="also answer requests for this host name (repeatable; '*': any). Served by "
+        "default: 127.0.0.1, localhost, ::1 and the --host address with this machine's names",
     )
     p.add_argument("--no-scene", action="store_true", help="no live viser scene")
     p.add_argument(
@@ -100,9 +110,12 @@ def cmd_serve(args: argparse.Namespace) -> int:
         sock.close()
         return 2
     port = sock.getsockname()[1]
+    from server.security import default_allowed_hosts
+
     app = create_app(
         args.data,
         token=token,
+        allowed_hosts=default_allowed_hosts(args.host, args.allow_host),
         scene=not args.no_scene,
         max_concurrent=args.max_runs,
         checkpoint_every_s=args.checkpoint_every,

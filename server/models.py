@@ -43,7 +43,10 @@ RUN_ID_PATTERN = r"^[0-9a-f]{12}$"
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    """Request models: unknown keys and coercions refused (``"seed": "7"`` and
+    ``"paused": 0`` are 422s, not 7 and False); a JSON integer may stand for a float."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 # -- run parameters ------------------------------------------------------------------------
@@ -292,8 +295,16 @@ class MapInfo(BaseModel):
     description: str
 
 
+class SkippedMap(BaseModel):
+    name: str
+    error: str = Field(description="Why the map's files cannot be read.")
+
+
 class MapList(BaseModel):
     maps: list[MapInfo]
+    skipped: list[SkippedMap] = Field(
+        default_factory=list, description="User maps left out: their files cannot be read."
+    )
 
 
 class MapGrid(BaseModel):

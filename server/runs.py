@@ -4,6 +4,7 @@ Life of a run (statuses as the API shows them)::
 
     create -> queued --(a slot frees)--> running <-> paused --> finished | stopped | failed
                                             \\-- server stops or dies --> interrupted
+                                            \\-- its worker is killed --> interrupted
     interrupted --resume--> queued --> running (from the last checkpoint)
 
 - Slots: at most ``max_concurrent`` live workers (default ``os.cpu_count()``); a paused run
@@ -13,7 +14,14 @@ Life of a run (statuses as the API shows them)::
 - The pump drains every worker's status queue (``server.worker`` documents the messages),
   writes status, progress (at most once a second per run, plus at every status change),
   heartbeats and metrics into the store, wakes the callers waiting for an ``ack``, notices
-  workers that died without a word (-> ``failed``) and starts queued runs.
+  workers that died without a word and starts queued runs. A worker killed by a signal
+  (SIGKILL, the kernel's out-of-memory killer) or gone without a ``done`` leaves its run
+  ``interrupted``, resumable from its last checkpoint, with the cause in ``error`` and in
+  ``worker-exit.json`` of the run folder (exit code, signal, last sampled memory).
+- When the store cannot be written (a full disk), the pump keeps going: what it could not
+  record it retries every cycle, and it logs each kind of failure at most once every
+  ``LOG_EVERY_S`` seconds (with the count of repeats), so nothing floods the log and the
+  run's end is recorded once space is freed.
 - Controls (pause, resume, step, speed, stop) are put on the worker's control queue and
   wait for its ``ack`` (a few seconds at most), so after ``pause`` returns the step count no
   longer changes, and ``step`` returns the progress after exactly one primitive step.
@@ -25,6 +33,7 @@ Life of a run (statuses as the API shows them)::
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import itertools
 import json
@@ -33,6 +42,8 @@ import multiprocessing as mp
 import os
 import queue
 import secrets
+import shutil
+import signal
 import threading
 import time
 from collections import deque
@@ -40,6 +51,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from server.faults import RateLimitedLog
 from server.models import DEFAULT_SPEED, PARAMS_MODELS, TERMINAL_STATUSES
 from server.store import Store
 from server.worker import RUN_KINDS, latest_checkpoint
@@ -52,6 +64,7 @@ STATUS_QUEUE_SIZE = 1000
 PUMP_PERIOD_S = 0.02
 PROGRESS_WRITE_S = 1.0
 HEARTBEAT_WRITE_S = 2.0
+LOG_EVERY_S = 10.0
 
 
 class RunError(Exception):
@@ -78,6 +91,8 @@ class _Worker:
     last_heartbeat_write: float = 0.0
     dirty_progress: dict[str, Any] | None = None
     terminate_as: str | None = None
+    rss_mb: float | None = None  # resident memory at the last heartbeat (Linux /proc)
+    peak_rss_mb: float | None = None
 
 
 class RunManager:
@@ -106,6 +121,7 @@ class RunManager:
         self._closed = False
         self.last_started: str | None = None
         self.recovered = store.recover()
+        self._log = RateLimitedLog(log, LOG_EVERY_S)
         self._pump_thread = threading.Thread(target=self._pump, name="soda-run-pump", daemon=True)
         self._pump_thread.start()
 
@@ -166,9 +182,15 @@ class RunManager:
         speed = speed or DEFAULT_SPEED.get(kind, "max")
         row = self.store.insert_run(run_id, kind, map_name, seed, params, speed)
         run_dir = self.store.run_dir(run_id)
-        run_dir.mkdir(parents=True, exist_ok=True)
         config = {"kind": kind, "map": map_name, "seed": seed, "speed": speed, "params": params}
-        (run_dir / "config.json").write_text(json.dumps(config, indent=2) + "\n")
+        try:
+            run_dir.mkdir(parents=True, exist_ok=True)
+            (run_dir / "config.json").write_text(json.dumps(config, indent=2) + "\n")
+        except OSError:  # e.g. a full disk: no half-made run is left behind
+            with contextlib.suppress(Exception):
+                self.store.delete_run(run_id)
+            shutil.rmtree(run_dir, ignore_errors=True)
+            raise
         with self._lock:
             self._live[run_id] = {"status": "queued", "progress": {}, "speed": speed}
             self._pending.append((run_id, False))
@@ -242,7 +264,13 @@ class RunManager:
         return self.get(run_id)  # type: ignore[return-value]
 
     def _resume_interrupted(self, run_id: str) -> None:
-        found = latest_checkpoint(self.store.run_dir(run_id))
+        run_dir = self.store.run_dir(run_id)
+        found = latest_checkpoint(run_dir)
+        known = int((self.store.get_run(run_id) or {}).get("progress", {}).get("checkpoint_step") or 0)  # fmt: skip
+        if not run_dir.is_dir():
+            raise RunError(409, f"run {run_id} cannot resume: its folder was deleted (with its checkpoints); start a new run")  # fmt: skip
+        if found is None and known > 0:
+            raise RunError(409, f"run {run_id} cannot resume: its checkpoint (step {known}) was deleted; start a new run")  # fmt: skip
         step = found[1] if found else 0
         # Rows logged after the checkpoint will be logged again by the resumed worker.
         self.store.drop_metrics_after(run_id, step)
@@ -284,8 +312,8 @@ class RunManager:
         while not self._closed:
             try:
                 self._pump_once()
-            except Exception:  # keep the pump alive whatever one message did
-                log.exception("run pump")
+            except Exception as exc:  # keep the pump alive whatever one message did
+                self._log.exception(f"run pump: {type(exc).__name__}: {exc}")
             time.sleep(PUMP_PERIOD_S)
 
     def _pump_once(self) -> None:
@@ -304,6 +332,8 @@ class RunManager:
                 self._write_progress(w)
             if now - w.last_heartbeat_write >= HEARTBEAT_WRITE_S:
                 w.last_heartbeat_write = now
+                w.rss_mb, peak = _memory_mb(w.process.pid)
+                w.peak_rss_mb = max(filter(None, (peak, w.peak_rss_mb)), default=None)
                 self.store.update_run(w.run_id, heartbeat=time.time())
         self._start_pending()
 
@@ -357,14 +387,14 @@ class RunManager:
         w.last_progress_write = time.monotonic()
 
     def _reap(self, w: _Worker) -> None:
-        """The worker process has exited: record how the run ended."""
-        if w.terminate_as is not None:
-            status, error = w.terminate_as, None
-        elif w.done is not None:
+        """The worker process has exited: record how the run ended. When the store cannot
+        be written (a full disk) this raises, and the pump calls it again next cycle."""
+        if w.done is not None:  # it said how it ended (also when it was being stopped)
             status, error = w.done["status"], w.done.get("error")
-        else:
-            code = w.process.exitcode
-            status, error = "failed", f"the worker process died (exit code {code})"
+        elif w.terminate_as is not None:
+            status, error = w.terminate_as, None
+        else:  # killed (SIGKILL, out of memory) or crashed: its last checkpoint still stands
+            status, error = "interrupted", self._death(w)
         with self._cond:
             if w.run_id not in self._workers:
                 return  # reaped already
@@ -377,6 +407,31 @@ class RunManager:
                 q.cancel_join_thread()
             self._cond.notify_all()
 
+    def _death(self, w: _Worker) -> str:
+        """Why a worker ended without a word, kept in ``worker-exit.json`` and the error."""
+        code = w.process.exitcode
+        doc: dict[str, Any] = {"exit_code": code, "signal": None, "rss_mb": w.rss_mb,
+                               "peak_rss_mb": w.peak_rss_mb, "at": time.time()}  # fmt: skip
+        if code is not None and code < 0:
+            try:
+                doc["signal"] = signal.Signals(-code).name
+            except ValueError:
+                doc["signal"] = f"signal {-code}"
+            how = f"killed by {doc['signal']} (signal {-code})"
+            if -code == signal.SIGKILL:
+                how += ": the kernel's out-of-memory killer or a kill -9"
+        else:
+            how = f"exited with code {code} without saying why"
+        memory = ""
+        if w.rss_mb is not None:
+            memory = f"; its memory when last sampled: {w.rss_mb:.0f} MB resident"
+            if w.peak_rss_mb is not None:
+                memory += f" (peak {w.peak_rss_mb:.0f} MB)"
+        with contextlib.suppress(OSError):
+            path = self.store.run_dir(w.run_id) / "worker-exit.json"
+            path.write_text(json.dumps(doc, indent=2) + "\n")
+        return f"the worker died: {how}{memory}; resume continues from the last checkpoint"
+
     def _finalise(self, run_id: str, status: str, error: str | None) -> None:
         with self._lock:  # live state and row change together (see ``get``)
             live = self._live.pop(run_id, None) or {}
@@ -385,7 +440,10 @@ class RunManager:
                 fields["progress"] = live["progress"]
             self.store.update_run(run_id, **fields)
         if status in TERMINAL_STATUSES:
-            self.write_metrics_csv(run_id)
+            try:
+                self.write_metrics_csv(run_id)
+            except OSError as exc:  # the rows stay in the store; the CSV is a convenience
+                self._log.warning(f"metrics.csv of run {run_id} not written: {exc}")
 
     def write_metrics_csv(self, run_id: str) -> Path:
         path = self.store.run_dir(run_id) / "metrics.csv"
@@ -494,3 +552,17 @@ class RunManager:
     def live_pids(self) -> list[int]:
         with self._lock:
             return [w.process.pid for w in self._workers.values() if w.process.is_alive()]
+
+
+def _memory_mb(pid: int | None) -> tuple[float | None, float | None]:
+    """(resident, peak resident) memory of a live process in MB, from Linux's /proc."""
+    out: dict[str, float] = {}
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            for line in fh:
+                key, _, value = line.partition(":")
+                if key in ("VmRSS", "VmHWM"):
+                    out[key] = float(value.split()[0]) / 1024.0  # kB
+    except (OSError, ValueError, IndexError):
+        pass
+    return out.get("VmRSS"), out.get("VmHWM")

@@ -49,6 +49,7 @@ from typing import Any
 
 import numpy as np
 
+from server.security import relay_only, relay_secret
 from soda.sim.grid import OCCUPIED, UNKNOWN, OccupancyGrid
 
 ControlCallback = Callable[[str, str, Any], None]
@@ -382,7 +383,9 @@ class LabScene:
         self.on_control: ControlCallback | None = None
 
         # viser prints a banner with its own address: the lab's users never open that one.
-        with contextlib.redirect_stdout(io.StringIO()):
+        # Its port answers only the lab's relay (server.security.relay_only).
+        self.relay_secret = relay_secret()
+        with contextlib.redirect_stdout(io.StringIO()), relay_only(self.relay_secret):
             self._server = viser.ViserServer(host=host, port=port, verbose=False, label="SODA Lab")
         self._host = host
         self._port = int(self._server.get_port())
@@ -1106,7 +1109,7 @@ def _accepts(host: str, port: int) -> bool:
     conn = http.client.HTTPConnection(target, port, timeout=3)
     try:
         conn.request("GET", "/soda-lab-probe")
-        return conn.getresponse().status in (200, 404)
+        return conn.getresponse().status in (200, 403, 404)  # 403: the relay-only guard
     except OSError:
         return False
     finally:

@@ -26,6 +26,7 @@ threads, the run manager's pump). Workers never touch the database.
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import re
@@ -44,8 +45,18 @@ import yaml
 
 import soda
 from server.models import MAP_NAME_PATTERN
+from soda.sim import map_checks
 from soda.sim.grid import FREE, OCCUPIED, UNKNOWN, MapError, OccupancyGrid
-from soda.sim.mapio import IMAGE_SUFFIXES, builtin_map_names, load_map, maps_dir, save_ros
+from soda.sim.mapio import (
+    IMAGE_SUFFIXES,
+    builtin_map_names,
+    load_map,
+    load_yaml,
+    maps_dir,
+    save_ros,
+)
+
+log = logging.getLogger("soda.server")
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS runs (
@@ -277,7 +288,8 @@ class MapStore:
     def __init__(self, folder: str | Path) -> None:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
-        self._cache: dict[str, tuple[float, OccupancyGrid]] = {}
+        # name -> (mtime, the grid or why it cannot be read): a bad file costs one read.
+        self._cache: dict[str, tuple[float, OccupancyGrid | MapError]] = {}
         self._lock = threading.Lock()
         self._save_lock = threading.Lock()
 
@@ -317,12 +329,37 @@ class MapStore:
             raise KeyError(name) from None
         with self._lock:
             hit = self._cache.get(name)
-            if hit and hit[0] == mtime:
-                return hit[1]
-        grid = load_map(spec, name=name)
-        with self._lock:
-            self._cache[name] = (mtime, grid)
-        return grid
+        if hit is None or hit[0] != mtime:
+            try:
+                found_grid: OccupancyGrid | MapError = load_map(spec, name=name)
+            except MapError as exc:
+                found_grid = MapError(self.hide_paths(str(exc)))
+                log.warning("map %r cannot be read, left out of the list: %s", name, found_grid)
+            hit = (mtime, found_grid)
+            with self._lock:
+                self._cache[name] = hit
+        if isinstance(hit[1], MapError):
+            raise hit[1]
+        return hit[1]
+
+    def hide_paths(self, text: str) -> str:
+        """``text`` with the server's folders left out (replies never name server paths)."""
+        for folder in (self.folder, maps_dir()):
+            for form in {str(folder), str(folder.resolve())}:
+                text = text.replace(form + os.sep, "")
+        return text
+
+    def listing(self) -> tuple[list[dict[str, Any]], list[dict[str, str]]]:
+        """(info of every readable map, ``{"name", "error"}`` of every map that is not)."""
+        out, skipped = [], []
+        for name in self.names():
+            try:
+                out.append(self.info(name))
+            except KeyError:
+                continue  # deleted meanwhile
+            except MapError as exc:
+                skipped.append({"name": name, "error": str(exc)})
+        return out, skipped
 
     def info(self, name: str) -> dict[str, Any]:
         g = self.load(name)
@@ -374,8 +411,9 @@ class MapStore:
         (messages name the uploaded files, never the temporary folder).
 
         A Stage world names its bitmap by a path that the upload cannot recreate: the
-        uploaded image stands in for every ``bitmap`` whose file name matches it (for every
-        ``bitmap`` when none does), so the floorplan model is read from it."""
+        uploaded image is read as its floorplan's bitmap, whatever path (quoted or not,
+        absolute or relative) the world names; no other file is ever opened, and no
+        server path appears in the grid's meta or in an error."""
         suffix = Path(image_filename or "").suffix.lower()
         if suffix not in IMAGE_SUFFIXES:
             raise MapFieldError(
@@ -396,11 +434,9 @@ class MapStore:
             names = {str(img_path): image_filename}
             if yaml_text is not None:
                 try:
-                    doc = yaml.safe_load(yaml_text.decode("utf-8"))
-                except (UnicodeDecodeError, yaml.YAMLError) as exc:
-                    raise MapFieldError(
-                        "yaml", f"{yaml_filename} is not valid YAML: {exc}"
-                    ) from None
+                    doc = load_yaml(yaml_text, yaml_filename)
+                except MapError as exc:
+                    raise MapFieldError("yaml", str(exc)) from None
                 if not isinstance(doc, dict):
                     raise MapFieldError("yaml", f"{yaml_filename} must be a mapping with 'image' and 'resolution' keys")  # fmt: skip
                 # The image is the uploaded file, whatever path the YAML names.
@@ -408,32 +444,34 @@ class MapStore:
                 yaml_path = tmp / "map.yaml"
                 yaml_path.write_text(yaml.safe_dump(doc, sort_keys=False))
                 names[str(yaml_path)] = yaml_filename
-                spec, res = yaml_path, None
+                spec, res, bitmap = yaml_path, None, None
             elif world_text is not None:
                 try:
                     text = world_text.decode("utf-8")
                 except UnicodeDecodeError:
                     raise MapFieldError("world", f"{world_filename} is not a text file (not UTF-8)") from None  # fmt: skip
                 world_path = tmp / "map.world"
-                world_path.write_text(_stage_bitmap_to(text, image_filename, img_path.name))
+                world_path.write_text(text)
                 names[str(world_path)] = world_filename
-                spec, res = world_path, resolution
+                spec, res, bitmap = world_path, resolution, img_path
             else:
                 if resolution is None:
                     raise MapFieldError("resolution", "a bare image needs its resolution (metres per pixel), or send the ROS YAML too")  # fmt: skip
-                spec, res = img_path, resolution
+                spec, res, bitmap = img_path, resolution, None
             try:
-                grid = load_map(spec, resolution=res, name=name)
+                grid = load_map(spec, resolution=res, name=name, stage_bitmap=bitmap)
             except MapError as exc:
-                msg = str(exc)
-                for path, shown in sorted(names.items(), key=lambda kv: -len(kv[0])):
-                    msg = msg.replace(path, shown)
-                raise MapError(msg.replace(str(tmp) + os.sep, "")) from None
+                raise MapError(_shown(str(exc), names, tmp)) from None
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
         for key in ("source", "load_options"):
             grid.meta.pop(key, None)
+        grid.meta = _shown(grid.meta, names, tmp)
         grid.meta["name"] = name
+        # The editor's size limits hold for every way a map comes in (one limit everywhere).
+        size = map_checks.check_size(grid.rows, grid.cols, grid.resolution)
+        if size:
+            raise MapFieldError("image", "; ".join(p.msg for p in size))
         return grid
 
     # -- saving with versions -----------------------------------------------------------
@@ -486,7 +524,7 @@ class MapStore:
         yaml_path = self.folder / f"{name}.yaml"
         if not yaml_path.is_file():
             return None
-        doc = yaml.safe_load(yaml_path.read_text(encoding="utf-8"))
+        doc = load_yaml(yaml_path.read_text(encoding="utf-8"), yaml_path.name)
         image = self.folder / str(doc.get("image", f"{name}.pgm"))
         n = max((v["version"] for v in self.versions(name)), default=0) + 1
         folder = self.versions_folder
@@ -524,8 +562,13 @@ class MapStore:
             yaml_path = maps_dir() / f"{name}.yaml" if found[0] == name else Path(found[0])
         if not yaml_path.is_file():
             return None
-        doc = yaml.safe_load(yaml_path.read_text(encoding="utf-8"))
-        image = yaml_path.parent / str(doc.get("image", ""))
+        try:
+            doc = load_yaml(yaml_path.read_text(encoding="utf-8"), yaml_path.name)
+        except (MapError, OSError, UnicodeDecodeError):
+            return None
+        if not isinstance(doc, dict) or not isinstance(doc.get("image"), str):
+            return None
+        image = yaml_path.parent / doc["image"]
         return (yaml_path, image) if image.is_file() else None
 
     def delete(self, name: str) -> None:
@@ -542,21 +585,18 @@ class MapStore:
             self._cache.pop(name, None)
 
 
-_STAGE_BITMAP = re.compile(r'(\bbitmap\s+)"([^"]*)"')
-
-
-def _stage_bitmap_to(text: str, uploaded: str, local: str) -> str:
-    """A Stage world whose ``bitmap`` entries name ``local``: those whose file name is the
-    uploaded image's, or all of them when none is."""
-    wanted = Path(uploaded or "").name
-    hits = [m for m in _STAGE_BITMAP.finditer(text) if Path(m.group(2)).name == wanted]
-
-    def swap(m: re.Match[str]) -> str:
-        if hits and Path(m.group(2)).name != wanted:
-            return m.group(0)
-        return f'{m.group(1)}"{local}"'
-
-    return _STAGE_BITMAP.sub(swap, text)
+def _shown(value: Any, names: dict[str, str], tmp: Path) -> Any:
+    """``value`` (a message, or meta: dicts, lists, strings) with the upload's temporary
+    paths replaced by the names of the files as they were uploaded."""
+    if isinstance(value, dict):
+        return {k: _shown(v, names, tmp) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_shown(v, names, tmp) for v in value]
+    if not isinstance(value, str):
+        return value
+    for path, shown in sorted(names.items(), key=lambda kv: -len(kv[0])):
+        value = value.replace(path, shown)
+    return value.replace(str(tmp) + os.sep, "").replace(str(tmp), "")
 
 
 def grid_rle(grid: OccupancyGrid) -> dict[str, Any]:

@@ -13,7 +13,9 @@ The client connects to ``?websocket=URL`` when the page URL has it (``SearchPara
 ``searchParamKey = "websocket"``), else to the page's own URL with ``ws://`` and no
 trailing slash, hence the second route. It offers the subprotocol ``viser-v<version>`` and
 viser closes any connection whose subprotocol does not name its own version, so the relay
-forwards the browser's subprotocol upstream and echoes the one viser selected.
+forwards the browser's subprotocol upstream and echoes the one viser selected. viser's own
+port answers only requests carrying the scene's relay secret (``server.security.relay_only``),
+which only this relay sends: nothing reaches the scene without passing the app's checks.
 
 Access token: when ``token`` is given (or ``app.state.token`` is set by the time a client
 connects), the websocket must carry it as ``?token=`` (browsers cannot set headers on a
@@ -32,6 +34,8 @@ from typing import TYPE_CHECKING, Any
 
 from fastapi import FastAPI, Request, WebSocket
 from fastapi.responses import RedirectResponse, Response
+
+from server.security import RELAY_HEADER
 
 if TYPE_CHECKING:
     from server.scene import LabScene
@@ -110,14 +114,17 @@ def mount_viser(app: FastAPI, scene: LabScene, *, token: str | None = None) -> N
             if not secrets.compare_digest(given.encode(), str(expected).encode()):
                 await ws.close(code=1008, reason="missing or wrong access token")
                 return
-        await relay_to(ws, "127.0.0.1", scene.port)
+        await relay_to(ws, "127.0.0.1", scene.port, {RELAY_HEADER: scene.relay_secret})
 
     app.add_api_websocket_route(f"{PREFIX}/ws", relay)
     app.add_api_websocket_route(PREFIX, relay)
 
 
-async def relay_to(ws: WebSocket, host: str, port: int) -> None:
-    """Accept ``ws`` and pump frames both ways to ``ws://host:port`` until either side ends."""
+async def relay_to(
+    ws: WebSocket, host: str, port: int, headers: dict[str, str] | None = None
+) -> None:
+    """Accept ``ws`` and pump frames both ways to ``ws://host:port`` until either side ends
+    (``headers`` go with the upstream handshake: the relay's secret, ``server.security``)."""
     from websockets.asyncio.client import connect
     from websockets.exceptions import ConnectionClosed
 
@@ -130,6 +137,7 @@ async def relay_to(ws: WebSocket, host: str, port: int) -> None:
             compression=None,
             open_timeout=5,
             ping_interval=None,  # the browser and viser keep their own connection alive
+            additional_headers=headers,
         )
     except (TimeoutError, OSError) as exc:
         await ws.close(code=1011, reason=f"scene server unreachable: {exc}"[:120])

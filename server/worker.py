@@ -54,8 +54,9 @@ checkpoints only mark the run: a resumed experiment starts again in its folder, 
 experiments reuse what they cached (E5: the GNG; E6: finished and checkpointed agents).
 
 The worker dies with the server: between chunks (and while paused, at least every 0.25 s)
-it checks that its parent is still the server process; if not, it writes a checkpoint and
-exits. It ignores SIGINT (Ctrl-C reaches the whole process group; the server then tells its
+it checks that its parent is still the server process; if not, it exits at once, without a
+checkpoint (the metrics since the last one may not have reached the dead server, so the
+resumed run starts from the checkpoint the server recorded and logs them again). It ignores SIGINT (Ctrl-C reaches the whole process group; the server then tells its
 workers to stop) and treats SIGTERM like the server's ``shutdown``: checkpoint, then end
 ``interrupted``.
 """
@@ -63,6 +64,7 @@ workers to stop) and treats SIGTERM like the server's ``shutdown``: checkpoint, 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import queue
 import signal
@@ -210,18 +212,20 @@ def main(
         status = _loop(run, spec, control_q, snapshot_q, out, parent_pid)
         out.send({"type": "done", "status": status, "error": None, "progress": run.progress()})
     except _Orphaned:
-        # The server is gone (killed): save what we have, then leave without a word.
+        # The server is gone (killed): leave without a word and without a checkpoint. The
+        # metrics sent since its last one may never have reached it, and a newer checkpoint
+        # would make the resumed run skip them; it resumes from the one the server knows.
         if run is not None:
-            with contextlib.suppress(Exception):
-                write_checkpoint(run)
             with contextlib.suppress(Exception):
                 run.close()
         os._exit(3)
     except Exception as exc:
-        (run_dir / "error.txt").write_text(traceback.format_exc())
-        msg = f"{type(exc).__name__}: {exc}"
+        msg = failure_message(exc, run_dir)
         progress = run.progress() if run is not None else {}
+        # The cause goes to the server first: on a full disk error.txt cannot be written.
         out.send({"type": "done", "status": "failed", "error": msg, "progress": progress})
+        with contextlib.suppress(OSError):
+            (run_dir / "error.txt").write_text(traceback.format_exc())
     hard = False
     if run is not None:
         with contextlib.suppress(Exception):
@@ -234,6 +238,17 @@ def main(
             status_q.close()
             status_q.join_thread()
         os._exit(0)
+
+
+def failure_message(exc: BaseException, run_dir: Path) -> str:
+    """The run's ``error``: the exception, with the run folder's path left out (replies
+    never name server paths); a full disk says so in words."""
+    if isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        return f"no space left on device while writing the run's files ({exc.strerror}): free disk space; its last checkpoint is kept"  # fmt: skip
+    text = f"{type(exc).__name__}: {exc}"
+    for form in {str(run_dir), str(run_dir.resolve())}:
+        text = text.replace(form, "<run folder>")
+    return text
 
 
 def _loop(

@@ -32,6 +32,7 @@ from server.scene import (
     occupied_rectangles,
     polar_polygon,
 )
+from server.security import RELAY_HEADER
 from soda.sim.mapio import load_map
 
 
@@ -87,7 +88,14 @@ def test_binds_loopback_on_a_free_port_and_serves_the_client(scene: LabScene) ->
     assert scene.host == "127.0.0.1" and scene.port > 0
     if _listen_address(scene.port) is not None:
         assert _listen_address(scene.port) == "127.0.0.1"  # never viser's default 0.0.0.0
-    with urllib.request.urlopen(f"http://127.0.0.1:{scene.port}/", timeout=5) as r:
+    # viser's own port answers only the lab's relay, which carries the scene's secret.
+    with pytest.raises(urllib.error.HTTPError) as refused:
+        urllib.request.urlopen(f"http://127.0.0.1:{scene.port}/", timeout=5)
+    assert refused.value.code == 403
+    relayed = urllib.request.Request(
+        f"http://127.0.0.1:{scene.port}/", headers={RELAY_HEADER: scene.relay_secret}
+    )
+    with urllib.request.urlopen(relayed, timeout=5) as r:
         assert r.status == 200 and b"<html" in r.read(2000).lower()
 
 

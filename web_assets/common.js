@@ -4,12 +4,27 @@
 "use strict";
 
 (() => {
-  // When the server is exposed beyond 127.0.0.1 it requires a token, given as ?token= on the
-  // page URL; every request (fetch, EventSource, the scene's websocket) carries it on.
-  const TOKEN = new URLSearchParams(location.search).get("token");
-
-  const withToken = (path) =>
-    TOKEN ? path + (path.includes("?") ? "&" : "?") + "token=" + encodeURIComponent(TOKEN) : path;
+  // When the server is exposed beyond 127.0.0.1 it requires a token, given once as ?token=
+  // on the page's address (what `soda serve` prints). The server answers that first load
+  // with the soda_token cookie (HttpOnly, SameSite=Strict), which every later request
+  // carries (fetch, EventSource, links, the scene's frame and websocket), so no URL carries
+  // the token again: it is removed from the address bar at once (not in the history, a
+  // bookmark or a shared screen) and kept in this tab's sessionStorage for the
+  // Authorization header of the JSON requests.
+  const KEY = "soda_token";
+  const params = new URLSearchParams(location.search);
+  let TOKEN = params.get("token");
+  try {
+    if (TOKEN) sessionStorage.setItem(KEY, TOKEN);
+    else TOKEN = sessionStorage.getItem(KEY);
+  } catch (_) {
+    // storage refused (private mode): the cookie still carries the token
+  }
+  if (params.has("token")) {
+    params.delete("token");
+    const query = params.toString();
+    history.replaceState(history.state, "", location.pathname + (query ? "?" + query : "") + location.hash);
+  }
 
   class ApiError extends Error {
     constructor(status, data, message) {
@@ -40,7 +55,7 @@
       opts.headers["Content-Type"] = "application/json";
       opts.body = JSON.stringify(body);
     }
-    const res = await fetch(withToken(path), opts);
+    const res = await fetch(path, opts);
     const text = await res.text();
     let data = null;
     try {
@@ -52,5 +67,5 @@
     return data;
   }
 
-  window.SodaLab = { TOKEN, withToken, ApiError, messageOf, api };
+  window.SodaLab = { TOKEN, ApiError, messageOf, api };
 })();

@@ -8,7 +8,7 @@
 
 (() => {
   // -- plumbing: the token and JSON requests (common.js) ------------------------------------
-  const { withToken, api } = window.SodaLab;
+  const { api } = window.SodaLab;
 
   const $ = (sel) => document.querySelector(sel);
   const FREE = 0, WALL = 1, UNKNOWN = 2;
@@ -1050,7 +1050,7 @@
       el.append(`Earlier versions kept: `);
       res.versions.slice(-5).forEach((v, i) => {
         const a = document.createElement("a");
-        a.href = withToken(v.download);
+        a.href = v.download;
         a.textContent = `v${v.version}`;
         a.title = `Replaced ${new Date(v.saved).toLocaleString()}: download it`;
         if (i) el.append(", ");
@@ -1075,8 +1075,8 @@
     run.setAttribute("aria-disabled", saved ? "false" : "true");
     dl.setAttribute("aria-disabled", S.savedAs ? "false" : "true");
     if (S.savedAs) {
-      run.href = withToken("/?map=" + encodeURIComponent(S.savedAs));
-      dl.href = withToken(`/api/maps/${encodeURIComponent(S.savedAs)}/download`);
+      run.href = "/?map=" + encodeURIComponent(S.savedAs);
+      dl.href = `/api/maps/${encodeURIComponent(S.savedAs)}/download`;
       dl.textContent = `Download '${S.savedAs}' (ROS YAML + PGM, .zip)` + (S.dirty ? ": the last saved version" : "");
     }
     run.title = saved ? `Go to the Runs page with '${S.savedAs}' chosen` : "Save the map first";

@@ -5,7 +5,7 @@
 
 (() => {
   // -- plumbing: the token and JSON requests (common.js) ------------------------------------
-  const { TOKEN, withToken, messageOf, api } = window.SodaLab;
+  const { messageOf, api } = window.SodaLab;
 
   const $ = (sel) => document.querySelector(sel);
   const fmt = (n) => (n === undefined || n === null || n === "" ? "–" : Number(n).toLocaleString("en-US"));
@@ -526,7 +526,7 @@
       const li = document.createElement("li");
       if (FIGURE.test(a.name)) li.className = "figure";
       const link = document.createElement("a");
-      link.href = withToken(`/api/runs/${encodeURIComponent(run.id)}/artifacts/${encodeURIComponent(a.name)}`);
+      link.href = `/api/runs/${encodeURIComponent(run.id)}/artifacts/${encodeURIComponent(a.name)}`;
       link.target = "_blank";
       link.rel = "noopener";
       link.textContent = a.name;
@@ -567,7 +567,7 @@
   function openEvents(id) {
     closeEvents();
     if (typeof EventSource === "undefined") return;
-    const es = new EventSource(withToken(`/api/runs/${encodeURIComponent(id)}/events`));
+    const es = new EventSource(`/api/runs/${encodeURIComponent(id)}/events`);
     state.events = es;
     state.eventsFor = id;
     const onData = (ev) => {
@@ -603,8 +603,8 @@
   // -- the scene: viser's client through the relay --------------------------------------------
   function loadScene() {
     const wsScheme = location.protocol === "https:" ? "wss://" : "ws://";
-    const ws = wsScheme + location.host + withToken("/viser/ws");
-    const src = withToken("/viser/") + (TOKEN ? "&" : "?") + "websocket=" + encodeURIComponent(ws) + "&hideViserLogo";
+    const ws = wsScheme + location.host + "/viser/ws";
+    const src = "/viser/?websocket=" + encodeURIComponent(ws) + "&hideViserLogo";
     $("#scene").src = src;
   }
 

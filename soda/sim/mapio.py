@@ -47,6 +47,7 @@ Saved maps use the standard trinary values: 254 free, 0 occupied, 205 unknown.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import re
@@ -75,6 +76,11 @@ MAX_CELLS = 25_000_000
 MAX_SIDE_M = 2000.0
 MIN_RESOLUTION = 0.001
 MAX_RESOLUTION = 10.0
+
+MAX_YAML_BYTES = 1024 * 1024
+"""Largest map YAML read or written (a floor's YAML with every start and target is a few kB)."""
+MAX_YAML_DEPTH = 32
+"""Deepest nesting of mappings and lists accepted in a map YAML."""
 
 IMAGE_SUFFIXES = (".pgm", ".png", ".ppm", ".pbm", ".bmp", ".gif", ".jpg", ".jpeg", ".tif", ".tiff")
 VECTORMAP_SUFFIX = ".vectormap.txt"
@@ -127,6 +133,7 @@ def load_map(
     thicken_m: float = 0.0,
     close_gaps_m: float = 0.0,
     name: str | None = None,
+    stage_bitmap: str | Path | None = None,
 ) -> OccupancyGrid:
     """Load a built-in map by name, or a ROS YAML, image, Stage world or vector map by path.
 
@@ -140,6 +147,8 @@ def load_map(
         close_gaps_m: radius (m) of the disc used to close small holes in the walls.
         thicken_m: radius (m) by which walls are dilated.
         name: ``meta["name"]``; default: the built-in name or the file's stem.
+        stage_bitmap: for a Stage world, the image read as its floorplan's bitmap whatever
+            path the world names (an upload: no other file is ever opened).
 
     The three options apply in the order unknown_as_wall, close_gaps_m, thicken_m (see
     :func:`apply_load_options`); a map left without a FREE cell is refused.
@@ -156,6 +165,8 @@ def load_map(
     thicken_m = _option_float("thicken_m", thicken_m)
     path, builtin = _resolve_spec(spec)
     fmt = _map_format(path)
+    if stage_bitmap is not None and fmt != "stage":
+        raise MapError(f"stage_bitmap is only for a Stage world, not for {path}")
     if fmt == "ros":
         grid = load_ros(path)
         if resolution is not None and resolution != grid.resolution:
@@ -168,7 +179,7 @@ def load_map(
             )
         grid = load_image(path, resolution)
     elif fmt == "stage":
-        grid = load_stage_world(path, resolution=resolution)
+        grid = load_stage_world(path, resolution=resolution, bitmap=stage_bitmap)
     else:
         grid = load_vectormap(path, resolution=resolution or VECTORMAP_RESOLUTION)
     grid = apply_load_options(
@@ -249,6 +260,11 @@ def save_ros(grid: OccupancyGrid, yaml_path: str | Path, image_format: str = "pg
         "soda": _plain(grid.meta, "meta"),
     }
     text = yaml.safe_dump(doc, sort_keys=False, allow_unicode=True)
+    if len(text.encode("utf-8")) > MAX_YAML_BYTES:
+        raise MapError(
+            f"cannot save {yaml_path.name}: its YAML would be {len(text.encode()):,} bytes "
+            f"(at most {MAX_YAML_BYTES:,}); the map's meta is too large"
+        )
     yaml_path.parent.mkdir(parents=True, exist_ok=True)
     Image.fromarray(pixels[::-1]).save(image_path)
     yaml_path.write_text(text, encoding="utf-8")
@@ -263,11 +279,10 @@ def load_ros(yaml_path: str | Path) -> OccupancyGrid:
     """
     yaml_path = Path(yaml_path)
     where = f"map YAML {yaml_path}"
-    text = _read_text(yaml_path)
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise MapError(f"{where} is not valid YAML: {exc}") from None
+    with contextlib.suppress(OSError):  # (a missing file is reported by _read_text)
+        if yaml_path.stat().st_size > MAX_YAML_BYTES:  # refused before a byte is read
+            raise MapError(f"{where} is too large for a map YAML: {yaml_path.stat().st_size:,} bytes (at most {MAX_YAML_BYTES:,})")  # fmt: skip
+    doc = load_yaml(_read_text(yaml_path), where)
     if not isinstance(doc, dict):
         raise MapError(f"{where} must be a mapping with 'image' and 'resolution' keys")
     for key in ("image", "resolution"):
@@ -320,6 +335,57 @@ def load_ros(yaml_path: str | Path) -> OccupancyGrid:
             f"mode {mode!r} read as trinary (this simulator's cells are free/occupied/unknown)"
         )
     return _make_grid(cells, float(resolution), (float(origin[0]), float(origin[1])), meta, where)
+
+
+class _MapYamlLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` without aliases and with a depth limit (plumbing).
+
+    An alias (``*a``) repeats a node by reference, so a few hundred bytes of nested aliases
+    expand to gigabytes once the document is walked or written back (the "billion laughs");
+    a map never needs one. Refusing them at composition costs nothing for a plain file."""
+
+    _depth = 0
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        if self.check_event(yaml.AliasEvent):
+            mark = self.peek_event().start_mark
+            raise yaml.composer.ComposerError(
+                None,
+                None,
+                "aliases (*name) are not allowed in a map YAML: write the value out",
+                mark,
+            )
+        self._depth += 1
+        try:
+            if self._depth > MAX_YAML_DEPTH:
+                mark = self.peek_event().start_mark
+                raise yaml.composer.ComposerError(
+                    None, None, f"nested deeper than {MAX_YAML_DEPTH} levels", mark
+                )
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+
+def load_yaml(text: str | bytes, where: str) -> Any:
+    """A map YAML document: safe types only, no aliases, at most ``MAX_YAML_BYTES`` and
+    ``MAX_YAML_DEPTH`` levels. Every place that reads a user's YAML goes through here.
+
+    Raises MapError naming ``where`` and the problem."""
+    size = len(text.encode("utf-8") if isinstance(text, str) else text)
+    if size > MAX_YAML_BYTES:
+        raise MapError(f"{where} is too large for a map YAML: {size:,} bytes (at most {MAX_YAML_BYTES:,})")  # fmt: skip
+    if isinstance(text, bytes):
+        try:
+            text = text.decode("utf-8")
+        except UnicodeDecodeError:
+            raise MapError(f"{where} is not a text file (it is not UTF-8)") from None
+    try:
+        return yaml.load(text, Loader=_MapYamlLoader)  # a SafeLoader: plain data only
+    except yaml.YAMLError as exc:
+        raise MapError(f"{where} is not valid YAML: {exc}") from None
+    except RecursionError:
+        raise MapError(f"{where} is not valid YAML: nested too deeply") from None
 
 
 def pixels_to_cells(
@@ -413,8 +479,14 @@ def load_image(
 # -- Stage worlds ---------------------------------------------------------------------------
 
 
-def load_stage_world(path: str | Path, *, resolution: float | None = None) -> OccupancyGrid:
+def load_stage_world(
+    path: str | Path, *, resolution: float | None = None, bitmap: str | Path | None = None
+) -> OccupancyGrid:
     """The floorplan of a Stage ``.world`` file (see the module docstring for the rules).
+
+    ``bitmap``, when given, is the image read as the floorplan's bitmap, whatever the world
+    names; then no path the world names is opened or even looked at (an uploaded world
+    must not read the server's disk).
 
     ``meta["stage"]`` records the model, bitmap, size, pose and the two pixel scales;
     ``meta["import_notes"]`` what else the file held and was ignored.
@@ -423,15 +495,19 @@ def load_stage_world(path: str | Path, *, resolution: float | None = None) -> Oc
     where = f"Stage world {path}"
     world = _parse_stage(_read_text(path), where)
     notes = world.notes
-    chosen, lineage, props = _pick_floorplan(world, where, path.parent)
+    base = None if bitmap is not None else path.parent
+    chosen, lineage, props = _pick_floorplan(world, where, base)
     label = _stage_label(chosen, props)
 
-    bitmap = props["bitmap"]
-    if not isinstance(bitmap, str) or not bitmap:
-        raise MapError(f"{where}: {label} has a bitmap that is not a file name: {bitmap!r}")
-    bitmap_path = Path(bitmap) if Path(bitmap).is_absolute() else path.parent / bitmap
+    named = props["bitmap"]
+    if bitmap is not None:
+        bitmap_path = Path(bitmap)
+    elif not isinstance(named, str) or not named:
+        raise MapError(f"{where}: {label} has a bitmap that is not a file name: {named!r}")
+    else:
+        bitmap_path = Path(named) if Path(named).is_absolute() else path.parent / named
     if not bitmap_path.is_file():
-        raise MapError(f"{where}: the bitmap {bitmap!r} of {label} is missing ({bitmap_path})")
+        raise MapError(f"{where}: the bitmap {named!r} of {label} is missing ({bitmap_path})")
     try:
         pixels = read_image(bitmap_path)
     except MapError as exc:
@@ -688,10 +764,11 @@ def _stage_label(block: _StageBlock, props: dict) -> str:
 
 
 def _pick_floorplan(
-    world: _StageWorld, where: str, base: Path
+    world: _StageWorld, where: str, base: Path | None
 ) -> tuple[_StageBlock, list[str], dict]:
     """The model to import: the first bitmap model derived from or named ``floorplan``, else
-    the first bitmap model. Everything else goes into ``world.notes``."""
+    the first bitmap model. Everything else goes into ``world.notes`` (whether the other
+    bitmaps exist under ``base``; nothing is looked up when ``base`` is None)."""
     candidates = []
     for block in world.root.children:
         props = _resolved_props(block, world.defines)
@@ -706,7 +783,7 @@ def _pick_floorplan(
     for _, block, _, other in candidates:
         if block is not chosen:
             bitmap = other["bitmap"]
-            exists = isinstance(bitmap, str) and (base / bitmap).is_file()
+            exists = base is None or (isinstance(bitmap, str) and (base / bitmap).is_file())
             missing = "" if exists else ", file missing"
             notes.append(f"ignored {_stage_label(block, other)} with bitmap {bitmap!r}{missing}")
     others = Counter(b.kind for b in world.root.children if b is not chosen)
