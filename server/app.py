@@ -529,6 +529,7 @@ def create_app(
         if body.kind == "experiment" and body.speed not in (None, "max"):
             return ["speed"], "an experiment run always goes as fast as it can: leave speed out or 'max'"  # fmt: skip
         try:
+            maps.load(body.map)  # a map whose files cannot be read fails here, not in a worker
             return RUN_KINDS[body.kind].check_request(
                 body.params, body.map, lambda: maps.load(body.map), _lookup_run
             )

@@ -45,7 +45,6 @@ from urllib.parse import urlsplit
 
 from starlette.datastructures import Headers, MutableHeaders
 from starlette.responses import JSONResponse, Response
-from starlette.routing import Match
 
 LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
 TEST_HOST = "testserver"
@@ -252,19 +251,21 @@ def _too_large(size: int, limit: int, method: str, path: str) -> JSONResponse:
 
 
 def _options(scope: Any) -> Response:
-    """204 with the methods the API routes take at this path (404 when none matches)."""
+    """204 with the methods the API takes at this path, read from the app's OpenAPI schema
+    (the one list of every operation); 404 when no API path matches."""
     app = scope.get("app")
+    path = scope.get("path", "")
     methods: set[str] = set()
-    for route in getattr(app, "routes", ()):
-        for method in ("GET", "POST", "PUT", "PATCH", "DELETE"):
-            match, _ = route.matches({**scope, "method": method})
-            if match == Match.FULL and getattr(route, "methods", None):
-                methods |= set(route.methods)
-    methods.discard("OPTIONS")
-    if not methods or not any(m in methods for m in ("GET", "POST", "PUT", "DELETE", "PATCH")):
-        return refusal(404, f"no API endpoint at {scope.get('path', '')}")
-    allow = ", ".join(sorted(methods | {"OPTIONS"}))
-    return Response(status_code=204, headers={"Allow": allow})
+    paths = app.openapi().get("paths", {}) if hasattr(app, "openapi") else {}
+    for template, ops in paths.items():
+        pattern = re.sub(r"\\\{[^/]+?\\\}", "[^/]+", re.escape(template))
+        if re.fullmatch(pattern, path):
+            methods |= {m.upper() for m in ops if m in ("get", "post", "put", "patch", "delete")}
+    if not methods:
+        return refusal(404, f"no API endpoint at {path}")
+    if "GET" in methods:
+        methods.add("HEAD")
+    return Response(status_code=204, headers={"Allow": ", ".join(sorted(methods | {"OPTIONS"}))})
 
 
 def _with_headers(send: Any, path: str) -> Any:

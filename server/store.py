@@ -429,7 +429,9 @@ class MapStore:
         tmp = self.folder / f".upload-{secrets.token_hex(6)}"
         tmp.mkdir()
         try:
-            img_path = tmp / f"image{suffix}"
+            # Under the uploaded file's own (cleaned) name, so notes read as the user's file.
+            local = re.sub(r"[^A-Za-z0-9_.-]", "_", Path(image_filename).name).lstrip(".")
+            img_path = tmp / (local if local.lower().endswith(suffix) else f"image{suffix}")
             img_path.write_bytes(image)
             names = {str(img_path): image_filename}
             if yaml_text is not None:
