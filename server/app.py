@@ -32,7 +32,10 @@ Errors: every 4xx carries ``detail``; validation errors (422) list ``detail`` en
 
 Access: with a ``token``, every request (pages, REST, events, websockets) must carry it as
 ``Authorization: Bearer T``, ``?token=T`` or the ``soda_token`` cookie, which the app sets
-when a request came with a valid ``?token=``.
+when a request came with a valid ``?token=``. Before any of that, ``server.security``
+refuses foreign ``Host`` names, cross-site state changes and websockets, and bodies over
+their route's limit; ``server.faults`` answers a full disk with 507 and documents every
+error answer in the schema (``docs/security.md`` has the whole model).
 """
 
 from __future__ import annotations
@@ -171,7 +174,8 @@ class TokenGate:
                 return
             response = JSONResponse(
                 {
-                    "detail": "missing or wrong access token: send 'Authorization: Bearer <token>', ?token=<token> or the soda_token cookie"
+                    "detail": "missing or wrong access token: send 'Authorization: Bearer <token>', ?token=<token> or the soda_token cookie",
+                    "message": "missing or wrong access token: open the address soda serve printed (with ?token=...) or send 'Authorization: Bearer <token>'",
                 },
                 status_code=401,
                 headers={"WWW-Authenticate": "Bearer"},
@@ -377,10 +381,9 @@ def create_app(
     app.state.close = close
     if token:
         app.add_middleware(TokenGate, token=token)
+    # Added last, so it runs first: hosts, origins, methods, body sizes, headers.
     hosts = allowed_hosts if allowed_hosts is not None else (*LOOPBACK_HOSTS, TEST_HOST)
-    app.add_middleware(
-        SecurityGate, allowed_hosts=hosts, large_limit=max_upload_bytes
-    )  # runs first
+    app.add_middleware(SecurityGate, allowed_hosts=hosts, large_limit=max_upload_bytes)
 
     faults.install(app)
     faults.document_errors(app, token=bool(token))

@@ -11,8 +11,9 @@
   traceback; the traceback goes to the server log).
 
 ``document_errors(app)`` puts the error answers into the OpenAPI schema: every operation
-lists the 4xx it declares (plus 400 for a refused host, 403 for a cross-site request, 413
-for a body over the limit, 422 where it takes parameters or a body) with the JSON body
+lists the 4xx it declares (plus 400 for a refused host, 403 for a cross-site request, 404
+where its path names something, 405, 413 for a body over the limit, 422 where it takes
+parameters or a body) with the JSON body
 every error has (``ErrorBody``: ``detail`` plus ``message``; 422's ``detail`` is a list of
 ``{"loc", "msg", "type"}``).
 
@@ -88,6 +89,7 @@ ERROR_TEXT = {
     401: "Missing or wrong access token",
     403: "Refused: a cross-site request, or a built-in map",
     404: "Not found",
+    405: "Method not allowed on this path (see Allow)",
     409: "Conflict with the current state (e.g. the run's status)",
     413: "Body too large (refused before it is read)",
     422: "Invalid parameters or body; detail lists each field",
@@ -121,15 +123,37 @@ def document_errors(app: FastAPI, *, token: bool = False) -> None:
                     codes |= {403, 413}
                 if op.get("parameters") or op.get("requestBody"):
                     codes.add(422)
+                if any(p.get("in") == "path" for p in op.get("parameters", ())):
+                    codes.add(404)  # what the path names may not exist
+                codes.add(405)
                 codes |= {int(c) for c in responses if str(c).isdigit() and int(c) >= 400}
                 for code in sorted(codes):
                     entry = responses.setdefault(str(code), {})
                     entry.setdefault("description", ERROR_TEXT.get(code, "Error"))
                     entry["content"] = {"application/json": {"schema": ref}}
+        _multipart_without_null(schema)
         app.openapi_schema = schema
         return schema
 
     app.openapi = openapi  # type: ignore[method-assign]
+
+
+def _multipart_without_null(schema: dict[str, Any]) -> None:
+    """A multipart form has no null: an optional field is one left out. FastAPI writes
+    ``anyOf: [T, null]`` for ``X | None`` form fields; keep only ``T`` there (a client that
+    sent the text "null" for a file or a number would be refused, rightly)."""
+    comps = schema.get("components", {}).get("schemas", {})
+    for ops in schema.get("paths", {}).values():
+        for op in ops.values():
+            content = op.get("requestBody", {}).get("content", {}) if isinstance(op, dict) else {}
+            body = content.get("multipart/form-data", {}).get("schema", {})
+            ref = body.get("$ref", "")
+            target = comps.get(ref.rsplit("/", 1)[-1], {}) if ref else body
+            for prop in target.get("properties", {}).values():
+                options = [o for o in prop.get("anyOf", ()) if o.get("type") != "null"]
+                if "anyOf" in prop and len(options) == 1:
+                    del prop["anyOf"]
+                    prop.update(options[0])
 
 
 # -- logging that does not flood --------------------------------------------------------------

@@ -332,7 +332,8 @@ class RunManager:
                 self._write_progress(w)
             if now - w.last_heartbeat_write >= HEARTBEAT_WRITE_S:
                 w.last_heartbeat_write = now
-                w.rss_mb, peak = _memory_mb(w.process.pid)
+                rss, peak = _memory_mb(w.process.pid)  # None once it is dying: keep the last
+                w.rss_mb = rss if rss is not None else w.rss_mb
                 w.peak_rss_mb = max(filter(None, (peak, w.peak_rss_mb)), default=None)
                 self.store.update_run(w.run_id, heartbeat=time.time())
         self._start_pending()

@@ -13,8 +13,9 @@ covers websockets too) applies, in this order:
    ``scheme://host:port``, or whose ``Sec-Fetch-Site`` says ``cross-site``, is refused (403,
    or websocket close 1008). Requests with neither header (curl, scripts) pass: no browser
    sends a cross-site POST or websocket without ``Origin``.
-3. **OPTIONS** on ``/api/...``: 204 with the path's real ``Allow`` (no CORS: the lab serves
-   no other origin), 404 for an unknown path; never the static pages' 405.
+3. **Methods** on ``/api/...``: ``OPTIONS`` answers 204 with the path's real ``Allow`` (no
+   CORS: the lab serves no other origin), 404 for an unknown path; a method the path does
+   not take answers 405 with ``Allow`` (never the static pages' answers).
 4. **Body size**: a declared ``Content-Length`` over the route's limit is answered 413 before
    a byte is read; a body without a length is counted as it arrives and cut at the limit
    (413 too). The map routes take ``large_limit`` bytes (20 MB: an image), every other
@@ -201,6 +202,9 @@ class SecurityGate:
         if method == "OPTIONS" and path.startswith("/api/"):
             await _options(scope)(scope, receive, _with_headers(send, path))
             return
+        if path.startswith("/api/") and (wrong := _not_allowed(scope)) is not None:
+            await wrong(scope, receive, _with_headers(send, path))
+            return
         limit = self.limit_for(method, path)
         length = headers.get("content-length", "")
         if length.isdigit() and int(length) > limit:
@@ -250,22 +254,46 @@ def _too_large(size: int, limit: int, method: str, path: str) -> JSONResponse:
     )
 
 
+_API_PATHS: dict[int, list[tuple[int, re.Pattern[str], set[str]]]] = {}
+
+
+def api_methods(app: Any, path: str) -> set[str]:
+    """The methods the API takes at ``path``, from the app's OpenAPI schema (the one list of
+    every operation). A concrete path wins over a template (``/api/maps/parse`` is not
+    ``/api/maps/{name}``), as OpenAPI matches them. Empty when no API path matches."""
+    key = id(app)
+    if key not in _API_PATHS:  # plumbing: the schema is built once, so are the patterns
+        paths = app.openapi().get("paths", {}) if hasattr(app, "openapi") else {}
+        table = []
+        for template, ops in paths.items():
+            pattern = re.sub(r"\\\{[^/]+?\\\}", "[^/]+", re.escape(template))
+            methods = {m.upper() for m in ops if m in ("get", "post", "put", "patch", "delete")}
+            table.append((template.count("{"), re.compile(pattern), methods))
+        _API_PATHS[key] = table
+    hits = [(n, methods) for n, rx, methods in _API_PATHS[key] if rx.fullmatch(path)]
+    if not hits:
+        return set()
+    fewest = min(n for n, _ in hits)
+    out = set().union(*(methods for n, methods in hits if n == fewest))
+    return out | {"HEAD"} if "GET" in out else out
+
+
 def _options(scope: Any) -> Response:
-    """204 with the methods the API takes at this path, read from the app's OpenAPI schema
-    (the one list of every operation); 404 when no API path matches."""
-    app = scope.get("app")
-    path = scope.get("path", "")
-    methods: set[str] = set()
-    paths = app.openapi().get("paths", {}) if hasattr(app, "openapi") else {}
-    for template, ops in paths.items():
-        pattern = re.sub(r"\\\{[^/]+?\\\}", "[^/]+", re.escape(template))
-        if re.fullmatch(pattern, path):
-            methods |= {m.upper() for m in ops if m in ("get", "post", "put", "patch", "delete")}
+    """204 with the methods the API takes at this path; 404 when no API path matches."""
+    methods = api_methods(scope.get("app"), scope.get("path", ""))
     if not methods:
-        return refusal(404, f"no API endpoint at {path}")
-    if "GET" in methods:
-        methods.add("HEAD")
+        return refusal(404, f"no API endpoint at {scope.get('path', '')}")
     return Response(status_code=204, headers={"Allow": ", ".join(sorted(methods | {"OPTIONS"}))})
+
+
+def _not_allowed(scope: Any) -> Response | None:
+    """405 with ``Allow`` for a method the API path does not take (else the static pages'
+    mount would answer it); None when the method is taken or the path is not the API's."""
+    methods = api_methods(scope.get("app"), scope.get("path", ""))
+    if not methods or scope["method"] in methods:
+        return None
+    allow = ", ".join(sorted(methods | {"OPTIONS"}))
+    return refusal(405, f"{scope['method']} is not allowed on {scope.get('path', '')}: use {allow}", headers={"Allow": allow})  # fmt: skip
 
 
 def _with_headers(send: Any, path: str) -> Any:

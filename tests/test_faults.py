@@ -55,7 +55,8 @@ def _poll(client, run_id, pred, timeout=120.0):
 def test_a_killed_worker_leaves_a_resumable_run_with_the_cause(lab):
     run_id = lab.post("/api/runs", json=WALK).json()["id"]
     row = _poll(lab, run_id, lambda r: r["progress"].get("checkpoint_step", 0) > 0 and r["pid"])
-    time.sleep(2.5)  # at least one heartbeat: the memory sample
+    beat = row["heartbeat"]  # the memory is sampled with each heartbeat (every 2 s)
+    row = _poll(lab, run_id, lambda r: r["heartbeat"] not in (None, beat), timeout=30)
     os.kill(row["pid"], signal.SIGKILL)  # what the kernel's OOM killer sends
     row = _poll(lab, run_id, lambda r: r["status"] not in ("running", "paused"))
     assert row["status"] == "interrupted", row

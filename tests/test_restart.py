@@ -227,7 +227,9 @@ def test_sigkill_restart_resume(tmp_path, servers):
     with httpx.Client(base_url=url, timeout=30) as c:
         runs = {r["id"]: r for r in c.get("/api/runs").json()["runs"]}
         assert runs[run_id]["status"] == "interrupted"
-        # (The orphaned worker wrote one last checkpoint the dead server never heard of.)
+        # The orphaned worker wrote no checkpoint of its own (its last metrics died with the
+        # server): the newest on disk is one the server recorded, or one written just
+        # before the kill whose message it had no time to read.
         assert 0 < runs[run_id]["progress"]["checkpoint_step"] <= ckpt_step
         assert runs[done_id]["status"] == "finished" and runs[done_id]["progress"]["steps"] == 500
         assert c.post(f"/api/runs/{run_id}/pause").status_code == 409  # resume first

@@ -1,4 +1,13 @@
-"""Schemathesis against the app's own ``/openapi.json`` (in process, ASGI): no 5xx anywhere.
+"""Schemathesis against the app's own ``/openapi.json`` (in process, ASGI): every operation,
+every check: no 5xx, every status code and body as the schema documents them (errors
+included: ``server.faults.ErrorBody``), content types and headers conformant, invalid data
+refused, unsupported methods answered 405 with a matching ``Allow``.
+
+One check is left out: ``positive_data_acceptance`` (ST202, "schema-valid request
+rejected"). The lab's 422s for schema-valid data are its semantic checks, which a JSON
+schema cannot state: a map name that must exist, an experiment's fixed map, a demo session
+that must be open, a resolution that must suit the map's size. They are tested where they
+live (``tests/test_api.py``, ``tests/test_editor_api.py``, ``tests/test_demo_api.py``).
 
 Bounded: at most 20 generated examples per operation, no deadline per example (the host is
 shared), one worker slot (runs that schemathesis manages to create wait queued behind the
@@ -18,7 +27,7 @@ import tempfile
 import pytest
 import schemathesis
 from hypothesis import HealthCheck, settings
-from schemathesis.checks import not_a_server_error
+from schemathesis.specs.openapi.checks import positive_data_acceptance
 
 from server.app import create_app
 
@@ -52,5 +61,5 @@ def _close_app():
     suppress_health_check=list(HealthCheck),
     derandomize=True,
 )
-def test_no_server_error(case):
-    case.call_and_validate(checks=[not_a_server_error])
+def test_no_server_error_and_no_schema_violation(case):
+    case.call_and_validate(excluded_checks=[positive_data_acceptance])
