@@ -148,10 +148,11 @@ class SecurityGate:
         host = headers.get("host", "")
         if "*" in self.allowed or split_host(host) in self.allowed:
             return None
+        # (The allowed names are not listed: a rebinding page could read them.)
         return (
-            f"host {host!r} is not served here (allowed: {', '.join(sorted(self.allowed))}); "
-            "a name that only resolves here is how DNS rebinding attacks the lab: "
-            "start the server with --allow-host NAME to serve another name"
+            f"host {host!r} is not served here: a foreign name that resolves to this machine "
+            "is how DNS rebinding reaches the lab; start the server with --allow-host NAME "
+            "to serve another name"
         )
 
     @staticmethod
@@ -254,23 +255,21 @@ def _too_large(size: int, limit: int, method: str, path: str) -> JSONResponse:
     )
 
 
-_API_PATHS: dict[int, list[tuple[int, re.Pattern[str], set[str]]]] = {}
-
-
 def api_methods(app: Any, path: str) -> set[str]:
     """The methods the API takes at ``path``, from the app's OpenAPI schema (the one list of
     every operation). A concrete path wins over a template (``/api/maps/parse`` is not
     ``/api/maps/{name}``), as OpenAPI matches them. Empty when no API path matches."""
-    key = id(app)
-    if key not in _API_PATHS:  # plumbing: the schema is built once, so are the patterns
-        paths = app.openapi().get("paths", {}) if hasattr(app, "openapi") else {}
+    if not hasattr(app, "openapi"):
+        return set()
+    table = getattr(app.state, "api_paths", None)
+    if table is None:  # plumbing: the schema is built once, so are the patterns
         table = []
-        for template, ops in paths.items():
+        for template, ops in app.openapi().get("paths", {}).items():
             pattern = re.sub(r"\\\{[^/]+?\\\}", "[^/]+", re.escape(template))
             methods = {m.upper() for m in ops if m in ("get", "post", "put", "patch", "delete")}
             table.append((template.count("{"), re.compile(pattern), methods))
-        _API_PATHS[key] = table
-    hits = [(n, methods) for n, rx, methods in _API_PATHS[key] if rx.fullmatch(path)]
+        app.state.api_paths = table
+    hits = [(n, methods) for n, rx, methods in table if rx.fullmatch(path)]
     if not hits:
         return set()
     fewest = min(n for n, _ in hits)
