@@ -29,6 +29,8 @@ from starlette.websockets import WebSocketDisconnect
 from server.app import create_app
 from server.security import BODY_LIMIT, RELAY_HEADER
 from soda.sim import map_checks
+from soda.sim.grid import MapError
+from soda.sim.mapio import MAX_YAML_BYTES, load_map, load_yaml
 
 RESPONSIVE_S = 5.0
 UPLOAD_WAIT_S = 60.0
@@ -152,6 +154,36 @@ def test_a_bad_file_in_the_maps_folder_is_skipped_and_reported(tmp_path):
             assert c.get("/api/maps/bomb/download").status_code == 404
             r = c.post("/api/runs", json={"kind": "walk", "map": "bomb"})
             assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "map"]
+
+
+def test_every_map_reader_refuses_aliases_and_oversized_yaml(tmp_path):
+    # The bomb: 294 bytes, 9 levels of 9 (387 million strings once expanded).
+    levels = ["a: &a [" + ",".join(['"lol"'] * 9) + "]"]
+    for prev, cur in zip("abcdefgh", "bcdefghi"):
+        levels.append(f"{cur}: &{cur} [" + ",".join([f"*{prev}"] * 9) + "]")
+    bomb = "image: m.png\nresolution: 0.05\nsoda:\n" + "".join(f"  {line}\n" for line in levels)
+    (tmp_path / "m.png").write_bytes(ROOM)
+    (tmp_path / "bomb.yaml").write_text(bomb)
+    with pytest.raises(MapError, match="aliases"):
+        load_map(tmp_path / "bomb.yaml")  # the CLI's reader, and the lab's
+    with pytest.raises(MapError, match="nested deeper"):
+        load_yaml("a: " + "[" * 100 + "]" * 100, "deep.yaml")
+    with pytest.raises(MapError, match="too large"):
+        load_yaml("a: '" + "x" * MAX_YAML_BYTES + "'", "big.yaml")
+    assert load_yaml("a: &x 1\nb: [1, {c: 2}]", "plain.yaml") == {"a": 1, "b": [1, {"c": 2}]}
+
+
+def test_the_editor_cannot_save_a_map_whose_yaml_would_be_huge(client):
+    cells = [1] * 12 + ([1] + [0] * 10 + [1]) * 8 + [1] * 12
+    rle = [v for c in cells for v in (c, 1)]
+    body = {
+        "grid": {"encoding": "rle", "rows": 10, "cols": 12, "rle": rle},
+        "resolution": 0.1,
+        "meta": {"blob": "x" * (MAX_YAML_BYTES + 10)},
+    }
+    r = client.put("/api/maps/huge-meta", json=body)
+    assert r.status_code == 422 and "too large" in r.json()["message"]
+    assert client.get("/api/maps/huge-meta").status_code == 404
 
 
 # -- 2. the Stage world names a file of the server ----------------------------------------------
