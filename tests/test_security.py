@@ -27,7 +27,7 @@ from PIL import Image
 from starlette.websockets import WebSocketDisconnect
 
 from server.app import create_app
-from server.security import BODY_LIMIT, RELAY_HEADER
+from server.security import BODY_LIMIT, RELAY_HEADER, default_allowed_hosts
 from soda.sim import map_checks
 from soda.sim.grid import MapError
 from soda.sim.mapio import MAX_YAML_BYTES, load_map, load_yaml
@@ -242,6 +242,18 @@ def test_dns_rebinding_a_foreign_host_is_refused(client):
     assert r.status_code == 400
     for host in ("127.0.0.1:8000", "localhost", "[::1]:8000"):
         assert client.get("/api/health", headers={"Host": host}).status_code == 200
+
+
+def test_the_allow_list_is_configurable(tmp_path):
+    hosts = default_allowed_hosts("0.0.0.0", ["lab.example"])  # soda serve --allow-host
+    assert {"127.0.0.1", "localhost", "::1", "lab.example"} <= set(hosts)
+    assert "testserver" not in hosts  # only create_app's default lets TestClient in
+    app = create_app(tmp_path, scene=False, allowed_hosts=hosts)
+    with TestClient(app, base_url="http://lab.example") as c:
+        assert c.get("/api/health").status_code == 200
+        assert c.get("/api/health", headers={"Host": "attacker.example"}).status_code == 400
+    with TestClient(create_app(tmp_path, scene=False, allowed_hosts=["*"])) as c:
+        assert c.get("/api/health", headers={"Host": "anything.example"}).status_code == 200
 
 
 def test_a_cross_origin_post_is_refused(client):
