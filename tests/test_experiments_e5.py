@@ -258,6 +258,9 @@ def test_quick_scale_runs_from_nothing(which, tmp_path):
         assert len(doc["summary"]) == 6
     else:
         assert len(doc["summary"]) == 25
+        # The guard of E5.2's claim at the defaults: learned HC is cheaper than sampling on
+        # most features (issue 11; docs/reproduction.md).
+        assert doc["must_show"]["cheaper_on_most_features"], doc["must_show"]
 
 
 def test_coverage_rule_by_hand():
