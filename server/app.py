@@ -35,7 +35,10 @@ with ``loc`` (the field) and ``msg`` (the problem), and ``message`` joins them i
 
 Access: with a ``token``, every request (pages, REST, events, websockets) must carry it as
 ``Authorization: Bearer T``, ``?token=T`` or the ``soda_token`` cookie, which the app sets
-when a request came with a valid ``?token=``.
+when a request came with a valid ``?token=``. Before any of that, ``server.security``
+refuses foreign ``Host`` names, cross-site state changes and websockets, and bodies over
+their route's limit; ``server.faults`` answers a full disk with 507 and documents every
+error answer in the schema (``docs/security.md`` has the whole model).
 """
 
 from __future__ import annotations
@@ -45,7 +48,7 @@ import contextlib
 import logging
 import secrets
 import threading
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Iterable
 from http.cookies import SimpleCookie
 from pathlib import Path
 from typing import Any
@@ -58,6 +61,7 @@ from starlette.datastructures import Headers, MutableHeaders
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 import soda
+from server import faults
 from server.api import demo as api_demo
 from server.api import editor as api_editor
 from server.api import lab as lab_api
@@ -69,6 +73,7 @@ from server.errors import ApiError, error_body, validation_body
 from server.runs.kinds import KINDS
 from server.runs.manager import RunManager
 from server.scene.feeder import SceneFeeder
+from server.security import LOOPBACK_HOSTS, TEST_HOST, SecurityGate
 from server.store import MapStore, Store
 from soda.sim.grid import MapError
 
@@ -140,7 +145,8 @@ class TokenGate:
                 return
             response = JSONResponse(
                 {
-                    "detail": "missing or wrong access token: send 'Authorization: Bearer <token>', ?token=<token> or the soda_token cookie"
+                    "detail": "missing or wrong access token: send 'Authorization: Bearer <token>', ?token=<token> or the soda_token cookie",
+                    "message": "missing or wrong access token: open the address soda serve printed (with ?token=...) or send 'Authorization: Bearer <token>'",
                 },
                 status_code=401,
                 headers={"WWW-Authenticate": "Bearer"},
@@ -164,30 +170,6 @@ class TokenGate:
         await self.app(scope, receive, send)
 
 
-class UploadLimit:
-    """413 with a JSON message for a declared ``Content-Length`` over the limit, before any
-    byte is read. (Bodies without a length are cut by the route's ``max_body_size``.)"""
-
-    def __init__(self, app: Any, limit: int, paths: tuple[str, ...]) -> None:
-        self.app = app
-        self.limit = limit
-        self.paths = paths
-
-    async def __call__(self, scope: Any, receive: Any, send: Any) -> None:
-        if scope["type"] == "http" and scope.get("path") in self.paths:
-            length = Headers(scope=scope).get("content-length", "")
-            if length.isdigit() and int(length) > self.limit:
-                mb = self.limit / (1024 * 1024)
-                response = JSONResponse(
-                    error_body(f"upload too large: {int(length):,} bytes, at most {mb:g} MB"),
-                    status_code=413,
-                    headers={"Connection": "close"},
-                )
-                await response(scope, receive, send)
-                return
-        await self.app(scope, receive, send)
-
-
 # -- the app ---------------------------------------------------------------------------------
 
 
@@ -201,6 +183,7 @@ def create_app(
     max_upload_bytes: int = MAX_UPLOAD_BYTES,
     close_on_shutdown: bool = True,
     scene_hz: float = 30.0,
+    allowed_hosts: Iterable[str] | None = None,
 ) -> FastAPI:
     """The lab app on ``data_dir``.
 
@@ -212,6 +195,8 @@ def create_app(
         checkpoint_every_s: seconds between two scheduled checkpoints of a run.
         max_upload_bytes: larger map uploads are refused with 413.
         scene_hz: most scene updates per second (``LabScene(max_hz=...)``).
+        allowed_hosts: the names the ``Host`` header may carry (``server.security``);
+            default: the loopback names and TestClient's.
         close_on_shutdown: the ASGI lifespan's end stops everything (``app.state.close``);
             False for hosts that cycle the lifespan (schemathesis does per test): then the
             caller calls ``app.state.close()``.
@@ -281,9 +266,14 @@ def create_app(
     app.state.access_token = token
     app.state.closed = closed
     app.state.close = close
-    app.add_middleware(UploadLimit, limit=max_upload_bytes, paths=("/api/maps",))
-    if token:  # added last, so it runs first
+    if token:
         app.add_middleware(TokenGate, token=token)
+    # Added last, so it runs first: hosts, origins, methods, body sizes, headers.
+    hosts = allowed_hosts if allowed_hosts is not None else (*LOOPBACK_HOSTS, TEST_HOST)
+    app.add_middleware(SecurityGate, allowed_hosts=hosts, large_limit=max_upload_bytes)
+
+    faults.install(app)
+    faults.document_errors(app, token=bool(token))
 
     @app.exception_handler(RequestValidationError)
     async def on_validation(_: Request, exc: RequestValidationError) -> JSONResponse:

@@ -212,14 +212,14 @@ def test_hc_tiny_run_and_workers_give_identical_summaries(tiny_gng, tmp_path):
     doc2 = json.loads((tmp_path / "w2" / "results.json").read_text())
     assert doc2["summary"] == doc["summary"]
     assert doc2["census"] == doc["census"]
-    assert doc["config"]["hc"]["signed_stop"] is False
+    assert doc["config"]["hc"]["stop"] == "signed"  # net progress, the default
     rc = commands.main([
-        "hc", "--scale", "tiny", "--seed", "2", "--out", str(tmp_path / "signed"),
-        "--gng", str(tiny_gng), "--hc-stop", "signed",
+        "hc", "--scale", "tiny", "--seed", "2", "--out", str(tmp_path / "abs"),
+        "--gng", str(tiny_gng), "--hc-stop", "abs",
     ])  # fmt: skip
     assert rc == 0
-    doc3 = json.loads((tmp_path / "signed" / "results.json").read_text())
-    assert doc3["config"]["hc"]["signed_stop"] is True  # Table 3.3's reading
+    doc3 = json.loads((tmp_path / "abs" / "results.json").read_text())
+    assert doc3["config"]["hc"]["stop"] == "abs"  # eq. 3.12 as printed
 
 
 def test_command_parser_plugs_into_a_parent_parser(tmp_path):
@@ -258,3 +258,43 @@ def test_quick_scale_runs_from_nothing(which, tmp_path):
         assert len(doc["summary"]) == 6
     else:
         assert len(doc["summary"]) == 25
+        # The guard of E5.2's claim at the defaults: learned HC is cheaper than sampling on
+        # most features (issue 11; docs/reproduction.md).
+        assert doc["must_show"]["cheaper_on_most_features"], doc["must_show"]
+
+
+def test_coverage_rule_by_hand():
+    """Sec. 4.2's rule made measurable: class-complete networks, and the largest threshold
+    for which every seed's network is class-complete."""
+    from types import SimpleNamespace
+
+    from soda.experiments.coverage import coverage_of
+
+    beams = np.arange(180)
+    dead_end = np.full(180, 1.0)  # everything within 2.5 m
+    junction = np.where((beams < 20) | (beams >= 160), 5.0, 3.0)  # open ahead and to a side
+    corridor = np.where((beams >= 60) & (beams < 120), 8.0, 1.0)  # far ahead, walls beside
+    wall = np.where((beams >= 60) & (beams < 120), 0.5, 3.0)  # a wall just ahead
+
+    class FakeGNG(SimpleNamespace):
+        def quantisation_errors(self, Y, relative=False):
+            d = np.sqrt(((Y[:, None, :] - self.weights_of_alive[None]) ** 2).sum(-1)).min(1)
+            return d / np.linalg.norm(Y, axis=1) if relative else d
+
+    full = np.stack([dead_end, junction, corridor, wall])
+    census = np.stack([dead_end, junction * 1.01])
+    got = coverage_of(FakeGNG(weights_of_alive=full, n_units=4), census)
+    assert got["class_complete"] and got["classes"]["wall"] == 1 and got["units"] == 4
+    assert got["q95_relative_error"] == pytest.approx(np.percentile([0.0, 0.01 / 1.01], 95))
+    part = coverage_of(FakeGNG(weights_of_alive=full[:3], n_units=3), census)
+    assert not part["class_complete"] and part["classes"]["wall"] == 0
+
+
+def test_funnel_command_tiny(tmp_path):
+    rc = commands.main(["funnel", "--scale", "tiny", "--out", str(tmp_path / "f")])
+    assert rc == 0
+    doc = json.loads((tmp_path / "f" / "results.json").read_text())
+    assert set(doc["climbers"]) == {"none", "sampling", "model"}
+    none = doc["climbers"]["none"]
+    assert none["hc_moved_m"] == 0.0 and none["f_gain"] == 0.0  # TF alone: no climb
+    assert doc["climbers"]["sampling"]["mean_steps"] > none["mean_steps"]

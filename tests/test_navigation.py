@@ -32,6 +32,8 @@ from soda.sim.sensors import compass
 SUMMARY_KEYS = {
     "route", "condition", "agents", "episodes", "final_mean_steps", "final_sem_steps",
     "success_rate_last_100", "abstract_actions_per_success", "transition_entropy_bits",
+    "transition_entropy_winner_bits", "end_spread_m", "tf_end_spread_m", "null_action_rate",
+    "ping_pong_rate", "hc_winner_change_rate", "entropy_decomposition", "hc_stop",
 }  # fmt: skip
 
 
@@ -104,11 +106,11 @@ def _one_option_agent(tmaze, percept, gamma, steps):
     back = agent.world.motor.velocities(np.array([[-1.0, 0.0]]))
     zero = np.zeros((1, 2))
 
-    def scripted(watch, i, **kw):
+    def scripted(watch, i, **kw):  # a stand-in for HighLevelActions.steps
         for cmd in [back, back, zero][:steps]:
-            watch.step(cmd)
+            yield watch.step(cmd)
 
-    agent.tf.run = scripted
+    agent.actions.steps = scripted
     return agent
 
 
@@ -132,15 +134,16 @@ def test_goal_check_cuts_an_option_short(tmaze, percept):
     fwd = agent.world.motor.velocities(np.array([[1.0, 0.0]]))
     ran = []
 
-    def scripted(watch, i, **kw):
+    def scripted(watch, i, **kw):  # TF's stand-in: drives forward, far past the goal
         for _ in range(100):
-            watch.step(fwd)
+            yield watch.step(fwd)
             ran.append(1)
 
-    agent.tf.run = scripted
-    agent.hc.run = lambda watch, **kw: pytest.fail("HC must not start after the goal")
+    agent.tf.steps = scripted
+    agent.hc.steps = lambda watch, **kw: pytest.fail("HC must not start after the goal")
     ep = agent.run_episode(record=True)
-    assert ep.success and ep.decisions == 1 and ep.steps == len(ran) + 1 < 100  # cut mid-step
+    # cut right after the goal step, before the option looked at it
+    assert ep.success and ep.decisions == 1 and ep.steps == len(ran) + 1 < 100
     d = np.hypot(*(ep.trace.poses[:, :2] - task.goal).T)
     assert d[-1] <= task.goal_radius < d[-2]
     assert ep.reward == -(ep.steps - 1)  # the goal step earns 0
@@ -322,14 +325,36 @@ def test_tiny_experiment_command_writes_results(tmp_path, which, capsys):
     for f in res["figures"]:
         assert (out / f).stat().st_size > 1000
     assert "must_show" in res and "thesis" in res
+    for r in res["summary"]:
+        if r["condition"] == "A0":
+            assert r["end_spread_m"] is None and r["null_action_rate"] is None
+        else:
+            assert 0.0 <= r["null_action_rate"] <= 1.0 and r["end_spread_m"] >= 0.0
+        parts = r["entropy_decomposition"]
+        assert parts["winner"]["plugin"] <= parts["full"]["plugin"] + 1e-12
+        assert parts["full"]["miller_madow"] >= parts["full"]["plugin"]
+    if which == "ablation":
+        assert "a1_end_spread_below_tf" in res["must_show"]
 
 
-def test_hc_signed_stop_is_table_3_3s_test(tmaze, percept):
-    """``HCParams.signed_stop``: the window holds signed deltas (Table 3.3's form)."""
+def test_oracle_condition_runs_and_is_labelled(tmp_path):
+    out = tmp_path / "oracle"
+    rc = nav_commands.main(["tmaze", "--scale", "tiny", "--out", str(out), "--seed", "1",
+                            "--conditions", "A1,A1-oracle"])  # fmt: skip
+    assert rc == 0
+    rows = {r["condition"]: r for r in json.loads((out / "results.json").read_text())["summary"]}
+    assert rows["A1-oracle"]["hc_stop"].startswith("sampling climber")
+    assert rows["A1"]["hc_stop"].startswith("net progress")
+
+
+def test_hc_default_stop_is_net_progress(tmaze, percept):
+    """``HCParams.stop = "signed"`` (the default): the window holds signed deltas, so the
+    test is the net progress (f_t - f_{t-c_w}) / c_w < c_stop."""
     from soda.learn.hill_climbing import HCOptions, HCParams
     from soda.sim.world import BatchWorld
 
-    p = HCParams(signed_stop=True)
+    p = HCParams()
+    assert p.stop == "signed"
     world = BatchWorld(tmaze, seed=5)
     world.reset(np.array([[3.0, 5.0, 0.3]]))
     hc = HCOptions(percept, p, seed=1)

@@ -64,9 +64,14 @@ def test_explore_resume_is_bit_identical(tmp_path):
     assert _same_gng(whole.gng, again.gng)
     assert np.array_equal(whole.world.poses, again.world.poses)
     assert np.array_equal(whole.world.steps, again.world.steps)
-    assert _metrics(whole.take_metrics()) == _metrics(first_rows + again.take_metrics())
+    rows = whole.take_metrics()
+    assert _metrics(rows) == _metrics(first_rows + again.take_metrics())
     ref = explore(grid, params.to_config(5))
     assert _same_gng(ref.gng, whole.gng)
+    # The lab's run is the library's explorer: the same history, record for record.
+    for key in ("units", "quantisation_error", "growth_statistic"):
+        assert [r["value"] for r in rows if r["key"] == key] == ref.history[key]
+    assert [r["step"] for r in rows if r["key"] == "units"] == ref.history["step"]
     assert np.allclose(ref.trail, np.array(whole.trail))
     for run in (whole, again):
         run.finish("finished")
@@ -227,7 +232,9 @@ def test_sigkill_restart_resume(tmp_path, servers):
     with httpx.Client(base_url=url, timeout=30) as c:
         runs = {r["id"]: r for r in c.get("/api/runs").json()["runs"]}
         assert runs[run_id]["status"] == "interrupted"
-        # (The orphaned worker wrote one last checkpoint the dead server never heard of.)
+        # The orphaned worker wrote no checkpoint of its own (its last metrics died with the
+        # server): the newest on disk is one the server recorded, or one written just
+        # before the kill whose message it had no time to read.
         assert 0 < runs[run_id]["progress"]["checkpoint_step"] <= ckpt_step
         assert runs[done_id]["status"] == "finished" and runs[done_id]["progress"]["steps"] == 500
         assert c.post(f"/api/runs/{run_id}/pause").status_code == 409  # resume first

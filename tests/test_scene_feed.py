@@ -130,10 +130,11 @@ def test_sender_keeps_the_newest_and_delivers_the_last() -> None:
     done: list[bool] = []
     t = threading.Thread(target=lambda: done.append(tx.close(timeout=10)), daemon=True)
     t.start()
-    while t.is_alive() or not rx.eof:
+    deadline = time.monotonic() + 30
+    while (t.is_alive() or not rx.eof) and time.monotonic() < deadline:
         rx.pump()
         time.sleep(0.002)
-    assert done == [True]
+    assert done == [True] and rx.eof
     seq, snap, pseq, got = rx.latest()
     assert snap is not None and snap["steps"] == 199 and "prototypes" not in snap
     assert 1 <= seq <= 200 and pseq == 1
@@ -209,3 +210,19 @@ def test_watching_two_ended_runs_shows_each_ones_last_snapshot(lab):
         doc = lab.get("/api/scene").json()
         assert doc["run_id"] == run_id and doc["watched"] == run_id, doc
         assert doc["snapshot_step"] == row["progress"]["steps"], (doc, row["progress"])
+
+
+def test_sender_close_after_a_last_offer_never_hangs() -> None:
+    # The last snapshot is offered just before close (what a worker does at the end of a
+    # run); close must deliver it and end the writer, whatever the interleaving.
+    for i in range(200):
+        r, w = _pipe()
+        rx = SnapshotReceiver(r, "t")
+        tx = SnapshotSender(w)
+        tx.offer({"steps": i})
+        assert tx.close(timeout=5), f"close timed out (round {i})"
+        deadline = time.monotonic() + 5
+        while not rx.eof and time.monotonic() < deadline:
+            rx.pump()
+        _, snap, _, _ = rx.latest()
+        assert rx.eof and snap == {"steps": i}

@@ -1,12 +1,27 @@
 // Plumbing shared by the lab's pages (index, editor, demo): the access token and JSON
 // requests to the REST API. An ES module, no build step: `import { api } from "./api.js"`.
 
-// When the server is exposed beyond 127.0.0.1 it requires a token, given as ?token= on the
-// page URL; every request (fetch, EventSource, the scene's websocket) carries it on.
-const TOKEN = new URLSearchParams(location.search).get("token");
-
-const withToken = (path) =>
-  TOKEN ? path + (path.includes("?") ? "&" : "?") + "token=" + encodeURIComponent(TOKEN) : path;
+// When the server is exposed beyond 127.0.0.1 it requires a token, given once as ?token=
+// on the page's address (what `soda serve` prints). The server answers that first load
+// with the soda_token cookie (HttpOnly, SameSite=Strict), which every later request
+// carries (fetch, EventSource, links, the scene's frame and websocket), so no URL carries
+// the token again: it is removed from the address bar at once (not in the history, a
+// bookmark or a shared screen) and kept in this tab's sessionStorage for the
+// Authorization header of the JSON requests.
+const KEY = "soda_token";
+const params = new URLSearchParams(location.search);
+let TOKEN = params.get("token");
+try {
+  if (TOKEN) sessionStorage.setItem(KEY, TOKEN);
+  else TOKEN = sessionStorage.getItem(KEY);
+} catch (_) {
+  // storage refused (private mode): the cookie still carries the token
+}
+if (params.has("token")) {
+  params.delete("token");
+  const query = params.toString();
+  history.replaceState(history.state, "", location.pathname + (query ? "?" + query : "") + location.hash);
+}
 
 class ApiError extends Error {
   constructor(status, data, message) {
@@ -37,7 +52,7 @@ async function api(method, path, body) {
     opts.headers["Content-Type"] = "application/json";
     opts.body = JSON.stringify(body);
   }
-  const res = await fetch(withToken(path), opts);
+  const res = await fetch(path, opts);
   const text = await res.text();
   let data = null;
   try {
@@ -49,4 +64,4 @@ async function api(method, path, body) {
   return data;
 }
 
-export { TOKEN, withToken, ApiError, messageOf, api };
+export { TOKEN, ApiError, messageOf, api };

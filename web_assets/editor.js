@@ -4,11 +4,10 @@
 // view shows it from above with x to the right and y up, in metres. The server checks and
 // stores it (server/api/editor.py): POST /api/maps/validate, PUT /api/maps/{name},
 // POST /api/maps/scan (the simulator's own laser), POST /api/maps/parse (imports).
-import { api, withToken } from "./api.js";
+import { api } from "./api.js";
 import { drawLaserFan, gridImage } from "./mapview.js";
 
 (() => {
-
   const $ = (sel) => document.querySelector(sel);
   const FREE = 0, WALL = 1, UNKNOWN = 2;
   const COLORS = { [FREE]: [255, 255, 255], [WALL]: [29, 35, 48], [UNKNOWN]: [185, 191, 202] };
@@ -1015,7 +1014,7 @@ import { drawLaserFan, gridImage } from "./mapview.js";
       el.append(`Earlier versions kept: `);
       res.versions.slice(-5).forEach((v, i) => {
         const a = document.createElement("a");
-        a.href = withToken(v.download);
+        a.href = v.download;
         a.textContent = `v${v.version}`;
         a.title = `Replaced ${new Date(v.saved).toLocaleString()}: download it`;
         if (i) el.append(", ");
@@ -1040,8 +1039,8 @@ import { drawLaserFan, gridImage } from "./mapview.js";
     run.setAttribute("aria-disabled", saved ? "false" : "true");
     dl.setAttribute("aria-disabled", S.savedAs ? "false" : "true");
     if (S.savedAs) {
-      run.href = withToken("/?map=" + encodeURIComponent(S.savedAs));
-      dl.href = withToken(`/api/maps/${encodeURIComponent(S.savedAs)}/download`);
+      run.href = "/?map=" + encodeURIComponent(S.savedAs);
+      dl.href = `/api/maps/${encodeURIComponent(S.savedAs)}/download`;
       dl.textContent = `Download '${S.savedAs}' (ROS YAML + PGM, .zip)` + (S.dirty ? ": the last saved version" : "");
     }
     run.title = saved ? `Go to the Runs page with '${S.savedAs}' chosen` : "Save the map first";

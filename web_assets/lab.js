@@ -1,10 +1,9 @@
 // SODA Lab page: run list, new-run form, controls for the selected run, the live scene.
 // Plain JavaScript, no build step, no CDN. Talks to the REST API under /api; the scene is
 // viser's own client in an iframe, connected through the app's websocket relay (/viser/ws).
-import { TOKEN, api, messageOf, withToken } from "./api.js";
+import { api, messageOf } from "./api.js";
 
 (() => {
-
   const $ = (sel) => document.querySelector(sel);
   const fmt = (n) => (n === undefined || n === null || n === "" ? "–" : Number(n).toLocaleString("en-US"));
   const listOf = (data, key) => (Array.isArray(data) ? data : (data && data[key]) || []);
@@ -543,7 +542,7 @@ import { TOKEN, api, messageOf, withToken } from "./api.js";
       const li = document.createElement("li");
       if (FIGURE.test(a.name)) li.className = "figure";
       const link = document.createElement("a");
-      link.href = withToken(`/api/runs/${encodeURIComponent(run.id)}/artifacts/${encodeURIComponent(a.name)}`);
+      link.href = `/api/runs/${encodeURIComponent(run.id)}/artifacts/${encodeURIComponent(a.name)}`;
       link.target = "_blank";
       link.rel = "noopener";
       link.textContent = a.name;
@@ -584,7 +583,7 @@ import { TOKEN, api, messageOf, withToken } from "./api.js";
   function openEvents(id) {
     closeEvents();
     if (typeof EventSource === "undefined") return;
-    const es = new EventSource(withToken(`/api/runs/${encodeURIComponent(id)}/events`));
+    const es = new EventSource(`/api/runs/${encodeURIComponent(id)}/events`);
     state.events = es;
     state.eventsFor = id;
     const onData = (ev) => {
@@ -620,8 +619,8 @@ import { TOKEN, api, messageOf, withToken } from "./api.js";
   // -- the scene: viser's client through the relay --------------------------------------------
   function loadScene() {
     const wsScheme = location.protocol === "https:" ? "wss://" : "ws://";
-    const ws = wsScheme + location.host + withToken("/viser/ws");
-    const src = withToken("/viser/") + (TOKEN ? "&" : "?") + "websocket=" + encodeURIComponent(ws) + "&hideViserLogo";
+    const ws = wsScheme + location.host + "/viser/ws";
+    const src = "/viser/?websocket=" + encodeURIComponent(ws) + "&hideViserLogo";
     $("#scene").src = src;
   }
 

@@ -4,7 +4,6 @@ maps, are ``server.api.editor``; both read and write the same ``server.store.Map
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import json
 from pathlib import Path
 from typing import Annotated, Any
@@ -31,19 +30,19 @@ def map_info_or_404(maps: MapStore, name: str) -> dict[str, Any]:
     except KeyError:
         raise ApiError(404, f"no map named {name!r} (GET /api/maps lists them)") from None
     except MapError as exc:
-        raise ApiError(500, f"map {name!r} cannot be read: {exc}") from None
+        raise ApiError(
+            409, f"map {name!r} exists but cannot be read (fix or delete it): {exc}"
+        ) from None
 
 
 @router.get("/maps", response_model=m.MapList)
 def list_maps(maps: MapsDep) -> dict[str, Any]:
-    out = []
-    for name in maps.names():
-        with contextlib.suppress(KeyError, MapError):
-            out.append(maps.info(name))
-    return {"maps": out}
+    """Every readable map; a file that cannot be read is listed under ``skipped``."""
+    out, skipped = maps.listing()
+    return {"maps": out, "skipped": skipped}
 
 
-@router.get("/maps/{name}", response_model=m.MapDetail, responses={404: {}})
+@router.get("/maps/{name}", response_model=m.MapDetail, responses={404: {}, 409: {}})
 def get_map(name: str, maps: MapsDep) -> Any:
     info = map_info_or_404(maps, name)
     grid = maps.load(name)
@@ -54,7 +53,7 @@ def get_map(name: str, maps: MapsDep) -> Any:
 @router.get(
     "/maps/{name}/image",
     response_class=Response,
-    responses={200: {"content": {"image/png": {}}}, 404: {}},
+    responses={200: {"content": {"image/png": {}}}, 404: {}, 409: {}},
 )
 def get_map_image(name: str, maps: MapsDep) -> Response:
     map_info_or_404(maps, name)

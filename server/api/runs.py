@@ -65,6 +65,7 @@ def _check_request(
         return None if row is None else (row, store.run_dir(run_id))
 
     try:
+        maps.load(body.map)  # a map whose files cannot be read fails here, not in a worker
         return spec.run_class.check_request(
             body.params, body.map, lambda: maps.load(body.map), lookup
         )

@@ -1,6 +1,6 @@
 """The registry of run kinds: one ``KindSpec`` per kind, read by everything that lists kinds.
 
-A kind is its params model (``server.models``), its run class (``server.run_*``, the
+A kind is its params model (``server.models``), its run class (``server.runs.*``, the
 ``LabRun`` interface of ``server.runs.base``), its default speed and its capabilities:
 whether it can be paused, single-stepped and have its speed changed. The request body
 union (``RunCreate``), the run manager, the worker, the controls' refusals, ``GET

@@ -102,7 +102,10 @@ class SnapshotSender:
 
     def _loop(self) -> None:
         while True:
-            self._wake.wait()
+            # Once closing, never wait again: the wake-up that close() gave may have been
+            # cleared below while the last snapshot was taken.
+            if not self._closing:
+                self._wake.wait()
             with self._lock:
                 snap, self._snap = self._snap, None
                 protos, self._protos = self._protos, None
