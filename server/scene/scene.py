@@ -175,6 +175,8 @@ class LabScene:
         self._last_status = 0.0
         self._last_curves = 0.0
         self._throttled: dict[str, Any] | None = None  # a snapshot whose text/curves wait
+        self._late_status: dict[str, Any] | None = None
+        self._late_curves: dict[str, Any] | None = None
         self._sig: dict[str, Any] = {}
         self._trail = np.zeros((TRAIL_CHUNKS, TRAIL_CHUNK_POINTS, 3), dtype=np.float32)
         self._trail_fill = np.zeros(TRAIL_CHUNKS, dtype=np.int64)
@@ -484,7 +486,7 @@ class LabScene:
                         self._apply_snapshot(snap)
                         self.frames_applied += 1
                     elif self._throttled is not None:
-                        self._apply_throttled(self._throttled)
+                        self._apply_throttled()
             except Exception as exc:  # keep drawing: one bad snapshot must not kill the view
                 self.last_error = f"{type(exc).__name__}: {exc}"
             finally:
@@ -617,22 +619,22 @@ class LabScene:
         self._apply_throttled(snap)
         self._shown = (str(run_id), int(snap.get("steps") or 0))
 
-    def _apply_throttled(self, snap: dict[str, Any]) -> None:
+    def _apply_throttled(self, snap: dict[str, Any] | None = None) -> None:
         """The text panel and the curves, at most STATUS_HZ / CURVES_HZ; what is skipped
-        is kept and applied when due, so the last snapshot's counts always land."""
+        is kept (each on its own) and applied when due, so the last snapshot's counts
+        always land. ``snap`` None: apply what was kept, if due."""
+        if snap is not None:
+            self._late_status = self._late_curves = snap
         now = time.monotonic()
-        late = False
-        if now - self._last_status >= 1.0 / STATUS_HZ:
+        if self._late_status is not None and now - self._last_status >= 1.0 / STATUS_HZ:
             self._last_status = now
-            self._panel.show_status(snap)
-        else:
-            late = True
-        if now - self._last_curves >= 1.0 / CURVES_HZ:
+            self._panel.show_status(self._late_status)
+            self._late_status = None
+        if self._late_curves is not None and now - self._last_curves >= 1.0 / CURVES_HZ:
             self._last_curves = now
-            self._panel.show_curves(snap.get("curves"))
-        else:
-            late = True
-        self._throttled = snap if late else None
+            self._panel.show_curves(self._late_curves.get("curves"))
+            self._late_curves = None
+        self._throttled = self._late_status or self._late_curves
 
     def _reset_run_state(self) -> None:
         self._trail_fill[:] = 0
@@ -647,7 +649,7 @@ class LabScene:
         self._winner_label.visible = False
         self._gallery_marks.visible = False
         self._panel.reset()
-        self._throttled = None
+        self._throttled = self._late_status = self._late_curves = None
 
     def _extend_trail(self, x: float, y: float) -> None:
         last = self._trail_last
