@@ -1,0 +1,444 @@
+"""Places, paths and gateways from recorded A1 actions (Sec. 7.2.2, Fig. 7.1): the A2 layer's map.
+
+The thesis proposes (Sec. 7.2.2), and never builds, a topological abstraction of SODA's
+distinctive states in the manner of the Hybrid SSH: "identifying the dstates that begin or
+end sequences of one or more long actions, all of which begin by trajectory-following along
+the same progress vector. These starting states would be labeled as gateways; the sequences
+of long actions (and associated dstates) that connect them would be labeled as path
+segments; and the groups of dstates and small actions that connect the path segments
+together would become places." This module builds that abstraction from recorded episodes
+(``navigation.EpisodeTrace``) of an A1 agent; ``soda.learn.a2`` learns options over it.
+
+**A1 action instances.** Action ``k`` of a trace began at ``poses[s_k]``, ``s_k =
+decision_steps[k]``, in distinctive state ``w_k = decision_winners[k]`` (the winner: a
+distinctive state is named by its GNG unit, as in Fig. 6.3), with progress vector ``i_k =
+decision_actions[k]`` (the ``i`` of TF_ij), and ran
+
+    tau_k = s_{k+1} - s_k                     primitive steps (the last: T - s_k)
+
+ending in ``w_{k+1}`` (the last action of an episode ends in the episode's end, ``END``).
+
+**Long and short (the thesis: k-means, k = 2).** ``kmeans_split``: Lloyd's k-means on the
+one-dimensional lengths ``tau`` (not their logarithm: the thesis says "cluster ... into two
+sets"), centres started at the smallest and largest length and iterated until the
+assignment is stable; an instance is *long* iff it is nearer the larger centre, i.e.
+``tau > theta = (c_short + c_long) / 2``. **Decision:** the cut-off last action of every
+episode (ended by the goal test, so its length is truncated) is classified by ``theta`` but
+does not enter the clustering.
+
+**Runs, gateways, path segments.** A *run* is a maximal sequence of consecutive long
+instances of one episode with the same progress vector ``i``. Its first instance's start
+state and its last instance's end state are *gateways*; a run that the episode's end cuts
+off ends in the pseudo-gateway ``END`` (the goal, for a successful episode).
+**Decision (only successful episodes):** the abstraction is built from successful episodes
+(a time-out wanders); ``traces_of`` keeps those. A *path segment* is the set of runs with the
+same (start gateway, end gateway); its distinctive states are the start gateway and the
+runs' interior states (the start states of the instances after the first), its progress
+vector the runs' most common ``i``.
+
+**Places.** Every distinctive state seen that is not a path segment's interior state is a
+place state; the *places* are the connected components of the graph whose edges are the
+short instances (``w_k -- w_{k+1}``, both place states). Every gateway is in exactly one
+place; a place's *exits* are its gateways that start a path segment, its *entries* those
+that end one. **Decision (conflicts):** a state seen both inside a path segment and
+elsewhere goes to where it was seen most often (ties: the place); a gateway is always a
+place state.
+
+**Every unit has an element.** ``Abstraction.assign_units`` puts each GNG unit never seen in
+the traces into the element (place or path segment) of the seen unit whose prototype is
+nearest (squared Euclidean distance in scan space), so the A2 options' initiation sets
+cover the whole feature set.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from soda.learn.navigation import EpisodeTrace
+
+END = -1
+"""The pseudo-gateway at the end of an episode (its goal, for a successful one)."""
+PLACE = "place"
+PATH = "path"
+
+
+@dataclass(frozen=True)
+class ActionInstance:
+    """One A1 action of a recorded episode."""
+
+    episode: int
+    """Index of the trace among those given."""
+    index: int
+    """k: its place in the episode's sequence of decisions."""
+    action: int
+    """i: the progress vector of its TF_ij."""
+    start_winner: int
+    end_winner: int
+    """The next decision's winner, or ``END`` for the episode's last action."""
+    length: int
+    """tau: primitive steps, TF and HC together."""
+    start_pose: tuple[float, float, float]
+    end_pose: tuple[float, float, float]
+
+    @property
+    def cut(self) -> bool:
+        """The episode ended inside it (its length is truncated)."""
+        return self.end_winner == END
+
+
+def action_instances(traces: Sequence[EpisodeTrace]) -> list[ActionInstance]:
+    """Every A1 action of every trace (see the module docstring for ``tau_k``)."""
+    out = []
+    for e, tr in enumerate(traces):
+        starts = np.asarray(tr.decision_steps, np.int64)
+        n_poses = len(tr.poses)
+        for k, s in enumerate(starts.tolist()):
+            last = k == len(starts) - 1
+            stop = n_poses - 1 if last else int(starts[k + 1])
+            end_w = END if last else int(tr.decision_winners[k + 1])
+            out.append(
+                ActionInstance(
+                    episode=e,
+                    index=k,
+                    action=int(tr.decision_actions[k]),
+                    start_winner=int(tr.decision_winners[k]),
+                    end_winner=end_w,
+                    length=stop - int(s),
+                    start_pose=tuple(float(v) for v in tr.poses[s]),  # type: ignore[arg-type]
+                    end_pose=tuple(float(v) for v in tr.poses[stop]),  # type: ignore[arg-type]
+                )
+            )
+    return out
+
+
+@dataclass(frozen=True)
+class LengthSplit:
+    """The k-means (k = 2) split of A1 action lengths into short and long."""
+
+    short_centre: float
+    long_centre: float
+    iterations: int
+    n_short: int
+    n_long: int
+
+    @property
+    def threshold(self) -> float:
+        """theta: an action of ``tau > theta`` primitive steps is long."""
+        return 0.5 * (self.short_centre + self.long_centre)
+
+    def is_long(self, length: float) -> bool:
+        return float(length) > self.threshold
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "short_centre_steps": self.short_centre,
+            "long_centre_steps": self.long_centre,
+            "threshold_steps": self.threshold,
+            "n_short": self.n_short,
+            "n_long": self.n_long,
+            "iterations": self.iterations,
+        }
+
+
+def kmeans_split(lengths: Iterable[float], max_iter: int = 100) -> LengthSplit:
+    """Lloyd's k-means, k = 2, on 1-D lengths: centres start at min and max; each point goes
+    to the nearer centre (a tie: short); centres = cluster means; until no point moves."""
+    x = np.asarray(list(lengths), dtype=np.float64)
+    if x.size < 2 or float(x.min()) == float(x.max()):
+        raise ValueError(
+            f"k-means needs at least two different action lengths to split, got {x.tolist()}"
+        )
+    c = np.array([x.min(), x.max()])
+    long = x > c.mean()
+    it = 0
+    while it < max_iter:
+        it += 1
+        c = np.array([x[~long].mean(), x[long].mean()])
+        new = np.abs(x - c[1]) < np.abs(x - c[0])
+        if np.array_equal(new, long):
+            break
+        long = new
+    return LengthSplit(float(c[0]), float(c[1]), it, int((~long).sum()), int(long.sum()))
+
+
+@dataclass(frozen=True)
+class Run:
+    """A maximal sequence of consecutive long actions of one episode with one progress vector."""
+
+    episode: int
+    action: int
+    instances: tuple[int, ...]
+    """Indices into the instance list."""
+    start: int
+    end: int
+    states: tuple[int, ...]
+    """The start states of its instances (the first is the start gateway)."""
+
+
+def find_runs(instances: Sequence[ActionInstance], split: LengthSplit) -> list[Run]:
+    """The runs of long actions (module docstring), episode by episode, in order."""
+    runs: list[Run] = []
+    cur: list[int] = []
+
+    def close() -> None:
+        if cur:
+            first, last = instances[cur[0]], instances[cur[-1]]
+            states = tuple(instances[k].start_winner for k in cur)
+            runs.append(
+                Run(
+                    first.episode,
+                    first.action,
+                    tuple(cur),
+                    first.start_winner,
+                    last.end_winner,
+                    states,
+                )
+            )
+            cur.clear()
+
+    for k, inst in enumerate(instances):
+        prev = instances[cur[-1]] if cur else None
+        if prev is not None and (inst.episode != prev.episode or inst.action != prev.action):
+            close()
+        if split.is_long(inst.length):
+            cur.append(k)
+        else:
+            close()
+    close()
+    return runs
+
+
+@dataclass
+class PathSegment:
+    """The runs between two gateways (Sec. 7.2.2)."""
+
+    id: int
+    start: int
+    """Start gateway (a winner)."""
+    end: int
+    """End gateway (a winner, or ``END``)."""
+    action: int
+    """The runs' most common progress vector i."""
+    states: tuple[int, ...]
+    """Its distinctive states: the start gateway, then the interior states in order of first
+    visit. Interior states assigned to another element (conflicts) are left out."""
+    traversals: int
+    """Runs seen."""
+    a1_actions: float
+    """Mean long actions per run."""
+
+
+@dataclass
+class Place:
+    """A group of distinctive states joined by short actions (Sec. 7.2.2)."""
+
+    id: int
+    states: tuple[int, ...]
+    exits: tuple[int, ...]
+    """Gateways in it that start a path segment."""
+    entries: tuple[int, ...]
+    """Gateways in it that end a path segment."""
+
+
+@dataclass
+class Abstraction:
+    """Places, path segments and gateways over the distinctive states (winners)."""
+
+    split: LengthSplit
+    instances: list[ActionInstance]
+    runs: list[Run]
+    gateways: tuple[int, ...]
+    paths: list[PathSegment]
+    places: list[Place]
+    element_of: dict[int, tuple[str, int]]
+    """Winner -> (``"place"`` or ``"path"``, id): every state seen (and, after
+    ``assign_units``, every unit)."""
+    poses: dict[int, list[tuple[float, float, float]]] = field(default_factory=dict)
+    """Winner -> the poses where a recorded decision began in it."""
+
+    def place_of(self, winner: int) -> Place | None:
+        kind, k = self.element_of.get(int(winner), (None, -1))
+        return self.places[k] if kind == PLACE else None
+
+    def mean_pose(self, winner: int) -> tuple[float, float, float] | None:
+        """Mean (x, y) and circular-mean heading of the decisions begun in ``winner``."""
+        p = self.poses.get(int(winner))
+        if not p:
+            return None
+        a = np.asarray(p)
+        th = float(np.arctan2(np.sin(a[:, 2]).mean(), np.cos(a[:, 2]).mean()))
+        return float(a[:, 0].mean()), float(a[:, 1].mean()), th
+
+    def gateway_roles(self) -> dict[int, dict[str, Any]]:
+        """Per gateway: runs it begins, runs it ends, the progress vectors of those runs."""
+        out: dict[int, dict[str, Any]] = {
+            g: {"begins": 0, "ends": 0, "begin_actions": [], "end_actions": []}
+            for g in self.gateways
+        }
+        for r in self.runs:
+            if r.start in out:
+                out[r.start]["begins"] += 1
+                out[r.start]["begin_actions"].append(r.action)
+            if r.end in out:
+                out[r.end]["ends"] += 1
+                out[r.end]["end_actions"].append(r.action)
+        return out
+
+    def assign_units(self, W: np.ndarray, ids: Sequence[int]) -> None:
+        """Give every unit (rows of prototypes ``W``, stable ids ``ids``) an element: its
+        own if seen, else the element of the seen unit with the nearest prototype."""
+        ids = [int(u) for u in ids]
+        seen = [k for k, u in enumerate(ids) if u in self.element_of]
+        if not seen:
+            raise ValueError("no unit of this feature set appears in the abstraction")
+        Ws = np.asarray(W, np.float64)[seen]
+        for k, u in enumerate(ids):
+            if u not in self.element_of:
+                d = ((Ws - np.asarray(W[k], np.float64)) ** 2).sum(axis=1)
+                self.element_of[u] = self.element_of[ids[seen[int(np.argmin(d))]]]
+
+    def summary(self) -> dict[str, Any]:
+        """The abstraction as JSON: the split, gateways (mean pose, roles), segments, places."""
+        roles = self.gateway_roles()
+        return {
+            "split": self.split.to_json(),
+            "instances": len(self.instances),
+            "runs": len(self.runs),
+            "gateways": [
+                {"winner": g, "mean_pose": self.mean_pose(g), **roles[g]} for g in self.gateways
+            ],
+            "paths": [
+                {
+                    "id": p.id,
+                    "start": p.start,
+                    "end": p.end,
+                    "action": p.action,
+                    "states": list(p.states),
+                    "traversals": p.traversals,
+                    "a1_actions_mean": p.a1_actions,
+                }
+                for p in self.paths
+            ],
+            "places": [
+                {
+                    "id": q.id,
+                    "states": list(q.states),
+                    "exits": list(q.exits),
+                    "entries": list(q.entries),
+                }
+                for q in self.places
+            ],
+        }
+
+
+def traces_of(results: Iterable[dict[str, Any]]) -> list[EpisodeTrace]:
+    """The recorded *successful* episodes of agents' results (``e6_common.run_agent_task``),
+    in agent and episode order."""
+    out = []
+    for r in results:
+        for k in sorted(r.get("traces", {}), key=int):
+            if r["log"]["success"][int(k)]:
+                out.append(EpisodeTrace.from_json(r["traces"][k]))
+    return out
+
+
+def build_abstraction(traces: Sequence[EpisodeTrace]) -> Abstraction:
+    """Places, path segments and gateways from recorded A1 episodes (module docstring)."""
+    if not traces:
+        raise ValueError("no recorded episodes to build places, paths and gateways from")
+    inst = action_instances(traces)
+    split = kmeans_split([a.length for a in inst if not a.cut])
+    runs = find_runs(inst, split)
+    gateways = sorted({r.start for r in runs} | {r.end for r in runs if r.end != END})
+    gate = set(gateways)
+
+    # Votes for each non-gateway state: interior of path (start, end), or place.
+    by_key: dict[tuple[int, int], list[Run]] = {}
+    for r in runs:
+        by_key.setdefault((r.start, r.end), []).append(r)
+    keys = sorted(by_key, key=lambda k: (by_key[k][0].episode, by_key[k][0].instances[0]))
+    # One vote per decision begun in a non-gateway state: a run's interior, or a place.
+    interior: dict[int, int] = {}  # instance index -> path segment
+    for p, key in enumerate(keys):
+        for r in by_key[key]:
+            for k in r.instances[1:]:
+                interior[k] = p
+    votes: dict[int, Counter] = {}
+    for k, a in enumerate(inst):
+        w = a.start_winner
+        if w not in gate:
+            votes.setdefault(w, Counter())[
+                (PATH, interior[k]) if k in interior else (PLACE, -1)
+            ] += 1
+    element: dict[int, tuple[str, int]] = {}
+    place_states = set(gate)
+    for w, c in votes.items():
+        best = max(c.values())
+        if c[(PLACE, -1)] == best:
+            place_states.add(w)
+        else:
+            kind_id = min(kk for kk, n in c.items() if n == best)
+            element[w] = kind_id
+
+    paths = []
+    for p, key in enumerate(keys):
+        rs = by_key[key]
+        interior = [w for r in rs for w in r.states[1:] if element.get(w) == (PATH, p)]
+        paths.append(
+            PathSegment(
+                id=p,
+                start=key[0],
+                end=key[1],
+                action=Counter(r.action for r in rs).most_common(1)[0][0],
+                states=(key[0], *dict.fromkeys(interior)),
+                traversals=len(rs),
+                a1_actions=float(np.mean([len(r.instances) for r in rs])),
+            )
+        )
+
+    # Places: components of the short-action graph over the place states.
+    parent = {w: w for w in place_states}
+
+    def find(w: int) -> int:
+        while parent[w] != w:
+            parent[w] = parent[parent[w]]
+            w = parent[w]
+        return w
+
+    for a in inst:
+        if split.is_long(a.length) or a.end_winner == END:
+            continue
+        u, v = a.start_winner, a.end_winner
+        if u in parent and v in parent:
+            ru, rv = find(u), find(v)
+            if ru != rv:
+                parent[max(ru, rv)] = min(ru, rv)
+    order = list(dict.fromkeys([w for a in inst for w in (a.start_winner, a.end_winner)]))
+    comps: dict[int, list[int]] = {}
+    for w in order:
+        if w in parent:
+            comps.setdefault(find(w), []).append(w)
+    starts = {p.start for p in paths}
+    ends = {p.end for p in paths}
+    places = []
+    for q, members in enumerate(comps.values()):
+        places.append(
+            Place(
+                q,
+                tuple(members),
+                tuple(w for w in members if w in starts),
+                tuple(w for w in members if w in ends),
+            )
+        )
+        for w in members:
+            element[w] = (PLACE, q)
+
+    poses: dict[int, list[tuple[float, float, float]]] = {}
+    for a in inst:
+        poses.setdefault(a.start_winner, []).append(a.start_pose)
+    return Abstraction(split, inst, runs, tuple(gateways), paths, places, element, poses)

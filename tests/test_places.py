@@ -1,0 +1,125 @@
+"""Places, paths and gateways from A1 traces (soda.learn.places), by hand."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from soda.learn.navigation import EpisodeTrace
+from soda.learn.places import (
+    END,
+    PATH,
+    PLACE,
+    action_instances,
+    build_abstraction,
+    find_runs,
+    kmeans_split,
+)
+
+
+def make_trace(winners, actions, lengths):
+    """A trace whose decision k began in ``winners[k]`` with action ``actions[k]`` and ran
+    ``lengths[k]`` primitive steps; pose x = step index / 100."""
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
+    n = int(np.sum(lengths)) + 1
+    poses = np.zeros((n, 3))
+    poses[:, 0] = np.arange(n) / 100.0
+    return EpisodeTrace(
+        poses=poses,
+        decision_steps=starts,
+        decision_winners=np.asarray(winners, np.int64),
+        decision_actions=np.asarray(actions, np.int64),
+        hc_steps=np.full(len(winners), -1, np.int64),
+    )
+
+
+# corridor (10 -> 11 -> 12), turn at the junction (12 -> 20 -> 21), corridor to the goal
+WINNERS = [10, 11, 12, 20, 21, 30]
+ACTIONS = [0, 0, 1, 1, 0, 0]
+LENGTHS = [100, 90, 5, 6, 110, 95]
+
+
+def test_action_instances_lengths_and_ends():
+    inst = action_instances([make_trace(WINNERS, ACTIONS, LENGTHS)])
+    assert [a.length for a in inst] == LENGTHS
+    assert [a.end_winner for a in inst] == [11, 12, 20, 21, 30, END]
+    assert inst[-1].cut and not inst[0].cut
+    assert inst[1].start_pose[0] == pytest.approx(1.0)
+    assert inst[-1].end_pose[0] == pytest.approx(sum(LENGTHS) / 100.0)
+
+
+def test_kmeans_split_by_hand():
+    # centres start at 5 and 110; {5, 6} vs {90, 100, 110}: 5.5 and 100, theta 52.75
+    sp = kmeans_split([100, 90, 5, 6, 110])
+    assert (sp.short_centre, sp.long_centre) == (5.5, 100.0)
+    assert sp.threshold == 52.75
+    assert (sp.n_short, sp.n_long) == (2, 3)
+    assert sp.is_long(53) and not sp.is_long(52)
+    # centres 0 | 10, cut 5: {0, 4} vs {6, 10}, centres 2 and 8, cut 5 again
+    sp = kmeans_split([0, 4, 6, 10])
+    assert sp.threshold == 5.0 and (sp.n_short, sp.n_long) == (2, 2)
+
+
+def test_kmeans_split_needs_two_lengths():
+    with pytest.raises(ValueError, match="two different action lengths"):
+        kmeans_split([7, 7, 7])
+    with pytest.raises(ValueError, match="two different"):
+        kmeans_split([3])
+
+
+def test_runs_break_on_progress_vector_and_short_actions():
+    inst = action_instances([make_trace([1, 2, 3, 4, 5], [0, 0, 2, 2, 0], [80, 80, 80, 3, 80])])
+    sp = kmeans_split([a.length for a in inst if not a.cut])
+    runs = find_runs(inst, sp)
+    # [0, 1] along i = 0; [2] along i = 2 (same state 3 ends one and begins the other); [4] cut
+    assert [r.instances for r in runs] == [(0, 1), (2,), (4,)]
+    assert [(r.start, r.end) for r in runs] == [(1, 3), (3, 4), (5, END)]
+    assert [r.action for r in runs] == [0, 2, 0]
+
+
+def test_abstraction_by_hand():
+    ab = build_abstraction([make_trace(WINNERS, ACTIONS, LENGTHS)])
+    assert ab.split.threshold == 52.75
+    assert ab.gateways == (10, 12, 21)
+    assert [(p.start, p.end, p.action, p.states) for p in ab.paths] == [
+        (10, 12, 0, (10, 11)),
+        (21, END, 0, (21, 30)),
+    ]
+    assert [(q.states, q.exits, q.entries) for q in ab.places] == [
+        ((10,), (10,), ()),
+        ((12, 20, 21), (21,), (12,)),
+    ]
+    assert ab.element_of[11] == (PATH, 0)
+    assert ab.element_of[30] == (PATH, 1)
+    assert ab.element_of[20] == (PLACE, 1)
+    roles = ab.gateway_roles()
+    assert roles[12] == {"begins": 0, "ends": 1, "begin_actions": [], "end_actions": [0]}
+    assert roles[21]["begins"] == 1 and roles[21]["ends"] == 0
+    assert ab.mean_pose(11)[0] == pytest.approx(1.0)
+
+
+def test_conflicting_state_goes_where_seen_most():
+    # state 11 is a path interior twice and the start of a short action once
+    t1 = make_trace(WINNERS, ACTIONS, LENGTHS)
+    t2 = make_trace([10, 11, 12, 20, 21, 30], ACTIONS, LENGTHS)
+    t3 = make_trace([40, 11, 41], [1, 1, 0], [4, 5, 100])
+    ab = build_abstraction([t1, t2, t3])
+    assert ab.element_of[11] == (PATH, 0)
+    assert ab.paths[0].traversals == 2
+
+
+def test_assign_units_nearest_prototype():
+    ab = build_abstraction([make_trace(WINNERS, ACTIONS, LENGTHS)])
+    W = np.array([[0.0, 0.0], [10.0, 0.0], [9.0, 0.5], [0.4, 0.1]])
+    ids = [11, 20, 99, 98]  # 99 nearest 20 (place 1), 98 nearest 11 (path 0)
+    ab.assign_units(W, ids)
+    assert ab.element_of[99] == (PLACE, 1)
+    assert ab.element_of[98] == (PATH, 0)
+    fresh = build_abstraction([make_trace(WINNERS, ACTIONS, LENGTHS)])
+    with pytest.raises(ValueError, match="no unit"):
+        fresh.assign_units(W[:2], [500, 501])
+
+
+def test_no_traces_is_an_error():
+    with pytest.raises(ValueError, match="no recorded episodes"):
+        build_abstraction([])
