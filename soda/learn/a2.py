@@ -1,0 +1,349 @@
+"""A2: options over A1 that drive to gateways, and navigation over them (Sec. 7.2.2).
+
+The thesis's proposed second level (Sec. 7.2.2, never built there): "Each gateway leaving a
+place would have an associated option for reaching that gateway from any dstate within the
+place (including the incoming gateways); likewise, each path segment would have an option
+for reaching the end gateway from anywhere within the path segment", learned over A1 as the
+thesis learns TF and HC over A0. The places, path segments and gateways come from
+``soda.learn.places`` (built from an A1 agent's recorded episodes); every GNG unit is given an
+element first (``Abstraction.assign_units``), so "the place" or "the path segment" of a
+distinctive state is always defined. Distinctive states are named by their winner.
+
+**The A2 options** ``o = <I, beta, R, A1, pi>`` (Sec. 2.1.2):
+
+- *gateway option* ``G(q, g)`` for each exit gateway ``g`` of each place ``q``:
+  ``I = {s : element(winner(s)) = q, winner(s) != g}``;
+- *path option* ``P(p)`` for each path segment ``p`` from gateway ``g0`` to ``g1``:
+  ``I = {s : element(winner(s)) = p or winner(s) = g0}``; for a segment that ends in the
+  episode's end (``places.END``) the target is the navigation goal.
+- **Decision (no option there):** in a state where no gateway or path option can start (a
+  place without exits, e.g. the goal's), the A2 actions are the four A1 actions themselves,
+  each a one-A1-action "option" (``A1(i)``), so an A2 agent can always act.
+
+Termination ``beta`` after every A1 action: *reached* when the winner is the target gateway
+(for ``END``: the navigation goal was reached); *left* when the new state is outside ``I``
+and is not the target; *cap* after ``A2Params.max_a1`` A1 actions (a truncation, **Decision**:
+the thesis states no cap; 30 A1 actions is more than the whole T-Maze route takes); and the
+navigation goal or the episode's step budget cut any option off (the engine's cut-off,
+``navigation.cut_off``): a cut option makes no backup, unless the goal is its target.
+
+Pseudo-reward (**Decision**: the thesis states none for A2): the navigation reward of every
+primitive step (0 goal, -1, -6 stall; ``navigation.step_reward``), summed over the A1 action
+(``rho``, eq. 2.9), so each option learns to reach its gateway in the fewest primitive
+steps, plus ``A2Params.fail_reward`` (-100) once when it terminates *left*. The option's
+policy is Sarsa(lambda) over A1 with the A1 navigation state ``s = <stall, compass[, x-bin,
+y-bin], winner>`` (``NavigationAgent.state``) and the four A1 actions:
+
+    Q_o(s, a) += alpha e [rho + gamma^tau Q_o(s', a') - Q_o(s, a)]      (eq. 2.10; terminal:
+                                                                        target rho (+ fail))
+
+with the navigation learner's parameters (Sec. 6.1: ``alpha 0.1, gamma 1, lambda 0.9``, Q = 0,
+epsilon 0.1 -> 0.01 with a half-life of 100,000 primitive steps on the A2 agent's clock).
+The A1 actions run through the one engine (``NavigationAgent.act_steps`` over a
+``GoalWatch``); their TF and HC options keep learning.
+
+**A2 navigation.** Sarsa(lambda) over the same state, one SMDP step per A2 action (its
+``rho`` summed over every primitive step, discount ``gamma^tau``), the Sec. 6.1 parameters,
+the epsilon clock in primitive steps. **Decision (a varying action set):** the available
+options ``O(s)`` depend on the state; the learner has ``K = max_s |O(s)|`` actions and label
+``a`` in ``s`` means option ``O(s)[a mod |O(s)|]`` (labels naming the same option learn the
+same value), so no action is ever invalid.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Generator
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from soda.learn.navigation import (
+    Episode,
+    EpisodeTrace,
+    GoalWatch,
+    NavigationAgent,
+    NavParams,
+)
+from soda.learn.options import drive, learner_seed
+from soda.learn.places import END, PATH, PLACE, Abstraction
+from soda.learn.sarsa import SarsaLambda, smdp_return
+
+GATEWAY = "gateway"
+"""Option kind: reach an exit gateway of the place."""
+SEGMENT = "path"
+"""Option kind: reach the end gateway of the path segment."""
+A1_ACTION = "a1"
+"""Option kind: one A1 action (where no gateway or path option can start)."""
+
+REACHED, LEFT, CAP, GOAL, BUDGET, DONE = "reached", "left", "cap", "goal", "budget", "done"
+"""How an A2 option ended (``A2Outcome.status``)."""
+
+
+@dataclass(frozen=True)
+class A2Params:
+    """The A2 options' and navigation's parameters beyond Sec. 6.1's."""
+
+    fail_reward: float = -100.0
+    """Pseudo-reward added when an option leaves its initiation set (reward units)."""
+    max_a1: int = 30
+    """A1 actions after which an option is truncated."""
+    nav: NavParams = field(default_factory=NavParams)
+    """Sarsa(lambda) of the A2 navigation learner and of every option (Sec. 6.1)."""
+
+    def __post_init__(self) -> None:
+        if not self.max_a1 >= 1:
+            raise ValueError(f"A2Params.max_a1 must be >= 1, got {self.max_a1}")
+        if not self.fail_reward <= 0:
+            raise ValueError(f"A2Params.fail_reward must be <= 0, got {self.fail_reward}")
+
+
+@dataclass(frozen=True)
+class A2Option:
+    """One A2 action."""
+
+    kind: str
+    """``GATEWAY``, ``SEGMENT`` or ``A1_ACTION``."""
+    element: int
+    """The place (GATEWAY), the path segment (SEGMENT); -1 for A1_ACTION."""
+    target: int
+    """The gateway it drives to (``END``: the goal); for A1_ACTION the action i."""
+    start: int = -1
+    """SEGMENT: the segment's start gateway."""
+
+    @property
+    def name(self) -> str:
+        if self.kind == GATEWAY:
+            return f"place {self.element} -> gateway {self.target}"
+        if self.kind == SEGMENT:
+            end = "goal" if self.target == END else f"gateway {self.target}"
+            return f"path {self.element} -> {end}"
+        return f"A1 action {self.target}"
+
+
+@dataclass
+class A2Outcome:
+    """What one A2 option did."""
+
+    option: A2Option
+    status: str
+    a1_actions: int
+    rewards: list[float]
+    """Every primitive step's reward (tau = len)."""
+    a1_starts: list[int] = field(default_factory=list)
+    """Primitive steps into the option where each A1 action began."""
+
+    @property
+    def steps(self) -> int:
+        return len(self.rewards)
+
+
+@dataclass
+class A2Episode(Episode):
+    """An A2 episode: ``decisions`` counts A2 actions, ``a1_decisions`` the A1 ones."""
+
+    a1_decisions: int = 0
+
+
+class A2Agent:
+    """Navigation over A2 options on top of an A1 ``NavigationAgent`` (module docstring).
+
+    Args:
+        nav: the A1 (or A1-oracle, TF) agent whose world, percept and options are used; its
+            own navigation learner is not used.
+        abstraction: places, paths and gateways (``places.build_abstraction``); every unit of
+            ``nav``'s features is given an element here.
+        seed: seeds the A2 learners.
+    """
+
+    def __init__(
+        self,
+        nav: NavigationAgent,
+        abstraction: Abstraction,
+        seed: int,
+        params: A2Params | None = None,
+    ) -> None:
+        if nav.actions is None:
+            raise ValueError("A2 options run over A1 actions: give an A1, A1-oracle or TF agent")
+        self.nav = nav
+        self.params = params if params is not None else A2Params()
+        self.abstraction = abstraction
+        abstraction.assign_units(nav.percept.W, nav.percept.ids)
+        self.seed = int(seed)
+        ab = abstraction
+        opts = [A2Option(GATEWAY, q.id, g) for q in ab.places for g in q.exits]
+        opts += [A2Option(SEGMENT, p.id, p.end, p.start) for p in ab.paths]
+        self.n_a1 = len(nav.actions)
+        opts += [A2Option(A1_ACTION, -1, i) for i in range(self.n_a1)]
+        self.options = opts
+        self.index = {o: k for k, o in enumerate(opts)}
+        self._available = {int(u): self._options_at(int(u)) for u in nav.percept.ids.tolist()}
+        self.n_labels = max(len(v) for v in self._available.values())
+        sp = self.params.nav.sarsa_params()
+        self.learner = SarsaLambda(self.n_labels, sp, seed=learner_seed(self.seed, 10))
+        self.option_learners = {
+            o: SarsaLambda(self.n_a1, sp, seed=learner_seed(self.seed, 11, k))
+            for k, o in enumerate(opts)
+            if o.kind != A1_ACTION
+        }
+        self.clock = 0
+        """Primitive steps over all episodes (the epsilon clock of every A2 learner)."""
+        self.episodes = 0
+
+    # -- the options ------------------------------------------------------------------
+
+    def in_initiation(self, o: A2Option, winner: int) -> bool:
+        el = self.abstraction.element_of[int(winner)]
+        if o.kind == GATEWAY:
+            return el == (PLACE, o.element) and int(winner) != o.target
+        if o.kind == SEGMENT:
+            return el == (PATH, o.element) or int(winner) == o.start
+        return True
+
+    def _options_at(self, winner: int) -> list[A2Option]:
+        here = [o for o in self.options if o.kind != A1_ACTION and self.in_initiation(o, winner)]
+        return here or [o for o in self.options if o.kind == A1_ACTION]
+
+    def available(self, winner: int) -> list[A2Option]:
+        """``O(s)``: the options that can start in a state with this winner."""
+        return self._available[int(winner)]
+
+    def option_of(self, state: tuple[int, ...], label: int) -> A2Option:
+        """The option label ``label`` names in ``state`` (``O(s)[label mod |O(s)|]``)."""
+        avail = self.available(state[-1])
+        return avail[int(label) % len(avail)]
+
+    def _select(self, learner: SarsaLambda, s: tuple[int, ...], greedy: bool = False) -> int:
+        learner.steps = self.clock
+        return learner.select(s, greedy=greedy, advance_clock=False)
+
+    def option_steps(
+        self, o: A2Option, watch: GoalWatch, *, learn: bool = True
+    ) -> Generator[Any, None, A2Outcome]:
+        """Run option ``o`` from the current state over A1 actions (module docstring), one
+        primitive step per ``next()``; adds its steps to ``clock``."""
+        nav, p = self.nav, self.params
+        gamma = p.nav.gamma
+        rewards: list[float] = []
+        starts: list[int] = []
+        if o.kind == A1_ACTION:
+            starts.append(0)
+            d = yield from nav.act_steps(o.target, watch, learn=learn)
+            self.clock += d.steps
+            return A2Outcome(o, GOAL if watch.reached else DONE, 1, list(d.rewards), starts)
+        L = self.option_learners[o]
+        L.start_episode()
+        s = nav.state()
+        a = self._select(L, s)
+        n = 0
+        while True:
+            starts.append(len(rewards))
+            d = yield from nav.act_steps(a, watch, learn=learn)
+            n += 1
+            rewards.extend(d.rewards)
+            self.clock += d.steps
+            rho, discount = smdp_return(d.rewards, gamma)
+            s2 = d.next_state
+            w2 = s2[-1]
+            if watch.reached:
+                status = GOAL
+                if learn and o.target == END:
+                    L.update(s, a, rho, s2, None)
+                break
+            if watch.cut:
+                status = BUDGET
+                break
+            if w2 == o.target:
+                status = REACHED
+                if learn:
+                    L.update(s, a, rho, s2, None)
+                break
+            if not self.in_initiation(o, w2):
+                status = LEFT
+                if learn:
+                    L.update(s, a, rho + p.fail_reward, s2, None)
+                break
+            if n >= p.max_a1:
+                status = CAP
+                if learn:
+                    L.update(s, a, rho, s2, self._select(L, s2, greedy=True), discount=discount)
+                break
+            a2 = self._select(L, s2)
+            if learn:
+                L.update(s, a, rho, s2, a2, discount=discount)
+            s, a = s2, a2
+        return A2Outcome(o, status, n, rewards, starts)
+
+    # -- episodes ---------------------------------------------------------------------
+
+    def run_episode(self, record: bool = False) -> A2Episode:
+        """One learning episode from the start pose."""
+        return drive(self.episode_steps(record))
+
+    def episode_steps(self, record: bool = False) -> Generator[Any, None, A2Episode]:
+        """One learning episode as a stepper (one primitive step per ``next()``): A2 options
+        chosen by the A2 navigation learner, each one SMDP step."""
+        nav, task = self.nav, self.nav.task
+        gamma = self.params.nav.gamma
+        nav.world.reset(np.array([task.start]))
+        sarsa = self.learner
+        sarsa.start_episode()
+        watch = GoalWatch(nav.world, task, task.max_steps, record)
+        dec_steps: list[int] = []
+        dec_winners: list[int] = []
+        dec_actions: list[int] = []
+        s = nav.state()
+        a = self._select(sarsa, s)
+        decisions = a1 = 0
+        total = 0.0
+        while True:
+            o = self.option_of(s, a)
+            if record:
+                dec_steps.append(watch.n_steps)
+                dec_winners.append(s[-1])
+                dec_actions.append(self.index[o])
+            out = yield from self.option_steps(o, watch, learn=True)
+            decisions += 1
+            a1 += out.a1_actions
+            total += sum(out.rewards)
+            rho, discount = smdp_return(out.rewards, gamma)
+            s2 = nav.state()
+            if watch.reached:
+                sarsa.update(s, a, rho, s2, None)
+                break
+            if watch.n_steps >= task.max_steps:  # time-out: a truncation
+                sarsa.update(s, a, rho, s2, self._select(sarsa, s2, True), discount=discount)
+                break
+            a2 = self._select(sarsa, s2)
+            sarsa.update(s, a, rho, s2, a2, discount=discount)
+            s, a = s2, a2
+        self.episodes += 1
+        trace = None
+        if record:
+            assert watch.trail is not None
+            trace = EpisodeTrace(
+                poses=np.array(watch.trail),
+                decision_steps=np.array(dec_steps, np.int64),
+                decision_winners=np.array(dec_winners, np.int64),
+                decision_actions=np.array(dec_actions, np.int64),
+                hc_steps=np.full(len(dec_steps), -1, np.int64),
+            )
+        return A2Episode(watch.n_steps, decisions, total, watch.reached, watch.n_stalls, trace, a1)
+
+    # -- one action at a time (the lab) -----------------------------------------------
+
+    def decide(self, *, greedy: bool = True) -> A2Option:
+        """The A2 learner's option in the current state (greedy by default)."""
+        s = self.nav.state()
+        return self.option_of(s, self._select(self.learner, s, greedy=greedy))
+
+    def act(
+        self, o: A2Option, *, learn: bool = False, budget: int | None = None, record: bool = False
+    ) -> tuple[A2Outcome, GoalWatch]:
+        """Run option ``o`` from the current state to its end or the goal (under ``budget``
+        primitive steps, default the time-out); returns what it did and the watch. Its
+        ``option.target`` is the gateway it drove to, ``a1_actions`` and ``steps`` the A1 and
+        primitive steps it took."""
+        task = self.nav.task
+        watch = GoalWatch(self.nav.world, task, budget or task.max_steps, record)
+        return drive(self.option_steps(o, watch, learn=learn)), watch
