@@ -123,3 +123,10 @@ def test_assign_units_nearest_prototype():
 def test_no_traces_is_an_error():
     with pytest.raises(ValueError, match="no recorded episodes"):
         build_abstraction([])
+
+
+def test_gateway_events_poses():
+    ab = build_abstraction([make_trace(WINNERS, ACTIONS, LENGTHS)])
+    ev = [(e["winner"], e["role"], e["action"], e["pose"][0]) for e in ab.gateway_events()]
+    # run 0 begins at step 0 in 10, ends at step 190 in 12; run 1 begins at 201 in 21 (cut)
+    assert ev == [(10, "begin", 0, 0.0), (12, "end", 0, 1.9), (21, "begin", 0, 2.01)]

@@ -7,10 +7,13 @@
                              [--gngs N] [--agents N] [--episodes N]
     soda experiment ablation --scale quick|full ...   (E6.2, A1 vs TF-only vs A0)
     soda experiment aces     --scale quick|full ...   (E6.3, aces4, A0 vs A1)
+    soda experiment a2 --map tmaze|aces4 --scale quick|full ...   (A2 over A1, Sec. 7.2.2)
     soda bench agent --kind A0|A1|TF [--map tmaze] [--steps N] [--json]
 
 ``tmaze`` is E6.1 (``e6_1_tmaze``), ``ablation`` E6.2 (``e6_2_ablation``), ``aces`` E6.3
-(``e6_3_aces``). ``--scale full`` is the thesis's size, ``quick`` a few minutes on two cores
+(``e6_3_aces``), ``a2`` the A2 layer of places, paths and gateways (``a2_places``; there
+``--gngs/--agents`` set phase 1's A1 agents, ``--episodes`` phase 2's, and ``--conditions``
+with A0 adds A0 agents). ``--scale full`` is the thesis's size, ``quick`` a few minutes on two cores
 (what CI runs). The GNGs are trained from the seed and cached in ``DIR/gngs``; every agent
 checkpoints in ``DIR/agents``, so the same command run again resumes an interrupted run
 (finished agents are read back, unfinished ones continue from their last checkpoint).
@@ -39,7 +42,8 @@ from typing import Any
 
 from soda.argtypes import add_hc_stop, non_negative_int, positive_int
 
-NAV_EXPERIMENTS = ("tmaze", "ablation", "aces")
+NAV_EXPERIMENTS = ("tmaze", "ablation", "aces", "a2")
+A2_MAPS = ("tmaze", "aces4")
 SCALE_CHOICES = ("quick", "full", "tiny")
 """``tiny`` (hidden from --help) is the smoke tests' size."""
 
@@ -58,10 +62,10 @@ def _conditions(text: str) -> tuple[str, ...]:
     from soda.learn.navigation import CONDITIONS  # lazily: `soda --help` stays fast
 
     conds = tuple(c.strip() for c in text.split(",") if c.strip())
-    bad = [c for c in conds if c not in CONDITIONS]
+    bad = [c for c in conds if c not in (*CONDITIONS, "A2")]
     if bad or not conds:
         raise argparse.ArgumentTypeError(
-            f"conditions are a comma list of {', '.join(CONDITIONS)}; got '{text}'"
+            f"conditions are a comma list of {', '.join(CONDITIONS)} (a2: A2); got '{text}'"
         )
     return conds
 
@@ -94,6 +98,8 @@ def _add_options(p: argparse.ArgumentParser) -> None:
         add(flag, type=positive_int, default=None, metavar="N",
             help=f"navigation experiments: {what} instead of the scale's (a reduced run "
             "re-run with the full scale's numbers continues where it stopped)")  # fmt: skip
+    add("--map", choices=A2_MAPS, default="tmaze",
+        help="a2: the map (tmaze: top-left -> bottom; aces4: its task)")  # fmt: skip
     add_hc_stop(add)
 
 
@@ -102,7 +108,8 @@ def configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument(
         "which",
         choices=NAV_EXPERIMENTS,
-        help="tmaze: E6.1 (Sec. 6.1); ablation: E6.2 (Sec. 6.2); aces: E6.3 (Sec. 6.3)",
+        help="tmaze: E6.1 (Sec. 6.1); ablation: E6.2 (Sec. 6.2); aces: E6.3 (Sec. 6.3); "
+        "a2: places, paths and gateways over A1 (Sec. 7.2.2)",
     )
     _add_options(p)
     p.set_defaults(func=cmd_navigation)
@@ -123,7 +130,7 @@ def add_navigation_parser(subparsers: Any) -> argparse.ArgumentParser:
     which.choices = tuple(which.choices or ()) + tuple(
         e for e in NAV_EXPERIMENTS if e not in (which.choices or ())
     )
-    which.help = (which.help or "") + "; tmaze: E6.1, ablation: E6.2, aces: E6.3 (Ch. 6)"
+    which.help = (which.help or "") + "; tmaze: E6.1, ablation: E6.2, aces: E6.3 (Ch. 6); a2: A2"
     _add_options(existing)
     other = existing.get_default("func")
 
@@ -161,6 +168,8 @@ def run_experiment(args: argparse.Namespace, progress: Any = None) -> dict[str, 
 
     from soda.experiments import e6_1_tmaze, e6_2_ablation, e6_3_aces
 
+    if args.which == "a2":
+        return _run_a2(args, progress)
     mod = {"tmaze": e6_1_tmaze, "ablation": e6_2_ablation, "aces": e6_3_aces}[args.which]
     cfg = mod.SCALES[args.scale]
     if getattr(args, "routes", None):
@@ -180,6 +189,33 @@ def run_experiment(args: argparse.Namespace, progress: Any = None) -> dict[str, 
         "aces": e6_3_aces.run_aces_experiment,
     }[args.which]
     return runner(
+        cfg, args.out, seed=args.seed, workers=args.workers, backend=args.backend,
+        address=args.address, scale=args.scale, progress=progress,
+    )  # fmt: skip
+
+
+def _run_a2(args: argparse.Namespace, progress: Any) -> dict[str, Any]:
+    from dataclasses import replace
+
+    from soda.experiments import a2_places
+
+    cfg = a2_places.SCALES[args.map][args.scale]
+    p1 = cfg.phase1
+    for field in ("gngs", "agents"):
+        if getattr(args, field, None):
+            p1 = replace(p1, **{field: getattr(args, field)})
+    if getattr(args, "hc_stop", None):
+        p1 = replace(p1, hc=replace(p1.hc, stop=args.hc_stop))
+    if getattr(args, "routes", None):
+        p1 = replace(p1, routes=tuple(args.routes[:1]))
+    cfg = replace(cfg, phase1=p1)
+    if getattr(args, "episodes", None):
+        cfg = replace(cfg, episodes=args.episodes)
+    conds = getattr(args, "conditions", None) or ()
+    if conds and not set(conds) <= {"A0", "A1", "A2"}:
+        raise ValueError(f"a2 runs A2 and A1 (and A0 if asked), not {', '.join(conds)}")
+    cfg = replace(cfg, a0="A0" in conds)
+    return a2_places.run_a2_experiment(
         cfg, args.out, seed=args.seed, workers=args.workers, backend=args.backend,
         address=args.address, scale=args.scale, progress=progress,
     )  # fmt: skip
@@ -206,17 +242,19 @@ def cmd_navigation(args: argparse.Namespace) -> int:
         TimeElapsedColumn(),
         TimeRemainingColumn(),
     )
-    label = {"tmaze": "E6.1 T-Maze", "ablation": "E6.2 ablation", "aces": "E6.3 ACES"}[args.which]
+    label = {"tmaze": "E6.1 T-Maze", "ablation": "E6.2 ablation", "aces": "E6.3 ACES",
+             "a2": "A2 over A1"}[args.which]  # fmt: skip
     with Progress(*columns, console=console, transient=not console.is_terminal) as bar:
         res = run_experiment(args, _Bar(bar, label))
     out = Console(width=max(Console().width, 160))
-    c = res["config"]
+    c = res["config"].get("phase1", res["config"])
     title = (f"{res['experiment']}, scale {args.scale} ({c['gngs']} GNGs x {c['agents']} agents x "
              f"{c['episodes']} episodes), seed {args.seed}")  # fmt: skip
     table = Table(title=title)
     cols = ["route", "condition", "agents", "episodes", "final_mean_steps", "final_sem_steps",
             "success_rate_last_100", "abstract_actions_per_success", "transition_entropy_bits",
             "visited_states"]  # fmt: skip
+    cols += [k for k in ("a1_actions_per_success", "episodes_to_90") if k in res["summary"][0]]
     for c in cols:
         table.add_column(c, justify="left" if c in ("route", "condition") else "right")
     for row in res["summary"]:

@@ -31,7 +31,9 @@ instances of one episode with the same progress vector ``i``. Its first instance
 state and its last instance's end state are *gateways*; a run that the episode's end cuts
 off ends in the pseudo-gateway ``END`` (the goal, for a successful episode).
 **Decision (only successful episodes):** the abstraction is built from successful episodes
-(a time-out wanders); ``traces_of`` keeps those. A *path segment* is the set of runs with the
+(a time-out wanders); ``traces_of`` keeps those. Where there are none (short runs), it may be
+built from the time-outs' traces, each without its last action (cut by the time-out, so
+neither its length nor its end is known); the experiment says so. A *path segment* is the set of runs with the
 same (start gateway, end gateway); its distinctive states are the start gateway and the
 runs' interior states (the start states of the instances after the first), its progress
 vector the runs' most common ``i``.
@@ -91,14 +93,19 @@ class ActionInstance:
         return self.end_winner == END
 
 
-def action_instances(traces: Sequence[EpisodeTrace]) -> list[ActionInstance]:
-    """Every A1 action of every trace (see the module docstring for ``tau_k``)."""
+def action_instances(
+    traces: Sequence[EpisodeTrace], successful: Sequence[bool] | None = None
+) -> list[ActionInstance]:
+    """Every A1 action of every trace (see the module docstring for ``tau_k``); the last
+    action of a trace marked unsuccessful (ended by the time-out) is left out."""
     out = []
     for e, tr in enumerate(traces):
         starts = np.asarray(tr.decision_steps, np.int64)
         n_poses = len(tr.poses)
         for k, s in enumerate(starts.tolist()):
             last = k == len(starts) - 1
+            if last and successful is not None and not successful[e]:
+                break
             stop = n_poses - 1 if last else int(starts[k + 1])
             end_w = END if last else int(tr.decision_winners[k + 1])
             out.append(
@@ -289,6 +296,20 @@ class Abstraction:
                 out[r.end]["end_actions"].append(r.action)
         return out
 
+    def gateway_events(self) -> list[dict[str, Any]]:
+        """Every time a run began or ended in a gateway: ``{"winner", "role" ("begin" |
+        "end"), "action" (the run's i), "pose" (x, y, theta where it began or ended),
+        "run"}``; a run cut by the episode's end has no end event."""
+        out = []
+        for k, r in enumerate(self.runs):
+            first, last = self.instances[r.instances[0]], self.instances[r.instances[-1]]
+            out.append({"winner": r.start, "role": "begin", "action": r.action,
+                        "pose": first.start_pose, "run": k})  # fmt: skip
+            if r.end != END:
+                out.append({"winner": r.end, "role": "end", "action": r.action,
+                            "pose": last.end_pose, "run": k})  # fmt: skip
+        return out
+
     def assign_units(self, W: np.ndarray, ids: Sequence[int]) -> None:
         """Give every unit (rows of prototypes ``W``, stable ids ``ids``) an element: its
         own if seen, else the element of the seen unit with the nearest prototype."""
@@ -336,22 +357,35 @@ class Abstraction:
         }
 
 
-def traces_of(results: Iterable[dict[str, Any]]) -> list[EpisodeTrace]:
+def traces_of(
+    results: Iterable[dict[str, Any]], *, failed_if_none: bool = False
+) -> tuple[list[EpisodeTrace], list[bool]]:
     """The recorded *successful* episodes of agents' results (``e6_common.run_agent_task``),
-    in agent and episode order."""
-    out = []
+    in agent and episode order, and their success flags. ``failed_if_none``: if none was
+    successful, every recorded episode (flagged unsuccessful)."""
+    out, ok = [], []
+    results = list(results)
     for r in results:
         for k in sorted(r.get("traces", {}), key=int):
             if r["log"]["success"][int(k)]:
                 out.append(EpisodeTrace.from_json(r["traces"][k]))
-    return out
+                ok.append(True)
+    if not out and failed_if_none:
+        for r in results:
+            for k in sorted(r.get("traces", {}), key=int):
+                out.append(EpisodeTrace.from_json(r["traces"][k]))
+                ok.append(False)
+    return out, ok
 
 
-def build_abstraction(traces: Sequence[EpisodeTrace]) -> Abstraction:
-    """Places, path segments and gateways from recorded A1 episodes (module docstring)."""
+def build_abstraction(
+    traces: Sequence[EpisodeTrace], successful: Sequence[bool] | None = None
+) -> Abstraction:
+    """Places, path segments and gateways from recorded A1 episodes (module docstring);
+    ``successful`` (default: all) flags each trace; see ``action_instances``."""
     if not traces:
         raise ValueError("no recorded episodes to build places, paths and gateways from")
-    inst = action_instances(traces)
+    inst = action_instances(traces, successful)
     split = kmeans_split([a.length for a in inst if not a.cut])
     runs = find_runs(inst, split)
     gateways = sorted({r.start for r in runs} | {r.end for r in runs if r.end != END})
