@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 
 import pytest
@@ -73,3 +74,52 @@ def test_tiny_a2_command_writes_results_and_reads_back(tmp_path, capsys):
     assert nav_commands.main(argv) == 0
     again = json.loads((out / "results.json").read_text())
     assert again["summary"] == res["summary"]
+
+
+def _route_trace(points, winners, actions):
+    """A trace whose decision k began at ``points[k]`` (x, y, theta) and whose last action
+    ended at ``points[-1]``; 10 primitive steps per metre (at least 5 per action)."""
+    import numpy as np
+
+    from soda.learn.navigation import EpisodeTrace
+
+    poses, starts = [], []
+    for a, b in itertools.pairwise(points):
+        n = max(5, int(10 * np.hypot(b[0] - a[0], b[1] - a[1])))
+        starts.append(len(poses))
+        poses.extend(np.linspace(a, b, n, endpoint=False).tolist())
+    poses.append(list(points[-1]))
+    return EpisodeTrace(np.array(poses), np.array(starts), np.array(winners), np.array(actions),
+                        np.full(len(starts), -1))  # fmt: skip
+
+
+def test_junction_gateways_from_the_tmaze_geometry():
+    from soda.experiments.a2_places import junction_gateways
+    from soda.learn.places import build_abstraction
+    from soda.sim.mapio import load_map
+
+    grid = load_map("tmaze")
+    # top-left -> bottom as in the traces: forward to the junction, four small turns, down the
+    # stem; forward actions are the long ones (at least 1.5 m), turns 5 steps
+    pts = [(0.9, 5.0, 0.0), (2.5, 5.0, 0.0), (4.9, 4.7, 0.0), (4.9, 4.7, -0.4),
+           (4.9, 4.7, -0.8), (4.9, 4.7, -1.2), (5.0, 4.3, -1.57), (5.1, 2.6, -1.57),
+           (5.0, 0.9, -1.57)]  # fmt: skip
+    winners = [1, 2, 3, 4, 5, 6, 7, 8]
+    actions = [0, 0, 3, 3, 3, 0, 0, 0]
+    ab = build_abstraction([_route_trace(pts, winners, actions)])
+    assert ab.gateways == (1, 3, 7)  # 6 -> 7 is a 0.4 m (short) forward nudge
+    j = junction_gateways(ab, grid)
+    assert j["junction_m"] == [4.2, 5.8, 4.2, 5.8]
+    assert (j["entering"], j["leaving"], j["holds"]) == ([3], [7], True)
+    # one long action through the junction along the top corridor, then turns: the gateways
+    # are at its two ends, none at the junction
+    pts2 = [(0.9, 5.0, 0.0), (9.1, 5.0, 0.0), (9.1, 5.0, 0.5), (9.1, 5.0, 1.0)]
+    ab2 = build_abstraction([_route_trace(pts2, [1, 2, 3], [0, 3, 3])])
+    assert ab2.gateways == (1, 2)
+    assert junction_gateways(ab2, grid) | {"junction_m": None} == {
+        "junction_m": None,
+        "margin_m": 0.5,
+        "entering": [],
+        "leaving": [],
+        "holds": False,
+    }

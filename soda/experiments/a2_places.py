@@ -131,10 +131,9 @@ SCALES: dict[str, dict[str, A2ExperimentConfig]] = {
             episodes=300,
         ),
         "quick": A2ExperimentConfig(
-            _phase1("A2", "tmaze", ("top_left", "bottom"), gngs=1, agents=2, episodes=150,
-                    gng_steps=100_000, max_steps=3000, record_last=50, smooth=10,
-                    checkpoint_every=50),
-            episodes=100,
+            _phase1("A2", "tmaze", ("top_left", "bottom"), gngs=1, agents=2, episodes=250,
+                    gng_steps=500_000, record_last=50, smooth=10, checkpoint_every=50),
+            episodes=60,
         ),
         "tiny": A2ExperimentConfig(
             _phase1("A2", "tmaze", ("top_left", "bottom"), gngs=1, agents=1, episodes=4,
@@ -163,9 +162,10 @@ SCALES: dict[str, dict[str, A2ExperimentConfig]] = {
         ),
     },
 }  # fmt: skip
-"""Per map: ``full`` the thesis's E6.1 / E6.3 sizes for phase 1; ``quick`` a few minutes on two
-cores (T-Maze: **time-out 3,000** primitive steps instead of 10,000, to fit; the learned A1
-route is about 1,000); ``tiny`` the smoke tests'."""
+"""Per map: ``full`` the thesis's E6.1 / E6.3 sizes for phase 1; ``quick`` the smallest run
+that records successful A1 episodes here (T-Maze: a 500,000-step GNG and 250 A1 episodes;
+with E6.1's quick 100,000-step GNG and 150 episodes no recorded episode reached the goal);
+``tiny`` the smoke tests'."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -276,6 +276,7 @@ def run_a2_experiment(
     """Phase 1, the abstraction, phase 2 (module docstring); writes ``results.json``, the
     figures and ``abstraction-gK.json``; returns the results."""
     from soda.learn.places import build_abstraction, traces_of
+    from soda.sim.mapio import load_map
 
     t0 = time.perf_counter()
     out = Path(out_dir)
@@ -363,6 +364,12 @@ def run_a2_experiment(
             _a1_per_success(agents, p1.success_window) if row["condition"] == CONDITION_A2
             else None
         )  # fmt: skip
+    shown = must_show(p1.map_name, scale, summary)
+    if p1.map_name == "tmaze":
+        grid = load_map(p1.map_name)
+        shown["junction_gateways"] = {
+            str(g): junction_gateways(ab, grid) for g, ab in abstractions.items()
+        }
     results: dict[str, Any] = {
         "format": RESULTS_FORMAT,
         "format_version": 1,
@@ -375,7 +382,7 @@ def run_a2_experiment(
         "gngs": run1["gngs"],
         "summary": summary,
         "tests": tests,
-        "must_show": must_show(p1.map_name, scale, summary),
+        "must_show": shown,
         "must_show_rules": MUST_SHOW_RULES,
         "thesis": THESIS,
         "definitions": A2_DEFINITIONS,
@@ -421,6 +428,36 @@ def _a1_per_success(agents: list[dict[str, Any]], window: int) -> float | None:
         ok = np.asarray(a["log"]["success"][-window:], bool)
         pooled.extend(np.asarray(a["a1_decisions"][-window:], np.float64)[ok].tolist())
     return float(np.mean(pooled)) if pooled else None
+
+
+def junction_gateways(ab: Any, grid: Any, margin: float = 0.5) -> dict[str, Any]:
+    """The T-Maze's gateways entering and leaving the junction, judged from the map's geometry.
+
+    The junction ``J`` is the square where the top corridor and the stem cross: centred on the
+    map's ``targets.junction``, half-sides half the stem's and the top corridor's widths
+    (``corridor_widths_m``). A gateway *enters* the junction if a run ends in it within
+    ``margin`` m of ``J`` having begun outside ``J``; it *leaves* it if a run begins in it
+    within ``margin`` of ``J`` and ends outside ``J``.
+    """
+    meta = grid.meta
+    cx, cy = meta["targets"]["junction"][:2]
+    hx = 0.5 * float(meta["corridor_widths_m"]["stem"])
+    hy = 0.5 * float(meta["corridor_widths_m"]["top"])
+
+    def inside(p: Any, m: float) -> bool:
+        return abs(p[0] - cx) <= hx + m and abs(p[1] - cy) <= hy + m
+
+    entering, leaving = set(), set()
+    for ev in ab.gateway_events():
+        if inside(ev["pose"], margin) and not inside(ev["other_pose"], 0.0):
+            (entering if ev["role"] == "end" else leaving).add(int(ev["winner"]))
+    return {
+        "junction_m": [cx - hx, cx + hx, cy - hy, cy + hy],
+        "margin_m": margin,
+        "entering": sorted(entering),
+        "leaving": sorted(leaving),
+        "holds": bool(entering) and bool(leaving),
+    }
 
 
 def must_show(map_name: str, scale: str | None, summary: list[dict[str, Any]]) -> dict[str, Any]:

@@ -299,15 +299,15 @@ class Abstraction:
     def gateway_events(self) -> list[dict[str, Any]]:
         """Every time a run began or ended in a gateway: ``{"winner", "role" ("begin" |
         "end"), "action" (the run's i), "pose" (x, y, theta where it began or ended),
-        "run"}``; a run cut by the episode's end has no end event."""
+        "other_pose" (where the run ended or began), "run"}``; a run cut by the episode's end has no end event."""
         out = []
         for k, r in enumerate(self.runs):
             first, last = self.instances[r.instances[0]], self.instances[r.instances[-1]]
             out.append({"winner": r.start, "role": "begin", "action": r.action,
-                        "pose": first.start_pose, "run": k})  # fmt: skip
+                        "pose": first.start_pose, "other_pose": last.end_pose, "run": k})  # fmt: skip
             if r.end != END:
                 out.append({"winner": r.end, "role": "end", "action": r.action,
-                            "pose": last.end_pose, "run": k})  # fmt: skip
+                            "pose": last.end_pose, "other_pose": first.start_pose, "run": k})  # fmt: skip
         return out
 
     def assign_units(self, W: np.ndarray, ids: Sequence[int]) -> None:
