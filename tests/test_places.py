@@ -130,3 +130,14 @@ def test_gateway_events_poses():
     ev = [(e["winner"], e["role"], e["action"], e["pose"][0]) for e in ab.gateway_events()]
     # run 0 begins at step 0 in 10, ends at step 190 in 12; run 1 begins at 201 in 21 (cut)
     assert ev == [(10, "begin", 0, 0.0), (12, "end", 0, 1.9), (21, "begin", 0, 2.01)]
+
+
+def test_kmeans_split_on_log_lengths_by_hand():
+    # ln: {ln 10, ln 10} vs {ln 1000}: centres 10 and 1000, theta = sqrt(10 * 1000) = 100
+    sp = kmeans_split([10, 10, 1000], log=True)
+    assert sp.short_centre == pytest.approx(10.0) and sp.long_centre == pytest.approx(1000.0)
+    assert sp.threshold == pytest.approx(100.0) and sp.to_json()["scale"] == "log"
+    # the linear split of the same lengths: midpoint of 10 and 1000
+    assert kmeans_split([10, 10, 1000]).threshold == 505.0
+    with pytest.raises(ValueError, match="lengths > 0"):
+        kmeans_split([0, 5, 9], log=True)

@@ -111,6 +111,8 @@ class A2ExperimentConfig:
     """Trailing window of ``episodes_to_90`` (episodes)."""
     record_last: int = 3
     """Recorded last phase-2 episodes per A2 agent."""
+    log_lengths: bool = False
+    """k-means on ln(tau) instead of tau (``places.kmeans_split``)."""
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -177,13 +179,14 @@ def _abstraction_of(task: dict[str, Any]) -> Any:
     from soda.learn.places import build_abstraction, traces_of
 
     results = [json.loads(Path(p).read_text()) for p in task["trace_sources"]]
-    return build_abstraction(*traces_of(results, failed_if_none=True))
+    return build_abstraction(*traces_of(results, failed_if_none=True),
+                             log_lengths=task["log_lengths"])  # fmt: skip
 
 
 def _a2_signature(task: dict[str, Any]) -> dict[str, Any]:
     """What an A2 agent's result depends on (a saved one is read back only if it matches)."""
     keys = ("map", "start", "goal", "max_steps", "seed", "a1_seed", "gng_sha1", "nav", "tf",
-            "hc", "a2", "record_last", "trace_sources")  # fmt: skip
+            "hc", "a2", "record_last", "trace_sources", "log_lengths")  # fmt: skip
     return rounded({k: task[k] for k in keys})
 
 
@@ -295,7 +298,7 @@ def run_a2_experiment(
         doc: dict[str, Any] = {"gng": g, "traces": len(traces), "successful_traces": sum(ok),
                                "from_timeouts": bool(traces) and not any(ok)}  # fmt: skip
         if traces:
-            ab = build_abstraction(traces, ok)
+            ab = build_abstraction(traces, ok, log_lengths=cfg.log_lengths)
             abstractions[g] = ab
             traces_by_gng[g] = traces
             doc |= ab.summary()
@@ -331,6 +334,7 @@ def run_a2_experiment(
                     "episodes": n2,
                     "record_last": min(cfg.record_last, n2),
                     "a2": asdict(cfg.a2),
+                    "log_lengths": cfg.log_lengths,
                     "units": n2,
                     "cost": float(n2),
                 }

@@ -100,6 +100,8 @@ def _add_options(p: argparse.ArgumentParser) -> None:
             "re-run with the full scale's numbers continues where it stopped)")  # fmt: skip
     add("--map", choices=A2_MAPS, default="tmaze",
         help="a2: the map (tmaze: top-left -> bottom; aces4: its task)")  # fmt: skip
+    add("--log-lengths", action="store_true",
+        help="a2: split A1 actions into long and short by k-means on log length")  # fmt: skip
     add_hc_stop(add)
 
 
@@ -214,7 +216,7 @@ def _run_a2(args: argparse.Namespace, progress: Any) -> dict[str, Any]:
     conds = getattr(args, "conditions", None) or ()
     if conds and not set(conds) <= {"A0", "A1", "A2"}:
         raise ValueError(f"a2 runs A2 and A1 (and A0 if asked), not {', '.join(conds)}")
-    cfg = replace(cfg, a0="A0" in conds)
+    cfg = replace(cfg, a0="A0" in conds, log_lengths=bool(getattr(args, "log_lengths", False)))
     return a2_places.run_a2_experiment(
         cfg, args.out, seed=args.seed, workers=args.workers, backend=args.backend,
         address=args.address, scale=args.scale, progress=progress,

@@ -22,7 +22,10 @@ ending in ``w_{k+1}`` (the last action of an episode ends in the episode's end, 
 one-dimensional lengths ``tau`` (not their logarithm: the thesis says "cluster ... into two
 sets"), centres started at the smallest and largest length and iterated until the
 assignment is stable; an instance is *long* iff it is nearer the larger centre, i.e.
-``tau > theta = (c_short + c_long) / 2``. **Decision:** the cut-off last action of every
+``tau > theta = (c_short + c_long) / 2``. Our A1 lengths are heavy-tailed (an HC step that
+runs to its cap takes 1,000-2,000 steps), so on the linear scale the "long" cluster can be a
+handful of such outliers; ``log_lengths`` clusters ``ln tau`` instead (``theta`` = the
+geometric mean of the centres), an option, not the default. **Decision:** the cut-off last action of every
 episode (ended by the goal test, so its length is truncated) is classified by ``theta`` but
 does not enter the clustering.
 
@@ -54,6 +57,7 @@ cover the whole feature set.
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -132,11 +136,13 @@ class LengthSplit:
     iterations: int
     n_short: int
     n_long: int
+    cut: float | None = None
+    """theta when not the centres' midpoint (log-length k-means: their geometric mean)."""
 
     @property
     def threshold(self) -> float:
         """theta: an action of ``tau > theta`` primitive steps is long."""
-        return 0.5 * (self.short_centre + self.long_centre)
+        return self.cut if self.cut is not None else 0.5 * (self.short_centre + self.long_centre)
 
     def is_long(self, length: float) -> bool:
         return float(length) > self.threshold
@@ -149,13 +155,24 @@ class LengthSplit:
             "n_short": self.n_short,
             "n_long": self.n_long,
             "iterations": self.iterations,
+            "scale": "linear" if self.cut is None else "log",
         }
 
 
-def kmeans_split(lengths: Iterable[float], max_iter: int = 100) -> LengthSplit:
+def kmeans_split(
+    lengths: Iterable[float], max_iter: int = 100, *, log: bool = False
+) -> LengthSplit:
     """Lloyd's k-means, k = 2, on 1-D lengths: centres start at min and max; each point goes
-    to the nearer centre (a tie: short); centres = cluster means; until no point moves."""
+    to the nearer centre (a tie: short); centres = cluster means; until no point moves.
+    ``log``: cluster ``ln tau`` instead (the centres and threshold are then reported back in
+    steps, ``exp`` of the log-space values)."""
     x = np.asarray(list(lengths), dtype=np.float64)
+    if log:
+        if x.size and float(x.min()) <= 0:
+            raise ValueError("log-length k-means needs lengths > 0")
+        s = kmeans_split(np.log(x), max_iter)
+        lo, hi = math.exp(s.short_centre), math.exp(s.long_centre)
+        return LengthSplit(lo, hi, s.iterations, s.n_short, s.n_long, math.sqrt(lo * hi))
     if x.size < 2 or float(x.min()) == float(x.max()):
         raise ValueError(
             f"k-means needs at least two different action lengths to split, got {x.tolist()}"
@@ -379,14 +396,18 @@ def traces_of(
 
 
 def build_abstraction(
-    traces: Sequence[EpisodeTrace], successful: Sequence[bool] | None = None
+    traces: Sequence[EpisodeTrace],
+    successful: Sequence[bool] | None = None,
+    *,
+    log_lengths: bool = False,
 ) -> Abstraction:
     """Places, path segments and gateways from recorded A1 episodes (module docstring);
-    ``successful`` (default: all) flags each trace; see ``action_instances``."""
+    ``successful`` (default: all) flags each trace (see ``action_instances``);
+    ``log_lengths``: the k-means on ``ln tau`` (``kmeans_split``)."""
     if not traces:
         raise ValueError("no recorded episodes to build places, paths and gateways from")
     inst = action_instances(traces, successful)
-    split = kmeans_split([a.length for a in inst if not a.cut])
+    split = kmeans_split([a.length for a in inst if not a.cut], log=log_lengths)
     runs = find_runs(inst, split)
     gateways = sorted({r.start for r in runs} | {r.end for r in runs if r.end != END})
     gate = set(gateways)
