@@ -111,6 +111,7 @@ def test_junction_gateways_from_the_tmaze_geometry():
     j = junction_gateways(ab, grid)
     assert j["junction_m"] == [4.2, 5.8, 4.2, 5.8]
     assert (j["entering"], j["leaving"], j["holds"]) == ([3], [7], True)
+    assert (j["gateways"], j["gateways_not_at_junction"]) == (3, 1)
     # one long action through the junction along the top corridor, then turns: the gateways
     # are at its two ends, none at the junction
     pts2 = [(0.9, 5.0, 0.0), (9.1, 5.0, 0.0), (9.1, 5.0, 0.5), (9.1, 5.0, 1.0)]
@@ -122,4 +123,6 @@ def test_junction_gateways_from_the_tmaze_geometry():
         "entering": [],
         "leaving": [],
         "holds": False,
+        "gateways": 2,
+        "gateways_not_at_junction": 2,
     }

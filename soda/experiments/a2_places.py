@@ -441,7 +441,9 @@ def junction_gateways(ab: Any, grid: Any, margin: float = 0.5) -> dict[str, Any]
     map's ``targets.junction``, half-sides half the stem's and the top corridor's widths
     (``corridor_widths_m``). A gateway *enters* the junction if a run ends in it within
     ``margin`` m of ``J`` having begun outside ``J``; it *leaves* it if a run begins in it
-    within ``margin`` of ``J`` and ends outside ``J``.
+    within ``margin`` of ``J`` and ends outside ``J``. ``holds`` says both exist; with
+    aliased units (a winner seen all along a corridor) nearly every unit can be a gateway,
+    so ``gateways`` and ``gateways_not_at_junction`` say how selective that is.
     """
     meta = grid.meta
     cx, cy = meta["targets"]["junction"][:2]
@@ -461,6 +463,8 @@ def junction_gateways(ab: Any, grid: Any, margin: float = 0.5) -> dict[str, Any]
         "entering": sorted(entering),
         "leaving": sorted(leaving),
         "holds": bool(entering) and bool(leaving),
+        "gateways": len(ab.gateways),
+        "gateways_not_at_junction": len(set(ab.gateways) - entering - leaving),
     }
 
 
