@@ -123,3 +123,70 @@ def test_a2_needs_options_and_valid_params(setup):
         A2Params(max_a1=0)
     with pytest.raises(ValueError, match="fail_reward"):
         A2Params(fail_reward=5.0)
+
+
+class _Scripted:
+    """Stands in for ``NavigationAgent.act_steps`` / ``state``: every A1 action takes 5 steps
+    of reward -1 and lands in the next scripted state."""
+
+    def __init__(self, agent, states):
+        self.states = list(states)
+        self.k = 0
+        agent.nav.state = lambda: self.states[self.k]
+        agent.nav.act_steps = self.act_steps
+        self.actions = []
+
+    def act_steps(self, a, watch, *, learn=True):
+        from soda.learn.navigation import Decision
+
+        self.actions.append(a)
+        s = self.states[self.k]
+        yield None
+        self.k += 1
+        return Decision(s, a, self.states[self.k], [-1.0] * 5, False, None, None)
+
+
+class _Watch:
+    reached = False
+    cut = False
+
+
+def _q(learner, s):
+    return learner.q(s)
+
+
+@pytest.mark.parametrize(
+    ("path", "status", "n"),
+    [
+        ("reach", REACHED, 2),  # u3 -> u3 -> u4 (the target)
+        ("leave", LEFT, 1),  # u3 -> u5 (path 1's interior: outside place 1)
+        ("cap", CAP, 2),  # u3 -> u2 -> u3, cap 2
+    ],
+)
+def test_gateway_option_terminations_and_backups_by_hand(setup, path, status, n):
+    from soda.learn.options import drive
+
+    agent, u = fresh(setup, seed=3, max_a1=2)
+    o = agent.options[1]  # place 1 -> gateway u4
+    st = {
+        "reach": [(0, 0, u[3]), (0, 1, u[3]), (0, 2, u[4])],
+        "leave": [(0, 0, u[3]), (0, 1, u[5])],
+        "cap": [(0, 0, u[3]), (0, 1, u[2]), (0, 2, u[3])],
+    }[path]
+    sc = _Scripted(agent, st)
+    out = drive(agent.option_steps(o, _Watch(), learn=True))
+    assert (out.status, out.a1_actions, out.steps) == (status, n, 5 * n)
+    assert agent.clock == 5 * n
+    L = agent.option_learners[o]
+    a0 = sc.actions[0]
+    # alpha 0.1, rho = -5 per A1 action, gamma 1, Q = 0 at first
+    if path == "reach":
+        # 1st backup bootstraps from Q(s1, a1) = 0: Q(s0, a0) = -0.5; the terminal one has
+        # target -5 with traces e(s0, a0) = lambda = 0.9: Q(s1,a1) = -0.5, Q(s0,a0) -= 0.45
+        assert _q(L, st[1])[sc.actions[1]] == pytest.approx(-0.5)
+        assert _q(L, st[0])[a0] == pytest.approx(-0.5 - 0.45)
+    elif path == "leave":
+        assert _q(L, st[0])[a0] == pytest.approx(0.1 * (-5 - 100))
+    else:  # truncated at the cap: the last backup bootstraps, no fail reward
+        assert _q(L, st[0])[a0] == pytest.approx(-0.5 - 0.45)
+        assert _q(L, st[1])[sc.actions[1]] == pytest.approx(-0.5)
