@@ -132,7 +132,10 @@ def add_navigation_parser(subparsers: Any) -> argparse.ArgumentParser:
     which.choices = tuple(which.choices or ()) + tuple(
         e for e in NAV_EXPERIMENTS if e not in (which.choices or ())
     )
-    which.help = (which.help or "") + "; tmaze: E6.1, ablation: E6.2, aces: E6.3 (Ch. 6); a2: A2"
+    which.help = (
+        (which.help or "")
+        + "; tmaze: E6.1, ablation: E6.2, aces: E6.3 (Ch. 6); a2: A2 places, paths and gateways (Sec. 7.2.2)"
+    )
     _add_options(existing)
     other = existing.get_default("func")
 
