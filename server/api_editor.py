@@ -144,7 +144,7 @@ def _unprocessable(errors: list[tuple[list[Any], str]]) -> JSONResponse:
 
 
 def _error(status: int, message: str) -> JSONResponse:
-    return JSONResponse({"detail": message}, status_code=status)
+    return JSONResponse({"detail": message, "message": message}, status_code=status)
 
 
 def _iso(t: float) -> str:

@@ -16,8 +16,12 @@ Endpoints (the OpenAPI schema at ``/openapi.json`` has every body and answer)::
     DELETE /api/maps/{name}               user maps only (built-ins: 403)
     POST   /api/runs                      {"kind", "map", "seed", "params", "speed", "paused"} -> 201 {"id"}
                                           kinds: explore | walk | options | navigate | experiment (GET /api/kinds)
-    GET    /api/runs                      every run, newest first
-    GET    /api/runs/{id}                 status, progress (steps, episodes, ...), config, ...
+    GET    /api/runs                      every run, newest first; ?kind= &map= &status= &tag=
+    GET    /api/runs/{id}                 status, progress (steps, episodes, ...), config, name, tags
+    PATCH  /api/runs/{id}                 {"name", "tags"}: rename, retag (server.api_records)
+    DELETE /api/runs/{id}                 an ended run's rows and folder (a live one: 409)
+    GET    /api/runs/{id}/greedy          navigate: one greedy episode of the learned policy
+    GET    /api/compare?runs=ID,ID,...    their metric series aligned by episode or step; ?format=csv
     POST   /api/runs/{id}/pause|resume|step|stop
     POST   /api/runs/{id}/speed           {"speed": "x1" | "x10" | "max"}
     GET    /api/runs/{id}/metrics         JSON series per key; ?format=csv; ?key=...
@@ -27,8 +31,9 @@ Endpoints (the OpenAPI schema at ``/openapi.json`` has every body and answer)::
     GET    /api/scene                     which run the scene shows
     POST   /api/scene/watch               {"run_id"}: show that run
 
-Errors: every 4xx carries ``detail``; validation errors (422) list ``detail`` entries with
-``loc`` (the field) and ``msg`` (the problem), and ``message`` joins them in one line.
+Errors: every 4xx carries ``detail`` and ``message`` (one line); validation errors (422)
+list ``detail`` entries with ``loc`` (the field) and ``msg`` (the problem), and ``message``
+joins them.
 
 Access: with a ``token``, every request (pages, REST, events, websockets) must carry it as
 ``Authorization: Bearer T``, ``?token=T`` or the ``soda_token`` cookie, which the app sets
@@ -61,7 +66,7 @@ from starlette.datastructures import Headers, MutableHeaders
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 import soda
-from server import api_demo, api_editor
+from server import api_demo, api_editor, api_records
 from server import models as m
 from server.runs import RunError, RunManager
 from server.store import MapConflict, MapFieldError, MapStore, Store, grid_png, grid_rle
@@ -107,7 +112,8 @@ def unprocessable(loc: list[Any], msg: str) -> JSONResponse:
 
 
 def _error(status: int, message: str) -> JSONResponse:
-    return JSONResponse({"detail": message}, status_code=status)
+    """A 4xx/5xx with one message: ``detail`` and ``message`` (as a 422's) carry it."""
+    return JSONResponse({"detail": message, "message": message}, status_code=status)
 
 
 def _clean_errors(errors: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], str]:
@@ -131,10 +137,26 @@ def _clean_errors(errors: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], s
         elif kind == "union_tag_not_found":
             loc = ["body", "kind"]
             msg = f"field required: one of {kinds}"
+        elif kind == "extra_forbidden" and len(loc) == 2 and loc[0] == "body":
+            msg = _misplaced(str(loc[1]), e.get("input"), msg)
+        elif kind == "string_pattern_mismatch" and ctx.get("pattern") in m.PATTERN_WORDS:
+            msg = m.PATTERN_WORDS[ctx["pattern"]]
         out.append({"loc": loc, "msg": msg, "type": kind})
         field = ".".join(str(p) for p in loc[1:]) if len(loc) > 1 else ".".join(map(str, loc))
         parts.append(f"{field or 'body'}: {msg}")
     return out, "; ".join(parts)
+
+
+def _misplaced(field: str, value: Any, msg: str) -> str:
+    """An unknown top-level field of a run body that is some kind's param: say so."""
+    owners = sorted(k for k, model in m.PARAMS_MODELS.items() if field in model.model_fields)
+    if not owners:
+        return "not a field of the body (unknown fields are refused, the schema at /openapi.json lists them)"
+    shown = json.dumps(value) if isinstance(value, int | float | str | bool) else "..."
+    return (
+        f"not a field of the body: {field!r} is a parameter of {', '.join(owners)} runs and "
+        f'belongs under params, e.g. "params": {{"{field}": {shown}}}'
+    )
 
 
 # -- access token (plumbing: a pure ASGI middleware, so websockets are covered too) ----------
@@ -409,7 +431,8 @@ def create_app(
         detail = exc.detail
         if exc.status_code == 413:
             detail = f"upload too large: at most {max_upload_bytes / (1024 * 1024):g} MB"
-        return JSONResponse({"detail": detail}, status_code=exc.status_code, headers=exc.headers)
+        body = {"detail": detail, "message": detail if isinstance(detail, str) else str(detail)}
+        return JSONResponse(body, status_code=exc.status_code, headers=exc.headers)
 
     @app.exception_handler(RunError)
     async def on_run_error(_: Request, exc: RunError) -> JSONResponse:
@@ -565,13 +588,21 @@ def create_app(
         if problem is not None:
             return unprocessable(["body", *problem[0]], problem[1])
         row = manager.create(
-            body.kind, body.map, body.seed, body.params.model_dump(), body.speed, body.paused
-        )
+            body.kind, body.map, body.seed, body.params.model_dump(), body.speed, body.paused,
+            name=(body.name or "").strip() or None, tags=api_records.unique(body.tags),
+        )  # fmt: skip
         return JSONResponse({"id": row["id"], "status": "queued"}, status_code=201)
 
     @api.get("/runs", response_model=m.RunList, tags=["runs"])
-    def list_runs() -> dict[str, Any]:
-        return {"runs": [_run_out(r) for r in manager.list()]}
+    def list_runs(
+        kind: Annotated[str | None, Query(max_length=40, description="Only runs of this kind.")] = None,
+        map: Annotated[str | None, Query(max_length=200, description="Only runs on this map.")] = None,
+        status: Annotated[str | None, Query(max_length=40, description="Only runs in this status.")] = None,
+        tag: Annotated[str | None, Query(max_length=40, description="Only runs carrying this tag.")] = None,
+    ) -> dict[str, Any]:  # fmt: skip
+        """Every run, newest first; ``kind``, ``map``, ``status`` and ``tag`` narrow the list."""
+        rows = api_records.filter_runs(manager.list(), kind=kind, map=map, status=status, tag=tag)
+        return {"runs": [_run_out(r) for r in rows]}
 
     @api.get("/runs/{run_id}", response_model=m.Run, tags=["runs"], responses={404: {}})
     def get_run(run_id: str) -> dict[str, Any]:
@@ -742,6 +773,7 @@ def create_app(
     app.include_router(api)
     app.include_router(api_editor.build_router(store, maps, manager))
     app.include_router(api_demo.build_router(store, maps, manager))
+    app.include_router(api_records.build_router(store, maps, manager, _run_out))
 
     if lab_scene is not None and scene is True:
         try:

@@ -19,7 +19,7 @@ from __future__ import annotations
 import importlib
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StringConstraints, model_validator
 
 from soda.learn.explore import ExploreConfig
 from soda.learn.gng import GNGParams
@@ -40,6 +40,23 @@ MAP_NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$"
 """User map names: letters, digits, ``_`` and ``-``, at most 64, no dots or slashes."""
 
 RUN_ID_PATTERN = r"^[0-9a-f]{12}$"
+
+RUN_NAME_MAX = 200
+"""A run's ``name``: free text, at most this many characters."""
+
+TAG_PATTERN = r"^[^,]+$"
+RunTag = Annotated[str, StringConstraints(strip_whitespace=True, min_length=1, max_length=40, pattern=TAG_PATTERN)]  # fmt: skip
+"""One tag of a run: 1-40 characters, no comma (lists of tags are written with commas)."""
+
+PATTERN_WORDS: dict[str, str] = {
+    RUN_ID_PATTERN: "must be a run id: 12 hex digits (0-9, a-f), as GET /api/runs lists them",
+    MAP_NAME_PATTERN: "must be 1-64 letters, digits, '_' or '-', starting with a letter or digit (no dots, slashes or spaces)",
+    r"^[A-Za-z0-9_-]{1,64}$": "must be 1-64 letters, digits, '_' or '-' (a name of the map's starts or targets)",
+    TAG_PATTERN: "must not contain a comma",
+    "^(json|csv)$": "must be 'json' or 'csv'",
+    "^(episode|step)$": "must be 'episode' or 'step'",
+}  # fmt: skip
+"""Each pattern of this API in words: validation errors say these instead of the regex."""
 
 
 class _Strict(BaseModel):
@@ -184,6 +201,8 @@ class _RunCreateBase(_Strict):
     seed: int = Field(0, ge=0, le=2**31 - 1, description="Seeds the walk and the motor and laser noise.")  # fmt: skip
     speed: Speed | None = Field(None, description="Initial speed; null: the kind's default (explore 'max', walk 'x1').")  # fmt: skip
     paused: bool = Field(False, description="Start paused (then 'step' advances one primitive step).")  # fmt: skip
+    name: str | None = Field(None, max_length=RUN_NAME_MAX, description="A name for the run (free text, at most 200 characters); PATCH /api/runs/{id} changes it.")  # fmt: skip
+    tags: list[RunTag] = Field(default_factory=list, max_length=20, description="Labels for finding and grouping runs (at most 20, each 1-40 characters, no comma); GET /api/runs?tag=T lists the runs that carry T.")  # fmt: skip
 
 
 class ExploreCreate(_RunCreateBase):
@@ -225,6 +244,13 @@ RunCreate = Annotated[
 ]
 
 
+class RunEdit(_Strict):
+    """``PATCH /api/runs/{id}``: the fields sent are changed, the others kept."""
+
+    name: str | None = Field(None, max_length=RUN_NAME_MAX, description="The new name; null or empty: no name.")  # fmt: skip
+    tags: list[RunTag] | None = Field(None, max_length=20, description="The new tags (they replace the old ones); [] removes them all.")  # fmt: skip
+
+
 class SpeedRequest(_Strict):
     speed: Speed
 
@@ -264,6 +290,8 @@ class Run(BaseModel):
     created: str
     updated: str
     error: str | None
+    name: str | None = Field(None, description="The run's name (null: none).")
+    tags: list[str] = Field(default_factory=list, description="The run's tags.")
 
 
 class RunList(BaseModel):
@@ -342,6 +370,54 @@ class KindInfo(BaseModel):
 
 class KindList(BaseModel):
     kinds: list[KindInfo]
+
+
+class CompareRun(BaseModel):
+    id: str
+    kind: str
+    map: str
+    seed: int
+    status: RunStatus
+    name: str | None
+    tags: list[str]
+    condition: str | None = Field(None, description="navigate: A1, TF or A0; options: tf, hc or a1.")  # fmt: skip
+    group: str = Field(description="The runs of one group share kind, map and params (seed and gng_run aside).")  # fmt: skip
+
+
+class CompareSeries(BaseModel):
+    x: list[int] = Field(description="The episodes (or steps) where any of the runs has a value.")  # fmt: skip
+    values: dict[str, list[float | None]] = Field(description="run id -> its (smoothed) value at each x, null where it has none.")  # fmt: skip
+
+
+class CompareGroup(BaseModel):
+    group: str
+    runs: list[str]
+    series: dict[str, dict[str, list[float | None]]] = Field(description="key -> {'mean', 'se', 'n'} at each x of the key's series: mean over the group's runs with a value there, s.e. = sample std / sqrt(n) (null for n < 2).")  # fmt: skip
+
+
+class Compare(BaseModel):
+    by: Literal["episode", "step"]
+    smooth: int
+    runs: list[CompareRun]
+    keys: list[str] = Field(description="The metric keys every compared run logged (or those asked for).")  # fmt: skip
+    definitions: dict[str, str]
+    series: dict[str, CompareSeries]
+    groups: list[CompareGroup]
+
+
+class GreedyEpisode(BaseModel):
+    run_id: str
+    condition: str
+    steps: int = Field(description="Primitive steps of the episode.")
+    decisions: int = Field(description="Actions the navigation learner chose (A1/TF actions, or A0 steps).")  # fmt: skip
+    success: bool
+    reward: float
+    poses: list[list[float]] = Field(description="[x m, y m, theta rad]: the start, then after each step.")  # fmt: skip
+    decision_steps: list[int] = Field(description="Index into poses where each decision began.")  # fmt: skip
+    hc_steps: list[int] = Field(description="Index into poses where each A1 action's HC climb began (-1: none).")  # fmt: skip
+    start: list[float]
+    goal: list[float]
+    goal_radius: float
 
 
 class SceneWatch(BaseModel):

@@ -33,6 +33,7 @@ import multiprocessing as mp
 import os
 import queue
 import secrets
+import shutil
 import threading
 import time
 from collections import deque
@@ -155,6 +156,8 @@ class RunManager:
         params: dict[str, Any],
         speed: str | None = None,
         paused: bool = False,
+        name: str | None = None,
+        tags: tuple[str, ...] | list[str] = (),
     ) -> dict[str, Any]:
         """Insert a queued run (params already validated) and schedule it."""
         if kind not in RUN_KINDS or kind not in PARAMS_MODELS:
@@ -164,7 +167,7 @@ class RunManager:
             raise RunError(503, "the server is shutting down")
         run_id = secrets.token_hex(6)
         speed = speed or DEFAULT_SPEED.get(kind, "max")
-        row = self.store.insert_run(run_id, kind, map_name, seed, params, speed)
+        row = self.store.insert_run(run_id, kind, map_name, seed, params, speed, name, tags)
         run_dir = self.store.run_dir(run_id)
         run_dir.mkdir(parents=True, exist_ok=True)
         config = {"kind": kind, "map": map_name, "seed": seed, "speed": speed, "params": params}
@@ -175,6 +178,20 @@ class RunManager:
             if paused:
                 self._live[run_id]["start_paused"] = True
         return row
+
+    def delete(self, run_id: str) -> None:
+        """Remove an ended run (finished, failed, stopped, interrupted): its rows and its
+        folder. A queued, running or paused run is refused (409): stop it first."""
+        with self._lock:
+            row = self.get(run_id)
+            if row is None:
+                raise RunError(404, f"no run with id {run_id!r}")
+            live = run_id in self._workers or any(r == run_id for r, _ in self._pending)
+            if live or row["status"] not in (*TERMINAL_STATUSES, "interrupted"):
+                raise RunError(409, f"run {run_id} is {row['status']}: stop it before deleting it")  # fmt: skip
+            self.store.delete_run(run_id)
+            self._live.pop(run_id, None)
+        shutil.rmtree(self.store.run_dir(run_id), ignore_errors=True)
 
     def control(self, run_id: str, cmd: str, speed: str | None = None) -> dict[str, Any]:
         """Apply pause | resume | step | speed | stop; returns the run row after it."""

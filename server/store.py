@@ -6,7 +6,9 @@ Tables:
              (the validated params, JSON), ``speed``, ``code_version`` (``soda.__version__``
              plus the git revision when there is one), ``status``, ``pid``, ``heartbeat``
              (epoch s of the worker's last sign of life), ``progress`` (JSON), ``created``,
-             ``updated`` (epoch s), ``error``.
+             ``updated`` (epoch s), ``error``, ``name`` (free text or NULL), ``tags`` (JSON list
+             of strings). Databases written before ``name`` and ``tags`` existed get the
+             two columns on opening (``ADDED_COLUMNS``); their runs have no name, no tags.
 ``metrics``  long format: ``run_id``, ``step``, ``episode``, ``key``, ``value``.
 
 Artifacts live in ``DATA/runs/<id>/`` (GNG, checkpoints, figures, metrics.csv). User maps
@@ -62,7 +64,9 @@ CREATE TABLE IF NOT EXISTS runs (
     progress TEXT NOT NULL,
     created REAL NOT NULL,
     updated REAL NOT NULL,
-    error TEXT
+    error TEXT,
+    name TEXT,
+    tags TEXT NOT NULL DEFAULT '[]'
 );
 CREATE TABLE IF NOT EXISTS metrics (
     run_id TEXT NOT NULL,
@@ -73,6 +77,9 @@ CREATE TABLE IF NOT EXISTS metrics (
 );
 CREATE INDEX IF NOT EXISTS metrics_run ON metrics (run_id, key, step);
 """
+
+ADDED_COLUMNS = {"name": "TEXT", "tags": "TEXT NOT NULL DEFAULT '[]'"}
+"""Columns of ``runs`` added after the first release: added to an older database on opening."""
 
 UNFINISHED = ("queued", "running", "paused")
 VERSIONS_DIR = ".versions"  # DATA/maps/.versions/NAME.N.yaml + .pgm: overwritten user maps
@@ -111,7 +118,15 @@ class Store:
         self._db.execute("PRAGMA synchronous=NORMAL")
         self._db.execute("PRAGMA busy_timeout=5000")
         self._db.executescript(SCHEMA)
+        self._migrate()
         self.code_version = code_version()
+
+    def _migrate(self) -> None:
+        """Add the columns an older ``lab.sqlite`` lacks (``ADDED_COLUMNS``); rows keep theirs."""
+        have = {r["name"] for r in self._db.execute("PRAGMA table_info(runs)")}
+        for col, decl in ADDED_COLUMNS.items():
+            if col not in have:
+                self._db.execute(f"ALTER TABLE runs ADD COLUMN {col} {decl}")
 
     def close(self) -> None:
         with self._lock:
@@ -122,15 +137,23 @@ class Store:
 
     # -- runs ---------------------------------------------------------------------------
     def insert_run(
-        self, run_id: str, kind: str, map_name: str, seed: int, config: dict, speed: str
+        self,
+        run_id: str,
+        kind: str,
+        map_name: str,
+        seed: int,
+        config: dict,
+        speed: str,
+        name: str | None = None,
+        tags: Iterable[str] = (),
     ) -> dict[str, Any]:
         now = time.time()
         progress = {"steps": 0, "episodes": 0, "total": config.get("steps"), "checkpoint_step": 0}
         with self._lock:
             self._db.execute(
                 "INSERT INTO runs (id, kind, map, seed, config, speed, code_version, status, pid,"
-                " heartbeat, progress, created, updated, error)"
-                " VALUES (?, ?, ?, ?, ?, ?, ?, 'queued', NULL, NULL, ?, ?, ?, NULL)",
+                " heartbeat, progress, created, updated, error, name, tags)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?, 'queued', NULL, NULL, ?, ?, ?, NULL, ?, ?)",
                 (
                     run_id,
                     kind,
@@ -142,6 +165,8 @@ class Store:
                     json.dumps(progress),
                     now,
                     now,
+                    name,
+                    json.dumps(list(tags)),
                 ),
             )
         row = self.get_run(run_id)
@@ -152,6 +177,22 @@ class Store:
         with self._lock:
             self._db.execute("DELETE FROM runs WHERE id = ?", (run_id,))
             self._db.execute("DELETE FROM metrics WHERE run_id = ?", (run_id,))
+
+    def set_labels(
+        self,
+        run_id: str,
+        name: str | None = None,
+        tags: Iterable[str] | None = None,
+        *,
+        set_name: bool = True,
+    ) -> None:
+        """Set a run's ``name`` (when ``set_name``; None clears it) and ``tags`` (when given)."""
+        fields: dict[str, Any] = {}
+        if set_name:
+            fields["name"] = name
+        if tags is not None:
+            fields["tags"] = json.dumps(list(tags))
+        self.update_run(run_id, **fields)
 
     def update_run(self, run_id: str, **fields: Any) -> None:
         """Set columns; ``progress`` is merged into the stored JSON, not replaced."""
@@ -247,6 +288,7 @@ def _row(row: sqlite3.Row) -> dict[str, Any]:
     d = dict(row)
     d["config"] = json.loads(d["config"])
     d["progress"] = json.loads(d["progress"])
+    d["tags"] = json.loads(d.get("tags") or "[]")
     return d
 
 
