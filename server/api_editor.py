@@ -413,6 +413,10 @@ def build_router(store: Any, maps: Any, manager: Any) -> APIRouter:
         if name in maps.builtin_names():
             msg = f"'{name}' is a built-in map: save your copy under another name"
             return [{"loc": ["body", "name"], "msg": msg, "severity": "error"}]
+        other = maps.case_clash(name)
+        if other is not None:
+            msg = f"map name '{name}' differs from the existing map '{other}' only in letter case: choose another name"  # fmt: skip
+            return [{"loc": ["body", "name"], "msg": msg, "severity": "error"}]
         if name in maps.user_names():
             msg = f"a user map '{name}' exists: saving replaces it (after you confirm) and keeps the old one as a version"  # fmt: skip
             return [{"loc": ["body", "name"], "msg": msg, "severity": "warning"}]

@@ -25,9 +25,36 @@ from soda.learn.explore import DEFINITIONS as EXPLORE_DEFINITIONS
 from soda.learn.explore import ExploreConfig, random_actions
 from soda.learn.features import top_n_indices
 from soda.learn.gng import HomeostaticGNG
+from soda.sim.grid import FREE
 from soda.sim.motor import A0
 from soda.sim.poses import default_start, sample_free_poses
 from soda.sim.world import BatchWorld
+
+COVERAGE_CELL_M = 1.0
+"""Side of the floor cells ``trail_coverage`` counts, metres."""
+
+
+def trail_coverage(grid: Any, poses: np.ndarray, cell_m: float = COVERAGE_CELL_M) -> float:
+    """Fraction of the floor the walk has reached: over the map's ``cell_m`` squares that
+    are at least half free, the share holding a pose of the trail (dimensionless, [0, 1]).
+    The trail keeps a pose every ``pose_every`` steps (at most 2.5 m apart at the default
+    100), so a square crossed between two poses may be missed: a slight underestimate."""
+    k = max(1, round(cell_m / grid.resolution))
+    rows, cols = grid.cells.shape
+    nr, nc = -(-rows // k), -(-cols // k)
+    free = np.zeros((nr * k, nc * k), bool)
+    free[:rows, :cols] = grid.cells == FREE
+    floor = free.reshape(nr, k, nc, k).mean(axis=(1, 3)) >= 0.5
+    n_floor = int(floor.sum())
+    if n_floor == 0 or len(poses) == 0:
+        return 0.0
+    p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    c = ((p[:, 0] - grid.origin[0]) / (grid.resolution * k)).astype(np.int64)
+    r = ((p[:, 1] - grid.origin[1]) / (grid.resolution * k)).astype(np.int64)
+    ok = (r >= 0) & (r < nr) & (c >= 0) & (c < nc)
+    seen = np.zeros_like(floor)
+    seen[r[ok], c[ok]] = True
+    return float((seen & floor).sum() / n_floor)
 
 
 class _RandomWalk(LabRun):
@@ -58,6 +85,14 @@ class _RandomWalk(LabRun):
     def _velocities(self, n: int) -> np.ndarray:
         acts = random_actions(self.seed, 0, self.steps, n, len(self.action_vel))
         return self.action_vel[acts][:, None, :]
+
+    def progress(self) -> dict[str, Any]:
+        """Adds ``coverage``: ``trail_coverage`` of the trail so far (recomputed as it grows)."""
+        n = len(self.trail)
+        if getattr(self, "_coverage_at", None) != n:
+            self._coverage_at = n
+            self._coverage = trail_coverage(self.grid, np.asarray(self.trail))
+        return {**super().progress(), "coverage": round(self._coverage, 4)}
 
     def _boundary(self, n: int) -> int:
         """Steps to take now: at most n, cut at the next trail pose and metric record."""

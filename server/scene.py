@@ -81,6 +81,7 @@ LASER = (240, 120, 90)
 TRAIL = (120, 150, 220)
 OPTION_COLOURS = {"TF": (30, 120, 230), "HC": (240, 140, 20)}
 DSTATE = (200, 40, 170)
+DSTATES_SHOWN = 100  # the newest distinctive states drawn (thousands would flood the corridors)
 PROTO = (60, 60, 60)
 WINNER = (220, 40, 40)
 TOP_N = (245, 190, 0)
@@ -605,7 +606,7 @@ class LabScene:
             "/dstates",
             np.zeros((1, 3), np.float32),
             DSTATE,
-            point_size=0.22,
+            point_size=0.12,
             point_shape="diamond",
             precision="float32",
             visible=False,
@@ -962,7 +963,7 @@ class LabScene:
         sig = (len(dstates), tuple(dstates[-1][:2]))
         if sig == self._sig.get("dstates"):
             return
-        p = np.asarray([d[:2] for d in dstates], dtype=np.float32)
+        p = np.asarray([d[:2] for d in dstates[-DSTATES_SHOWN:]], dtype=np.float32)
         pts = np.column_stack([p, np.full(len(p), 0.05, np.float32)])
         self._dstates.points = pts
         self._dstates.colors = np.broadcast_to(np.array(DSTATE, np.uint8), pts.shape).copy()
@@ -1056,13 +1057,20 @@ _LEGEND_TEXT = """
 - **Orange fan**: the 180-beam laser scan, beam 0 on the robot's right.
 - **Light-blue dots**: where the robot has been (the last 2000 positions).
 - **Green dots**: the map's targets; **blue arrows**: its start poses.
-- **Magenta diamonds**: distinctive states reached so far.
+- **Magenta diamonds**: the last 100 distinctive states reached.
 - **Blue / orange line**: the current option's path (trajectory-following / hill-climbing).
 - **Red polar plot** beside the robot: the prototype of the winning GNG unit, i.e. the
   perceptual feature that best matches the current scan.
-- **Gallery** to the right of the map: every GNG prototype; yellow boxes mark the Top-n
-  units, the red box the winner.
+- **Gallery** below a wide map (right of a tall one): every GNG prototype; yellow boxes
+  mark the Top-n units, the red box the winner.
 """
+
+
+def _count(n: Any, noun: str) -> str:
+    """'1 edge', '3 edges', '? edges' (an unknown count)."""
+    if not isinstance(n, int | float):
+        return f"? {noun}s"
+    return f"{int(n):,} {noun}{'' if int(n) == 1 else 's'}"
 
 
 def _status_text(snap: dict[str, Any]) -> str:
@@ -1075,7 +1083,7 @@ def _status_text(snap: dict[str, Any]) -> str:
         err = gng.get("error")
         err_s = f"{float(err):.4f}" if isinstance(err, int | float) else "n/a"
         lines.append(
-            f"- GNG: **{gng.get('units', '?')}** units, {gng.get('edges', '?')} edges, "
+            f"- GNG: **{_count(gng.get('units'), 'unit')}**, {_count(gng.get('edges'), 'edge')}, "
             f"error {err_s}"
         )
     if snap.get("winner") is not None:

@@ -338,6 +338,11 @@ class MapStore:
         builtin = self.builtin_names()
         return builtin + [n for n in self.user_names() if n not in builtin]
 
+    def case_clash(self, name: str) -> str | None:
+        """An existing map whose name is ``name`` but for letter case ('TMaze' vs 'tmaze')."""
+        low = name.lower()
+        return next((n for n in self.names() if n.lower() == low and n != name), None)
+
     def resolve(self, name: str) -> tuple[str, str] | None:
         """(what ``load_map`` takes, the map's name), or None for an unknown map."""
         if not isinstance(name, str) or not self.valid_name(name):
@@ -488,6 +493,9 @@ class MapStore:
             )
         if name in self.builtin_names():
             raise MapConflict(409, f"'{name}' is a built-in map: it cannot be replaced")
+        other = self.case_clash(name)
+        if other is not None:
+            raise MapConflict(409, f"map name '{name}' differs from the existing map '{other}' only in letter case: choose another name")  # fmt: skip
         if (self.folder / f"{name}.yaml").exists() and not overwrite:
             raise MapConflict(409, f"a user map '{name}' exists already (send overwrite=true to replace it)")  # fmt: skip
 

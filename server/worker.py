@@ -200,6 +200,10 @@ def main(
     run_dir = Path(spec["run_dir"])
     run_dir.mkdir(parents=True, exist_ok=True)
     run: LabRun | None = None
+    # Building and warming up compile the kernels (tens of seconds on a first run, before
+    # numba's cache is filled): the page says "preparing" meanwhile.
+    out.send({"type": "progress", "progress": {"preparing": True}})
+    out.flush()
     try:
         run = build_run(spec)
         run.warm_up()
@@ -207,6 +211,7 @@ def main(
             found = latest_checkpoint(run_dir)
             if found is not None:
                 run.restore(found[0])
+        out.send({"type": "progress", "progress": {"preparing": False}})
         status = _loop(run, spec, control_q, snapshot_q, out, parent_pid)
         out.send({"type": "done", "status": status, "error": None, "progress": run.progress()})
     except _Orphaned:

@@ -147,7 +147,7 @@ def test_experiment_maps_agree_with_the_experiments():
         (
             {"kind": "options", "params": {"gng_run": "../x"}},
             ["body", "params", "gng_run"],
-            "should match pattern",
+            "must be a run id: 12 hex digits",
         ),
         (
             {"kind": "options", "params": {"start": "nowhere"}},

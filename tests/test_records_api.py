@@ -325,3 +325,47 @@ def test_an_older_database_gains_name_and_tags(tmp_path):
     assert cols.count("name") == 1 and cols.count("tags") == 1
     again.close()
     json.dumps(row)  # a row stays JSON-ready
+
+
+# -- coverage of a walk --------------------------------------------------------------------
+
+
+def test_trail_coverage_by_hand():
+    from server.run_walk import trail_coverage
+    from soda.sim.grid import FREE, OCCUPIED, OccupancyGrid
+
+    cells = np.full((8, 8), FREE, np.uint8)  # 4 m x 4 m at 0.5 m: 16 squares of 1 m
+    cells[:2, :2] = OCCUPIED  # the bottom-left square is a wall
+    grid = OccupancyGrid(cells, 0.5, origin=(-1.0, 0.0))
+    assert trail_coverage(grid, np.zeros((0, 3))) == 0.0
+    poses = np.array([[-0.5, 1.5, 0.0], [-0.4, 1.2, 1.0], [2.9, 3.9, 0.0], [-0.5, 0.5, 0.0]])
+    # Squares (row 1, col 0) and (row 3, col 3) are floor; (0, 0) is the wall: 2 of 15.
+    assert trail_coverage(grid, poses) == pytest.approx(2 / 15)
+    assert trail_coverage(grid, np.array([[9.0, 9.0, 0.0]])) == 0.0  # off the map
+
+
+def test_explore_progress_carries_coverage(lab, nav_runs):
+    p = lab.get(f"/api/runs/{nav_runs['gng']}").json()["progress"]
+    assert 0.0 < p["coverage"] <= 1.0, p
+
+
+# -- map names that differ only in case; the first run's "preparing" -----------------------
+
+
+def test_map_names_that_differ_only_in_case_are_refused(lab):
+    from test_editor_api import draft
+
+    r = lab.put("/api/maps/TMaze", json=draft())
+    assert r.status_code == 409, r.text
+    assert "differs from the existing map 'tmaze' only in letter case" in r.json()["message"]
+    assert lab.put("/api/maps/room_a", json=draft()).status_code == 201
+    r = lab.put("/api/maps/ROOM_A", json=draft())
+    assert r.status_code == 409 and "'room_a'" in r.json()["message"], r.text
+    names = {m["name"] for m in lab.get("/api/maps").json()["maps"]}
+    assert "TMaze" not in names and "ROOM_A" not in names
+    assert lab.put("/api/maps/room_a", json=draft(overwrite=True)).status_code == 200  # same name
+
+
+def test_a_started_run_is_no_longer_preparing(lab, nav_runs):
+    # The worker says "preparing" while it compiles, and takes it back before stepping.
+    assert lab.get(f"/api/runs/{nav_runs['gng']}").json()["progress"]["preparing"] is False

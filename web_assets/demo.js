@@ -109,6 +109,8 @@
   async function selectRun(id) {
     S.ready = false;
     S.runId = id;
+    S.unit = null; // a unit of the previous run's GNG means nothing in this one
+    S.scan = null;
     S.activation = null;
     S.lastOption = null;
     S.path = null;
@@ -130,6 +132,7 @@
     await loadMapImage();
     buildGallery();
     updateButtons();
+    renderPolicy(); // its words were written before this run's info came
     // Put the robot somewhere sensible at once, so a first-time user sees the laser at work.
     const starts = Object.values(i.map.starts || {});
     const start = i.policy && i.policy.start ? i.policy.start : starts.length ? { x: starts[0][0], y: starts[0][1], theta_deg: starts[0][2] } : null;
@@ -497,8 +500,8 @@
       const a = await api("GET", `/api/runs/${S.runId}/demo/activation?unit=${S.unit}&heading=${heading}&step=${S.info.default_step}`);
       if (seq !== actSeq) return;
       S.activation = a;
-      const what = a.heading === "max" ? "best of 16 headings at every spot" : `every spot seen facing ${a.heading}°`;
-      $("#map-timing").textContent = `${a.free.toLocaleString("en-US")} spots every ${a.step} m, ${what} (${a.elapsed_s} s)`;
+      const what = a.heading === "max" ? "best of 16 headings at every spot" : `every spot seen facing ${Math.round(wrapDeg(Number(a.heading)))}°`;
+      $("#map-timing").textContent = `${a.free.toLocaleString("en-US")} spots every ${+Number(a.step).toPrecision(3)} m, ${what} (${+Number(a.elapsed_s).toFixed(2)} s)`;
     } catch (e) {
       if (seq !== actSeq) return;
       $("#map-timing").textContent = "the map failed: " + e.message;
@@ -838,20 +841,12 @@
     updateButtons();
   }
 
+  // Plays the run's poses (classroom.js's player: pause, step, scrub, speed); resolves at the end.
   function animate(res) {
-    const n = res.poses.length;
     const dur = Math.max(1200, Math.min(5000, res.steps * 12));
-    return new Promise((resolve) => {
-      const t0 = performance.now();
-      const frame = (t) => {
-        const u = Math.min(1, (t - t0) / dur);
-        const k = Math.round(u * (n - 1));
-        draw(k);
-        if (res.kind !== "policy") drawTrace(res, k);
-        if (u < 1) requestAnimationFrame(frame);
-        else resolve();
-      };
-      requestAnimationFrame(frame);
+    return window.sodaClassroom.play(res.poses.length, dur, (k) => {
+      draw(k);
+      if (res.kind !== "policy") drawTrace(res, k);
     });
   }
 
@@ -871,6 +866,7 @@
       hill = `This is the top of the nearest hill, not the highest point on the floor (★, ${f3(a.max)}): hill-climbing only ever goes up, so it stops on the first top it reaches. Each hill top is a distinctive state the robot can find again from nearby.`;
     }
     $("#result-note").textContent = [res.note, hill, res.noise ? "With noise on, each scan and move is slightly random, as on the real robot." : ""].filter(Boolean).join(" ");
+    window.sodaClassroom.flatStartHint(res);
     const lm = res.local_max;
     const L = $("#local-max");
     L.innerHTML = "";
@@ -988,6 +984,7 @@
     const ok = !!(p && p.available);
     $("#policy-reset").disabled = !ok || S.animating;
     $("#policy-step").disabled = !ok || !S.policy.session || S.policy.done || S.animating;
+    $("#policy-run").disabled = !ok || (S.animating && !S.policy.running); // resets first when needed
     if (!ok) {
       const why = p ? p.why : "pick a run";
       $("#policy-reset").title = "Not available: " + why;
@@ -999,7 +996,8 @@
     }
   }
 
-  $("#policy-reset").addEventListener("click", async () => {
+  $("#policy-reset").addEventListener("click", () => policyReset());
+  async function policyReset() {
     try {
       const r = await api("POST", `/api/runs/${S.runId}/demo/policy/reset`, {});
       S.policy = { session: r.session, rows: [], done: false, start: r.pose, reset: r };
@@ -1009,9 +1007,10 @@
       $("#policy-totals").textContent = e.message;
     }
     renderPolicy();
-  });
+  }
 
-  $("#policy-step").addEventListener("click", async () => {
+  $("#policy-step").addEventListener("click", () => policyStep());
+  async function policyStep() {
     if (!S.policy.session || S.policy.done) return;
     S.animating = true;
     policyButtons();
@@ -1033,7 +1032,7 @@
     S.animating = false;
     await placeRobot(r.end_pose.x, r.end_pose.y, r.end_pose.theta_deg);
     renderPolicy();
-  });
+  }
 
   function renderPolicy() {
     const t = $("#policy-table");
@@ -1138,6 +1137,8 @@
   S.tour = TOUR;
 
   $("#run-select").addEventListener("change", (e) => selectRun(e.target.value));
+  // What classroom.js's tour "show me", run-to-goal and presentation mode drive.
+  window.demoActions = { selectRun, selectUnit, placeRobot, runOption, policyReset, policyStep, showTour, draw, setOverlay: (mode) => $(`#overlay-mode button[data-overlay="${mode}"]`).click() };
   policyButtons();
   loadRuns();
 })();

@@ -826,7 +826,7 @@
         input.addEventListener("change", () => rename(kind, name, input.value.trim(), input));
         const where = document.createElement("span");
         where.className = "where";
-        where.textContent = `(${p[0].toFixed(2)}, ${p[1].toFixed(2)})` + (kind === "starts" ? ` ${Math.round(p[2])}°` : "");
+        where.textContent = `(${p[0].toFixed(2)}, ${p[1].toFixed(2)})` + (kind === "starts" ? ` ${Math.round(((((p[2] + 180) % 360) + 360) % 360) - 180)}°` : "");
         const problem = badPlace(kind, name);
         if (problem) where.title = problem;
         const del = document.createElement("button");
@@ -992,6 +992,12 @@
   async function save() {
     const name = $("#f-name").value.trim();
     const msg = $("#save-msg");
+    if (!NAME_RE.test(name)) {
+      // Said here: a name with '/' or '..' would not even reach the save endpoint.
+      msg.className = "save-msg error";
+      msg.textContent = `Not saved: the name '${name}' is not allowed. Use 1-64 letters, digits, '_' or '-', starting with a letter or digit (no dots, slashes or spaces).`;
+      return;
+    }
     msg.className = "save-msg";
     msg.textContent = "Saving…";
     $("#save-btn").disabled = true;

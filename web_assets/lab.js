@@ -6,6 +6,7 @@
 (() => {
   // -- plumbing: the token and JSON requests (common.js) ------------------------------------
   const { TOKEN, withToken, messageOf, api } = window.SodaLab;
+  const records = window.sodaRecords; // records.js: names, tags, filters, delete, compare
 
   const $ = (sel) => document.querySelector(sel);
   const fmt = (n) => (n === undefined || n === null || n === "" ? "–" : Number(n).toLocaleString("en-US"));
@@ -20,7 +21,9 @@
       hint:
         "The robot wanders at random; every laser scan trains a Homeostatic Growing Neural Gas, " +
         "whose units become its perceptual features. Thesis default: 500,000 steps in the T-Maze " +
-        "(Sec. 4.2, about 14 simulated hours). Try 20,000 steps for a quick look.",
+        "(Sec. 4.2, about 14 simulated hours). A random walk spreads slowly: in the T-Maze 20,000 " +
+        "steps reached 14-21 % of the floor, 100,000 steps 29-50 %, 500,000 steps 36-82 % (seeds 0-2). " +
+        "For a look at the whole map try 200,000 steps (under a minute at max) and watch the coverage figure.",
       stepsHint: "Thesis default: 500,000 (Sec. 4.2).",
     },
     walk: {
@@ -367,11 +370,13 @@
     const body = { kind, seed, params };
     if (kind !== "experiment") body.map = $("#f-map").value; // an experiment has its own map
     if (state.formSpeed && kind !== "experiment") body.speed = state.formSpeed;
+    Object.assign(body, records.formLabels());
     const btn = $("#start-btn");
     btn.disabled = true;
     btn.textContent = "Starting…";
     try {
       const created = await api("POST", "/api/runs", body);
+      $("#f-name").value = ""; // a name is for one run; the tags often go on to the next
       await refreshRuns();
       if (created && created.id) selectRun(created.id);
     } catch (e) {
@@ -409,6 +414,8 @@
     out.label = byEpisodes
       ? `${fmt(out.episodes)} / ${fmt(out.episodesTotal)} episodes`
       : `${fmt(out.steps)}${total ? " / " + fmt(total) : ""} steps` + (p.phase === "gng" ? " (GNG)" : "");
+    out.preparing = !!p.preparing && run.status === "running";
+    if (out.preparing) out.label = "preparing (compiling, first run only)";
     return out;
   }
 
@@ -416,8 +423,11 @@
     const ul = $("#runs");
     ul.textContent = "";
     $("#runs-empty").hidden = state.order.length > 0;
+    let shown = 0;
     for (const id of state.order) {
       const run = state.runs.get(id);
+      if (!records.keep(run)) continue;
+      shown += 1;
       const p = progressOf(run);
       const li = document.createElement("li");
       li.dataset.id = id;
@@ -439,9 +449,12 @@
       fill.style.width = (100 * Math.min(1, p.fraction)).toFixed(1) + "%";
       mini.appendChild(fill);
       li.append(title, pill, sub, mini);
+      records.decorate(li, run, title);
       li.addEventListener("click", () => selectRun(id));
       ul.appendChild(li);
     }
+    records.afterList(shown);
+    return shown;
   }
 
   // -- the selected run: progress and controls -----------------------------------------------
@@ -450,6 +463,7 @@
       state.selected = id;
       $("#control-msg").textContent = "";
       openEvents(id);
+      records.onSelect(id);
     }
     renderRuns();
     renderSelected();
@@ -464,6 +478,14 @@
     }
   }
 
+  function deselect() {
+    state.selected = null;
+    closeEvents();
+    records.onSelect(null);
+    renderRuns();
+    renderSelected();
+  }
+
   function renderSelected() {
     const run = state.selected && state.runs.get(state.selected);
     $("#sel-none").hidden = !!run;
@@ -474,8 +496,11 @@
     pill.className = "pill " + (run ? run.status : "");
     if (!run) return;
     const p = progressOf(run);
-    $("#sel-desc").textContent = `${run.kind} on ${run.map}, seed ${run.seed}` + (run.error ? ` · error: ${run.error}` : "");
-    $("#sel-steps").textContent = fmt(p.steps) + (p.total ? " / " + fmt(p.total) : "");
+    const cov = (run.progress || {}).coverage;
+    const reached = typeof cov === "number" ? ` · coverage: the walk has reached ${Math.round(100 * cov)} % of the floor (1 m squares)` : "";
+    $("#sel-desc").textContent = `${run.kind} on ${run.map}, seed ${run.seed}` + reached + (run.error ? ` · error: ${run.error}` : "");
+    $("#sel-steps").textContent = p.preparing ? "preparing…" : fmt(p.steps) + (p.total ? " / " + fmt(p.total) : "");
+    $("#sel-steps").title = p.preparing ? "Compiling the simulator and learner (first run after an install only; later runs start at once)" : "";
     $("#sel-episodes").textContent = fmt(p.episodes) + (p.episodesTotal ? " / " + fmt(p.episodesTotal) : "");
     $("#sel-units").textContent = p.units === undefined ? "–" : fmt(p.units);
     $("#sel-speed").textContent = run.speed || "–";
@@ -495,7 +520,16 @@
       b.disabled = !live || experiment;
       b.classList.toggle("active", b.dataset.speed === run.speed);
     }
-    if (TERMINAL.has(s)) closeEvents();
+    if (TERMINAL.has(s)) {
+      closeEvents();
+      // A control's "done (now running)" is stale once the run has ended.
+      const msg = $("#control-msg");
+      if (msg.dataset.status && msg.dataset.status !== s) {
+        msg.textContent = `The run is ${s}.`;
+        msg.dataset.status = s;
+      }
+    }
+    records.describe(run);
     renderArtifacts(run);
   }
 
@@ -543,6 +577,9 @@
     const id = state.selected;
     if (!id) return;
     const msg = $("#control-msg");
+    const before = state.runs.get(id);
+    // Stopping is final: ask first when the run has done more than a minute of work.
+    if (cmd === "stop" && before && runLong(before) && !window.confirm(`Stop run ${id} for good? It cannot be resumed after a stop (pause can).`)) return;
     msg.className = "control-msg";
     msg.textContent = `${cmd}${speed ? " " + speed : ""}…`;
     try {
@@ -555,12 +592,20 @@
         if (speed) run.speed = speed;
       }
       msg.textContent = `${cmd}${speed ? " " + speed : ""}: done` + (res && res.status ? ` (now ${res.status})` : "");
+      msg.dataset.status = (res && res.status) || "";
       renderSelected();
       renderRuns();
     } catch (e) {
       msg.className = "control-msg error";
       msg.textContent = `${cmd} failed: ${e.message}`;
     }
+  }
+
+  // More than a minute of simulated time (600 primitive steps) or of wall time since creation.
+  function runLong(run) {
+    const p = run.progress || {};
+    const created = Date.parse(run.created || "");
+    return (p.steps || 0) > 600 || (Number.isFinite(created) && Date.now() - created > 60000);
   }
 
   // Server-sent events make the selected run's progress live between two list polls.
@@ -635,13 +680,17 @@
     for (const b of document.querySelectorAll("#sel-speeds button")) {
       b.addEventListener("click", () => control("speed", b.dataset.speed));
     }
+    records.wire();
     applyKindDefaults();
     loadScene();
     pollHealth();
     loadKinds();
     loadMaps();
     refreshRuns().then(() => {
-      // Reopening the page: watch the newest live run, if any.
+      // A link to one run (/?run=ID) selects it, running or not; else the newest live run.
+      const linked = records.linkedRun();
+      if (linked && state.runs.has(linked)) return selectRun(linked);
+      if (linked) $("#sel-none").textContent = `No run ${linked} in this lab (deleted?): select or start another.`;
       const live = state.order.find((id) => !TERMINAL.has(state.runs.get(id).status));
       if (live && !state.selected) selectRun(live);
     });
@@ -650,7 +699,7 @@
   }
 
   // Tests and curious users can reach the page's state from the console.
-  window.sodaLab = { state, api, selectRun, refreshRuns };
+  window.sodaLab = { state, api, selectRun, refreshRuns, renderRuns, deselect };
   if (document.readyState === "loading") document.addEventListener("DOMContentLoaded", init);
   else init();
 })();
