@@ -285,7 +285,7 @@ class Run(BaseModel):
     pid: int | None
     heartbeat: str | None = Field(description="ISO time of the worker's last sign of life.")
     progress: dict[str, Any] = Field(
-        description="steps, episodes, total, checkpoint_step, at (epoch s the worker read them), plus kind-specific (explore: units, edges, ...; walk: stalls; options: phase, episodes_total, gng_steps, units, states; navigate: phase, episodes_total, nav_steps, successes, states; experiment: phase, episodes_total)."
+        description="steps, episodes, total, checkpoint_step, at (epoch s the worker read them), preparing (true while the worker builds and compiles, before its first step), plus kind-specific (explore and walk: coverage, the share of the floor's 1 m squares the trail has reached; explore: units, edges, ...; walk: stalls; options: phase, episodes_total, gng_steps, units, states; navigate: phase, episodes_total, nav_steps, successes, states; experiment: phase, episodes_total)."
     )
     created: str
     updated: str

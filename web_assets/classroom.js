@@ -95,7 +95,7 @@
   }
 
   // -- hints ------------------------------------------------------------------------------------
-  // A climb that starts where its unit's activation is (nearly) 0 has no hill to go up.
+  // A climb that starts where its unit's activation is (nearly) 0 may have no slope to feel.
   function flatStartHint(res) {
     const old = $("#flat-hint");
     if (old) old.remove();
@@ -107,7 +107,9 @@
     const hint = document.createElement("p");
     hint.className = "hint-box";
     hint.id = "flat-hint";
-    hint.textContent = `Hint: unit ${res.feature}'s activation was ${res.trace[0].toFixed(3)} where the robot started, so the floor is flat for it here and the climb has nothing to go up. Pick the winner${winner !== null && winner !== res.feature ? ` (unit ${winner})` : ""}, or move the robot to where the map is bright for unit ${res.feature}.`;
+    const gain = res.final_activation - res.trace[0];
+    const outcome = gain > 0.01 ? ` (This time it found a slope after all: ${res.trace[0].toFixed(3)} → ${res.final_activation.toFixed(3)}.)` : " (It found none here.)";
+    hint.textContent = `Hint: unit ${res.feature}'s activation was only ${res.trace[0].toFixed(3)} where the robot started: far from anything like its prototype, where a climb may find no slope at all.${outcome} For a clear climb, pick the winner${winner !== null && winner !== res.feature ? ` (unit ${winner})` : ""}, or move the robot to where the map is bright for unit ${res.feature}.`;
     if (winner !== null && winner !== res.feature) {
       const b = document.createElement("button");
       b.type = "button";

@@ -498,7 +498,7 @@
     const p = progressOf(run);
     const cov = (run.progress || {}).coverage;
     const reached = typeof cov === "number" ? ` · coverage: the walk has reached ${Math.round(100 * cov)} % of the floor (1 m squares)` : "";
-    $("#sel-desc").textContent = `${run.kind} on ${run.map}, seed ${run.seed}` + reached + (run.error ? ` · error: ${run.error}` : "");
+    $("#sel-desc").textContent = (run.name ? `${run.name}: ` : "") + `${run.kind} on ${run.map}, seed ${run.seed}` + reached + (run.error ? ` · error: ${run.error}` : "");
     $("#sel-steps").textContent = p.preparing ? "preparing…" : fmt(p.steps) + (p.total ? " / " + fmt(p.total) : "");
     $("#sel-steps").title = p.preparing ? "Compiling the simulator and learner (first run after an install only; later runs start at once)" : "";
     $("#sel-episodes").textContent = fmt(p.episodes) + (p.episodesTotal ? " / " + fmt(p.episodesTotal) : "");

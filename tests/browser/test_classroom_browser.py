@@ -189,7 +189,7 @@ def test_climbing_a_unit_with_no_activation_gets_a_hint(browser: object, lab_url
         page.click("#hc-sampling")
         page.wait_for_selector("#flat-hint", timeout=120_000)
         text = page.text_content("#flat-hint")
-        assert f"unit {flat}'s activation was 0.00" in text and f"unit {winner}" in text, text
+        assert f"unit {flat}'s activation was only 0.00" in text and f"unit {winner}" in text, text
         page.click("#flat-hint button")
         page.wait_for_function("u => demoState.unit === u", arg=winner)
         shot(page, "classroom-flat-hint.png")

@@ -194,6 +194,7 @@ def test_editor_draw_save_reload_refuse_and_run(browser: object, lab_url: str) -
             time.sleep(0.2)
         assert _api(lab_url, f"/api/runs/{run_id}")["progress"]["steps"] >= 10
         shot(lab, "editor-06-run-on-new-map.png")
+        lab.once("dialog", lambda d: d.accept())  # stopping a long run asks first
         lab.click("#control-card [data-cmd=stop]")
         lab.wait_for_function(
             "() => document.querySelector('#sel-status').textContent.trim() === 'stopped'",

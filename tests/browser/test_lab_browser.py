@@ -298,6 +298,7 @@ def test_lab_start_pause_resume_step_stop(browser: object, lab_url: str) -> None
         shot(page, "lab-05-stepped.png")
 
         # Stop: the run ends and stays in the list.
+        page.once("dialog", lambda d: d.accept())  # stopping a long run asks first
         page.click("#control-card [data-cmd=stop]")
         _wait_status(page, "stopped")
         assert page.is_disabled("#control-card [data-cmd=pause]")
