@@ -278,7 +278,13 @@
   }
 
   // A small SVG line chart: lines [{x, y, colour, width, opacity}], bands [{x, lo, hi, colour}].
-  function chart({ title, xLabel, lines, bands = [], definition = "", key = "", width = 420, height = 220 }) {
+  // log: a log10 y axis (values <= 0 are left out), for series that differ by orders of magnitude.
+  function chart({ title, xLabel, lines, bands = [], definition = "", key = "", width = 420, height = 220, log = false }) {
+    if (log) {
+      const lg = (v) => (v === null || v === undefined || !(v > 0) ? null : Math.log10(v));
+      lines = lines.map((l) => ({ ...l, y: l.y.map(lg) }));
+      bands = bands.map((b) => ({ ...b, lo: b.lo.map(lg), hi: b.hi.map(lg) }));
+    }
     const fig = document.createElement("figure");
     fig.className = "chart";
     if (key) fig.dataset.key = key;
@@ -308,9 +314,11 @@
       return e;
     };
     el("rect", { x: pad.l, y: pad.t, width: width - pad.l - pad.r, height: height - pad.t - pad.b, fill: "#fbfbfc", stroke: "#dde1e8" });
-    for (const t of ticks(y0, y1, 4)) {
+    let yTicks = log ? ticks(Math.floor(y0), Math.ceil(y1), Math.max(1, Math.ceil(y1) - Math.floor(y0))).filter((t) => Number.isInteger(t) && t >= y0 - 1e-9 && t <= y1 + 1e-9) : ticks(y0, y1, 4);
+    if (log && yTicks.length < 2) yTicks = ticks(y0, y1, 3); // less than a decade: plain steps of log10
+    for (const t of yTicks) {
       el("line", { x1: pad.l, x2: width - pad.r, y1: py(t), y2: py(t), stroke: "#eceef2" });
-      el("text", { x: pad.l - 6, y: py(t) + 4, "text-anchor": "end", "font-size": 11, fill: "#5d6678" }, tickText(t));
+      el("text", { x: pad.l - 6, y: py(t) + 4, "text-anchor": "end", "font-size": 11, fill: "#5d6678" }, tickText(log ? Math.pow(10, t) : t));
     }
     for (const t of ticks(x0, x1, 5)) el("text", { x: px(t), y: height - pad.b + 14, "text-anchor": "middle", "font-size": 11, fill: "#5d6678" }, tickText(t));
     el("text", { x: (pad.l + width - pad.r) / 2, y: height - 4, "text-anchor": "middle", "font-size": 11, fill: "#5d6678" }, xLabel);
@@ -353,7 +361,7 @@
     return (f <= 1 ? 1 : f <= 2 ? 2 : f <= 5 ? 5 : 10) * p;
   }
 
-  const tickText = (t) => (Math.abs(t) >= 1000 ? t.toLocaleString("en-US") : String(+t.toPrecision(4)));
+  const tickText = (t) => (Math.abs(t) >= 1000 ? Math.round(t).toLocaleString("en-US") : String(+t.toPrecision(3)));
 
   // -- the A1-vs-A0 view ------------------------------------------------------------------
   async function runA1vsA0() {
@@ -380,11 +388,13 @@
       for (const key of ["episode_steps", "a1_actions"]) {
         const s = doc.series[key];
         if (!s) continue;
+        // The other run first and wider, A1 on top: equal curves (both timed out) stay visible.
         curves.appendChild(chart({
-          title: key === "episode_steps" ? "learning curve: primitive steps per episode" : `decisions per episode (A1 actions vs ${otherName === "A0" ? "primitive actions" : otherName + " actions"})`,
+          title: key === "episode_steps" ? "learning curve: primitive steps per episode" : `decisions per episode, log scale (A1 actions vs ${otherName === "A0" ? "primitive actions" : otherName + " actions"})`,
           xLabel: "episode",
           key,
-          lines: [a1, other].map((r) => ({ x: s.x, y: s.values[r.id], colour: colour[r.id], width: 2, label: `${(r.config || {}).condition} ${r.name || r.id}` })),
+          log: key === "a1_actions",
+          lines: [other, a1].map((r) => ({ x: s.x, y: s.values[r.id], colour: colour[r.id], width: r === a1 ? 2 : 4, label: `${(r.config || {}).condition} ${r.name || r.id}` })),
         }));
       }
       const maps = document.createElement("div");
@@ -461,8 +471,24 @@
     return fig;
   }
 
+  // -- presentation mode (this page) ---------------------------------------------------------
+  // Large text; the new-run form and the long hints hidden; the scene's camera locked in its
+  // top-down view (the scene takes no pointer input); ?present=1 opens in it.
+  function setPresent(on) {
+    document.body.classList.toggle("present", on);
+    const b = $("#present-toggle");
+    b.setAttribute("aria-pressed", on ? "true" : "false");
+    b.textContent = on ? "Leave presentation" : "Presentation mode";
+    const url = new URL(location.href);
+    if (on) url.searchParams.set("present", "1");
+    else url.searchParams.delete("present");
+    history.replaceState(null, "", url);
+  }
+
   // -- wiring ------------------------------------------------------------------------------------
   function wire() {
+    $("#present-toggle").addEventListener("click", () => setPresent(!document.body.classList.contains("present")));
+    if (new URLSearchParams(location.search).get("present") === "1") setPresent(true);
     for (const k of Object.keys(rec.filters)) $("#flt-" + k).addEventListener("change", readFilters);
     $("#flt-clear").addEventListener("click", () => {
       for (const k of Object.keys(rec.filters)) $("#flt-" + k).value = "";
@@ -493,5 +519,5 @@
     return out;
   }
 
-  window.sodaRecords = { rec, keep, decorate, afterList, describe, onSelect, linkedRun, wire, formLabels, chart };
+  window.sodaRecords = { setPresent, rec, keep, decorate, afterList, describe, onSelect, linkedRun, wire, formLabels, chart };
 })();

@@ -268,3 +268,30 @@ def test_editor_says_the_name_rule_and_refuses_a_case_clash(browser: object, lab
         shot(page, "records-editor-name-rule.png")
     finally:
         page.close()
+
+
+def test_lab_presentation_mode_fits_1280x720(browser: object, lab_url: str, runs: dict[str, str]) -> None:  # fmt: skip
+    page = browser.new_page(viewport={"width": 1280, "height": 720})  # type: ignore[attr-defined]
+    try:
+        page.goto(lab_url.rstrip("/") + f"/?run={runs['a1_s1']}&present=1")
+        page.wait_for_function(f"() => window.sodaLab.state.selected === '{runs['a1_s1']}'")
+        assert page.evaluate("() => document.body.classList.contains('present')")
+        page.wait_for_timeout(500)
+        sizes = page.evaluate(
+            "() => [document.documentElement.scrollHeight, document.documentElement.scrollWidth]"
+        )
+        page.wait_for_timeout(2000)  # the scene fades in
+        shot(page, "records-lab-presentation-1280x720.png")
+        assert sizes[0] <= 720 and sizes[1] <= 1280, sizes
+        for sel in ("#runs", '#control-card [data-cmd="pause"]', '#control-card [data-cmd="stop"]', "#sel-speeds", "#scene"):  # fmt: skip
+            box = page.locator(sel).bounding_box()
+            assert box is not None and box["y"] + box["height"] <= 721, (sel, box)
+        # The camera is locked: the scene takes no pointer input, and says so.
+        assert page.evaluate("() => getComputedStyle(document.querySelector('#scene')).pointerEvents") == "none"  # fmt: skip
+        assert page.is_visible("#scene-lock")
+        assert float(page.evaluate("() => getComputedStyle(document.body).fontSize")[:-2]) >= 16
+        page.click("#present-toggle")
+        assert page.evaluate("() => getComputedStyle(document.querySelector('#scene')).pointerEvents") == "auto"  # fmt: skip
+        assert "present" not in page.evaluate("() => location.search")
+    finally:
+        page.close()
