@@ -597,10 +597,12 @@ def create_app(
     def list_runs(
         kind: Annotated[str | None, Query(max_length=40, description="Only runs of this kind.")] = None,
         map: Annotated[str | None, Query(max_length=200, description="Only runs on this map.")] = None,
-        status: Annotated[str | None, Query(max_length=40, description="Only runs in this status.")] = None,
+        status: Annotated[m.RunStatus | None, Query(description="Only runs in this status.")] = None,
         tag: Annotated[str | None, Query(max_length=40, description="Only runs carrying this tag.")] = None,
     ) -> dict[str, Any]:  # fmt: skip
         """Every run, newest first; ``kind``, ``map``, ``status`` and ``tag`` narrow the list."""
+        if kind is not None and kind not in m.PARAMS_MODELS:
+            return unprocessable(["query", "kind"], f"unknown kind {kind!r}: the kinds are {', '.join(sorted(m.PARAMS_MODELS))}")  # fmt: skip
         rows = api_records.filter_runs(manager.list(), kind=kind, map=map, status=status, tag=tag)
         return {"runs": [_run_out(r) for r in rows]}
 

@@ -119,6 +119,10 @@ def test_list_filters_by_kind_map_status_and_tag(lab, nav_runs):
     assert ids("?tag=thesis") == {nav_runs["a1_s1"], nav_runs["a1_s2"]}
     assert ids("?tag=baseline&status=finished") == {nav_runs["a0"]}
     assert ids("?tag=baseline&status=running") == set()
+    r = lab.get("/api/runs?status=done")
+    assert r.status_code == 422 and r.json()["message"].startswith("status:"), r.text
+    r = lab.get("/api/runs?kind=wander")
+    assert r.status_code == 422 and "the kinds are" in r.json()["message"], r.text
 
 
 def test_create_with_bad_name_or_tags_is_refused(lab):

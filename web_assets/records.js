@@ -361,7 +361,7 @@
     return (f <= 1 ? 1 : f <= 2 ? 2 : f <= 5 ? 5 : 10) * p;
   }
 
-  const tickText = (t) => (Math.abs(t) >= 1000 ? Math.round(t).toLocaleString("en-US") : String(+t.toPrecision(3)));
+  const tickText = (t) => t.toLocaleString("en-US", { maximumFractionDigits: Math.abs(t) >= 100 ? 1 : 3 });
 
   // -- the A1-vs-A0 view ------------------------------------------------------------------
   async function runA1vsA0() {
