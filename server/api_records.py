@@ -38,6 +38,7 @@ import csv
 import io
 import json
 import math
+import re
 import threading
 from dataclasses import replace
 from typing import Annotated, Any
@@ -375,6 +376,4 @@ def build_router(store: Any, maps: Any, manager: Any, run_out: Any) -> APIRouter
 
 
 def _is_run_id(text: str) -> bool:
-    import re
-
     return re.fullmatch(m.RUN_ID_PATTERN, text) is not None

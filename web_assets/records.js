@@ -26,7 +26,7 @@
   };
   const KEY_ORDER = Object.keys(KEY_LABELS);
 
-  const rec = { chosen: new Set(), filters: { kind: "", map: "", status: "", tag: "" }, lastCompare: null };
+  const rec = { chosen: new Set(), filters: { kind: "", map: "", status: "", tag: "" } };
 
   // -- the list: filters, names, tags, the compare checkboxes --------------------------------
   function keep(run) {
@@ -215,7 +215,6 @@
     $("#cmp-msg").textContent = "Loading…";
     try {
       const doc = await api("GET", compareUrl(ids, { smooth }));
-      rec.lastCompare = doc;
       $("#cmp-msg").textContent = doc.keys.length
         ? `Aligned by ${doc.by}; smoothing over ${doc.smooth} point${doc.smooth === 1 ? "" : "s"}. Thin lines: single runs; bold line and band: mean ± s.e. of runs with the same config.`
         : "These runs share no logged series (different kinds log different things).";

@@ -84,7 +84,10 @@ def runs(lab_url: str) -> dict[str, str]:
 
 
 def _page(browser: object, url: str, path: str = "") -> object:
+    """The lab page without the live scene's client (these tests do not look at it, and a
+    software-rendered scene costs a core on a loaded machine)."""
     page = browser.new_page(viewport={"width": 1440, "height": 1000})  # type: ignore[attr-defined]
+    page.route("**/viser/**", lambda route: route.abort())
     page.goto(url.rstrip("/") + "/" + path.lstrip("/"))
     page.wait_for_selector("#runs li")
     return page
@@ -148,6 +151,9 @@ def test_link_restores_the_selection(browser: object, lab_url: str, runs: dict[s
         # Selecting another run puts it in the address bar.
         _row(page, runs["a1_s1"]).locator(".title").click()
         page.wait_for_function(f"() => location.search.includes('run={runs['a1_s1']}')")
+        # An explore run says how much of the floor its walk reached.
+        _row(page, runs["gng"]).locator(".title").click()
+        page.wait_for_function("() => /coverage: the walk has reached \\d+ % of the floor/.test(document.querySelector('#sel-desc').textContent)")  # fmt: skip
     finally:
         page.close()
 
