@@ -167,7 +167,7 @@
       rec.chosen.delete(id);
       window.sodaLab.deselect();
       await window.sodaLab.refreshRuns();
-      $("#control-msg").textContent = `Run ${id} deleted.`;
+      $("#sel-none").textContent = `Run ${id} deleted, with its metrics and files. Select or start a run to control it here.`;
     } catch (e) {
       msg.className = "control-msg error";
       msg.textContent = "Not deleted: " + e.message;

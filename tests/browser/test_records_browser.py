@@ -199,6 +199,7 @@ def test_delete_with_confirm_and_409_for_a_live_run(browser: object, lab_url: st
         assert _call(lab_url, "GET", f"/api/runs/{live}").status_code == 404
         assert sum("Delete" in m for m in dialogs) == 2, dialogs
         assert "?run=" not in page.evaluate("() => location.search")
+        assert f"Run {live} deleted" in page.text_content("#sel-none")
         shot(page, "records-deleted.png")
     finally:
         page.close()
