@@ -272,6 +272,14 @@ def test_editor_says_the_name_rule_and_refuses_a_case_clash(browser: object, lab
         page.click("#save-btn")
         page.wait_for_function("() => /letter case/.test(document.querySelector('#save-msg').textContent)")  # fmt: skip
         assert "'tmaze'" in page.text_content("#save-msg")
+        # A message over the canvas never moves it (a click would land off where it aimed).
+        top_js = "() => document.querySelector('#map-canvas').getBoundingClientRect().top + window.scrollY"  # fmt: skip
+        page.click('#tools [data-tool="start"]')
+        top = page.evaluate(top_js)
+        wall = page.evaluate("() => window.editorState.toClient(0.0, 4.0)")  # the left wall
+        page.mouse.click(wall["x"], wall["y"])
+        page.wait_for_function("() => /Refused/.test(document.querySelector('#msg').textContent)")
+        assert page.evaluate(top_js) == top
         shot(page, "records-editor-name-rule.png")
     finally:
         page.close()
