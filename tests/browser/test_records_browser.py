@@ -7,6 +7,7 @@ Screenshots land in ``test-artifacts/records-*.png`` (gitignored); look at them.
 
 from __future__ import annotations
 
+import json
 import time
 
 import pytest
@@ -308,5 +309,34 @@ def test_lab_presentation_mode_fits_1280x720(browser: object, lab_url: str, runs
         page.click("#present-toggle")
         assert page.evaluate("() => getComputedStyle(document.querySelector('#scene')).pointerEvents") == "auto"  # fmt: skip
         assert "present" not in page.evaluate("() => location.search")
+    finally:
+        page.close()
+
+
+def test_a_preparing_run_says_so(browser: object, lab_url: str, runs: dict[str, str]) -> None:
+    """While a worker compiles (a first run), the list and the run's card say "preparing".
+    The server's answer is altered here (numba's cache is warm, so no run stays preparing)."""
+    target = runs["a1_s2"]
+
+    def preparing(route: object) -> None:
+        resp = route.fetch()  # type: ignore[attr-defined]
+        doc = resp.json()
+        for r in doc["runs"]:
+            if r["id"] == target:
+                r["status"] = "running"
+                r["progress"] = {**r["progress"], "preparing": True, "steps": 0}
+        route.fulfill(response=resp, body=json.dumps(doc))  # type: ignore[attr-defined]
+
+    page = browser.new_page(viewport={"width": 1440, "height": 1000})  # type: ignore[attr-defined]
+    try:
+        page.route("**/viser/**", lambda route: route.abort())
+        page.route("**/api/runs", preparing)
+        page.goto(lab_url.rstrip("/") + "/")
+        page.wait_for_selector(f'#runs li[data-id="{target}"]')
+        sub = page.text_content(f'#runs li[data-id="{target}"] .sub')
+        assert "preparing (compiling, first run only)" in sub, sub
+        # Selected without opening its event stream (which would tell the real status).
+        page.evaluate(f"() => {{ window.sodaLab.state.selected = '{target}'; }}")
+        page.wait_for_function("() => document.querySelector('#sel-steps').textContent === 'preparing…'")  # fmt: skip
     finally:
         page.close()
