@@ -25,11 +25,10 @@ runs with a value there and ``se`` the standard error, ``std(ddof=1) / sqrt(n)``
 n < 2).
 
 The greedy episode (``greedy_episode``): the navigate run's saved agent (``agent/``, written
-when the run ends) is loaded on the run's own GNG and task, its navigation learner's epsilon
-set to 0 (``NavParams.epsilon0 = epsilon_inf = 0``: always the greedy action, ties broken by
-its random stream), and one recorded episode is run (``NavigationAgent.run_episode``; the
-options act as learned, and the throw-away copy learns along as every episode does). The
-result is kept in the run folder as ``greedy_episode.json``.
+when the run ends) is loaded on the run's own GNG and task and runs one recorded episode of
+its learned policy with nothing learned (``NavigationAgent.greedy_episode``: greedy
+decisions, frozen options). The result is kept in the run folder as
+``greedy_episode.json``.
 """
 
 from __future__ import annotations
@@ -40,7 +39,6 @@ import json
 import math
 import re
 import threading
-from dataclasses import replace
 from typing import Annotated, Any
 
 import numpy as np
@@ -233,11 +231,8 @@ def greedy_episode(row: dict[str, Any], run_dir: Any, grid: Any) -> dict[str, An
     task = navigation_task(grid, params)
     percept = Percept(HomeostaticGNG.load(run_dir / "gng"))
     agent = NavigationAgent(grid, task, percept, params.condition, int(row["seed"]))
-    agent._dense = None  # A0: the readable loop on SarsaLambda, as the run learned it
     agent.restore(run_dir / "agent")
-    agent.params = replace(agent.params, epsilon0=0.0, epsilon_inf=0.0)
-    agent.learner.params = agent.params.sarsa_params()
-    ep = agent.run_episode(record=True, reference=True)
+    ep = agent.greedy_episode(record=True)
     assert ep.trace is not None
     t = ep.trace
     return {

@@ -248,3 +248,19 @@ def test_drive_returns_the_steppers_value():
         return "done"
 
     assert drive(stepper()) == "done"
+
+
+@pytest.mark.parametrize("condition", ["A1", "A0"])
+def test_greedy_episode_learns_nothing(tmaze, percept, condition):
+    task = resolve_task(tmaze, start="top_left", goal="bottom", max_steps=600)
+    agent = NavigationAgent(tmaze, task, percept, condition, seed=8)
+    agent.run_episode()
+    sarsa = agent.navigation_learner
+    q = {s: sarsa.q(s).copy() for s in list(sarsa._index)}
+    clock, stats = agent.clock, agent.stats.to_json()
+    ep = agent.greedy_episode(record=True)
+    assert agent.clock == clock and agent.stats.to_json() == stats
+    after = agent.navigation_learner
+    assert all(np.array_equal(after.q(s), v) for s, v in q.items())
+    assert ep.trace is not None and len(ep.trace.poses) == ep.steps + 1
+    assert ep.decisions == (ep.steps if condition == "A0" else len(ep.trace.decision_steps))

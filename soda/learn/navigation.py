@@ -740,6 +740,42 @@ class NavigationAgent:
         return sarsa.select(self.state() if state is None else state, greedy=greedy,
                             advance_clock=False)  # fmt: skip
 
+    def greedy_episode(self, record: bool = True) -> Episode:
+        """One episode of the learned policy with nothing learned: from the start pose, the
+        greedy decision (``decide(greedy=True)``) in every state, each action run with its
+        options frozen (``act_steps(learn=False)``), until the goal or the time-out. The
+        learners, the clock and the statistics are left as they were (only the world's noise
+        counter moves on; an unseen state still gets its initial Q row)."""
+        self.world.reset(np.array([self.task.start]))
+        task = self.task
+        watch = GoalWatch(self.world, task, task.max_steps, record)
+        dec_steps, dec_winners, dec_actions, hc_steps = [], [], [], []
+        total = 0.0
+        while True:
+            s = self.state()
+            a = self.decide(s, greedy=True)
+            start = watch.n_steps
+            d = drive(self.act_steps(a, watch, learn=False))
+            total += sum(d.rewards)
+            dec_steps.append(start)
+            dec_winners.append(s[-1])
+            dec_actions.append(a)
+            hc = -1 if d.progress is None else d.progress.hc_start
+            hc_steps.append(-1 if hc < 0 else start + hc)
+            if watch.reached or watch.n_steps >= task.max_steps:
+                break
+        trace = None
+        if record:
+            assert watch.trail is not None
+            trace = EpisodeTrace(
+                poses=np.array(watch.trail),
+                decision_steps=np.array(dec_steps, np.int64),
+                decision_winners=np.array(dec_winners, np.int64),
+                decision_actions=np.array(dec_actions, np.int64),
+                hc_steps=np.array(hc_steps, np.int64),
+            )
+        return Episode(watch.n_steps, len(dec_steps), total, watch.reached, watch.n_stalls, trace)
+
     def act(
         self, a: int, *, learn: bool = False, budget: int | None = None, record: bool = False
     ) -> tuple[Decision, GoalWatch]:
