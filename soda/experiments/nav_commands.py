@@ -94,6 +94,8 @@ def _add_options(p: argparse.ArgumentParser) -> None:
         add(flag, type=positive_int, default=None, metavar="N",
             help=f"navigation experiments: {what} instead of the scale's (a reduced run "
             "re-run with the full scale's numbers continues where it stopped)")  # fmt: skip
+    add("--gng-steps", type=positive_int, default=None, metavar="N",
+        help="navigation experiments: exploration steps per GNG instead of the scale's")  # fmt: skip
     add_hc_stop(add)
 
 
@@ -167,7 +169,7 @@ def run_experiment(args: argparse.Namespace, progress: Any = None) -> dict[str, 
         cfg = replace(cfg, routes=tuple(args.routes))
     if getattr(args, "conditions", None):
         cfg = replace(cfg, conditions=tuple(args.conditions))
-    for field in ("gngs", "agents", "episodes"):
+    for field in ("gngs", "agents", "episodes", "gng_steps"):
         if getattr(args, field, None):
             cfg = replace(cfg, **{field: getattr(args, field)})
     if getattr(args, "hc_stop", None):
