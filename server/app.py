@@ -16,8 +16,12 @@ Endpoints (the OpenAPI schema at ``/openapi.json`` has every body and answer)::
     DELETE /api/maps/{name}               user maps only (built-ins: 403)
     POST   /api/runs                      {"kind", "map", "seed", "params", "speed", "paused"} -> 201 {"id"}
                                           kinds: explore | walk | options | navigate | experiment (GET /api/kinds)
-    GET    /api/runs                      every run, newest first
-    GET    /api/runs/{id}                 status, progress (steps, episodes, ...), config, ...
+    GET    /api/runs                      every run, newest first; ?kind= &map= &status= &tag=
+    GET    /api/runs/{id}                 status, progress (steps, episodes, ...), config, name, tags
+    PATCH  /api/runs/{id}                 {"name", "tags"}: rename, retag (server.api_records)
+    DELETE /api/runs/{id}                 an ended run's rows and folder (a live one: 409)
+    GET    /api/runs/{id}/greedy          navigate: one greedy episode of the learned policy
+    GET    /api/compare?runs=ID,ID,...    their metric series aligned by episode or step; ?format=csv
     POST   /api/runs/{id}/pause|resume|step|stop
     POST   /api/runs/{id}/speed           {"speed": "x1" | "x10" | "max"}
     GET    /api/runs/{id}/metrics         JSON series per key; ?format=csv; ?key=...
@@ -27,12 +31,16 @@ Endpoints (the OpenAPI schema at ``/openapi.json`` has every body and answer)::
     GET    /api/scene                     which run the scene shows
     POST   /api/scene/watch               {"run_id"}: show that run
 
-Errors: every 4xx carries ``detail``; validation errors (422) list ``detail`` entries with
-``loc`` (the field) and ``msg`` (the problem), and ``message`` joins them in one line.
+Errors: every 4xx carries ``detail`` and ``message`` (one line); validation errors (422)
+list ``detail`` entries with ``loc`` (the field) and ``msg`` (the problem), and ``message``
+joins them.
 
 Access: with a ``token``, every request (pages, REST, events, websockets) must carry it as
 ``Authorization: Bearer T``, ``?token=T`` or the ``soda_token`` cookie, which the app sets
-when a request came with a valid ``?token=``.
+when a request came with a valid ``?token=``. Before any of that, ``server.security``
+refuses foreign ``Host`` names, cross-site state changes and websockets, and bodies over
+their route's limit; ``server.faults`` answers a full disk with 507 and documents every
+error answer in the schema (``docs/security.md`` has the whole model).
 """
 
 from __future__ import annotations
@@ -47,7 +55,7 @@ import re
 import secrets
 import threading
 import time
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Iterable
 from datetime import UTC, datetime
 from http.cookies import SimpleCookie
 from pathlib import Path
@@ -61,9 +69,10 @@ from starlette.datastructures import Headers, MutableHeaders
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 import soda
-from server import api_demo, api_editor
+from server import api_demo, api_editor, api_records, faults
 from server import models as m
 from server.runs import RunError, RunManager
+from server.security import LOOPBACK_HOSTS, TEST_HOST, SecurityGate
 from server.store import MapConflict, MapFieldError, MapStore, Store, grid_png, grid_rle
 from server.worker import RUN_KINDS
 from soda.sim.grid import MapError
@@ -107,7 +116,8 @@ def unprocessable(loc: list[Any], msg: str) -> JSONResponse:
 
 
 def _error(status: int, message: str) -> JSONResponse:
-    return JSONResponse({"detail": message}, status_code=status)
+    """A 4xx/5xx with one message: ``detail`` and ``message`` (as a 422's) carry it."""
+    return JSONResponse({"detail": message, "message": message}, status_code=status)
 
 
 def _clean_errors(errors: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], str]:
@@ -131,10 +141,26 @@ def _clean_errors(errors: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], s
         elif kind == "union_tag_not_found":
             loc = ["body", "kind"]
             msg = f"field required: one of {kinds}"
+        elif kind == "extra_forbidden" and len(loc) == 2 and loc[0] == "body":
+            msg = _misplaced(str(loc[1]), e.get("input"), msg)
+        elif kind == "string_pattern_mismatch" and ctx.get("pattern") in m.PATTERN_WORDS:
+            msg = m.PATTERN_WORDS[ctx["pattern"]]
         out.append({"loc": loc, "msg": msg, "type": kind})
         field = ".".join(str(p) for p in loc[1:]) if len(loc) > 1 else ".".join(map(str, loc))
         parts.append(f"{field or 'body'}: {msg}")
     return out, "; ".join(parts)
+
+
+def _misplaced(field: str, value: Any, msg: str) -> str:
+    """An unknown top-level field of a run body that is some kind's param: say so."""
+    owners = sorted(k for k, model in m.PARAMS_MODELS.items() if field in model.model_fields)
+    if not owners:
+        return "not a field of the body (unknown fields are refused, the schema at /openapi.json lists them)"
+    shown = json.dumps(value) if isinstance(value, int | float | str | bool) else "..."
+    return (
+        f"not a field of the body: {field!r} is a parameter of {', '.join(owners)} runs and "
+        f'belongs under params, e.g. "params": {{"{field}": {shown}}}'
+    )
 
 
 # -- access token (plumbing: a pure ASGI middleware, so websockets are covered too) ----------
@@ -170,7 +196,8 @@ class TokenGate:
                 return
             response = JSONResponse(
                 {
-                    "detail": "missing or wrong access token: send 'Authorization: Bearer <token>', ?token=<token> or the soda_token cookie"
+                    "detail": "missing or wrong access token: send 'Authorization: Bearer <token>', ?token=<token> or the soda_token cookie",
+                    "message": "missing or wrong access token: open the address soda serve printed (with ?token=...) or send 'Authorization: Bearer <token>'",
                 },
                 status_code=401,
                 headers={"WWW-Authenticate": "Bearer"},
@@ -191,30 +218,6 @@ class TokenGate:
 
             await self.app(scope, receive, send_with_cookie)
             return
-        await self.app(scope, receive, send)
-
-
-class UploadLimit:
-    """413 with a JSON message for a declared ``Content-Length`` over the limit, before any
-    byte is read. (Bodies without a length are cut by the route's ``max_body_size``.)"""
-
-    def __init__(self, app: Any, limit: int, paths: tuple[str, ...]) -> None:
-        self.app = app
-        self.limit = limit
-        self.paths = paths
-
-    async def __call__(self, scope: Any, receive: Any, send: Any) -> None:
-        if scope["type"] == "http" and scope.get("path") in self.paths:
-            length = Headers(scope=scope).get("content-length", "")
-            if length.isdigit() and int(length) > self.limit:
-                mb = self.limit / (1024 * 1024)
-                response = JSONResponse(
-                    {"detail": f"upload too large: {int(length):,} bytes, at most {mb:g} MB"},
-                    status_code=413,
-                    headers={"Connection": "close"},
-                )
-                await response(scope, receive, send)
-                return
         await self.app(scope, receive, send)
 
 
@@ -316,6 +319,7 @@ def create_app(
     max_upload_bytes: int = MAX_UPLOAD_BYTES,
     close_on_shutdown: bool = True,
     scene_hz: float = 30.0,
+    allowed_hosts: Iterable[str] | None = None,
 ) -> FastAPI:
     """The lab app on ``data_dir``.
 
@@ -327,6 +331,8 @@ def create_app(
         checkpoint_every_s: seconds between two scheduled checkpoints of a run.
         max_upload_bytes: larger map uploads are refused with 413.
         scene_hz: most scene updates per second (``LabScene(max_hz=...)``).
+        allowed_hosts: the names the ``Host`` header may carry (``server.security``);
+            default: the loopback names and TestClient's.
         close_on_shutdown: the ASGI lifespan's end stops everything (``app.state.close``);
             False for hosts that cycle the lifespan (schemathesis does per test): then the
             caller calls ``app.state.close()``.
@@ -395,9 +401,14 @@ def create_app(
     app.state.feeder = feeder
     app.state.access_token = token
     app.state.close = close
-    app.add_middleware(UploadLimit, limit=max_upload_bytes, paths=("/api/maps",))
-    if token:  # added last, so it runs first
+    if token:
         app.add_middleware(TokenGate, token=token)
+    # Added last, so it runs first: hosts, origins, methods, body sizes, headers.
+    hosts = allowed_hosts if allowed_hosts is not None else (*LOOPBACK_HOSTS, TEST_HOST)
+    app.add_middleware(SecurityGate, allowed_hosts=hosts, large_limit=max_upload_bytes)
+
+    faults.install(app)
+    faults.document_errors(app, token=bool(token))
 
     @app.exception_handler(RequestValidationError)
     async def on_validation(_: Request, exc: RequestValidationError) -> JSONResponse:
@@ -409,7 +420,8 @@ def create_app(
         detail = exc.detail
         if exc.status_code == 413:
             detail = f"upload too large: at most {max_upload_bytes / (1024 * 1024):g} MB"
-        return JSONResponse({"detail": detail}, status_code=exc.status_code, headers=exc.headers)
+        body = {"detail": detail, "message": detail if isinstance(detail, str) else str(detail)}
+        return JSONResponse(body, status_code=exc.status_code, headers=exc.headers)
 
     @app.exception_handler(RunError)
     async def on_run_error(_: Request, exc: RunError) -> JSONResponse:
@@ -444,17 +456,17 @@ def create_app(
         except KeyError:
             return _error(404, f"no map named {name!r} (GET /api/maps lists them)")
         except MapError as exc:
-            return _error(500, f"map {name!r} cannot be read: {exc}")
+            return _error(409, f"map {name!r} exists but cannot be read (fix or delete it): {exc}")
 
     @api.get("/maps", response_model=m.MapList, tags=["maps"])
     def list_maps() -> dict[str, Any]:
-        out = []
-        for name in maps.names():
-            with contextlib.suppress(KeyError, MapError):
-                out.append(maps.info(name))
-        return {"maps": out}
+        """Every readable map; a file that cannot be read is listed under ``skipped``."""
+        out, skipped = maps.listing()
+        return {"maps": out, "skipped": skipped}
 
-    @api.get("/maps/{name}", response_model=m.MapDetail, tags=["maps"], responses={404: {}})
+    @api.get(
+        "/maps/{name}", response_model=m.MapDetail, tags=["maps"], responses={404: {}, 409: {}}
+    )
     def get_map(name: str) -> Any:
         info = map_or_404(name)
         if isinstance(info, JSONResponse):
@@ -467,7 +479,7 @@ def create_app(
         "/maps/{name}/image",
         tags=["maps"],
         response_class=Response,
-        responses={200: {"content": {"image/png": {}}}, 404: {}},
+        responses={200: {"content": {"image/png": {}}}, 404: {}, 409: {}},
     )
     def get_map_image(name: str) -> Response:
         info = map_or_404(name)
@@ -543,6 +555,7 @@ def create_app(
         if body.kind == "experiment" and body.speed not in (None, "max"):
             return ["speed"], "an experiment run always goes as fast as it can: leave speed out or 'max'"  # fmt: skip
         try:
+            maps.load(body.map)  # a map whose files cannot be read fails here, not in a worker
             return RUN_KINDS[body.kind].check_request(
                 body.params, body.map, lambda: maps.load(body.map), _lookup_run
             )
@@ -565,13 +578,23 @@ def create_app(
         if problem is not None:
             return unprocessable(["body", *problem[0]], problem[1])
         row = manager.create(
-            body.kind, body.map, body.seed, body.params.model_dump(), body.speed, body.paused
-        )
+            body.kind, body.map, body.seed, body.params.model_dump(), body.speed, body.paused,
+            name=(body.name or "").strip() or None, tags=api_records.unique(body.tags),
+        )  # fmt: skip
         return JSONResponse({"id": row["id"], "status": "queued"}, status_code=201)
 
     @api.get("/runs", response_model=m.RunList, tags=["runs"])
-    def list_runs() -> dict[str, Any]:
-        return {"runs": [_run_out(r) for r in manager.list()]}
+    def list_runs(
+        kind: Annotated[str | None, Query(max_length=40, description="Only runs of this kind.")] = None,
+        map: Annotated[str | None, Query(max_length=200, description="Only runs on this map.")] = None,
+        status: Annotated[m.RunStatus | None, Query(description="Only runs in this status.")] = None,
+        tag: Annotated[str | None, Query(max_length=40, description="Only runs carrying this tag.")] = None,
+    ) -> dict[str, Any]:  # fmt: skip
+        """Every run, newest first; ``kind``, ``map``, ``status`` and ``tag`` narrow the list."""
+        if kind is not None and kind not in m.PARAMS_MODELS:
+            return unprocessable(["query", "kind"], f"unknown kind {kind!r}: the kinds are {', '.join(sorted(m.PARAMS_MODELS))}")  # fmt: skip
+        rows = api_records.filter_runs(manager.list(), kind=kind, map=map, status=status, tag=tag)
+        return {"runs": [_run_out(r) for r in rows]}
 
     @api.get("/runs/{run_id}", response_model=m.Run, tags=["runs"], responses={404: {}})
     def get_run(run_id: str) -> dict[str, Any]:
@@ -742,6 +765,7 @@ def create_app(
     app.include_router(api)
     app.include_router(api_editor.build_router(store, maps, manager))
     app.include_router(api_demo.build_router(store, maps, manager))
+    app.include_router(api_records.build_router(store, maps, manager, _run_out))
 
     if lab_scene is not None and scene is True:
         try:

@@ -8,7 +8,7 @@
 
 (() => {
   // -- plumbing: the token and JSON requests (common.js) ------------------------------------
-  const { withToken, api } = window.SodaLab;
+  const { api } = window.SodaLab;
 
   const $ = (sel) => document.querySelector(sel);
   const FREE = 0, WALL = 1, UNKNOWN = 2;
@@ -826,7 +826,7 @@
         input.addEventListener("change", () => rename(kind, name, input.value.trim(), input));
         const where = document.createElement("span");
         where.className = "where";
-        where.textContent = `(${p[0].toFixed(2)}, ${p[1].toFixed(2)})` + (kind === "starts" ? ` ${Math.round(p[2])}°` : "");
+        where.textContent = `(${p[0].toFixed(2)}, ${p[1].toFixed(2)})` + (kind === "starts" ? ` ${Math.round(((((p[2] + 180) % 360) + 360) % 360) - 180)}°` : "");
         const problem = badPlace(kind, name);
         if (problem) where.title = problem;
         const del = document.createElement("button");
@@ -992,6 +992,12 @@
   async function save() {
     const name = $("#f-name").value.trim();
     const msg = $("#save-msg");
+    if (!NAME_RE.test(name)) {
+      // Said here: a name with '/' or '..' would not even reach the save endpoint.
+      msg.className = "save-msg error";
+      msg.textContent = `Not saved: the name '${name}' is not allowed. Use 1-64 letters, digits, '_' or '-', starting with a letter or digit (no dots, slashes or spaces).`;
+      return;
+    }
     msg.className = "save-msg";
     msg.textContent = "Saving…";
     $("#save-btn").disabled = true;
@@ -1050,7 +1056,7 @@
       el.append(`Earlier versions kept: `);
       res.versions.slice(-5).forEach((v, i) => {
         const a = document.createElement("a");
-        a.href = withToken(v.download);
+        a.href = v.download;
         a.textContent = `v${v.version}`;
         a.title = `Replaced ${new Date(v.saved).toLocaleString()}: download it`;
         if (i) el.append(", ");
@@ -1075,8 +1081,8 @@
     run.setAttribute("aria-disabled", saved ? "false" : "true");
     dl.setAttribute("aria-disabled", S.savedAs ? "false" : "true");
     if (S.savedAs) {
-      run.href = withToken("/?map=" + encodeURIComponent(S.savedAs));
-      dl.href = withToken(`/api/maps/${encodeURIComponent(S.savedAs)}/download`);
+      run.href = "/?map=" + encodeURIComponent(S.savedAs);
+      dl.href = `/api/maps/${encodeURIComponent(S.savedAs)}/download`;
       dl.textContent = `Download '${S.savedAs}' (ROS YAML + PGM, .zip)` + (S.dirty ? ": the last saved version" : "");
     }
     run.title = saved ? `Go to the Runs page with '${S.savedAs}' chosen` : "Save the map first";

@@ -102,6 +102,8 @@ def _add_options(p: argparse.ArgumentParser) -> None:
         help="a2: the map (tmaze: top-left -> bottom; aces4: its task)")  # fmt: skip
     add("--log-lengths", action="store_true",
         help="a2: split A1 actions into long and short by k-means on log length")  # fmt: skip
+    add("--gng-steps", type=positive_int, default=None, metavar="N",
+        help="navigation experiments: exploration steps per GNG instead of the scale's")  # fmt: skip
     add_hc_stop(add)
 
 
@@ -181,7 +183,7 @@ def run_experiment(args: argparse.Namespace, progress: Any = None) -> dict[str, 
         cfg = replace(cfg, routes=tuple(args.routes))
     if getattr(args, "conditions", None):
         cfg = replace(cfg, conditions=tuple(args.conditions))
-    for field in ("gngs", "agents", "episodes"):
+    for field in ("gngs", "agents", "episodes", "gng_steps"):
         if getattr(args, field, None):
             cfg = replace(cfg, **{field: getattr(args, field)})
     if getattr(args, "hc_stop", None):
@@ -206,7 +208,7 @@ def _run_a2(args: argparse.Namespace, progress: Any) -> dict[str, Any]:
 
     cfg = a2_places.SCALES[args.map][args.scale]
     p1 = cfg.phase1
-    for field in ("gngs", "agents"):
+    for field in ("gngs", "agents", "gng_steps"):
         if getattr(args, field, None):
             p1 = replace(p1, **{field: getattr(args, field)})
     if getattr(args, "hc_stop", None):
