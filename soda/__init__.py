@@ -28,3 +28,9 @@ def _numba_cache_dir() -> str:
 
 # Must happen before numba is first imported (it reads the setting once, at import).
 os.environ.setdefault("NUMBA_CACHE_DIR", _numba_cache_dir())
+
+# `import soda` makes the Gymnasium ids known (soda/TMaze-v0, soda/TMaze-A1-v0, ...); only
+# gymnasium is imported here, the environments load when first made.
+from soda.registration import register_envs  # noqa: E402
+
+register_envs()

@@ -124,6 +124,13 @@ def add_navigation_parser(subparsers: Any) -> argparse.ArgumentParser:
         e for e in NAV_EXPERIMENTS if e not in (which.choices or ())
     )
     which.help = (which.help or "") + "; tmaze: E6.1, ablation: E6.2, aces: E6.3 (Ch. 6)"
+    # The line `soda --help` shows for the command lists the Ch. 6 experiments too.
+    for listed in getattr(subparsers, "_choices_actions", ()):
+        if listed.dest == "experiment":
+            listed.help = (
+                "thesis experiments: tf (E5.1), hc (E5.2) of Ch. 5; tmaze (E6.1), "
+                "ablation (E6.2), aces (E6.3) of Ch. 6"
+            )
     _add_options(existing)
     other = existing.get_default("func")
 

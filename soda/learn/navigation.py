@@ -927,16 +927,7 @@ class NavigationAgent:
         self.episodes = int(doc["episodes"])
         self.world.seed = int(doc["world_seed"])
         self.world.steps[0] = int(doc["world_steps"])
-        for name, episodes in doc["options"].items():
-            kind, *key = name.split("_")
-            if kind == "tf":
-                assert self.tf is not None
-                opt = self.tf.option(int(key[0]), int(key[1]))
-            else:
-                assert self.hc is not None
-                opt = self.hc.option(int(key[0]))
-            opt.learner = SarsaLambda.load(folder / "options" / name)
-            opt.episodes = int(episodes)
+        self._load_options(folder, doc)
         if "action_stats" in doc:
             self.stats = ActionStats.from_json(doc["action_stats"])
         counts = {(tuple(s), int(a), tuple(s2)): int(n) for s, a, s2, n in doc["transitions"]}
@@ -945,6 +936,39 @@ class NavigationAgent:
             self._dense.set_transitions(counts)
         else:
             self._transitions = counts
+
+    def restore_options(self, folder: str | Path) -> int:
+        """Load only the learned options (TF_ij, HC_k) of a checkpoint ``save`` wrote, e.g.
+        a navigation run's agent, into this agent (the navigation learner and the counters
+        stay as they are); the options must be over the same features. Returns how many
+        options were loaded. A TF agent takes the TF options of an A1 checkpoint too (its
+        HC options are skipped)."""
+        folder = Path(folder)
+        try:
+            doc = json.loads((folder / "agent.json").read_text())
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"{folder}: not an agent checkpoint ({exc})") from None
+        if doc.get("format") != "soda-navigation-agent" or self.tf is None:
+            raise ValueError(
+                f"{folder}: not a checkpoint of options an {self.condition} agent can use"
+            )
+        return self._load_options(folder, doc)
+
+    def _load_options(self, folder: Path, doc: Mapping[str, Any]) -> int:
+        loaded = 0
+        for name, episodes in doc["options"].items():
+            kind, *key = name.split("_")
+            if kind == "tf":
+                assert self.tf is not None
+                opt = self.tf.option(int(key[0]), int(key[1]))
+            elif self.hc is not None:
+                opt = self.hc.option(int(key[0]))
+            else:
+                continue
+            opt.learner = SarsaLambda.load(folder / "options" / name)
+            opt.episodes = int(episodes)
+            loaded += 1
+        return loaded
 
 
 def a0_episode_reference(agent: NavigationAgent, record: bool = False) -> Episode:

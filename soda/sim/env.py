@@ -40,13 +40,16 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+# Re-exported: the ids are registered by ``import soda`` (``soda.registration``).
+from soda.registration import ENV_IDS, register_envs  # noqa: F401
 from soda.sim.grid import OCCUPIED, UNKNOWN, OccupancyGrid
 from soda.sim.laser import LaserParams
 from soda.sim.mapio import load_map
 from soda.sim.motor import A0
 from soda.sim.poses import default_start, sample_free_poses
 from soda.sim.robot import RobotParams, wrap_angle
-from soda.sim.world import BatchWorld
+from soda.sim.sensors import compass as compass_sector
+from soda.sim.world import BatchWorld, scan_batch
 
 DEFAULT_GOAL_RADIUS_M = 0.5
 """Sec. 6.1: reached when the robot's centroid passes within 500 mm of the target point."""
@@ -268,6 +271,34 @@ def _new_seed(rng: np.random.Generator) -> int:
     return int(rng.integers(0, 2**31 - 1))
 
 
+RESET_OPTIONS = ("start", "goal")
+"""``reset(options=...)`` keys: a new start and/or goal (goal-conditioned use)."""
+
+
+def _retask(
+    grid: OccupancyGrid, task: NavTask, options: dict[str, Any], world: BatchWorld
+) -> NavTask:
+    """``task`` with the ``start`` and ``goal`` of ``reset(options=...)`` (names or
+    coordinates, as ``resolve_task`` takes them); the rest of the task is kept."""
+    unknown = sorted(set(options) - set(RESET_OPTIONS))
+    if unknown:
+        raise ValueError(f"reset options are {list(RESET_OPTIONS)}, got {unknown}")
+    x, y, theta = task.start
+    new = resolve_task(
+        grid,
+        start=options.get("start", [x, y, math.degrees(theta)]),
+        goal=options.get("goal", task.goal),
+        goal_radius=task.goal_radius,
+        max_steps=task.max_steps,
+        xy_bin=task.xy_bin,
+        rewards=task.rewards,
+        robot_radius=world.robot.radius,
+    )
+    if world.overlaps(np.array(new.start[:2]))[0]:
+        raise ValueError(f"start pose {new.start} overlaps a wall or leaves the map")
+    return new
+
+
 def _render_frame(
     background: np.ndarray,
     px: float,
@@ -367,7 +398,13 @@ class SodaNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | int]):
 
     ``info`` holds ``pose`` (``float64`` array ``[x m, y m, theta rad]``, theta in
     ``(-pi, pi]``, counter-clockwise from +x), ``steps`` (primitive steps this episode),
-    ``stall`` (bool) and ``distance_to_goal`` (m, robot centre to goal point).
+    ``stall`` (bool), ``distance_to_goal`` (m, robot centre to goal point) and
+    ``is_success`` (the goal was reached on this step).
+
+    For an MLP policy, ``gymnasium.wrappers.FlattenObservation`` turns the dict into one
+    ``Box`` (ranges, then one-hot stall, compass and bins), e.g. Stable-Baselines3's
+    ``PPO("MlpPolicy", FlattenObservation(gym.make("soda/TMaze-v0")))``; SB3's
+    ``MultiInputPolicy`` takes the dict as it is.
 
     ## Rewards
 
@@ -403,7 +440,7 @@ class SodaNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | int]):
 
     ```python
     >>> import gymnasium as gym
-    >>> import soda.sim.env  # registers the ids
+    >>> import soda  # registers the ids
     >>> env = gym.make("soda/TMaze-v0", goal="bottom")
     >>> obs, info = env.reset(seed=0)
     >>> sorted(obs)
@@ -429,7 +466,14 @@ class SodaNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | int]):
 
     ``reset(seed=s)`` seeds the simulator's counter-based noise with ``s``: the same seed and
     actions give the same episode bit for bit. ``reset()`` without a seed continues the noise
-    streams (a fresh episode, still reproducible from the last seed). ``options`` is unused.
+    streams (a fresh episode, still reproducible from the last seed).
+    ``reset(options={"start": S, "goal": G})`` (either key; names or coordinates as the
+    arguments) changes the task from this episode on: goal-conditioned use, or a shorter
+    task (``soda/TMaze-Short-v0`` is top_left -> junction with a 1,000-step time-out).
+
+    ``gymnasium.make`` wraps the env in a ``TimeLimit`` of the spec's ``max_episode_steps``
+    (the registered time-out, the same as ``max_steps``, so tools can read it); the env
+    truncates itself at ``max_steps`` (``gym.make(id, max_steps=N)`` changes that).
 
     ## Vectorized environment
 
@@ -497,6 +541,8 @@ class SodaNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | int]):
         self.observation_space = nav_observation_space(
             self.task, self.world.laser.max_range, self.world.laser.n_beams
         )
+        self._velocities = self.world.motor.velocities(A0)[:, None, :]  # (4, 1, 2) v, w
+        self._n_actions = len(A0)
         self._elapsed = 0
         self._seeded = False
         self._background: tuple[np.ndarray, float] | None = None
@@ -505,6 +551,8 @@ class SodaNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | int]):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         super().reset(seed=seed)
+        if options:
+            self.task = _retask(self.grid, self.task, options, self.world)
         if seed is not None or not self._seeded:
             self.world.seed = int(seed) if seed is not None else _new_seed(self.np_random)
             counter = 0
@@ -513,19 +561,29 @@ class SodaNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | int]):
             counter = int(self.world.steps[0])
         self.world.reset(np.array([self.task.start]), steps=counter)  # the scan consumes a count
         self._elapsed = 0
-        return self._obs(), self._info()
+        return self._obs(), self._info(False)
 
     def step(
         self, action: np.ndarray | int
     ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        assert self.action_space.contains(action), f"{action!r} ({type(action)}) invalid"
-        self.world.step_motor(_motor_vectors(np.asarray(action), self.continuous_actions))
+        if self.continuous_actions:
+            assert self.action_space.contains(action), f"{action!r} ({type(action)}) invalid"
+            self.world.step_motor(_motor_vectors(np.asarray(action), True))
+        else:
+            a = int(action)
+            if a != action or not 0 <= a < self._n_actions:
+                raise ValueError(
+                    f"action must be an integer in 0..{self._n_actions - 1}, got {action!r}"
+                )
+            self.world.step(self._velocities[a])  # the row of A0, in m/s and rad/s
         self._elapsed += 1
-        reached = goal_distance(self.world.poses[:, :2], self.task.goal) <= self.task.goal_radius
-        reward = float(nav_reward(reached, self.world.stall, self.task.rewards)[0])
-        terminated = bool(reached[0])
-        truncated = not terminated and self._elapsed >= self.task.max_steps
-        return self._obs(), reward, terminated, truncated, self._info()
+        pose = self.world.poses[0]
+        task = self.task
+        reached = math.hypot(pose[0] - task.goal[0], pose[1] - task.goal[1]) <= task.goal_radius
+        r = task.rewards
+        reward = r.goal if reached else (r.stall if self.world.stall[0] else r.step)
+        truncated = not reached and self._elapsed >= task.max_steps
+        return self._obs(), float(reward), reached, truncated, self._info(reached)
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
@@ -538,19 +596,26 @@ class SodaNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | int]):
         )
 
     def _obs(self) -> dict[str, np.ndarray]:
-        batch = _observe(self.world, self.task)
-        obs: dict[str, Any] = {key: value[0] for key, value in batch.items()}
-        obs["stall"] = np.int64(obs["stall"])
-        obs["compass"] = np.int64(obs["compass"])
+        w = self.world
+        obs: dict[str, Any] = {
+            "ranges": w.ranges[0].astype(np.float32),  # a fresh array each step
+            "stall": np.int64(w.stall[0]),
+            "compass": np.int64(compass_sector(w.poses[0, 2])),
+        }
+        if self.task.xy_bin is not None:
+            obs["xy_bin"] = _observe(w, self.task)["xy_bin"][0]
         return obs
 
-    def _info(self) -> dict[str, Any]:
+    def _info(self, reached: bool) -> dict[str, Any]:
         pose = self.world.poses[0].copy()
         return {
             "pose": pose,
             "steps": self._elapsed,
             "stall": bool(self.world.stall[0]),
-            "distance_to_goal": float(goal_distance(pose[:2], self.task.goal)),
+            "distance_to_goal": math.hypot(
+                pose[0] - self.task.goal[0], pose[1] - self.task.goal[1]
+            ),
+            "is_success": bool(reached),
         }
 
 
@@ -565,15 +630,22 @@ class SodaNavVectorEnv(VectorEnv):
     ``SodaNavEnv(..., robot_id=robot_ids[k])`` bit for bit whatever K is, including across
     episodes (the single env's unseeded ``reset()`` matches the autoreset here).
 
-    Autoreset follows Gymnasium's ``AutoresetMode.NEXT_STEP``: when robot k terminates or
-    truncates at step t, the call of step t + 1 ignores its action, returns it to the start
-    and gives its first observation of the new episode with reward 0, ``terminated`` and
-    ``truncated`` False. ``reset(seed=s)`` resets every robot, with world seed ``s``.
+    Autoreset (``autoreset_mode``): ``"NextStep"`` (the default,
+    ``AutoresetMode.NEXT_STEP``): when robot k terminates or truncates at step t, the call
+    of step t + 1 ignores its action, returns it to the start and gives its first
+    observation of the new episode with reward 0, ``terminated`` and ``truncated`` False.
+    ``"SameStep"`` (``AutoresetMode.SAME_STEP``, what SB3-style trainers expect): the call
+    of step t already returns robot k's first observation of the new episode, its last one
+    in ``info["final_obs"][k]`` and its last info in ``info["final_info"]`` (masks
+    ``_final_obs``, ``_final_info``). In both modes robot k meets the same noise as the
+    single env's unseeded ``reset()``. ``reset(seed=s)`` resets every robot, with world seed
+    ``s``; ``reset(options={"start": ..., "goal": ...})`` changes the task of all of them.
 
     Arguments are those of :class:`SodaNavEnv` (``robot_id`` becomes ``robot_ids``) plus
     ``num_envs`` (K). Observations are the batched ``dict`` (``ranges`` (K, 180) float32,
     ``stall`` (K,), ``compass`` (K,), ``xy_bin`` (K, 2) int64); rewards (K,) float64;
-    ``info`` holds ``pose`` (K, 3), ``steps``, ``stall`` and ``distance_to_goal`` (K,),
+    ``info`` holds ``pose`` (K, 3), ``steps``, ``stall``, ``distance_to_goal`` and
+    ``is_success`` (K,),
     each with the usual all-True ``_key`` mask. ``render()`` returns one frame per robot.
     """
 
@@ -600,9 +672,21 @@ class SodaNavVectorEnv(VectorEnv):
         robot: RobotParams | None = None,
         laser: LaserParams | None = None,
         rewards: NavRewards | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        max_episode_steps: int | None = None,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        modes = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
+        mode = AutoresetMode(autoreset_mode)
+        if mode not in modes:
+            raise ValueError(
+                f"autoreset_mode must be one of {[m.value for m in modes]}, got {mode}"
+            )
+        self.metadata = {**self.metadata, "autoreset_mode": mode}
+        self.autoreset_mode = mode
+        if max_steps is None:
+            max_steps = max_episode_steps  # gymnasium.make_vec passes the spec's time-out
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
         self.grid = _grid_of(map)
@@ -651,6 +735,9 @@ class SodaNavVectorEnv(VectorEnv):
                 f"by robot id), got {seed!r}"
             )
         super().reset(seed=seed)
+        if options:
+            self.task = _retask(self.grid, self.task, options, self.world)
+            self._starts = np.tile(np.array(self.task.start), (self.num_envs, 1))
         if seed is not None or not self._seeded:
             self.world.seed = int(seed) if seed is not None else _new_seed(self.np_random)
             counters: np.ndarray | int = 0
@@ -660,7 +747,7 @@ class SodaNavVectorEnv(VectorEnv):
         self.world.reset(self._starts, steps=counters)  # as SodaNavEnv.reset
         self._elapsed[:] = 0
         self._prev_done[:] = False
-        return _observe(self.world, self.task), self._info()
+        return _observe(self.world, self.task), self._info(np.zeros(self.num_envs, np.bool_))
 
     def step(
         self, actions: np.ndarray
@@ -684,8 +771,47 @@ class SodaNavVectorEnv(VectorEnv):
         terminated = reached & ~done
         truncated = ~terminated & ~done & (self._elapsed >= self.task.max_steps)
         rewards[done] = 0.0
-        self._prev_done = terminated | truncated
-        return _observe(self.world, self.task), rewards, terminated, truncated, self._info()
+        finished = terminated | truncated
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+            self._prev_done = finished
+            obs = _observe(self.world, self.task)
+            return obs, rewards, terminated, truncated, self._info(terminated)
+        # SAME_STEP: the finished robots' last observation and info go to final_obs and
+        # final_info; they restart at once (a scan from the start with their next counter,
+        # as SodaNavEnv.reset), and obs holds their new episode's first observation.
+        info = self._info(terminated)
+        if not finished.any():
+            return _observe(self.world, self.task), rewards, terminated, truncated, info
+        final_obs = _observe(self.world, self.task)
+        self._restart(np.flatnonzero(finished))
+        obs = _observe(self.world, self.task)
+        info["final_obs"] = np.array(
+            [{k: v[i] for k, v in final_obs.items()} if finished[i] else None
+             for i in range(self.num_envs)], dtype=object,
+        )  # fmt: skip
+        info["final_info"] = {k: v for k, v in info.items() if k != "final_obs"}
+        info["_final_obs"] = finished.copy()
+        info["_final_info"] = finished.copy()
+        fresh = self._info(np.zeros(self.num_envs, np.bool_))
+        for key in ("pose", "steps", "stall", "distance_to_goal"):
+            info[key] = fresh[key]
+        return obs, rewards, terminated, truncated, info
+
+    def _restart(self, idx: np.ndarray) -> None:
+        """Robots ``idx`` back at the start with a fresh scan, each with its next counter
+        value (exactly ``BatchWorld.reset`` for those robots alone)."""
+        w = self.world
+        poses = self._starts[idx].copy()
+        ranges = np.empty((idx.size, w.ranges.shape[1]))
+        scan_batch(
+            poses, w.steps[idx].copy(), w.robot_ids[idx].copy(), w.seed, w.laser_noise,
+            w._laser_args, *w._grid_args, w._geo, ranges,
+        )  # fmt: skip
+        w.poses[idx] = poses
+        w.ranges[idx] = ranges
+        w.stall[idx] = False
+        w.steps[idx] += 1
+        self._elapsed[idx] = 0
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         if self.render_mode != "rgb_array":
@@ -698,44 +824,16 @@ class SodaNavVectorEnv(VectorEnv):
             for pose in self.world.poses
         )
 
-    def _info(self) -> dict[str, Any]:
+    def _info(self, reached: np.ndarray) -> dict[str, Any]:
         poses = self.world.poses.copy()
         info: dict[str, Any] = {
             "pose": poses,
             "steps": self._elapsed.copy(),
             "stall": self.world.stall.copy(),
             "distance_to_goal": goal_distance(poses[:, :2], self.task.goal),
+            "is_success": reached.copy(),
         }
         mask = np.ones(self.num_envs, dtype=np.bool_)
         for key in list(info):
             info["_" + key] = mask.copy()
         return info
-
-
-# -- registration ---------------------------------------------------------------------------
-
-ENV_IDS = {
-    "soda/TMaze-v0": {"map": "tmaze"},
-    "soda/ACES4-v0": {"map": "aces4", "xy_bin": ACES_XY_BIN_M, "max_steps": ACES_MAX_STEPS},
-}
-"""Registered ids and their keyword arguments (T-Maze: Sec. 6.1; ACES: Sec. 6.3)."""
-
-
-def register_envs() -> None:
-    """Register ``ENV_IDS`` with Gymnasium (idempotent; runs when this module is imported).
-
-    The time-out lives in the env (``max_steps``), not in a ``TimeLimit`` wrapper, so the
-    vector env truncates exactly like the single one.
-    """
-    for env_id, kwargs in ENV_IDS.items():
-        if env_id in gym.registry:
-            continue
-        gym.register(
-            id=env_id,
-            entry_point="soda.sim.env:SodaNavEnv",
-            vector_entry_point="soda.sim.env:SodaNavVectorEnv",
-            kwargs=dict(kwargs),
-        )
-
-
-register_envs()

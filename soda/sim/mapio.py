@@ -84,13 +84,18 @@ VECTORMAP_SUFFIX = ".vectormap.txt"
 
 
 def maps_dir() -> Path:
-    """The folder of built-in maps: ``$SODA_MAPS_DIR``, else the repository's ``maps/``."""
+    """The folder of built-in maps: ``$SODA_MAPS_DIR``; else, installed from a wheel, the
+    package data ``soda/_maps`` (the repository's ``maps/`` shipped as ``soda._maps``,
+    ``pyproject.toml``); else, in a checkout (editable or on ``PYTHONPATH``), ``maps/``
+    beside the ``soda`` folder."""
     env = os.environ.get("SODA_MAPS_DIR")
     if env:
         return Path(env)
     import soda
 
-    return Path(soda.__file__).resolve().parents[1] / "maps"
+    package = Path(soda.__file__).resolve().parent
+    installed = package / "_maps"
+    return installed if installed.is_dir() else package.parent / "maps"
 
 
 def builtin_map_names() -> list[str]:
