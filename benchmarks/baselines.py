@@ -1,0 +1,117 @@
+"""Modern agents on the primitive and SODA environments: does the abstraction help them too?
+
+    pip install -e '.[baselines]'      # stable-baselines3 (torch: pip install torch==2.13.0)
+    .venv/bin/python benchmarks/baselines.py --budget 100000 --seeds 3 --out runs/baselines
+
+For each algorithm (PPO, DQN; ``--algos random`` runs a uniform-random policy, no SB3
+needed) and each env (``soda/TMaze-Short-v0``: primitive A0 steps; ``soda/TMaze-Short-A1-v0``:
+SODA's A1 options, one per step), train for ``--budget`` *primitive* steps (the A1 env's
+budget counts the primitive steps its options took, so both get the same robot time) over
+``--seeds`` seeds, then run ``--eval`` greedy episodes. Reported per (algo, env): success
+rate and mean episode length in primitive steps (a failure counts its time-out). Writes
+``results.json`` and ``baselines.png`` to ``--out``; the table goes in ``docs/gymnasium.md``.
+Observations are flattened (``FlattenObservation``) for the MLP policies.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.wrappers import FlattenObservation
+
+import soda  # noqa: F401  (registers the ids)
+
+ENVS = ("soda/TMaze-Short-v0", "soda/TMaze-Short-A1-v0")
+
+
+class PrimitiveBudget(gym.Wrapper):
+    """Counts primitive steps (``info["tau"]`` for SMDP envs, else 1 per step)."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.primitive_steps = 0
+
+    def step(self, action: Any) -> Any:
+        out = super().step(action)
+        self.primitive_steps += int(out[4].get("tau", 1))
+        return out
+
+
+def evaluate(env: gym.Env, act: Any, episodes: int, seed: int) -> dict[str, float]:
+    lengths, wins = [], []
+    for e in range(episodes):
+        obs, _ = env.reset(seed=seed * 1000 + e)
+        done = False
+        while not done:
+            obs, _, term, trunc, info = env.step(act(obs))
+            done = term or trunc
+        wins.append(bool(term))
+        lengths.append(int(info.get("primitive_steps", info.get("steps", 0))))
+    return {"success_rate": float(np.mean(wins)), "mean_length": float(np.mean(lengths))}
+
+
+def train(algo: str, env_id: str, budget: int, seed: int) -> tuple[gym.Env, Any]:
+    env = PrimitiveBudget(FlattenObservation(gym.make(env_id)))
+    if algo == "random":
+        return env, lambda obs: env.action_space.sample()
+    try:
+        import stable_baselines3 as sb3
+        from stable_baselines3.common.callbacks import BaseCallback
+    except ImportError:
+        raise SystemExit("install the baselines extra: pip install -e '.[baselines]'") from None
+
+    class Stop(BaseCallback):
+        def _on_step(self) -> bool:
+            return env.primitive_steps < budget
+
+    model = getattr(sb3, algo.upper())("MlpPolicy", env, seed=seed, verbose=0)
+    model.learn(total_timesteps=budget, callback=Stop())
+    return env, lambda obs: int(model.predict(obs, deterministic=True)[0])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--algos", default="ppo,dqn")
+    parser.add_argument("--budget", type=int, default=100_000, help="primitive steps")
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--eval", type=int, default=10, help="greedy episodes per seed")
+    parser.add_argument("--out", type=Path, default=Path("runs/baselines"))
+    args = parser.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    results: dict[str, Any] = {"budget": args.budget, "seeds": args.seeds, "rows": []}
+    for algo in args.algos.split(","):
+        for env_id in ENVS:
+            per_seed = []
+            for seed in range(args.seeds):
+                env, act = train(algo, env_id, args.budget, seed)
+                per_seed.append(evaluate(env, act, args.eval, seed))
+            row = {
+                "algo": algo,
+                "env": env_id,
+                "success_rate": float(np.mean([r["success_rate"] for r in per_seed])),
+                "mean_length": float(np.mean([r["mean_length"] for r in per_seed])),
+                "per_seed": per_seed,
+            }
+            results["rows"].append(row)
+            print(f"| {algo} | {env_id} | {row['success_rate']:.2f} | {row['mean_length']:.0f} |")
+    (args.out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3))
+    labels = [f"{r['algo']}\n{r['env'].split('/')[1]}" for r in results["rows"]]
+    ax.bar(labels, [r["mean_length"] for r in results["rows"]])
+    ax.set_ylabel("greedy episode length (primitive steps)")
+    fig.tight_layout()
+    fig.savefig(args.out / "baselines.png", dpi=120)
+
+
+if __name__ == "__main__":
+    main()
