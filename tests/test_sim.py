@@ -312,6 +312,15 @@ def test_compass_sectors():
     assert compass(deg).tolist() == [0, 0, 1, 2, 4, 4, 6, 7, 0, 3]
 
 
+def test_compass_scalar_path_equals_the_array_path():
+    edges = np.arange(-8, 9) * (np.pi / 8)  # every sector boundary, and around it
+    theta = np.concatenate([edges, np.nextafter(edges, 9), np.nextafter(edges, -9),
+                            np.random.default_rng(0).uniform(-np.pi, np.pi, 500)])  # fmt: skip
+    scalar = [compass(float(t)) for t in theta] + [compass(t) for t in theta]  # float, np.float64
+    assert all(isinstance(c, np.int64) for c in scalar)
+    assert scalar == compass(theta).tolist() * 2
+
+
 def test_xy_bins():
     xy = np.array([[0.0, 0.0], [9.99, 10.0], [35.0, 4.0]])
     assert xy_bins(xy, (0.0, 0.0), 10.0).tolist() == [[0, 0], [0, 1], [3, 0]]

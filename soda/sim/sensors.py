@@ -10,13 +10,21 @@ with ``(x0, y0)`` the map's lower-left corner and ``b`` the bin size in metres.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 COMPASS_POINTS = ("E", "NE", "N", "NW", "W", "SW", "S", "SE")
 
 
 def compass(theta: np.ndarray | float) -> np.ndarray:
-    """Eight-point compass sector (0 = east, counter-clockwise) of headings in radians."""
+    """Eight-point compass sector (0 = east, counter-clockwise) of headings in radians.
+
+    A single float (e.g. ``poses[0, 2]``) takes a scalar path, the same arithmetic without
+    numpy's per-call overhead (the env shell calls this every step), and returns an int64.
+    """
+    if isinstance(theta, float):  # np.float64 too
+        return np.int64(math.floor((theta + math.pi / 8) / (math.pi / 4)) % 8)
     sector = np.floor((np.asarray(theta) + np.pi / 8) / (np.pi / 4)).astype(np.int64)
     return np.mod(sector, 8)
 
