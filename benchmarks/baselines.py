@@ -7,7 +7,9 @@ For each algorithm (PPO, DQN; ``--algos random`` runs a uniform-random policy, n
 needed) and each env (``soda/TMaze-Short-v0``: primitive A0 steps; ``soda/TMaze-Short-A1-v0``:
 SODA's A1 options, one per step), train for ``--budget`` *primitive* steps (the A1 env's
 budget counts the primitive steps its options took, so both get the same robot time) over
-``--seeds`` seeds, then run ``--eval`` greedy episodes. Reported per (algo, env): success
+``--seeds`` seeds (SB3's own step count, which its schedules use, is set to the budget
+divided by the env's mean primitive steps per ``step`` under random actions: 1 for A0),
+then run ``--eval`` greedy episodes (the A1 env's options keep learning meanwhile). Reported per (algo, env): success
 rate and mean episode length in primitive steps (a failure counts its time-out). Writes
 ``results.json`` and ``baselines.png`` to ``--out``; the table goes in ``docs/gymnasium.md``.
 Observations are flattened (``FlattenObservation``) for the MLP policies.
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import time
 from pathlib import Path
 from typing import Any
 
@@ -69,9 +72,27 @@ def train(algo: str, env_id: str, budget: int, seed: int) -> tuple[gym.Env, Any]
         def _on_step(self) -> bool:
             return env.primitive_steps < budget
 
+    import torch
+
+    torch.set_num_threads(1)  # one core per run (small MLPs: threads only add overhead)
     model = getattr(sb3, algo.upper())("MlpPolicy", env, seed=seed, verbose=0)
-    model.learn(total_timesteps=budget, callback=Stop())
+    # SB3's schedules (DQN's epsilon decays over 10% of total_timesteps) run in its own
+    # steps: for an SMDP env, budget / (mean tau of random options) decisions.
+    model.learn(total_timesteps=max(1, round(budget / mean_tau(env_id, seed))), callback=Stop())
     return env, lambda obs: int(model.predict(obs, deterministic=True)[0])
+
+
+def mean_tau(env_id: str, seed: int, n: int = 20) -> float:
+    """Mean primitive steps per ``step`` of ``env_id`` under random actions (1 for A0)."""
+    env = gym.make(env_id)
+    env.reset(seed=10_000 + seed)
+    taus = []
+    for _ in range(n):
+        _, _, term, trunc, info = env.step(env.action_space.sample())
+        taus.append(int(info.get("tau", 1)))
+        if term or trunc:
+            env.reset()
+    return float(np.mean(taus))
 
 
 def main() -> None:
@@ -88,8 +109,11 @@ def main() -> None:
         for env_id in ENVS:
             per_seed = []
             for seed in range(args.seeds):
+                t0 = time.perf_counter()
                 env, act = train(algo, env_id, args.budget, seed)
-                per_seed.append(evaluate(env, act, args.eval, seed))
+                trained = {"train_primitive_steps": env.primitive_steps,
+                           "train_wall_s": round(time.perf_counter() - t0, 1)}  # fmt: skip
+                per_seed.append({**evaluate(env, act, args.eval, seed), **trained})
             row = {
                 "algo": algo,
                 "env": env_id,
