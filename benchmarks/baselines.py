@@ -3,8 +3,9 @@
     pip install -e '.[baselines]'      # stable-baselines3 (torch: pip install torch==2.13.0)
     .venv/bin/python benchmarks/baselines.py --budget 100000 --seeds 3 --out runs/baselines
 
-For each algorithm (PPO, DQN; ``--algos random`` runs a uniform-random policy, no SB3
-needed) and each env (``soda/TMaze-Short-v0``: primitive A0 steps; ``soda/TMaze-Short-A1-v0``:
+For each algorithm (PPO, DQN; ``sarsa``: the thesis's Sarsa(lambda) navigation agent,
+``NavigationAgent``, over A0 or A1; ``random``: a uniform-random policy; the last two need
+no SB3) and each env (``soda/TMaze-Short-v0``: primitive A0 steps; ``soda/TMaze-Short-A1-v0``:
 SODA's A1 options, one per step), train for ``--budget`` *primitive* steps (the A1 env's
 budget counts the primitive steps its options took, so both get the same robot time) over
 ``--seeds`` seeds (SB3's own step count, which its schedules use, is set to the budget
@@ -58,6 +59,38 @@ def evaluate(env: gym.Env, act: Any, episodes: int, seed: int) -> dict[str, floa
     return {"success_rate": float(np.mean(wins)), "mean_length": float(np.mean(lengths))}
 
 
+def sarsa(env_id: str, budget: int, seed: int, episodes: int) -> dict[str, Any]:
+    """The thesis's agent (``NavigationAgent``: Sarsa(lambda), Sec. 6.1) over A0 or A1 on
+    the same task: learning episodes until ``budget`` primitive steps, then greedy ones
+    (the options frozen)."""
+    from soda.learn.gng import HomeostaticGNG
+    from soda.learn.navigation import NavigationAgent
+    from soda.learn.smdp_env import default_gng
+
+    spec = gym.spec(env_id)
+    inner = gym.make(env_id).unwrapped
+    condition = getattr(inner, "condition", "A0")
+    gng = HomeostaticGNG.load(default_gng("tmaze"))
+    agent = NavigationAgent(inner.grid, inner.task, gng, condition, seed)
+    t0 = time.perf_counter()
+    while agent.clock < budget:
+        agent.run_episode()
+    trained = {"train_primitive_steps": agent.clock,
+               "train_wall_s": round(time.perf_counter() - t0, 1)}  # fmt: skip
+    lengths, wins = [], []
+    for _ in range(episodes):
+        agent.world.reset(np.array([agent.task.start]))
+        steps, reached = 0, False
+        while not reached and steps < spec.max_episode_steps:
+            d, _ = agent.act(agent.decide(greedy=True), budget=spec.max_episode_steps - steps)
+            steps += d.steps
+            reached = d.reached
+        wins.append(reached)
+        lengths.append(steps)
+    return {"success_rate": float(np.mean(wins)), "mean_length": float(np.mean(lengths)),
+            **trained}  # fmt: skip
+
+
 def train(algo: str, env_id: str, budget: int, seed: int) -> tuple[gym.Env, Any]:
     env = PrimitiveBudget(FlattenObservation(gym.make(env_id)))
     if algo == "random":
@@ -109,6 +142,9 @@ def main() -> None:
         for env_id in ENVS:
             per_seed = []
             for seed in range(args.seeds):
+                if algo == "sarsa":
+                    per_seed.append(sarsa(env_id, args.budget, seed, args.eval))
+                    continue
                 t0 = time.perf_counter()
                 env, act = train(algo, env_id, args.budget, seed)
                 trained = {"train_primitive_steps": env.primitive_steps,
