@@ -23,6 +23,12 @@ def soda(*args: str, ok: bool = True) -> subprocess.CompletedProcess:
     return proc
 
 
+def test_help_lists_every_experiment():
+    line = " ".join(soda("--help").stdout.split())  # argparse wraps the help text
+    for which in ("tf", "hc", "tmaze", "ablation", "aces"):
+        assert f"{which} (E" in line, line
+
+
 def test_maps_list_names_the_builtin_maps():
     out = soda("maps", "list").stdout
     assert "tmaze" in out and "aces4" in out and "10 x 6" in out
