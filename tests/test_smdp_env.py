@@ -89,6 +89,9 @@ def test_same_step_autoreset_matches_the_single_env():
         assert np.array_equal(obs["ranges"][1], s_obs["ranges"]), t
     with pytest.raises(ValueError, match="autoreset_mode"):
         SodaNavVectorEnv(1, autoreset_mode="Disabled")
+    made = gym.make_vec("soda/TMaze-v0", num_envs=2, autoreset_mode="SameStep")
+    assert made.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
+    assert made.unwrapped.task.max_steps == 10_000  # the spec's max_episode_steps
 
 
 def test_a1_env_check_env_tau_and_smdp_reward(gng_path):
