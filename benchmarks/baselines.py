@@ -135,7 +135,13 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--eval", type=int, default=10, help="greedy episodes per seed")
     parser.add_argument("--out", type=Path, default=Path("runs/baselines"))
+    parser.add_argument("--plot", type=Path, default=None, metavar="RESULTS_JSON",
+                        help="only redraw the figure of a finished run, into --out")  # fmt: skip
     args = parser.parse_args()
+    if args.plot is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        plot(json.loads(args.plot.read_text()), args.out / "baselines.png")
+        return
     args.out.mkdir(parents=True, exist_ok=True)
     results: dict[str, Any] = {"budget": args.budget, "seeds": args.seeds, "rows": []}
     for algo in args.algos.split(","):
@@ -160,17 +166,35 @@ def main() -> None:
             results["rows"].append(row)
             print(f"| {algo} | {env_id} | {row['success_rate']:.2f} | {row['mean_length']:.0f} |")
     (args.out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    plot(results, args.out / "baselines.png")
+
+
+def plot(results: dict[str, Any], path: Path) -> None:
+    """Success rate and greedy episode length per (algorithm, env), one dot per seed."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 3))
-    labels = [f"{r['algo']}\n{r['env'].split('/')[1]}" for r in results["rows"]]
-    ax.bar(labels, [r["mean_length"] for r in results["rows"]])
-    ax.set_ylabel("greedy episode length (primitive steps)")
+    rows = results["rows"]
+    labels = [f"{r['algo']}\n{'A1' if 'A1' in r['env'] else 'A0'}" for r in rows]
+    x = np.arange(len(rows))
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.4))
+    for ax, key, name in ((axes[0], "success_rate", "greedy success rate"),
+                          (axes[1], "mean_length", "greedy episode length (primitive steps)")):  # fmt: skip
+        colours = ["tab:orange" if "A1" in r["env"] else "tab:blue" for r in rows]
+        ax.bar(x, [r[key] for r in rows], color=colours, alpha=0.6)
+        for k, r in enumerate(rows):
+            ax.plot([k] * len(r["per_seed"]), [p[key] for p in r["per_seed"]], "k.", ms=4)
+        ax.set_xticks(x, labels, fontsize=8)
+        ax.set_ylabel(name)
+    fig.suptitle(
+        f"T-Maze short task, {results['budget']:,} primitive training steps, "
+        f"{results['seeds']} seeds (blue: A0 primitive, orange: SODA's A1)",
+        fontsize=9,
+    )
     fig.tight_layout()
-    fig.savefig(args.out / "baselines.png", dpi=120)
+    fig.savefig(path, dpi=120)
 
 
 if __name__ == "__main__":
