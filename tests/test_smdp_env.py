@@ -158,6 +158,15 @@ def test_tf_env_top_n_flatten_and_bad_arguments(gng_path):
     flat = FlattenObservation(gym.make("soda/TMaze-A1-v0", gng=gng_path))
     obs, _ = flat.reset(seed=0)
     assert obs.ndim == 1 and obs.sum() == 3  # one-hot winner, stall, compass
+    primitive = FlattenObservation(gym.make("soda/TMaze-v0"))
+    obs, _ = primitive.reset(seed=0)
+    # The Dict's keys in sorted order: one-hot compass (8), ranges (180), one-hot stall (2).
+    assert obs.shape == (8 + 180 + 2,) and obs[:8].sum() == 1 and obs[-2:].sum() == 1
+    _check(primitive.unwrapped)
+    aces = gym.make("soda/ACES4-A1-v0", gng=gng_path)  # any 180-beam feature set will do
+    assert aces.spec.max_episode_steps == 30_000
+    obs, _ = aces.reset(seed=0)
+    assert obs["xy_bin"].tolist() == [3, 1] and obs in aces.observation_space  # Sec. 6.3 bins
     with pytest.raises(ValueError, match="condition"):
         SodaOptionEnv(gng=gng_path, condition="A0")
     with pytest.raises(ValueError, match="action must be"):

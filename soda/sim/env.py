@@ -402,7 +402,7 @@ class SodaNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | int]):
     ``is_success`` (the goal was reached on this step).
 
     For an MLP policy, ``gymnasium.wrappers.FlattenObservation`` turns the dict into one
-    ``Box`` (ranges, then one-hot stall, compass and bins), e.g. Stable-Baselines3's
+    ``Box`` (the keys in sorted order: one-hot compass, ranges, one-hot stall, bins), e.g. Stable-Baselines3's
     ``PPO("MlpPolicy", FlattenObservation(gym.make("soda/TMaze-v0")))``; SB3's
     ``MultiInputPolicy`` takes the dict as it is.
 
