@@ -25,8 +25,8 @@ def soda(*args: str, ok: bool = True) -> subprocess.CompletedProcess:
 
 def test_help_lists_every_experiment():
     line = " ".join(soda("--help").stdout.split())  # argparse wraps the help text
-    for which in ("tf", "hc", "tmaze", "ablation", "aces"):
-        assert f"{which} (E" in line, line
+    for which in ("tf", "hc", "tmaze", "ablation", "aces", "a2"):
+        assert f"{which} (" in line, line
 
 
 def test_maps_list_names_the_builtin_maps():

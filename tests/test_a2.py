@@ -1,0 +1,192 @@
+"""A2 options over A1 and the A2 navigation agent (soda.learn.a2)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from soda.learn.a2 import (
+    A1_ACTION,
+    BUDGET,
+    CAP,
+    DONE,
+    GATEWAY,
+    GOAL,
+    LEFT,
+    REACHED,
+    SEGMENT,
+    A2Agent,
+    A2Params,
+)
+from soda.learn.explore import ExploreConfig, explore
+from soda.learn.navigation import NavigationAgent
+from soda.learn.options import Percept
+from soda.learn.places import END, PATH, PLACE, build_abstraction
+from soda.sim.env import resolve_task
+from soda.sim.mapio import load_map
+from tests.test_places import ACTIONS, LENGTHS, make_trace
+
+
+@pytest.fixture(scope="module")
+def setup():
+    grid = load_map("tmaze")
+    percept = Percept(explore(grid, ExploreConfig(steps=20_000, seed=3)).gng)
+    ids = percept.ids.tolist()
+    assert len(ids) >= 7
+    u = ids[:6]  # the hand trace of test_places with real unit ids
+    tr = make_trace(u, ACTIONS, LENGTHS)
+    task = resolve_task(grid, start="top_left", goal="bottom", max_steps=300)
+    return grid, percept, task, u, tr
+
+
+def fresh(setup, seed=0, **kw):
+    grid, percept, task, u, tr = setup
+    nav = NavigationAgent(grid, task, percept, "A1", seed)
+    return A2Agent(nav, build_abstraction([tr]), seed, A2Params(**kw)), u
+
+
+def test_options_and_initiation_sets(setup):
+    agent, u = fresh(setup)
+    ab = agent.abstraction
+    # places {u0}, {u2, u3, u4}; paths u0 -> u2 and u4 -> END (test_places by hand)
+    kinds = [(o.kind, o.element, o.target) for o in agent.options]
+    assert kinds[:4] == [(GATEWAY, 0, u[0]), (GATEWAY, 1, u[4]), (SEGMENT, 0, u[2]),
+                         (SEGMENT, 1, END)]  # fmt: skip
+    assert [o.kind for o in agent.options[4:]] == [A1_ACTION] * 4
+    # in u0 (a gateway, its place's only exit): only the path out of it
+    assert [o.name for o in agent.available(u[0])] == [f"path 0 -> gateway {u[2]}"]
+    # in u2 (entry of place 1): drive to the exit u4
+    assert [o.name for o in agent.available(u[2])] == [f"place 1 -> gateway {u[4]}"]
+    # in u4 (the exit): the path to the goal; in the path's interior u5: the same
+    assert [o.name for o in agent.available(u[4])] == ["path 1 -> goal"]
+    assert agent.available(u[5]) == agent.available(u[4])
+    # every unit of the feature set has an element and at least one option
+    for w in setup[1].ids.tolist():
+        assert ab.element_of[w][0] in (PLACE, PATH)
+        assert agent.available(w)
+    seg0 = agent.options[2]
+    assert agent.in_initiation(seg0, u[1]) and agent.in_initiation(seg0, u[0])
+    assert not agent.in_initiation(seg0, u[2])
+    g1 = agent.options[1]
+    assert agent.in_initiation(g1, u[3]) and not agent.in_initiation(g1, u[4])
+    assert agent.n_labels == max(len(agent.available(w)) for w in setup[1].ids.tolist())
+
+
+def test_label_names_option_modulo(setup):
+    agent, u = fresh(setup)
+    s = (0, 0, u[2])
+    avail = agent.available(u[2])
+    for label in range(agent.n_labels):
+        assert agent.option_of(s, label) is avail[label % len(avail)]
+
+
+def test_episode_counts_and_trace(setup):
+    agent, _u = fresh(setup, seed=1)
+    ep = agent.run_episode(record=True)
+    assert ep.steps == 300 or ep.success
+    assert agent.clock == ep.steps
+    assert 1 <= ep.decisions <= ep.a1_decisions
+    tr = ep.trace
+    assert len(tr.decision_steps) == ep.decisions
+    assert np.all(np.diff(tr.decision_steps) > 0) and tr.decision_steps[0] == 0
+    assert len(tr.poses) == ep.steps + 1
+    # the decisions are options of the states they were taken in
+    for w, k in zip(tr.decision_winners, tr.decision_actions, strict=True):
+        assert agent.options[k] in agent.available(int(w))
+    assert agent.learner.n_states() >= 1
+
+
+def test_act_one_option_without_learning(setup):
+    agent, _u = fresh(setup, seed=2, max_a1=2)
+    agent.nav.world.reset(np.array([agent.nav.task.start]))
+    o = agent.decide()
+    before = {k: L.n_states() for k, L in agent.option_learners.items()}
+    out, watch = agent.act(o, budget=200, record=True)
+    assert out.option is o
+    assert out.status in (REACHED, LEFT, CAP, GOAL, BUDGET, DONE)
+    assert 1 <= out.a1_actions <= 2
+    assert out.steps == watch.n_steps <= 200
+    assert out.a1_starts[0] == 0 and len(out.a1_starts) == out.a1_actions
+    if out.status == CAP:
+        assert out.a1_actions == 2
+    # learn=False: selection adds rows but no value changes
+    for k, L in agent.option_learners.items():
+        assert np.all(np.array(list(L.table().values()) or [[0.0]]) == 0.0), k
+    assert set(before) == set(agent.option_learners)
+
+
+def test_a2_needs_options_and_valid_params(setup):
+    grid, percept, task, _u, tr = setup
+    with pytest.raises(ValueError, match="over A1 actions"):
+        A2Agent(NavigationAgent(grid, task, percept, "A0", 0), build_abstraction([tr]), 0)
+    with pytest.raises(ValueError, match="max_a1"):
+        A2Params(max_a1=0)
+    with pytest.raises(ValueError, match="fail_reward"):
+        A2Params(fail_reward=5.0)
+
+
+class _Scripted:
+    """Stands in for ``NavigationAgent.act_steps`` / ``state``: every A1 action takes 5 steps
+    of reward -1 and lands in the next scripted state."""
+
+    def __init__(self, agent, states):
+        self.states = list(states)
+        self.k = 0
+        agent.nav.state = lambda: self.states[self.k]
+        agent.nav.act_steps = self.act_steps
+        self.actions = []
+
+    def act_steps(self, a, watch, *, learn=True):
+        from soda.learn.navigation import Decision
+
+        self.actions.append(a)
+        s = self.states[self.k]
+        yield None
+        self.k += 1
+        return Decision(s, a, self.states[self.k], [-1.0] * 5, False, None, None)
+
+
+class _Watch:
+    reached = False
+    cut = False
+
+
+def _q(learner, s):
+    return learner.q(s)
+
+
+@pytest.mark.parametrize(
+    ("path", "status", "n"),
+    [
+        ("reach", REACHED, 2),  # u3 -> u3 -> u4 (the target)
+        ("leave", LEFT, 1),  # u3 -> u5 (path 1's interior: outside place 1)
+        ("cap", CAP, 2),  # u3 -> u2 -> u3, cap 2
+    ],
+)
+def test_gateway_option_terminations_and_backups_by_hand(setup, path, status, n):
+    from soda.learn.options import drive
+
+    agent, u = fresh(setup, seed=3, max_a1=2)
+    o = agent.options[1]  # place 1 -> gateway u4
+    st = {
+        "reach": [(0, 0, u[3]), (0, 1, u[3]), (0, 2, u[4])],
+        "leave": [(0, 0, u[3]), (0, 1, u[5])],
+        "cap": [(0, 0, u[3]), (0, 1, u[2]), (0, 2, u[3])],
+    }[path]
+    sc = _Scripted(agent, st)
+    out = drive(agent.option_steps(o, _Watch(), learn=True))
+    assert (out.status, out.a1_actions, out.steps) == (status, n, 5 * n)
+    assert agent.clock == 5 * n
+    L = agent.option_learners[o]
+    a0 = sc.actions[0]
+    # alpha 0.1, rho = -5 per A1 action, gamma 1, Q = 0 at first
+    if path == "reach":
+        # 1st backup bootstraps from Q(s1, a1) = 0: Q(s0, a0) = -0.5; the terminal one has
+        # target -5 with traces e(s0, a0) = lambda = 0.9: Q(s1,a1) = -0.5, Q(s0,a0) -= 0.45
+        assert _q(L, st[1])[sc.actions[1]] == pytest.approx(-0.5)
+        assert _q(L, st[0])[a0] == pytest.approx(-0.5 - 0.45)
+    elif path == "leave":
+        assert _q(L, st[0])[a0] == pytest.approx(0.1 * (-5 - 100))
+    else:  # truncated at the cap: the last backup bootstraps, no fail reward
+        assert _q(L, st[0])[a0] == pytest.approx(-0.5 - 0.45)
+        assert _q(L, st[1])[sc.actions[1]] == pytest.approx(-0.5)

@@ -1,0 +1,128 @@
+"""``soda experiment a2`` (soda.experiments.a2_places) at tiny scale, and its metrics by hand."""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+
+import pytest
+
+from soda.experiments import commands, nav_commands
+from soda.experiments.a2_places import SCALES, first_to_90, must_show
+
+KEYS = {"final_mean_steps", "abstract_actions_per_success", "success_rate_last_100",
+        "episodes_to_90", "a1_actions_per_success", "phase1_episodes"}  # fmt: skip
+
+
+def test_first_to_90_by_hand():
+    s = [False, True, True, True, False, True, True, True, True, True]
+    # window 4: rates from episode 4 on: .75 .75 .75 .75 1.0 -> first at window ending ep 9
+    assert first_to_90(s, 4) == 9
+    assert first_to_90(s, 1) == 2
+    assert first_to_90([True] * 3, 5) is None
+    assert first_to_90([False] * 10, 2) is None
+
+
+def test_must_show_rules():
+    rows = [
+        {"condition": "A1", "abstract_actions_per_success": 30.0, "episodes_to_90": 80.0},
+        {"condition": "A2", "abstract_actions_per_success": 9.0, "episodes_to_90": None},
+    ]
+    m = must_show("tmaze", "quick", rows)
+    assert m["a2_third_of_a1"] is True and "a2_five_or_fewer" not in m
+    assert must_show("tmaze", "full", rows)["a2_five_or_fewer"] is False
+    assert must_show("aces4", "quick", rows)["a2_sooner_to_90"] is False
+    assert must_show("tmaze", "quick", rows[:1]) == {"a2_ran": False}
+
+
+def test_a2_joins_the_experiment_parser():
+    parser = argparse.ArgumentParser(prog="soda")
+    sub = parser.add_subparsers(dest="command")
+    commands.add_experiment_parser(sub)
+    nav_commands.add_navigation_parser(sub)
+    args = parser.parse_args(["experiment", "a2", "--map", "aces4", "--out", "x"])
+    assert (args.which, args.map, args.scale) == ("a2", "aces4", "quick")
+    assert set(SCALES) == {"tmaze", "aces4"}
+    assert all({"quick", "full"} <= set(v) for v in SCALES.values())
+
+
+def test_a2_rejects_other_conditions(tmp_path, capsys):
+    rc = nav_commands.main(["a2", "--scale", "tiny", "--conditions", "TF",
+                            "--out", str(tmp_path / "x")])  # fmt: skip
+    assert rc == 2
+    assert "a2 runs A2 and A1" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_tiny_a2_command_writes_results_and_reads_back(tmp_path, capsys):
+    out = tmp_path / "a2"
+    argv = ["a2", "--map", "tmaze", "--scale", "tiny", "--out", str(out), "--seed", "1"]
+    assert nav_commands.main(argv) == 0
+    res = json.loads((out / "results.json").read_text())
+    assert {r["condition"] for r in res["summary"]} == {"A1", "A2"}
+    assert all(KEYS <= set(r) for r in res["summary"])
+    ab = res["abstraction"][0]
+    assert ab["traces"] >= 1 and ab["split"]["threshold_steps"] > 0
+    assert ab["gateways"] and ab["places"]
+    for f in res["figures"]:
+        assert (out / f).stat().st_size > 1000
+    assert "fig7_1_places.png" in res["figures"]
+    a2 = next(r for r in res["summary"] if r["condition"] == "A2")
+    assert a2["phase1_episodes"] == SCALES["tmaze"]["tiny"].phase1.episodes
+    # the same command again reads every agent back: the same rows
+    assert nav_commands.main(argv) == 0
+    again = json.loads((out / "results.json").read_text())
+    assert again["summary"] == res["summary"]
+
+
+def _route_trace(points, winners, actions):
+    """A trace whose decision k began at ``points[k]`` (x, y, theta) and whose last action
+    ended at ``points[-1]``; 10 primitive steps per metre (at least 5 per action)."""
+    import numpy as np
+
+    from soda.learn.navigation import EpisodeTrace
+
+    poses, starts = [], []
+    for a, b in itertools.pairwise(points):
+        n = max(5, int(10 * np.hypot(b[0] - a[0], b[1] - a[1])))
+        starts.append(len(poses))
+        poses.extend(np.linspace(a, b, n, endpoint=False).tolist())
+    poses.append(list(points[-1]))
+    return EpisodeTrace(np.array(poses), np.array(starts), np.array(winners), np.array(actions),
+                        np.full(len(starts), -1))  # fmt: skip
+
+
+def test_junction_gateways_from_the_tmaze_geometry():
+    from soda.experiments.a2_places import junction_gateways
+    from soda.learn.places import build_abstraction
+    from soda.sim.mapio import load_map
+
+    grid = load_map("tmaze")
+    # top-left -> bottom as in the traces: forward to the junction, four small turns, down the
+    # stem; forward actions are the long ones (at least 1.5 m), turns 5 steps
+    pts = [(0.9, 5.0, 0.0), (2.5, 5.0, 0.0), (4.9, 4.7, 0.0), (4.9, 4.7, -0.4),
+           (4.9, 4.7, -0.8), (4.9, 4.7, -1.2), (5.0, 4.3, -1.57), (5.1, 2.6, -1.57),
+           (5.0, 0.9, -1.57)]  # fmt: skip
+    winners = [1, 2, 3, 4, 5, 6, 7, 8]
+    actions = [0, 0, 3, 3, 3, 0, 0, 0]
+    ab = build_abstraction([_route_trace(pts, winners, actions)])
+    assert ab.gateways == (1, 3, 7)  # 6 -> 7 is a 0.4 m (short) forward nudge
+    j = junction_gateways(ab, grid)
+    assert j["junction_m"] == [4.2, 5.8, 4.2, 5.8]
+    assert (j["entering"], j["leaving"], j["holds"]) == ([3], [7], True)
+    assert (j["gateways"], j["gateways_not_at_junction"]) == (3, 1)
+    # one long action through the junction along the top corridor, then turns: the gateways
+    # are at its two ends, none at the junction
+    pts2 = [(0.9, 5.0, 0.0), (9.1, 5.0, 0.0), (9.1, 5.0, 0.5), (9.1, 5.0, 1.0)]
+    ab2 = build_abstraction([_route_trace(pts2, [1, 2, 3], [0, 3, 3])])
+    assert ab2.gateways == (1, 2)
+    assert junction_gateways(ab2, grid) | {"junction_m": None} == {
+        "junction_m": None,
+        "margin_m": 0.5,
+        "entering": [],
+        "leaving": [],
+        "holds": False,
+        "gateways": 2,
+        "gateways_not_at_junction": 2,
+    }
