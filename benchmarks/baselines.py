@@ -62,12 +62,11 @@ def evaluate(env: gym.Env, act: Any, episodes: int, seed: int) -> dict[str, floa
 def sarsa(env_id: str, budget: int, seed: int, episodes: int) -> dict[str, Any]:
     """The thesis's agent (``NavigationAgent``: Sarsa(lambda), Sec. 6.1) over A0 or A1 on
     the same task: learning episodes until ``budget`` primitive steps, then greedy ones
-    (the options frozen)."""
+    (``NavigationAgent.greedy_episode``: nothing learned, the options frozen)."""
     from soda.learn.gng import HomeostaticGNG
     from soda.learn.navigation import NavigationAgent
     from soda.learn.smdp_env import default_gng
 
-    spec = gym.spec(env_id)
     inner = gym.make(env_id).unwrapped
     condition = getattr(inner, "condition", "A0")
     gng = HomeostaticGNG.load(default_gng("tmaze"))
@@ -77,16 +76,9 @@ def sarsa(env_id: str, budget: int, seed: int, episodes: int) -> dict[str, Any]:
         agent.run_episode()
     trained = {"train_primitive_steps": agent.clock,
                "train_wall_s": round(time.perf_counter() - t0, 1)}  # fmt: skip
-    lengths, wins = [], []
-    for _ in range(episodes):
-        agent.world.reset(np.array([agent.task.start]))
-        steps, reached = 0, False
-        while not reached and steps < spec.max_episode_steps:
-            d, _ = agent.act(agent.decide(greedy=True), budget=spec.max_episode_steps - steps)
-            steps += d.steps
-            reached = d.reached
-        wins.append(reached)
-        lengths.append(steps)
+    greedy = [agent.greedy_episode(record=False) for _ in range(episodes)]
+    wins = [ep.success for ep in greedy]
+    lengths = [ep.steps for ep in greedy]
     return {"success_rate": float(np.mean(wins)), "mean_length": float(np.mean(lengths)),
             **trained}  # fmt: skip
 
