@@ -138,6 +138,13 @@ def add_navigation_parser(subparsers: Any) -> argparse.ArgumentParser:
         (which.help or "")
         + "; tmaze: E6.1, ablation: E6.2, aces: E6.3 (Ch. 6); a2: A2 places, paths and gateways (Sec. 7.2.2)"
     )
+    # The line `soda --help` shows for the command lists every experiment.
+    for listed in getattr(subparsers, "_choices_actions", ()):
+        if listed.dest == "experiment":
+            listed.help = (
+                "thesis experiments: tf (E5.1), hc (E5.2) of Ch. 5; tmaze (E6.1), "
+                "ablation (E6.2), aces (E6.3) of Ch. 6; a2 (A2 places, Sec. 7.2.2)"
+            )
     _add_options(existing)
     other = existing.get_default("func")
 
