@@ -3,7 +3,8 @@
     .venv/bin/python benchmarks/sim_speed.py [--steps N] [--no-peer]
 
 For each map and batch size, one ``soda bench sim`` measurement (see ``soda/sim/bench.py``):
-the compiled full step, the numpy reference and ir-sim over the same walls, all in this
+the compiled full step with the map's default scan kernel, the same step with the baseline
+bucket-walk kernel, the numpy reference and ir-sim over the same walls, all in this
 process, so the ratios compare like with like. Prints a Markdown table for
 ``docs/benchmarks.md``.
 """
@@ -17,7 +18,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from conftest import REAL_MAPS, shared_maps_folder
+from realmaps import REAL_MAPS, shared_maps_folder
 
 from soda.sim.bench import bench_sim
 from soda.sim.mapio import load_map
@@ -36,9 +37,10 @@ def main() -> None:
         maps.append((str(shared_maps_folder() / "aces.pgm"), aces_kwargs))
     print(f"python {platform.python_version()}, {platform.machine()}, one core per measurement\n")
     print(
-        "| map | segments | batch | steps/s | us/step | numpy reference steps/s | x reference | ir-sim steps/s | x ir-sim |"
+        "| map | segments | batch | kernel | steps/s | us/step | baseline (bucket walk) steps/s "
+        "| x baseline | numpy reference steps/s | x reference | ir-sim steps/s | x ir-sim |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for spec, kwargs in maps:
         grid = load_map(spec, **kwargs)
         for batch in (1, 64):
@@ -49,7 +51,9 @@ def main() -> None:
                 else (f"{r['peer_steps_per_s']:,.0f}", f"{r['ratio_vs_peer']:.0f}")
             )
             print(
-                f"| {grid.name} | {r['wall_segments']} | {batch} | {r['steps_per_s']:,.0f} | {r['us_per_step']:.1f} "
+                f"| {grid.name} | {r['wall_segments']} | {batch} | {r['scan_kernel']} "
+                f"| {r['steps_per_s']:,.0f} | {r['us_per_step']:.1f} "
+                f"| {r['baseline_steps_per_s']:,.0f} | {r['ratio_vs_baseline']:.2f} "
                 f"| {r['reference_steps_per_s']:,.0f} | {r['ratio_vs_reference']:.0f} | {peer_cells[0]} | {peer_cells[1]} |"
             )
 

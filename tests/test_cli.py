@@ -129,9 +129,11 @@ def test_bad_input_is_one_clear_line():
 
 def test_bench_sim_json_keys():
     doc = json.loads(soda("bench", "sim", "--steps", "2000", "--repeats", "1", "--json").stdout)
-    for key in ("steps_per_s", "reference_steps_per_s", "peer_steps_per_s"):
+    for key in ("steps_per_s", "baseline_steps_per_s", "reference_steps_per_s", "peer_steps_per_s"):
         assert key in doc
     assert doc["steps_per_s"] > doc["reference_steps_per_s"] > 0
+    assert doc["baseline_steps_per_s"] > doc["reference_steps_per_s"]
+    assert doc["scan_kernel"] == "segments"
     assert doc["peer_steps_per_s"] is None
 
 

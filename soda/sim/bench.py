@@ -4,12 +4,17 @@ Three implementations of the same full primitive step -- kinematics with motor n
 stall check, 180-beam scan, range noise -- on the same walls, timed in the same process:
 
 - ``steps_per_s``: the compiled batched kernel (``world.rollout``), K robots per call;
+- ``baseline_steps_per_s``: the same compiled step with the baseline scan kernel, the
+  beam-by-beam bucket walk (``BatchWorld(scan="buckets")``), timed in alternation with
+  the first so that both see the same machine (ir-sim's own rate swings 1.3k-2.2k);
 - ``reference_steps_per_s``: the straightforward numpy implementation (``reference.step``);
 - ``peer_steps_per_s``: ir-sim (a published Python robot simulator) with a 180-beam
   lidar over the same wall segments, rendering off (``peers``); null when not asked for.
 
 Steps per second count robot-steps: K robots advanced once is K steps. Each timing is the
 best of ``repeats`` runs (the machines are noisy; the minimum is the least disturbed).
+The world's default scan kernel is picked per map (``geometry.default_scan_kernel``);
+``scan_kernel`` says which one ``steps_per_s`` used.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from soda.sim import reference
+from soda.sim.geometry import BUCKET_WALK
 from soda.sim.grid import OccupancyGrid
 from soda.sim.motor import A0
 from soda.sim.poses import default_start, sample_free_poses
@@ -32,6 +38,17 @@ def _best_of(fn, repeats: int) -> float:
         t0 = time.perf_counter()
         fn()
         best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def _best_alternating(fns, repeats: int) -> list[float]:
+    """Best of ``repeats`` for each of ``fns``, run in turn so drifting load hits them all."""
+    best = [float("inf")] * len(fns)
+    for _ in range(repeats):
+        for i, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            fn()
+            best[i] = min(best[i], time.perf_counter() - t0)
     return best
 
 
@@ -50,6 +67,7 @@ def bench_sim(
     if batch < 1 or steps < 1:
         raise ValueError("batch and steps must be positive")
     world = BatchWorld(grid, n_robots=batch, seed=seed)
+    baseline = BatchWorld(grid, n_robots=batch, seed=seed, scan=BUCKET_WALK)
     starts = (
         np.array([default_start(grid)] * batch)
         if batch == 1
@@ -59,14 +77,19 @@ def bench_sim(
     t_per_robot = max(steps // batch, 1)
     velocities = world.motor.velocities(A0[rng.integers(0, 4, (t_per_robot, batch))])
 
-    def run_compiled() -> None:
-        world.reset(starts)
-        world.rollout(velocities)
+    def rollout(w: BatchWorld):
+        def run() -> None:
+            w.reset(starts)
+            w.rollout(velocities)
 
-    world.reset(starts)
-    world.rollout(velocities[:2])  # compile (or load the cache) outside the timing
-    compiled_s = _best_of(run_compiled, repeats)
+        return run
+
+    for w in (world, baseline):
+        w.reset(starts)
+        w.rollout(velocities[:2])  # compile (or load the cache) outside the timing
+    compiled_s, baseline_s = _best_alternating([rollout(world), rollout(baseline)], repeats)
     steps_per_s = t_per_robot * batch / compiled_s
+    baseline_steps_per_s = t_per_robot * batch / baseline_s
 
     ref_velocities = velocities[:reference_steps, 0]
 
@@ -103,8 +126,11 @@ def bench_sim(
         "bucket_size_m": world.geometry.bucket_size,
         "batch": batch,
         "steps_timed": t_per_robot * batch,
+        "scan_kernel": world.scan_kernel,
         "steps_per_s": steps_per_s,
         "us_per_step": 1e6 / steps_per_s,
+        "baseline_steps_per_s": baseline_steps_per_s,
+        "ratio_vs_baseline": steps_per_s / baseline_steps_per_s,
         "reference_steps_per_s": reference_steps_per_s,
         "peer": peer,
         "peer_steps_per_s": peer_steps_per_s,

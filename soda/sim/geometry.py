@@ -7,9 +7,12 @@ into maximal runs, which turns a clean CAD-like map (the T-Maze) into about twen
 segments and a SLAM map into a few thousand.
 
 For large maps the segments are indexed in a uniform grid of square *buckets* (compressed
-rows: ``bucket_start[b] : bucket_start[b + 1]`` index ``bucket_items``), so a beam only tests
-the segments of the buckets it walks through (Amanatides-Woo traversal over buckets). A map
-with few segments uses a single bucket: testing every segment is then the fastest.
+rows: ``bucket_start[b] : bucket_start[b + 1]`` index ``bucket_items``). A map with few
+segments uses a single bucket. The laser has two kernels over this index (``laser``): the
+beam-by-beam walk through buckets (Amanatides-Woo, the baseline), which reads each bucket's
+segments in ``kernel_args``'s walk layout, and the segments-first scan, which reads each
+bucket's *pieces*: every segment cut at the bucket lines it crosses, so each piece lies in
+exactly one bucket and is never tested twice (``piece_layout``).
 
 Segment arrays (float64, one row per segment): ``kind`` 0 = horizontal (``y = c``,
 ``x in [lo, hi]``), 1 = vertical (``x = c``, ``y in [lo, hi]``).
@@ -22,9 +25,23 @@ from dataclasses import dataclass
 import numpy as np
 
 from soda.sim.grid import OccupancyGrid
+from soda.sim.laser import LaserParams
 
 HORIZONTAL = 0
 VERTICAL = 1
+
+SEGMENTS_FIRST = "segments"
+BUCKET_WALK = "buckets"
+SCAN_KERNELS = (SEGMENTS_FIRST, BUCKET_WALK)
+"""The laser's exact scan kernels (``laser.cast_scan``): index = the kernel's code."""
+
+SEGMENTS_FIRST_MAX_SEGMENTS = 2000
+"""Above this many segments ``default_scan_kernel`` picks the bucket walk."""
+
+PIECE_BUCKET_RANGES = 0.5
+"""Bucket side of the segments-first scan, in laser ranges (4 m for the thesis's laser).
+Small buckets cut long walls into many pieces, each costing an angular span; large ones
+stop the near-to-far scan later; of 0.25, 0.5 and 1 on aces4, 0.5 was the fastest."""
 
 # Below this many segments one bucket (test them all) beats any index (measured: the
 # T-Maze's ~20 segments cast 180 beams in ~5 us brute force, 2x faster than 1 m buckets).
@@ -49,8 +66,26 @@ class WallGeometry:
     def n_segments(self) -> int:
         return int(self.kind.shape[0])
 
-    def kernel_args(self) -> tuple:
+    def kernel_args(self, laser: LaserParams, scan: str = SEGMENTS_FIRST) -> tuple:
         """The tuple the compiled kernels take (``laser.cast_scan``'s ``geo``).
+
+        ``(walk, pieces, beams, kernel)``: the bucket walk's layout (below), the pieces'
+        layout (``piece_layout``), the beam layout with a scratch buffer for the
+        segments-first kernel, and which kernel ``cast_scan`` runs (``scan``, one of
+        ``SCAN_KERNELS``).
+        """
+        if scan not in SCAN_KERNELS:
+            raise ValueError(f"unknown scan kernel '{scan}' (known: {', '.join(SCAN_KERNELS)})")
+        beams = (
+            -laser.fov / 2,
+            laser.fov / (laser.n_beams - 1),
+            np.zeros((4, laser.n_beams)),  # per-scan beam directions and their inverses
+        )
+        piece_size = max(self.bucket_size, PIECE_BUCKET_RANGES * laser.max_range)
+        return (self.walk_layout(), self.piece_layout(piece_size), beams, SCAN_KERNELS.index(scan))
+
+    def walk_layout(self) -> tuple:
+        """The bucket walk's segments (``laser.cast_scan_buckets``'s ``geo``).
 
         Per bucket, its horizontal and its vertical segments are copied into contiguous
         runs (``h_start[b]:h_start[b + 1]`` of ``h_c, h_lo, h_hi``, likewise ``v_*``), so the
@@ -84,6 +119,50 @@ class WallGeometry:
             self.bucket_shape[0],
             self.bucket_shape[1],
         )
+
+    def piece_layout(self, size: float) -> tuple:
+        """Segments cut into pieces per bucket of side ``size`` (``laser.cast_scan_segments``).
+
+        Same tuple shape as ``walk_layout`` over a grid of ``size``-metre buckets with the
+        same origin, but a segment crossing bucket lines is split at them, and each piece is listed in the one bucket that holds it (a piece lying on a
+        bucket line in the bucket above or right of it). The pieces of a segment cover it
+        exactly, end to end with shared end points, so a beam hits the segment with
+        parameter t iff it hits one of its pieces with the same t (same arithmetic, same
+        closed intervals): the scan's result cannot change, only the work.
+        """
+        bx0, by0 = float(self.bucket_origin[0]), float(self.bucket_origin[1])
+        rows, cols = self.bucket_shape
+        # The same extent (walk grid plus its slack bucket) in buckets of the new size.
+        bcols = int(np.ceil(cols * self.bucket_size / size))
+        brows = int(np.ceil(rows * self.bucket_size / size))
+        size = float(size)
+        per_bucket: list[list[tuple[int, float, float, float]]] = [[] for _ in range(brows * bcols)]
+        for s in range(self.n_segments):
+            horizontal = self.kind[s] == HORIZONTAL
+            c, lo, hi = float(self.c[s]), float(self.lo[s]), float(self.hi[s])
+            origin_along, origin_across = (bx0, by0) if horizontal else (by0, bx0)
+            across = min(
+                max(int(np.floor((c - origin_across) / size)), 0),
+                (brows if horizontal else bcols) - 1,
+            )
+            n_along = bcols if horizontal else brows
+            first = min(max(int(np.floor((lo - origin_along) / size)), 0), n_along - 1)
+            last = min(max(int(np.floor((hi - origin_along) / size)), 0), n_along - 1)
+            for along in range(first, last + 1):
+                p_lo = lo if along == first else origin_along + along * size
+                p_hi = hi if along == last else origin_along + (along + 1) * size
+                if p_hi <= p_lo and along != first:
+                    continue  # a zero-length tail on a bucket line: the previous piece ends there
+                b = across * bcols + along if horizontal else along * bcols + across
+                per_bucket[b].append((int(self.kind[s]), c, p_lo, p_hi))
+        layout: list = []
+        for kind in (HORIZONTAL, VERTICAL):
+            runs = [[p for p in bucket if p[0] == kind] for bucket in per_bucket]
+            start = np.zeros(len(runs) + 1, dtype=np.int64)
+            np.cumsum([len(r) for r in runs], out=start[1:])
+            flat = np.array([p[1:] for r in runs for p in r], dtype=np.float64).reshape(-1, 3)
+            layout += [start, *(np.ascontiguousarray(flat[:, i]) for i in range(3))]
+        return (*layout, bx0, by0, size, brows, bcols)
 
     def as_xyxy(self) -> np.ndarray:
         """(S, 4) array of x1, y1, x2, y2 (for plotting and for peer simulators)."""
@@ -146,6 +225,13 @@ def boundary_segments(occupied: np.ndarray, resolution: float, origin: tuple[flo
         np.asarray(los, dtype=np.float64),
         np.asarray(his, dtype=np.float64),
     )
+
+
+def default_scan_kernel(geometry: WallGeometry) -> str:
+    """The faster exact scan for these walls: segments first up to
+    ``SEGMENTS_FIRST_MAX_SEGMENTS`` segments, the bucket walk beyond (measured in
+    docs/benchmarks.md: on a dense SLAM map the walk's early stop at the first hit wins)."""
+    return SEGMENTS_FIRST if geometry.n_segments <= SEGMENTS_FIRST_MAX_SEGMENTS else BUCKET_WALK
 
 
 def wall_geometry(grid: OccupancyGrid, bucket_size: float | None = None) -> WallGeometry:

@@ -122,12 +122,29 @@ def normal(key: np.uint64, j: int) -> float:
 
 
 @njit(cache=True)
+def fill_normals(key: np.uint64, out: np.ndarray) -> None:
+    """Normals 0..len(out) - 1 of a stream into ``out``: exactly ``normal(key, j)`` each.
+
+    Two passes so that the first, the fast path of every draw, has no branch and
+    vectorises (SIMD 64-bit multiplies and table gathers where the CPU has them); the
+    rare draws it cannot accept (about 1 %) are marked NaN and redone one by one.
+    """
+    n = out.shape[0]
+    for j in range(n):
+        h = mix64(key + np.uint64(j * 256 + 1) * GOLDEN)
+        i = h & _LOW7
+        u = 2.0 * ((float(h >> _S11) + 0.5) * _INV53) - 1.0
+        out[j] = u * _ZIG_X[i] if abs(u) < _ZIG_RATIO[i] else np.nan
+    for j in range(n):
+        if out[j] != out[j]:
+            out[j] = normal(key, j)
+
+
+@njit(cache=True)
 def normals(seed: int, robot: int, step: int, stream: int, n: int) -> np.ndarray:
     """n standard normals of one stream (convenience for tests and Python callers)."""
-    key = stream_key(seed, robot, step, stream)
     out = np.empty(n)
-    for j in range(n):
-        out[j] = normal(key, j)
+    fill_normals(stream_key(seed, robot, step, stream), out)
     return out
 
 

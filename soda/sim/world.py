@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from soda.sim.geometry import WallGeometry, wall_geometry
+from soda.sim.geometry import WallGeometry, default_scan_kernel, wall_geometry
 from soda.sim.grid import OccupancyGrid
 from soda.sim.laser import LaserParams, add_range_noise, cast_scan
 from soda.sim.motor import MotorBasis
@@ -38,7 +38,8 @@ def sense(pose, step, robot_id, seed, laser_noise, laser, cells, res, gx0, gy0, 
     cast_scan(pose[0], pose[1], pose[2], cos_b, sin_b, max_range, cells, res, gx0, gy0, geo, out)
     if laser_noise:
         key = stream_key(seed, robot_id, step, STREAM_LASER)
-        add_range_noise(out, max_range, sigma, quantum, key)
+        scratch = geo[2][2]  # the scan's beam buffer, free again once the scan is done
+        add_range_noise(out, max_range, sigma, quantum, key, scratch.reshape(scratch.size))
 
 
 @njit(cache=True)
@@ -135,6 +136,9 @@ class BatchWorld:
         motor: the abstract motor interface for ``step_motor``; default from the map's meta.
         motor_noise, laser_noise: switch the two noise sources (both on in the thesis).
         robot_ids: (K,) ids; default 0..K-1. Robots with the same id and seed are replicas.
+        scan: the exact scan kernel, ``"segments"`` (segments first) or ``"buckets"``
+            (the beam-by-beam bucket walk, the measured baseline); both give bit-identical
+            ranges. Default: the faster one for the map (``default_scan_kernel``).
     """
 
     def __init__(
@@ -150,6 +154,7 @@ class BatchWorld:
         laser_noise: bool = True,
         robot_ids: np.ndarray | None = None,
         geometry: WallGeometry | None = None,
+        scan: str | None = None,
     ) -> None:
         if n_robots < 1:
             raise ValueError(f"n_robots must be at least 1, got {n_robots}")
@@ -180,7 +185,8 @@ class BatchWorld:
             float(r.k_wv),
             float(r.k_ww),
         )
-        self._geo = self.geometry.kernel_args()
+        self.scan_kernel = scan if scan is not None else default_scan_kernel(self.geometry)
+        self._geo = self.geometry.kernel_args(self.laser, self.scan_kernel)
         self._grid_args = (grid.cells, grid.resolution, grid.origin[0], grid.origin[1])
         self.n_robots = int(n_robots)
         ids = np.arange(n_robots) if robot_ids is None else np.asarray(robot_ids)
