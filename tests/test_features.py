@@ -15,10 +15,13 @@ from soda.learn.features import (
     perceptual_neighbourhood,
     top_n,
     top_n_indices,
+    top_n_of,
+    unit_sqdists,
     winner,
     winner_index,
+    winner_of,
 )
-from soda.learn.gng import GNGParams, HomeostaticGNG
+from soda.learn.gng import GNGParams, HomeostaticGNG, sqdist
 
 
 def triangle() -> HomeostaticGNG:
@@ -147,3 +150,29 @@ def test_activations_need_edges_but_winner_does_not():
         winner(g, np.array([0.9, 0.0, 1.0]))
     with pytest.raises(ValueError, match="finite"):
         top_n(g, np.array([np.nan, 0.0]), 2)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    n_units=st.integers(1, 100),
+    dim=st.sampled_from([1, 3, 4, 7, 180, 181]),
+    n=st.integers(1, 8),
+)
+def test_simd_distances_winner_and_top_n_are_bit_identical(seed, n_units, dim, n):
+    """``unit_sqdists`` over the transposed weights is ``sqdist`` per unit, to the bit, and
+    ``winner_of`` / ``top_n_of`` rank as ``winner_index`` / a full sort, ties included."""
+    rng = np.random.default_rng(seed)
+    W = rng.integers(0, 4, (n_units, dim)).astype(np.float64) * 0.5  # many exact ties
+    W[: n_units // 3] = rng.random((n_units // 3, dim)) * 8.0
+    ids = rng.permutation(10 * n_units)[:n_units].astype(np.int64)
+    fm = FeatureMap(W, ids, 1.0)
+    y = rng.integers(0, 4, dim).astype(np.float64) * 0.5
+    if seed % 2:
+        y = rng.random(dim) * 8.0
+    d = np.empty(n_units)
+    unit_sqdists(fm.weights_t, y, np.empty((4, n_units)), d)
+    assert np.array_equal(d, [sqdist(fm.weights[i], y) for i in range(n_units)])
+    assert winner_of(d, fm.ids) == winner_index(fm.weights, fm.ids, y)
+    order = sorted(range(n_units), key=lambda i: (d[i], ids[i]))[: min(n, n_units)]
+    assert top_n_of(d, fm.ids, n).tolist() == order

@@ -24,11 +24,18 @@ If ``n`` exceeds the number of units, ``top_n`` returns all of them.
 ``FeatureMap`` is a frozen snapshot (weights, ids, sigma) taken once from a trained GNG;
 its numba kernels (``winner_index``, ``top_n_indices``) scan the weights once per call and
 can be called from other numba kernels (TF and HC options run one per primitive step).
+
+Speed (plumbing): ``unit_sqdists`` computes every unit's distance at once from the
+transposed weights ``FeatureMap.weights_t`` (dim, n_units), SIMD across units, with each
+unit's arithmetic exactly ``gng.sqdist``'s (the same four accumulators, added in the same
+order), so the distances, and hence winners and Top-n with their ties, are bit-identical;
+``winner_of`` and ``top_n_of`` then rank them. Agents that look up a winner every
+primitive step (the compiled A0 episode) use this path.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
@@ -40,6 +47,13 @@ from soda.learn.gng import HomeostaticGNG, sqdist
 # --------------------------------------------------------------------------------------------
 
 
+@njit(cache=True, inline="always")
+def _ranks_before(d: float, i: int, d_other: float, other: int, ids: np.ndarray) -> bool:
+    """Whether unit row ``i`` at squared distance ``d`` ranks before row ``other``:
+    nearer, or as near with the smaller id (the one tie rule of winner and Top-n)."""
+    return d < d_other or (d == d_other and ids[i] < ids[other])
+
+
 @njit(cache=True)
 def winner_index(W: np.ndarray, ids: np.ndarray, y: np.ndarray) -> int:
     """Row of ``W`` (n, dim) nearest to ``y`` (dim,); ties to the smaller id. One scan."""
@@ -47,40 +61,94 @@ def winner_index(W: np.ndarray, ids: np.ndarray, y: np.ndarray) -> int:
     bi = -1
     for i in range(W.shape[0]):
         d = sqdist(W[i], y)
-        if bi < 0 or d < best or (d == best and ids[i] < ids[bi]):
+        if bi < 0 or _ranks_before(d, i, best, bi, ids):
             best = d
             bi = i
     return bi
 
 
 @njit(cache=True)
-def top_n_indices(W: np.ndarray, ids: np.ndarray, y: np.ndarray, n: int) -> np.ndarray:
-    """Rows of the ``min(n, len(W))`` units nearest ``y``, nearest first; ties by id.
+def winner_of(d: np.ndarray, ids: np.ndarray) -> int:
+    """Row with the smallest of the distances ``d`` (n,); ties to the smaller id."""
+    bi = 0
+    for i in range(1, d.shape[0]):
+        if _ranks_before(d[i], i, d[bi], bi, ids):
+            bi = i
+    return bi
 
-    One scan keeping a sorted buffer of the best ``n`` (insertion: O(n) per accepted unit).
-    """
-    m = W.shape[0]
+
+@njit(cache=True)
+def top_n_of(d: np.ndarray, ids: np.ndarray, n: int) -> np.ndarray:
+    """Rows of the ``min(n, len(d))`` smallest distances ``d`` (n_units,), nearest first;
+    ties by id. A sorted buffer of the best ``n`` (insertion: O(n) per accepted unit)."""
+    m = d.shape[0]
     n = min(n, m)
     bd = np.empty(n, np.float64)
     bi = np.empty(n, np.int64)
     cnt = 0
     for i in range(m):
-        d = sqdist(W[i], y)
+        di = d[i]
         if cnt == n:
-            dl = bd[n - 1]
-            if d > dl or (d == dl and ids[i] > ids[bi[n - 1]]):
+            if not _ranks_before(di, i, bd[n - 1], bi[n - 1], ids):
                 continue
             j = n - 1
         else:
             j = cnt
             cnt += 1
-        while j > 0 and (bd[j - 1] > d or (bd[j - 1] == d and ids[bi[j - 1]] > ids[i])):
+        while j > 0 and _ranks_before(di, i, bd[j - 1], bi[j - 1], ids):
             bd[j] = bd[j - 1]
             bi[j] = bi[j - 1]
             j -= 1
-        bd[j] = d
+        bd[j] = di
         bi[j] = i
     return bi
+
+
+@njit(cache=True)
+def top_n_indices(W: np.ndarray, ids: np.ndarray, y: np.ndarray, n: int) -> np.ndarray:
+    """Rows of the ``min(n, len(W))`` units nearest ``y``, nearest first; ties by id."""
+    d = np.empty(W.shape[0], np.float64)
+    for i in range(W.shape[0]):
+        d[i] = sqdist(W[i], y)
+    return top_n_of(d, ids, n)
+
+
+@njit(cache=True)
+def unit_sqdists(WT: np.ndarray, y: np.ndarray, acc: np.ndarray, out: np.ndarray) -> None:
+    """``out[i] = gng.sqdist(W[i], y)`` for every unit, bit for bit, SIMD across units.
+
+    ``WT`` (dim, n) is the transposed weights (``FeatureMap.weights_t``); ``acc`` (4, n)
+    scratch holds each unit's four accumulators, fed in ``sqdist``'s order (component k
+    into accumulator k % 4, the tail into the first) and summed as ``(a0 + a1) + (a2 + a3)``.
+    """
+    dim, n = WT.shape
+    for r in range(4):
+        for i in range(n):
+            acc[r, i] = 0.0
+    k = 0
+    while k + 4 <= dim:
+        y0 = y[k]
+        y1 = y[k + 1]
+        y2 = y[k + 2]
+        y3 = y[k + 3]
+        for i in range(n):  # independent across units: this loop vectorises
+            d0 = WT[k, i] - y0
+            d1 = WT[k + 1, i] - y1
+            d2 = WT[k + 2, i] - y2
+            d3 = WT[k + 3, i] - y3
+            acc[0, i] += d0 * d0
+            acc[1, i] += d1 * d1
+            acc[2, i] += d2 * d2
+            acc[3, i] += d3 * d3
+        k += 4
+    while k < dim:
+        yk = y[k]
+        for i in range(n):
+            d0 = WT[k, i] - yk
+            acc[0, i] += d0 * d0
+        k += 1
+    for i in range(n):
+        out[i] = (acc[0, i] + acc[1, i]) + (acc[2, i] + acc[3, i])
 
 
 @njit(cache=True)
@@ -115,11 +183,14 @@ class FeatureMap:
         ids: (n_units,) int64 stable GNG ids.
         sigma: eq. 3.2 mean edge length (unit of y); NaN for a network without edges
             (then ``activations`` refuses, winner and Top-n still work).
+        weights_t: (dim, n_units) the weights transposed, C order, read-only (derived; the
+            layout of ``unit_sqdists``).
     """
 
     weights: np.ndarray
     ids: np.ndarray
     sigma: float
+    weights_t: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         w = np.array(self.weights, dtype=np.float64, order="C")
@@ -130,6 +201,9 @@ class FeatureMap:
             raise ValueError(f"ids must be {w.shape[0]} distinct integers, got shape {ids.shape}")
         w.setflags(write=False)
         ids.setflags(write=False)
+        wt = np.ascontiguousarray(w.T)
+        wt.setflags(write=False)
+        object.__setattr__(self, "weights_t", wt)
         object.__setattr__(self, "weights", w)
         object.__setattr__(self, "ids", ids)
         object.__setattr__(self, "sigma", float(self.sigma))

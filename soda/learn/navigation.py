@@ -76,7 +76,7 @@ import numpy as np
 from numba import njit, types
 from numba.typed import Dict as NumbaDict
 
-from soda.learn.features import FeatureMap, winner_index
+from soda.learn.features import FeatureMap, unit_sqdists, winner_of
 from soda.learn.gng import HomeostaticGNG
 from soda.learn.hill_climbing import HCOptions, HCParams
 from soda.learn.options import Percept, as_percept, learner_seed
@@ -243,13 +243,17 @@ EPISODE_DEFINITIONS = {
 
 
 @njit(cache=True)
-def _state_code(poses, stall, ranges, W, ids, coding):
+def _state_code(poses, stall, ranges, units, ids, coding):
     """Dense code of the state tuple and the winner's row.
 
-    ``code = (((stall * 8 + compass) * nbx + bx) * nby + by) * n_units + winner_row``.
+    ``code = (((stall * 8 + compass) * nbx + bx) * nby + by) * n_units + winner_row``;
+    ``units = (weights_t, acc, dist)``: the transposed weights and ``unit_sqdists``'s
+    scratch (the winner is ``features.winner_index``'s, bit for bit).
     """
     xmin, ymin, bin_m, nbx, nby = coding
-    wrow = winner_index(W, ids, ranges[0])
+    WT, acc, dist = units
+    unit_sqdists(WT, ranges[0], acc, dist)
+    wrow = winner_of(dist, ids)
     th = poses[0, 2]
     c = int(math.floor((th + math.pi / 8) / (math.pi / 4))) % N_COMPASS
     bx = 0
@@ -258,7 +262,7 @@ def _state_code(poses, stall, ranges, W, ids, coding):
         bx = min(max(int(math.floor((poses[0, 0] - xmin) / bin_m)), 0), nbx - 1)
         by = min(max(int(math.floor((poses[0, 1] - ymin) / bin_m)), 0), nby - 1)
     st = 1 if stall[0] else 0
-    code = (((st * N_COMPASS + c) * nbx + bx) * nby + by) * W.shape[0] + wrow
+    code = (((st * N_COMPASS + c) * nbx + bx) * nby + by) * WT.shape[1] + wrow
     return code, wrow
 
 
@@ -358,12 +362,13 @@ def _mark(seen, order, n_order, code):
 def _a0_episode(
     poses, steps, robot_ids, seed, vel, motor_noise, laser_noise, robot, laser, cells, res,
     gx0, gy0, geo, ranges, stall,
-    task, W, ids, coding, q, seen, order, n_order, rng, clock, learn, tk, tu, hm, sc,
+    task, units, ids, coding, q, seen, order, n_order, rng, clock, learn, tk, tu, hm, sc,
     trans, rec_poses, rec_winners, rec_actions,
 ):  # fmt: skip
     """One A0 episode from the world's current (reset) state; see ``a0_episode_reference``.
 
     ``task = (goal x, goal y, radius, max_steps, r_goal, r_step, r_stall)``;
+    ``units`` as ``_state_code``'s;
     ``learn = (alpha, gamma, lambda, eps0, eps_inf, half_life, threshold)``; ``clock`` (1,)
     the epsilon clock; ``trans`` counts ``(code * 4 + a) * n_codes + code'``. Returns
     (steps, reward, success, stalls); the recorders are filled when non-empty.
@@ -375,7 +380,7 @@ def _a0_episode(
     n_codes = q.shape[0]
     qf = q.reshape(-1)
     record = rec_poses.shape[0] > 0
-    code, wrow = _state_code(poses, stall, ranges, W, ids, coding)
+    code, wrow = _state_code(poses, stall, ranges, units, ids, coding)
     _mark(seen, order, n_order, code)
     eps = eps_inf + (eps0 - eps_inf) * 2.0 ** (-clock[0] / half_life)
     clock[0] += 1
@@ -400,7 +405,7 @@ def _a0_episode(
         total += r
         if st:
             n_stalls += 1
-        code2, wrow2 = _state_code(poses, stall, ranges, W, ids, coding)
+        code2, wrow2 = _state_code(poses, stall, ranges, units, ids, coding)
         key = (code * n_a + a) * n_codes + code2
         trans[key] = trans.get(key, 0) + 1
         if record:
@@ -534,6 +539,8 @@ class NavigationAgent:
         self.seed = int(seed)
         self.params = params if params is not None else NavParams()
         self.percept = as_percept(features)
+        n_units = self.percept.features.n_units
+        self._units = (self.percept.features.weights_t, np.zeros((4, n_units)), np.zeros(n_units))
         seeds = agent_seeds(self.seed)
         self.world = BatchWorld(grid, 1, seeds["world"])
         self._vel = self.world.motor.velocities(A0)[:, None, :]  # (4, 1, 2) v m/s, w rad/s
@@ -629,7 +636,7 @@ class NavigationAgent:
             w._robot_args, w._laser_args, *w._grid_args, w._geo, w.ranges, w.stall,
             (float(t.goal[0]), float(t.goal[1]), float(t.goal_radius), float(t.max_steps),
              float(r.goal), float(r.step), float(r.stall)),
-            self.percept.W, self.percept.ids, self._coding, d.q, d.seen, d.order, d.n_order,
+            self._units, self.percept.ids, self._coding, d.q, d.seen, d.order, d.n_order,
             self.learner._rng, clock,
             (p.alpha, p.gamma, p.lambda_, p.epsilon0, p.epsilon_inf, float(p.half_life),
              p.trace_threshold),
