@@ -359,78 +359,97 @@ def _mark(seen, order, n_order, code):
 
 
 @njit(cache=True)
-def _a0_episode(
-    poses, steps, robot_ids, seed, vel, motor_noise, laser_noise, robot, laser, cells, res,
-    gx0, gy0, geo, ranges, stall,
-    task, units, ids, coding, q, seen, order, n_order, rng, clock, learn, tk, tu, hm, sc,
-    trans, rec_poses, rec_winners, rec_actions,
-):  # fmt: skip
-    """One A0 episode from the world's current (reset) state; see ``a0_episode_reference``.
+def _a0_first(ag):
+    """The first decision of an A0 episode from the world's current (reset) state.
 
-    ``task = (goal x, goal y, radius, max_steps, r_goal, r_step, r_stall)``;
-    ``units`` as ``_state_code``'s;
-    ``learn = (alpha, gamma, lambda, eps0, eps_inf, half_life, threshold)``; ``clock`` (1,)
-    the epsilon clock; ``trans`` counts ``(code * 4 + a) * n_codes + code'``. Returns
-    (steps, reward, success, stalls); the recorders are filled when non-empty.
+    ``ag`` is one agent's kernel arguments (``NavigationAgent._a0_args``):
+
+        (poses, steps, robot_ids, seed, vel, motor_noise, laser_noise, robot, laser,
+         cells, res, gx0, gy0, geo, ranges, stall, task, units, ids, coding, q, seen, order,
+         n_order, rng, clock, learn, tk, tu, hm, sc, trans, rec_poses, rec_winners, rec_actions)
+
+    ``task = (goal x, goal y, radius, max_steps, r_goal, r_step, r_stall)``; ``units`` as
+    ``_state_code``'s; ``learn = (alpha, gamma, lambda, eps0, eps_inf, half_life,
+    threshold)``; ``clock`` (1,) the epsilon clock; ``trans`` counts ``(code * 4 + a) *
+    n_codes + code'``; the recorders are filled when non-empty. Returns (code, action).
     """
-    gx, gy, radius, max_steps_f, r_goal, r_step, r_stall = task
-    alpha, gamma, lam, eps0, eps_inf, half_life, thr = learn
-    max_steps = int(max_steps_f)
-    n_a = q.shape[1]
-    n_codes = q.shape[0]
-    qf = q.reshape(-1)
-    record = rec_poses.shape[0] > 0
+    poses, _, _, _, _, _, _, _, _, _, _, _, _, _, ranges, stall = ag[:16]
+    _, units, ids, coding, q, seen, order, n_order, rng, clock, learn = ag[16:27]
+    rec_poses, rec_winners, rec_actions = ag[32:]
+    _, _, _, eps0, eps_inf, half_life, _ = learn
     code, wrow = _state_code(poses, stall, ranges, units, ids, coding)
     _mark(seen, order, n_order, code)
     eps = eps_inf + (eps0 - eps_inf) * 2.0 ** (-clock[0] / half_life)
     clock[0] += 1
     a = _select(q, code, rng, eps)
-    if record:
+    if rec_poses.shape[0] > 0:
         for j in range(3):
             rec_poses[0, j] = poses[0, j]
         rec_winners[0] = ids[wrow]
         rec_actions[0] = a
+    return code, a
+
+
+@njit(cache=True)
+def _a0_step(ag, t, code, a):
+    """Primitive step ``t`` (1-based) of an A0 episode: act ``a`` in state ``code``, learn,
+    decide. Returns (next code, next action, reward, stalled, episode over, goal reached)."""
+    poses, steps, robot_ids, seed, vel, motor_noise, laser_noise, robot, laser = ag[:9]
+    cells, res, gx0, gy0, geo, ranges, stall = ag[9:16]
+    task, units, ids, coding, q, seen, order, n_order, rng, clock, learn = ag[16:27]
+    tk, tu, hm, sc, trans, rec_poses, rec_winners, rec_actions = ag[27:]
+    gx, gy, radius, max_steps_f, r_goal, r_step, r_stall = task
+    alpha, gamma, lam, eps0, eps_inf, half_life, thr = learn
+    n_a = q.shape[1]
+    n_codes = q.shape[0]
+    qf = q.reshape(-1)
+    step_batch(
+        poses, steps, robot_ids, seed, vel[a], motor_noise, laser_noise, robot, laser,
+        cells, res, gx0, gy0, geo, ranges, stall,
+    )  # fmt: skip
+    reached = math.hypot(poses[0, 0] - gx, poses[0, 1] - gy) <= radius
+    st = stall[0]
+    r = r_goal if reached else (r_stall if st else r_step)
+    code2, wrow2 = _state_code(poses, stall, ranges, units, ids, coding)
+    key = (code * n_a + a) * n_codes + code2
+    trans[key] = trans.get(key, 0) + 1
+    if rec_poses.shape[0] > 0:
+        for j in range(3):
+            rec_poses[t, j] = poses[0, j]
+    k = code * n_a + a
+    if reached:
+        _backup(qf, k, r, True, 0.0, alpha, thr, tk, tu, hm, sc)
+        return code2, a, r, st, True, True
+    _mark(seen, order, n_order, code2)
+    if t == int(max_steps_f):  # truncation: bootstrap from the greedy action, clock untouched
+        a2 = _select(q, code2, rng, 0.0)
+        _backup(qf, k, r + gamma * q[code2, a2], False, gamma * lam, alpha, thr, tk, tu, hm, sc)
+        return code2, a2, r, st, True, False
+    eps = eps_inf + (eps0 - eps_inf) * 2.0 ** (-clock[0] / half_life)
+    clock[0] += 1
+    a2 = _select(q, code2, rng, eps)
+    _backup(qf, k, r + gamma * q[code2, a2], False, gamma * lam, alpha, thr, tk, tu, hm, sc)
+    if rec_poses.shape[0] > 0:
+        rec_winners[t] = ids[wrow2]
+        rec_actions[t] = a2
+    return code2, a2, r, st, False, False
+
+
+@njit(cache=True)
+def _a0_episode(ag):
+    """One A0 episode (``_a0_first``, then ``_a0_step`` until the goal or the time-out);
+    see ``a0_episode_reference``. Returns (steps, reward, success, stalls)."""
+    code, a = _a0_first(ag)
     total = 0.0
     n_stalls = 0
-    success = False
     t = 0
-    for t in range(1, max_steps + 1):
-        step_batch(
-            poses, steps, robot_ids, seed, vel[a], motor_noise, laser_noise, robot, laser,
-            cells, res, gx0, gy0, geo, ranges, stall,
-        )  # fmt: skip
-        reached = math.hypot(poses[0, 0] - gx, poses[0, 1] - gy) <= radius
-        st = stall[0]
-        r = r_goal if reached else (r_stall if st else r_step)
+    while True:
+        t += 1
+        code, a, r, st, done, success = _a0_step(ag, t, code, a)
         total += r
-        if st:
-            n_stalls += 1
-        code2, wrow2 = _state_code(poses, stall, ranges, units, ids, coding)
-        key = (code * n_a + a) * n_codes + code2
-        trans[key] = trans.get(key, 0) + 1
-        if record:
-            for j in range(3):
-                rec_poses[t, j] = poses[0, j]
-        k = code * n_a + a
-        if reached:
-            _backup(qf, k, r, True, 0.0, alpha, thr, tk, tu, hm, sc)
-            success = True
-            break
-        _mark(seen, order, n_order, code2)
-        if t == max_steps:  # truncation: bootstrap from the greedy action, clock untouched
-            a2 = _select(q, code2, rng, 0.0)
-            _backup(qf, k, r + gamma * q[code2, a2], False, gamma * lam, alpha, thr, tk, tu, hm, sc)
-            break
-        eps = eps_inf + (eps0 - eps_inf) * 2.0 ** (-clock[0] / half_life)
-        clock[0] += 1
-        a2 = _select(q, code2, rng, eps)
-        _backup(qf, k, r + gamma * q[code2, a2], False, gamma * lam, alpha, thr, tk, tu, hm, sc)
-        if record:
-            rec_winners[t] = ids[wrow2]
-            rec_actions[t] = a2
-        code = code2
-        a = a2
-    return t, total, success, n_stalls
+        n_stalls += st
+        if done:
+            return t, total, success, n_stalls
 
 
 # --------------------------------------------------------------------------------------------
@@ -608,8 +627,7 @@ class NavigationAgent:
         ``reference=True`` runs an A0 episode with the readable Python loop
         (``a0_episode_reference``) instead of the compiled kernel: same result, slower.
         """
-        self.world.reset(np.array([self.task.start]))
-        self.learner.start_episode()
+        self.start_episode()
         if self.condition == CONDITION_A0:
             ep = a0_episode_reference(self, record) if reference else self._a0_compiled(record)
         else:
@@ -617,36 +635,51 @@ class NavigationAgent:
         self.episodes += 1
         return ep
 
+    def start_episode(self) -> None:
+        """Back to the start pose, traces cleared (the first half of ``run_episode``)."""
+        self.world.reset(np.array([self.task.start]))
+        self.learner.start_episode()
+
     def _a0_compiled(self, record: bool) -> Episode:
+        ag = self._a0_args(record)
+        return self._a0_result(ag, *_a0_episode(ag))
+
+    def _a0_args(self, record: bool) -> tuple:
+        """The compiled A0 episode's arguments (``_a0_first``), traces cleared (plumbing)."""
         d = self._dense
         assert d is not None
         if d.stale:
             d.from_sarsa()
         w, t, p = self.world, self.task, self.params
         n = t.max_steps + 1 if record else 0
-        rec_p = np.zeros((n, 3))
-        rec_w = np.full(n, -1, np.int64)
-        rec_a = np.full(n, -1, np.int64)
-        clock = np.array([self.clock], np.int64)
         d.hm[:] = 0  # a truncated episode leaves traces; every episode starts without
         d.sc[0] = 1.0
         r = t.rewards
-        steps, total, success, stalls = _a0_episode(
+        return (
             w.poses, w.steps, w.robot_ids, w.seed, self._vel, w.motor_noise, w.laser_noise,
             w._robot_args, w._laser_args, *w._grid_args, w._geo, w.ranges, w.stall,
             (float(t.goal[0]), float(t.goal[1]), float(t.goal_radius), float(t.max_steps),
              float(r.goal), float(r.step), float(r.stall)),
             self._units, self.percept.ids, self._coding, d.q, d.seen, d.order, d.n_order,
-            self.learner._rng, clock,
+            self.learner._rng, np.array([self.clock], np.int64),
             (p.alpha, p.gamma, p.lambda_, p.epsilon0, p.epsilon_inf, float(p.half_life),
              p.trace_threshold),
-            d.tk, d.tu, d.hm, d.sc, d.trans, rec_p, rec_w, rec_a,
+            d.tk, d.tu, d.hm, d.sc, d.trans,
+            np.zeros((n, 3)), np.full(n, -1, np.int64), np.full(n, -1, np.int64),
         )  # fmt: skip
-        self.clock = int(clock[0])
+
+    def _a0_result(
+        self, ag: tuple, steps: int, total: float, success: bool, stalls: int
+    ) -> Episode:
+        """Book a finished compiled A0 episode (``ag`` from ``_a0_args``) into the agent."""
+        d = self._dense
+        assert d is not None
+        self.clock = int(ag[25][0])
         self.learner.steps = self.clock
         d.dirty = True
         trace = None
-        if record:
+        rec_p, rec_w, rec_a = ag[32:]
+        if rec_p.shape[0] > 0:
             k = int(steps)
             trace = EpisodeTrace(
                 poses=rec_p[: k + 1].copy(),

@@ -1,0 +1,90 @@
+"""Many A0 navigation agents stepped in lockstep in one compiled call (plumbing for speed).
+
+``run_a0_lockstep(agents)`` runs one episode of every agent: each lockstep round advances
+every agent whose episode is still running by one primitive step (``navigation._a0_step``:
+simulator step, winner, Sarsa(lambda) backup and the next decision), until all have
+reached their goal or time-out. The agents may differ in everything -- seeds, GNGs, maps,
+tasks -- and each keeps its own world, table, traces and random draws, so an agent's
+episode is bit-for-bit the one ``NavigationAgent.run_episode`` would have run alone
+(``tests/test_batch.py`` pins it). Only Sarsa's state is per agent by nature; what a round
+shares is the compiled call, so K agents cost one Python round trip per episode, not K.
+
+Why no matrix product for the winners: the agents' GNGs differ, and a product
+``||w||^2 - 2 w.y + ||y||^2`` would not round like ``gng.sqdist``, which would move ties.
+Each agent's winner comes from the SIMD distance kernel ``features.unit_sqdists``
+(bit-identical to ``sqdist``).
+
+A1 and TF agents are not batched here: their options run as Python loops (see
+``navigation``'s module docstring); docs/benchmarks.md says what batching them would need.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numba import njit
+from numba.typed import List
+
+from soda.learn.navigation import CONDITION_A0, Episode, NavigationAgent, _a0_first, _a0_step
+
+
+@njit(cache=True)
+def _a0_lockstep(agents, results):
+    """One episode of each agent in ``agents`` (a typed List of ``_a0_args`` tuples).
+
+    ``results`` (K, 4) float64 receives (steps, reward, success, stalls) per agent.
+    """
+    k_agents = len(agents)
+    code = np.empty(k_agents, np.int64)
+    action = np.empty(k_agents, np.int64)
+    t = np.zeros(k_agents, np.int64)
+    active = np.ones(k_agents, np.bool_)
+    for k in range(k_agents):
+        code[k], action[k] = _a0_first(agents[k])
+        results[k, :] = 0.0
+    running = k_agents
+    while running > 0:  # one lockstep round: every running agent takes one primitive step
+        for k in range(k_agents):
+            if not active[k]:
+                continue
+            t[k] += 1
+            code[k], action[k], r, stalled, done, success = _a0_step(
+                agents[k], t[k], code[k], action[k]
+            )
+            results[k, 1] += r
+            results[k, 3] += stalled
+            if done:
+                active[k] = False
+                running -= 1
+                results[k, 0] = t[k]
+                results[k, 2] = success
+
+
+def run_a0_lockstep(agents: Sequence[NavigationAgent], record: bool = False) -> list[Episode]:
+    """One learning episode of every A0 agent, all stepped in lockstep in one compiled call.
+
+    Returns each agent's ``Episode``, identical to what ``agent.run_episode(record)`` would
+    return for it; the agents end in the same state too (tables, traces, clocks, worlds).
+    """
+    if not agents:
+        return []
+    if len({id(a) for a in agents}) != len(agents):
+        raise ValueError("each agent may appear only once in a lockstep batch")
+    for i, a in enumerate(agents):
+        if a.condition != CONDITION_A0:
+            raise ValueError(
+                f"agent {i} is a {a.condition} agent: only A0 agents run in lockstep "
+                "(A1 and TF options are Python loops)"
+            )
+    args = List()
+    for a in agents:
+        a.start_episode()
+        args.append(a._a0_args(record))
+    results = np.zeros((len(agents), 4))
+    _a0_lockstep(args, results)
+    episodes = []
+    for a, ag, (steps, total, success, stalls) in zip(agents, args, results, strict=True):
+        episodes.append(a._a0_result(ag, int(steps), float(total), bool(success), int(stalls)))
+        a.episodes += 1
+    return episodes
