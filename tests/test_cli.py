@@ -164,3 +164,18 @@ def test_demo_draws_a_random_walk(tmp_path):
     out = tmp_path / "demo.png"
     proc = soda("demo", "--steps", "500", "--out", str(out))
     assert "500 steps" in proc.stdout and out.stat().st_size > 10_000
+
+
+def test_bench_agent_with_built_units_and_lockstep_agents():
+    doc = json.loads(
+        soda(
+            "bench", "agent", "--kind", "A0", "--units", "12", "--agents", "3",
+            "--steps", "1000", "--json",
+        ).stdout
+    )  # fmt: skip
+    assert doc["units"] == 12 and doc["agents"] == 3 and doc["gng"].startswith("built")
+    assert doc["path"] == "compiled, lockstep"
+    assert doc["steps_per_s"] > 0 and doc["sim_steps_per_s"] > 0
+    assert doc["steps"] >= 1000 and doc["episodes"] % 3 == 0
+    err = soda("bench", "agent", "--units", "1", ok=False)
+    assert err.returncode != 0 and "units must be at least 2" in err.stderr

@@ -16,12 +16,11 @@ from soda.learn.features import (
     top_n,
     top_n_indices,
     top_n_of,
-    unit_sqdists,
     winner,
     winner_index,
-    winner_of,
+    winner_near,
 )
-from soda.learn.gng import GNGParams, HomeostaticGNG, sqdist
+from soda.learn.gng import GNGParams, HomeostaticGNG, sqdist, sqdist_below
 
 
 def triangle() -> HomeostaticGNG:
@@ -156,23 +155,37 @@ def test_activations_need_edges_but_winner_does_not():
 @given(
     seed=st.integers(0, 10_000),
     n_units=st.integers(1, 100),
-    dim=st.sampled_from([1, 3, 4, 7, 180, 181]),
+    dim=st.sampled_from([1, 3, 4, 7, 180]),
     n=st.integers(1, 8),
 )
-def test_simd_distances_winner_and_top_n_are_bit_identical(seed, n_units, dim, n):
-    """``unit_sqdists`` over the transposed weights is ``sqdist`` per unit, to the bit, and
-    ``winner_of`` / ``top_n_of`` rank as ``winner_index`` / a full sort, ties included."""
+def test_pruned_winner_and_top_n_of_distances_are_exact(seed, n_units, dim, n):
+    """``winner_near`` (triangle-inequality pruning) is ``winner_index`` from any guess,
+    and ``top_n_of`` ranks distances as a full sort, exact ties included."""
     rng = np.random.default_rng(seed)
     W = rng.integers(0, 4, (n_units, dim)).astype(np.float64) * 0.5  # many exact ties
     W[: n_units // 3] = rng.random((n_units // 3, dim)) * 8.0
     ids = rng.permutation(10 * n_units)[:n_units].astype(np.int64)
     fm = FeatureMap(W, ids, 1.0)
-    y = rng.integers(0, 4, dim).astype(np.float64) * 0.5
-    if seed % 2:
-        y = rng.random(dim) * 8.0
-    d = np.empty(n_units)
-    unit_sqdists(fm.weights_t, y, np.empty((4, n_units)), d)
-    assert np.array_equal(d, [sqdist(fm.weights[i], y) for i in range(n_units)])
-    assert winner_of(d, fm.ids) == winner_index(fm.weights, fm.ids, y)
-    order = sorted(range(n_units), key=lambda i: (d[i], ids[i]))[: min(n, n_units)]
-    assert top_n_of(d, fm.ids, n).tolist() == order
+    for trial in range(10):
+        y = W[rng.integers(n_units)] + (trial % 3) * rng.normal(0.0, 0.3, dim)
+        if trial % 4 == 3:
+            y = rng.integers(0, 4, dim).astype(np.float64) * 0.5
+        want = winner_index(fm.weights, fm.ids, y)
+        for guess in {0, n_units - 1, int(rng.integers(n_units)), want}:
+            assert winner_near(fm.weights, fm.ids, fm.unit_distances, y, guess) == want
+        d = np.array([sqdist(fm.weights[i], y) for i in range(n_units)])
+        order = sorted(range(n_units), key=lambda i: (d[i], ids[i]))[: min(n, n_units)]
+        assert top_n_of(d, fm.ids, n).tolist() == order
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), dim=st.sampled_from([1, 5, 16, 33, 180]))
+def test_bounded_distance_is_sqdist_or_a_partial_sum_above_the_bound(seed, dim):
+    rng = np.random.default_rng(seed)
+    w, y = rng.random(dim) * 8.0, rng.random(dim) * 8.0
+    d = sqdist(w, y)
+    assert sqdist_below(w, y, np.inf) == d  # the same arithmetic, to the bit
+    assert sqdist_below(w, y, d) == d  # never stops at the distance itself
+    for bound in (0.0, d / 3, d * 0.999):
+        partial = sqdist_below(w, y, bound)
+        assert bound < partial <= d

@@ -243,67 +243,134 @@ def bench_agent(
     seed: int = 0,
     gng_steps: int = 100_000,
     reference: bool = False,
+    units: int | None = None,
+    agents: int = 1,
 ) -> dict[str, Any]:
-    """Primitive steps per second of a learning navigation agent (episodes from the map's
+    """Primitive steps per second of learning navigation agents (episodes from the map's
     first task, learning on, options untrained at the start) and, in the same process, of
-    the simulator alone (``BatchWorld.rollout`` of random A0 actions).
+    the simulator alone (``BatchWorld.rollout`` of random A0 actions, a quarter as many
+    steps, run between the agents' episode rounds).
 
-    ``reference=True`` runs the A0 agent's readable Python loop instead of the kernel.
+    ``units=None`` grows the GNG on the map (``explore``, ``gng_steps`` steps); ``units=N``
+    builds an N-unit feature map for the benchmark instead: N distinct scans of a random
+    A0 walk as prototypes (a homeostatic GNG on a small map stops growing far below the
+    thesis's 66-91 units). ``agents=K`` runs K agents (seeds ``seed .. seed + K - 1``) on
+    that GNG: A0 agents in lockstep (``batch.run_a0_lockstep``, one compiled call per
+    episode round), A1 and TF agents one after the other. ``steps`` counts all agents'
+    primitive steps together. ``reference=True`` runs the A0 agents' readable Python loop.
     Times are CPU seconds of this process (``time.process_time``), so other processes on
     the machine matter less; ``wall_steps_per_s`` is also given.
     """
     import numpy as np
 
+    from soda.learn.batch import run_a0_lockstep
     from soda.learn.explore import ExploreConfig, explore
     from soda.learn.navigation import NavigationAgent
     from soda.learn.options import Percept
     from soda.sim.env import ACES_MAX_STEPS, resolve_task
     from soda.sim.mapio import load_map
     from soda.sim.motor import A0
+    from soda.sim.world import BatchWorld
 
+    if agents < 1:
+        raise ValueError(f"agents must be at least 1, got {agents}")
     grid = load_map(map_name)
-    gng = explore(grid, ExploreConfig(steps=gng_steps, seed=seed)).gng
-    percept = Percept(gng)
+    if units is None:
+        percept = Percept(explore(grid, ExploreConfig(steps=gng_steps, seed=seed)).gng)
+        gng_source = f"grown: Homeostatic-GNG after {gng_steps} exploration steps"
+    else:
+        percept = Percept(_benchmark_features(grid, units, seed))
+        gng_source = f"built: {units} distinct scans of a random A0 walk as prototypes"
     timeout = ACES_MAX_STEPS if map_name.startswith("aces") else None
     task = resolve_task(grid, max_steps=timeout)
-    agent = NavigationAgent(grid, task, percept, kind, seed)
-    agent.run_episode(reference=reference)  # compiles the kernels (cached on disk)
-    c0, w0, s0 = time.process_time(), time.perf_counter(), agent.clock
-    episodes = 0
-    while agent.clock - s0 < steps:
-        agent.run_episode(reference=reference)
-        episodes += 1
-    cpu, wall, done = time.process_time() - c0, time.perf_counter() - w0, agent.clock - s0
-    world = agent.world
+    team = [NavigationAgent(grid, task, percept, kind, seed + i) for i in range(agents)]
+    lockstep = kind == "A0" and not reference
+
+    def episode_round() -> None:
+        if lockstep:
+            run_a0_lockstep(team)
+        else:
+            for agent in team:
+                agent.run_episode(reference=reference)
+
+    def clock() -> int:
+        return sum(agent.clock for agent in team)
+
+    world = BatchWorld(grid, 1, seed)  # the simulator alone, same map, same process
     world.reset(np.array([task.start]))
     rng = np.random.default_rng(seed)
     vel = world.motor.velocities(A0)[rng.integers(0, 4, size=(20_000,))][:, None, :]
     world.rollout(vel[:100])
-    c1 = time.process_time()
-    world.rollout(vel)
-    sim_cpu = time.process_time() - c1
+    episode_round()  # compiles the kernels (cached on disk)
+    # Agent rounds and simulator runs alternate, so drifting load hits both rates alike.
+    cpu = wall = sim_cpu = 0.0
+    s0 = clock()
+    rounds = sim_runs = 0
+    while clock() - s0 < steps:
+        c0, w0 = time.process_time(), time.perf_counter()
+        episode_round()
+        cpu += time.process_time() - c0
+        wall += time.perf_counter() - w0
+        rounds += 1
+        while sim_runs * len(vel) < (clock() - s0) // 4:  # a quarter of the agents' steps
+            c1 = time.process_time()
+            world.rollout(vel)
+            sim_cpu += time.process_time() - c1
+            sim_runs += 1
+    done = clock() - s0
+    sim_steps = sim_runs * len(vel)
+    if reference and kind == "A0":
+        path = "python reference"
+    elif kind == "A0":
+        path = "compiled, lockstep" if agents > 1 else "compiled"
+    else:
+        path = "python options"
     return {
         "kind": kind,
         "map": map_name,
-        "path": "python reference"
-        if reference and kind == "A0"
-        else "compiled"
-        if kind == "A0"
-        else "python options",
+        "path": path,
         "units": percept.features.n_units,
+        "gng": gng_source,
+        "agents": agents,
         "steps": int(done),
-        "episodes": episodes,
+        "episodes": rounds * agents,
         "steps_per_s": done / cpu,
         "wall_steps_per_s": done / wall,
         "us_per_step": 1e6 * cpu / done,
-        "sim_steps_per_s": len(vel) / sim_cpu,
-        "sim_us_per_step": 1e6 * sim_cpu / len(vel),
-        "ratio_to_sim": (done / cpu) / (len(vel) / sim_cpu),
+        "sim_steps_per_s": sim_steps / sim_cpu,
+        "sim_us_per_step": 1e6 * sim_cpu / sim_steps,
+        "ratio_to_sim": (done / cpu) / (sim_steps / sim_cpu),
     }
 
 
+def _benchmark_features(grid: Any, units: int, seed: int) -> Any:
+    """A ``units``-unit feature map for speed measurements: distinct scans of a random A0
+    walk as prototypes, sigma their mean nearest-neighbour distance (eq. 3.1 needs one)."""
+    import numpy as np
+
+    from soda.learn.features import FeatureMap, _sqdists
+    from soda.sim.motor import A0
+    from soda.sim.poses import default_start
+    from soda.sim.world import BatchWorld
+
+    if units < 2:
+        raise ValueError(f"units must be at least 2, got {units}")
+    world = BatchWorld(grid, seed=seed)
+    world.reset(np.array([default_start(grid)]))
+    rng = np.random.default_rng(seed)
+    walk = 200 * units
+    scans = world.rollout(world.motor.velocities(A0)[rng.integers(0, 4, (walk, 1))], record=True)
+    pool = np.unique(scans[:, 0].astype(np.float64), axis=0)
+    if pool.shape[0] < units:
+        raise ValueError(f"a {walk}-step walk gave only {pool.shape[0]} distinct scans")
+    weights = pool[rng.choice(pool.shape[0], units, replace=False)]
+    d2 = _sqdists(weights, weights)
+    np.fill_diagonal(d2, np.inf)
+    return FeatureMap(weights, np.arange(units), float(np.sqrt(d2.min(axis=1)).mean()))
+
+
 def add_bench_agent_parser(bench_subparsers: Any) -> argparse.ArgumentParser:
-    """``soda bench agent --kind A0|A1|TF [--map M] [--steps N] [--json]``."""
+    """``soda bench agent --kind A0|A1|TF [--map M] [--steps N] [--units N] [--agents K] [--json]``."""
     p = bench_subparsers.add_parser(
         "agent", help="navigation agent speed (steps/s) vs the simulator"
     )
@@ -311,6 +378,10 @@ def add_bench_agent_parser(bench_subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--map", default="tmaze")
     p.add_argument("--steps", type=positive_int, default=100_000)
     p.add_argument("--seed", type=non_negative_int, default=0)
+    p.add_argument("--units", type=positive_int, default=None,
+                   help="a feature map of N units built for the benchmark (default: grow a GNG)")  # fmt: skip
+    p.add_argument("--agents", type=positive_int, default=1,
+                   help="K agents; A0 agents run in lockstep in one compiled call")  # fmt: skip
     p.add_argument("--reference", action="store_true",
                    help="A0: the readable Python loop instead of the compiled kernel")  # fmt: skip
     p.add_argument("--json", action="store_true")
@@ -319,13 +390,16 @@ def add_bench_agent_parser(bench_subparsers: Any) -> argparse.ArgumentParser:
 
 
 def cmd_bench_agent(args: argparse.Namespace) -> int:
-    r = bench_agent(args.kind, args.map, args.steps, args.seed, reference=args.reference)
+    r = bench_agent(
+        args.kind, args.map, args.steps, args.seed, reference=args.reference,
+        units=args.units, agents=args.agents,
+    )  # fmt: skip
     if args.json:
         print(json.dumps(r))
     else:
-        print(f"{r['kind']} agent on {r['map']} ({r['path']}, {r['units']} units): "
-              f"{r['steps_per_s']:,.0f} steps/s ({r['us_per_step']:.1f} us/step); simulator "
-              f"alone {r['sim_steps_per_s']:,.0f} steps/s; ratio {r['ratio_to_sim']:.2f}")  # fmt: skip
+        print(f"{r['agents']} {r['kind']} agent(s) on {r['map']} ({r['path']}, {r['units']} units, "
+              f"{r['gng']}): {r['steps_per_s']:,.0f} steps/s ({r['us_per_step']:.1f} us/step); "
+              f"simulator alone {r['sim_steps_per_s']:,.0f} steps/s; ratio {r['ratio_to_sim']:.2f}")  # fmt: skip
     return 0
 
 

@@ -1,9 +1,9 @@
 """Many A0 navigation agents stepped in lockstep in one compiled call (plumbing for speed).
 
 ``run_a0_lockstep(agents)`` runs one episode of every agent: each lockstep round advances
-every agent whose episode is still running by one primitive step (``navigation._a0_step``:
-simulator step, winner, Sarsa(lambda) backup and the next decision), until all have
-reached their goal or time-out. The agents may differ in everything -- seeds, GNGs, maps,
+every agent whose episode is still running by ``ROUND_STEPS`` primitive steps
+(``navigation._a0_step``: simulator step, winner, Sarsa(lambda) backup and the next
+decision), until all have reached their goal or time-out. The agents may differ in everything -- seeds, GNGs, maps,
 tasks -- and each keeps its own world, table, traces and random draws, so an agent's
 episode is bit-for-bit the one ``NavigationAgent.run_episode`` would have run alone
 (``tests/test_batch.py`` pins it). Only Sarsa's state is per agent by nature; what a round
@@ -11,8 +11,9 @@ shares is the compiled call, so K agents cost one Python round trip per episode,
 
 Why no matrix product for the winners: the agents' GNGs differ, and a product
 ``||w||^2 - 2 w.y + ||y||^2`` would not round like ``gng.sqdist``, which would move ties.
-Each agent's winner comes from the SIMD distance kernel ``features.unit_sqdists``
-(bit-identical to ``sqdist``).
+Each agent's winner comes from ``features.winner_near``, which computes exact ``sqdist``
+distances for only the units the triangle inequality cannot rule out (measured faster than
+a SIMD kernel over all units: docs/benchmarks.md).
 
 A1 and TF agents are not batched here: their options run as Python loops (see
 ``navigation``'s module docstring); docs/benchmarks.md says what batching them would need.
@@ -27,6 +28,11 @@ from numba import njit
 from numba.typed import List
 
 from soda.learn.navigation import CONDITION_A0, Episode, NavigationAgent, _a0_first, _a0_step
+
+ROUND_STEPS = 32
+"""Primitive steps each agent takes per lockstep round: enough to keep one agent's table
+and prototypes in cache for a while (agents never interact, so results do not depend on
+it; measured in docs/benchmarks.md)."""
 
 
 @njit(cache=True)
@@ -44,21 +50,24 @@ def _a0_lockstep(agents, results):
         code[k], action[k] = _a0_first(agents[k])
         results[k, :] = 0.0
     running = k_agents
-    while running > 0:  # one lockstep round: every running agent takes one primitive step
+    while running > 0:  # one lockstep round: every running agent takes ROUND_STEPS steps
         for k in range(k_agents):
             if not active[k]:
                 continue
-            t[k] += 1
-            code[k], action[k], r, stalled, done, success = _a0_step(
-                agents[k], t[k], code[k], action[k]
-            )
-            results[k, 1] += r
-            results[k, 3] += stalled
-            if done:
-                active[k] = False
-                running -= 1
-                results[k, 0] = t[k]
-                results[k, 2] = success
+            ag = agents[k]
+            for _ in range(ROUND_STEPS):
+                t[k] += 1
+                code[k], action[k], r, stalled, done, success = _a0_step(
+                    ag, t[k], code[k], action[k]
+                )
+                results[k, 1] += r
+                results[k, 3] += stalled
+                if done:
+                    active[k] = False
+                    running -= 1
+                    results[k, 0] = t[k]
+                    results[k, 2] = success
+                    break
 
 
 def run_a0_lockstep(agents: Sequence[NavigationAgent], record: bool = False) -> list[Episode]:

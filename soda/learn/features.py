@@ -25,22 +25,21 @@ If ``n`` exceeds the number of units, ``top_n`` returns all of them.
 its numba kernels (``winner_index``, ``top_n_indices``) scan the weights once per call and
 can be called from other numba kernels (TF and HC options run one per primitive step).
 
-Speed (plumbing): ``unit_sqdists`` computes every unit's distance at once from the
-transposed weights ``FeatureMap.weights_t`` (dim, n_units), SIMD across units, with each
-unit's arithmetic exactly ``gng.sqdist``'s (the same four accumulators, added in the same
-order), so the distances, and hence winners and Top-n with their ties, are bit-identical;
-``winner_of`` and ``top_n_of`` then rank them. Agents that look up a winner every
-primitive step (the compiled A0 episode) use this path.
+Speed (plumbing): ``winner_near`` finds the same winner as ``winner_index`` while computing
+the distances of only the units the triangle inequality cannot rule out, starting from a
+guess (the previous step's winner); the compiled A0 episode uses it every primitive step.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numba import njit
 
-from soda.learn.gng import HomeostaticGNG, sqdist
+from soda.learn.gng import HomeostaticGNG, sqdist, sqdist_below
 
 # --------------------------------------------------------------------------------------------
 # numba kernels over (n, dim) weights and (n,) ids
@@ -63,16 +62,6 @@ def winner_index(W: np.ndarray, ids: np.ndarray, y: np.ndarray) -> int:
         d = sqdist(W[i], y)
         if bi < 0 or _ranks_before(d, i, best, bi, ids):
             best = d
-            bi = i
-    return bi
-
-
-@njit(cache=True)
-def winner_of(d: np.ndarray, ids: np.ndarray) -> int:
-    """Row with the smallest of the distances ``d`` (n,); ties to the smaller id."""
-    bi = 0
-    for i in range(1, d.shape[0]):
-        if _ranks_before(d[i], i, d[bi], bi, ids):
             bi = i
     return bi
 
@@ -113,42 +102,37 @@ def top_n_indices(W: np.ndarray, ids: np.ndarray, y: np.ndarray, n: int) -> np.n
     return top_n_of(d, ids, n)
 
 
-@njit(cache=True)
-def unit_sqdists(WT: np.ndarray, y: np.ndarray, acc: np.ndarray, out: np.ndarray) -> None:
-    """``out[i] = gng.sqdist(W[i], y)`` for every unit, bit for bit, SIMD across units.
+PRUNE_MARGIN = 1e-9
+"""Relative margin of ``winner_near``'s triangle-inequality test: far above the rounding
+of a 180-term squared distance (about 180 x 2^-53 = 2e-14 relative)."""
 
-    ``WT`` (dim, n) is the transposed weights (``FeatureMap.weights_t``); ``acc`` (4, n)
-    scratch holds each unit's four accumulators, fed in ``sqdist``'s order (component k
-    into accumulator k % 4, the tail into the first) and summed as ``(a0 + a1) + (a2 + a3)``.
+
+@njit(cache=True)
+def winner_near(W: np.ndarray, ids: np.ndarray, D: np.ndarray, y: np.ndarray, guess: int) -> int:
+    """``winner_index(W, ids, y)``, exactly, skipping units that cannot win.
+
+    ``D`` (n, n) holds the prototypes' distances ``||w_i - w_j||`` (``FeatureMap.
+    unit_distances``); ``guess`` is a likely winner (the previous step's). With ``b`` the
+    best unit so far at distance ``d_b = ||y - w_b||``, the triangle inequality gives
+    ``||y - w_i|| >= ||w_i - w_b|| - d_b``, so a unit with ``||w_i - w_b|| > 2 d_b`` is
+    strictly farther than ``b``: it is skipped. The test has a margin (``PRUNE_MARGIN``)
+    that dwarfs rounding, so a skipped unit's computed ``sqdist`` is strictly above the
+    best one's: it could neither win nor tie, and the result is ``winner_index``'s, ties
+    included. Consecutive scans are close, so most units are skipped after one lookup;
+    of the others, most stop part-way (``gng.sqdist_below``).
     """
-    dim, n = WT.shape
-    for r in range(4):
-        for i in range(n):
-            acc[r, i] = 0.0
-    k = 0
-    while k + 4 <= dim:
-        y0 = y[k]
-        y1 = y[k + 1]
-        y2 = y[k + 2]
-        y3 = y[k + 3]
-        for i in range(n):  # independent across units: this loop vectorises
-            d0 = WT[k, i] - y0
-            d1 = WT[k + 1, i] - y1
-            d2 = WT[k + 2, i] - y2
-            d3 = WT[k + 3, i] - y3
-            acc[0, i] += d0 * d0
-            acc[1, i] += d1 * d1
-            acc[2, i] += d2 * d2
-            acc[3, i] += d3 * d3
-        k += 4
-    while k < dim:
-        yk = y[k]
-        for i in range(n):
-            d0 = WT[k, i] - yk
-            acc[0, i] += d0 * d0
-        k += 1
-    for i in range(n):
-        out[i] = (acc[0, i] + acc[1, i]) + (acc[2, i] + acc[3, i])
+    bi = guess
+    best = sqdist(W[bi], y)
+    reach = 2.0 * math.sqrt(best) * (1.0 + PRUNE_MARGIN) + 1e-12
+    for i in range(W.shape[0]):
+        if i == guess or D[bi, i] > reach:
+            continue
+        d = sqdist_below(W[i], y, best)  # stops once above the best: cannot win or tie
+        if _ranks_before(d, i, best, bi, ids):
+            best = d
+            bi = i
+            reach = 2.0 * math.sqrt(best) * (1.0 + PRUNE_MARGIN) + 1e-12
+    return bi
 
 
 @njit(cache=True)
@@ -183,14 +167,11 @@ class FeatureMap:
         ids: (n_units,) int64 stable GNG ids.
         sigma: eq. 3.2 mean edge length (unit of y); NaN for a network without edges
             (then ``activations`` refuses, winner and Top-n still work).
-        weights_t: (dim, n_units) the weights transposed, C order, read-only (derived; the
-            layout of ``unit_sqdists``).
     """
 
     weights: np.ndarray
     ids: np.ndarray
     sigma: float
-    weights_t: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         w = np.array(self.weights, dtype=np.float64, order="C")
@@ -201,9 +182,6 @@ class FeatureMap:
             raise ValueError(f"ids must be {w.shape[0]} distinct integers, got shape {ids.shape}")
         w.setflags(write=False)
         ids.setflags(write=False)
-        wt = np.ascontiguousarray(w.T)
-        wt.setflags(write=False)
-        object.__setattr__(self, "weights_t", wt)
         object.__setattr__(self, "weights", w)
         object.__setattr__(self, "ids", ids)
         object.__setattr__(self, "sigma", float(self.sigma))
@@ -212,6 +190,13 @@ class FeatureMap:
     def from_gng(cls, gng: HomeostaticGNG) -> FeatureMap:
         """Snapshot of ``gng`` now: O(n_units * dim + n_units^2)."""
         return cls(gng.weights_of_alive, gng.unit_ids, gng.mean_edge_length)
+
+    @cached_property
+    def unit_distances(self) -> np.ndarray:
+        """(n_units, n_units) ``||w_i - w_j||`` between prototypes (``winner_near``'s ``D``)."""
+        d = np.sqrt(_sqdists(self.weights, self.weights))
+        d.setflags(write=False)
+        return d
 
     @property
     def n_units(self) -> int:

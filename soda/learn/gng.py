@@ -185,6 +185,44 @@ def sqdist(w: np.ndarray, y: np.ndarray) -> float:
     return (a0 + a1) + (a2 + a3)
 
 
+@njit(cache=True, inline="always")
+def sqdist_below(w: np.ndarray, y: np.ndarray, bound: float) -> float:
+    """``sqdist(w, y)``, bit for bit, unless a partial sum exceeds ``bound`` first: then
+    that partial sum (checked every 16 components), already above ``bound``. (``sqdist``'s
+    arithmetic, kept separate so the GNG's hot loop has no test; ``tests/test_features.py``
+    pins the two together.)
+
+    Each accumulator only grows and rounding is monotone, so a partial ``(a0 + a1) +
+    (a2 + a3)`` never exceeds the full one: stopping early can only report "above bound"
+    for a distance that is above it (``features.winner_near`` drops such units).
+    """
+    dim = y.shape[0]
+    a0 = 0.0
+    a1 = 0.0
+    a2 = 0.0
+    a3 = 0.0
+    k = 0
+    while k + 4 <= dim:
+        d0 = w[k] - y[k]
+        d1 = w[k + 1] - y[k + 1]
+        d2 = w[k + 2] - y[k + 2]
+        d3 = w[k + 3] - y[k + 3]
+        a0 += d0 * d0
+        a1 += d1 * d1
+        a2 += d2 * d2
+        a3 += d3 * d3
+        k += 4
+        if k % 16 == 0:
+            partial = (a0 + a1) + (a2 + a3)
+            if partial > bound:
+                return partial
+    while k < dim:
+        d0 = w[k] - y[k]
+        a0 += d0 * d0
+        k += 1
+    return (a0 + a1) + (a2 + a3)
+
+
 @njit(cache=True)
 def _first_bad_row(Y: np.ndarray, need_nonzero: bool) -> int:
     """Index of the first row with a non-finite entry (or zero norm if asked), else -1."""

@@ -76,7 +76,7 @@ import numpy as np
 from numba import njit, types
 from numba.typed import Dict as NumbaDict
 
-from soda.learn.features import FeatureMap, unit_sqdists, winner_of
+from soda.learn.features import FeatureMap, winner_near
 from soda.learn.gng import HomeostaticGNG
 from soda.learn.hill_climbing import HCOptions, HCParams
 from soda.learn.options import Percept, as_percept, learner_seed
@@ -247,13 +247,14 @@ def _state_code(poses, stall, ranges, units, ids, coding):
     """Dense code of the state tuple and the winner's row.
 
     ``code = (((stall * 8 + compass) * nbx + bx) * nby + by) * n_units + winner_row``;
-    ``units = (weights_t, acc, dist)``: the transposed weights and ``unit_sqdists``'s
-    scratch (the winner is ``features.winner_index``'s, bit for bit).
+    ``units = (W, D, last)``: the weights, their distances (``FeatureMap.unit_distances``)
+    and a (1,) array holding the last winner's row, ``winner_near``'s guess (updated); the
+    winner is ``features.winner_index``'s, bit for bit.
     """
     xmin, ymin, bin_m, nbx, nby = coding
-    WT, acc, dist = units
-    unit_sqdists(WT, ranges[0], acc, dist)
-    wrow = winner_of(dist, ids)
+    W, D, last = units
+    wrow = winner_near(W, ids, D, ranges[0], last[0])
+    last[0] = wrow
     th = poses[0, 2]
     c = int(math.floor((th + math.pi / 8) / (math.pi / 4))) % N_COMPASS
     bx = 0
@@ -262,7 +263,7 @@ def _state_code(poses, stall, ranges, units, ids, coding):
         bx = min(max(int(math.floor((poses[0, 0] - xmin) / bin_m)), 0), nbx - 1)
         by = min(max(int(math.floor((poses[0, 1] - ymin) / bin_m)), 0), nby - 1)
     st = 1 if stall[0] else 0
-    code = (((st * N_COMPASS + c) * nbx + bx) * nby + by) * WT.shape[1] + wrow
+    code = (((st * N_COMPASS + c) * nbx + bx) * nby + by) * W.shape[0] + wrow
     return code, wrow
 
 
@@ -558,8 +559,8 @@ class NavigationAgent:
         self.seed = int(seed)
         self.params = params if params is not None else NavParams()
         self.percept = as_percept(features)
-        n_units = self.percept.features.n_units
-        self._units = (self.percept.features.weights_t, np.zeros((4, n_units)), np.zeros(n_units))
+        fm = self.percept.features
+        self._units = (fm.weights, fm.unit_distances, np.zeros(1, np.int64))
         seeds = agent_seeds(self.seed)
         self.world = BatchWorld(grid, 1, seeds["world"])
         self._vel = self.world.motor.velocities(A0)[:, None, :]  # (4, 1, 2) v m/s, w rad/s
