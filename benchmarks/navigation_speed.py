@@ -16,8 +16,9 @@ jobs on the machine distort the numbers less; wall-clock steps/s are printed bes
 
 Every agent learns from scratch (options untrained), episodes from the map's first task.
 ``--profile`` prints cProfile's top entries for the Python A0 loop and the A1 agent.
-``--runner`` times the local runner on 4 A0 agents with 1 and 2 workers (wall clock, spawn
-and numba start-up included).
+``--runner`` times the runner on 4 A0 agents (``--runner-agents``): the local pool with 1 and
+2 workers and, where Ray is installed, a local 2-CPU Ray instance (wall clock, spawn, Ray
+start-up and numba start-up included), and checks that all give the same episodes.
 Prints Markdown tables for ``docs/benchmarks-navigation.md``.
 """
 
@@ -99,28 +100,42 @@ def bench_map(map_name: str, steps: int, profile: bool) -> list[dict]:
     return rows
 
 
-def bench_runner(episodes: int = 30) -> list[tuple[int, float]]:
+def bench_runner(episodes: int = 30, agents: int = 4) -> list[tuple[str, int, float, bool]]:
+    """Wall seconds of ``agents`` A0 agents x ``episodes`` through ``run_agents``: the local
+    pool with 1 and 2 workers and, when Ray is importable, a local 2-CPU Ray instance
+    (started and stopped inside the timing, as ``--backend ray`` does). Returns (backend,
+    workers, seconds, same results as the 1-worker run) rows."""
     from soda.experiments.e6_common import run_agent_task
     from soda.experiments.runner import agent_seed, run_agents
 
+    try:
+        import ray  # noqa: F401
+
+        backends = [("local", 1), ("local", 2), ("ray", 2)]
+    except ImportError:
+        backends = [("local", 1), ("local", 2)]
     grid = load_map("tmaze")
     with tempfile.TemporaryDirectory() as tmp:
         base = Path(tmp) / "gng"
         explore(grid, ExploreConfig(steps=100_000)).gng.save(base)
         out = []
-        for workers in (1, 2):
+        reference = None
+        for backend, workers in backends:
             tasks = [
-                {"key": f"a{k}", "dir": f"{tmp}/w{workers}/a{k}", "route": "r", "route_index": 0,
-                 "map": "tmaze", "start": "top_left", "goal": "bottom", "max_steps": 10_000,
-                 "condition": "A0", "gng_index": 0, "agent_index": k,
+                {"key": f"a{k}", "dir": f"{tmp}/{backend}{workers}/a{k}", "route": "r",
+                 "route_index": 0, "map": "tmaze", "start": "top_left", "goal": "bottom",
+                 "max_steps": 10_000, "condition": "A0", "gng_index": 0, "agent_index": k,
                  "seed": agent_seed(0, 0, "A0", 0, k), "gng": str(base) + ".npz", "gng_sha1": "",
                  "episodes": episodes, "record_last": 0, "checkpoint_every": 1000,
                  "nav": {}, "tf": {}, "hc": {}}
-                for k in range(4)
+                for k in range(agents)
             ]  # fmt: skip
             t0 = time.perf_counter()
-            run_agents(run_agent_task, tasks, workers=workers)
-            out.append((workers, time.perf_counter() - t0))
+            results = run_agents(run_agent_task, tasks, workers=workers, backend=backend)
+            wall = time.perf_counter() - t0
+            logs = [r["log"] for r in results]
+            reference = logs if reference is None else reference
+            out.append((backend, workers, wall, logs == reference))
     return out
 
 
@@ -131,6 +146,7 @@ def main() -> None:
     ap.add_argument("--profile", action="store_true")
     ap.add_argument("--runner", action="store_true")
     ap.add_argument("--runner-episodes", type=int, default=30)
+    ap.add_argument("--runner-agents", type=int, default=4)
     args = ap.parse_args()
     print(f"python {platform.python_version()}, {platform.machine()}, {time.strftime('%Y-%m-%d')}")
     rows = []
@@ -146,14 +162,15 @@ def main() -> None:
               f"{r['steps_per_s']:,.0f} | {r['us_per_step']:.1f} | {r['wall_steps_per_s']:,.0f} | "
               f"{r['sim_steps_per_s']:,.0f} | {r['ratio']:.2f} |")  # fmt: skip
     if args.runner:
-        res = bench_runner(args.runner_episodes)
-        t1 = dict(res)[1]
+        res = bench_runner(args.runner_episodes, args.runner_agents)
+        t1 = res[0][2]
         print(
-            f"\n| workers | wall s (4 A0 agents x {args.runner_episodes} episodes, time-out 10,000) | speed-up |"
+            f"\n| backend | workers | wall s ({args.runner_agents} A0 agents x "
+            f"{args.runner_episodes} episodes, time-out 10,000) | speed-up | same results |"
         )
-        print("|---|---|---|")
-        for w, t in res:
-            print(f"| {w} | {t:.1f} | {t1 / t:.2f} |")
+        print("|---|---|---|---|---|")
+        for backend, w, t, same in res:
+            print(f"| {backend} | {w} | {t:.1f} | {t1 / t:.2f} | {'yes' if same else 'NO'} |")
 
 
 if __name__ == "__main__":
