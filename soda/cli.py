@@ -163,7 +163,9 @@ def cmd_bench_sim(args: argparse.Namespace) -> int:
         print(json.dumps(result, indent=2))
     else:
         print(
-            f"{result['map']}: {result['steps_per_s']:,.0f} steps/s (batch {result['batch']}), "
+            f"{result['map']}: {result['steps_per_s']:,.0f} steps/s (batch {result['batch']}, "
+            f"{result['scan_kernel']} scan), baseline bucket walk "
+            f"{result['baseline_steps_per_s']:,.0f} steps/s (x{result['ratio_vs_baseline']:.2f}), "
             f"numpy reference {result['reference_steps_per_s']:,.0f} steps/s (x{result['ratio_vs_reference']:.0f})"
         )
         if result["peer_steps_per_s"] is not None:
