@@ -78,6 +78,19 @@ def test_segments_first_equals_the_bucket_walk_on_walls_inside_and_off_the_map()
 
 
 @pytest.mark.parametrize("spec", ["tmaze", "aces4"])
+def test_off_map_poses_read_alike(spec):
+    """The walk sees nothing from beyond its bucket grid (map plus a slack bucket); the
+    segments-first kernel's coarser piece grid reaches farther and must not see more."""
+    new, old = _pair(load_map(spec))
+    xmin, xmax, ymin, ymax = new.grid.extent
+    for x in np.linspace(xmin - 3.0, xmax + 5.0, 23):
+        for y in (ymin - 0.5, 0.5 * (ymin + ymax), ymax + 0.7, ymax + 4.1):
+            for theta in (0.0, 2.0, -2.5):
+                pose = (float(x), float(y), theta)
+                assert np.array_equal(new.scan_at(pose), old.scan_at(pose)), pose
+
+
+@pytest.mark.parametrize("spec", ["tmaze", "aces4"])
 def test_noisy_walks_are_identical_under_both_kernels(spec):
     grid = load_map(spec)
     worlds = [BatchWorld(grid, 3, seed=5, scan=k) for k in (SEGMENTS_FIRST, BUCKET_WALK)]

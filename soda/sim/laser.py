@@ -303,10 +303,13 @@ def cast_scan_segments(x, y, theta, cos_b, sin_b, max_range, cells, res, gx0, gy
         out[:] = 0.0
         return
     out[:] = max_range
-    ix = int(math.floor((x - bx0) / bsize))
-    iy = int(math.floor((y - by0) / bsize))
-    if ix < 0 or iy < 0 or ix >= bcols or iy >= brows:
-        return  # as the walk: a laser off the bucket grid sees nothing
+    wx0, wy0, wsize, wrows, wcols = geo[0][8:]
+    if not (
+        0 <= math.floor((x - wx0) / wsize) < wcols and 0 <= math.floor((y - wy0) / wsize) < wrows
+    ):
+        return  # as the walk: a laser off the walk's bucket grid sees nothing
+    ix = min(int(math.floor((x - bx0) / bsize)), bcols - 1)
+    iy = min(int(math.floor((y - by0) / bsize)), brows - 1)
     ct = math.cos(theta)
     st = math.sin(theta)
     for b in range(n):
