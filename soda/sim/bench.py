@@ -9,7 +9,8 @@ stall check, 180-beam scan, range noise -- on the same walls, timed in the same 
   the first so that both see the same machine (ir-sim's own rate swings 1.3k-2.2k);
 - ``reference_steps_per_s``: the straightforward numpy implementation (``reference.step``);
 - ``peer_steps_per_s``: ir-sim (a published Python robot simulator) with a 180-beam
-  lidar over the same wall segments, rendering off (``peers``); null when not asked for.
+  lidar over the same wall segments, rendering off (``peers``), its runs taking turns with
+  the two compiled ones; null when not asked for.
 
 Steps per second count robot-steps: K robots advanced once is K steps. Each timing is the
 best of ``repeats`` runs (the machines are noisy; the minimum is the least disturbed).
@@ -66,6 +67,8 @@ def bench_sim(
     """Measure the three step rates on ``grid``; returns the ``--json`` document."""
     if batch < 1 or steps < 1:
         raise ValueError("batch and steps must be positive")
+    if peer not in (None, "irsim"):
+        raise ValueError(f"unknown peer simulator '{peer}' (known: irsim)")
     world = BatchWorld(grid, n_robots=batch, seed=seed)
     baseline = BatchWorld(grid, n_robots=batch, seed=seed, scan=BUCKET_WALK)
     starts = (
@@ -87,7 +90,24 @@ def bench_sim(
     for w in (world, baseline):
         w.reset(starts)
         w.rollout(velocities[:2])  # compile (or load the cache) outside the timing
-    compiled_s, baseline_s = _best_alternating([rollout(world), rollout(baseline)], repeats)
+    peer_rates: list[float] = []
+    runs = [rollout(world), rollout(baseline)]
+    if peer == "irsim":
+        from soda.sim.peers import irsim_steps_per_s
+
+        def run_peer() -> None:
+            peer_rates.append(
+                irsim_steps_per_s(
+                    world.geometry.as_xyxy(),
+                    tuple(starts[0]),
+                    n_steps=peer_steps,
+                    max_range=world.laser.max_range,
+                )
+            )
+
+        runs.append(run_peer)
+    compiled_s, baseline_s = _best_alternating(runs, repeats)[:2]
+    peer_steps_per_s = max(peer_rates) if peer_rates else None
     steps_per_s = t_per_robot * batch / compiled_s
     baseline_steps_per_s = t_per_robot * batch / baseline_s
 
@@ -101,22 +121,6 @@ def bench_sim(
             )
 
     reference_steps_per_s = len(ref_velocities) / _best_of(run_reference, repeats)
-
-    peer_steps_per_s = None
-    if peer == "irsim":
-        from soda.sim.peers import irsim_steps_per_s
-
-        peer_steps_per_s = max(
-            irsim_steps_per_s(
-                world.geometry.as_xyxy(),
-                tuple(starts[0]),
-                n_steps=peer_steps,
-                max_range=world.laser.max_range,
-            )
-            for _ in range(repeats)
-        )
-    elif peer is not None:
-        raise ValueError(f"unknown peer simulator '{peer}' (known: irsim)")
 
     return {
         "map": grid.name,

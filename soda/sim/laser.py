@@ -202,11 +202,11 @@ def _hit_span(out, across, along, lo, hi, first, last, d_along, inv_across):
     The same arithmetic as ``_nearest_in_bucket`` (``across`` is c - o_across, ``along``
     the laser's coordinate along the piece), so every hit is bit-identical to the walk's.
     """
-    for b in range(first, last + 1):
+    for b in range(first, last + 1):  # a select, not a jump (measured 10-20 % faster)
         t = across * inv_across[b]
         h = along + t * d_along[b]
-        if (t >= 0.0) & (t < out[b]) & (h >= lo) & (h <= hi):
-            out[b] = t
+        o = out[b]
+        out[b] = t if (t >= 0.0) & (t < o) & (h >= lo) & (h <= hi) else o
 
 
 @njit(cache=True, inline="always")
