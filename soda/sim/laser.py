@@ -391,10 +391,9 @@ def add_range_noise(ranges, max_range, sigma, quantum, key, scratch):
     z = scratch[: 2 * n]
     fill_normals(key, z)
     inv_q = 1.0 / quantum
-    for b in range(n):
+    for b in range(n):  # a select, not a jump, so that the loop vectorises
         r = ranges[b]
-        if r >= max_range or r <= 0.0:  # nothing hit, or the laser is inside a wall
-            continue
         r1 = math.floor((r + sigma * z[2 * b]) * inv_q + 0.5) * quantum
         r2 = math.floor((r1 + sigma * z[2 * b + 1]) * inv_q + 0.5) * quantum
-        ranges[b] = min(max(r2, 0.0), max_range)
+        # Nothing hit, or the laser inside a wall: no noise.
+        ranges[b] = r if (r >= max_range) | (r <= 0.0) else min(max(r2, 0.0), max_range)
