@@ -59,8 +59,8 @@ from typing import Any
 import numpy as np
 
 from soda.learn.navigation import (
+    DecisionLog,
     Episode,
-    EpisodeTrace,
     GoalWatch,
     NavigationAgent,
     NavParams,
@@ -289,19 +289,14 @@ class A2Agent:
         sarsa = self.learner
         sarsa.start_episode()
         watch = GoalWatch(nav.world, task, task.max_steps, record)
-        dec_steps: list[int] = []
-        dec_winners: list[int] = []
-        dec_actions: list[int] = []
+        log = DecisionLog()
         s = nav.state()
         a = self._select(sarsa, s)
         decisions = a1 = 0
         total = 0.0
         while True:
             o = self.option_of(s, a)
-            if record:
-                dec_steps.append(watch.n_steps)
-                dec_winners.append(s[-1])
-                dec_actions.append(self.index[o])
+            log.add(watch.n_steps, s[-1], self.index[o])
             out = yield from self.option_steps(o, watch, learn=True)
             decisions += 1
             a1 += out.a1_actions
@@ -318,16 +313,7 @@ class A2Agent:
             sarsa.update(s, a, rho, s2, a2, discount=discount)
             s, a = s2, a2
         self.episodes += 1
-        trace = None
-        if record:
-            assert watch.trail is not None
-            trace = EpisodeTrace(
-                poses=np.array(watch.trail),
-                decision_steps=np.array(dec_steps, np.int64),
-                decision_winners=np.array(dec_winners, np.int64),
-                decision_actions=np.array(dec_actions, np.int64),
-                hc_steps=np.full(len(dec_steps), -1, np.int64),
-            )
+        trace = log.trace(watch)
         return A2Episode(watch.n_steps, decisions, total, watch.reached, watch.n_stalls, trace, a1)
 
     # -- one action at a time (the lab) -----------------------------------------------

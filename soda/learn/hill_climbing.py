@@ -98,6 +98,7 @@ from soda.learn.options import (
     check_single_robot,
     drive,
     learner_seed,
+    run_to_end,
 )
 from soda.learn.sarsa import SarsaLambda, SarsaParams
 from soda.sim.laser import LaserParams
@@ -414,21 +415,6 @@ def reverse_actions(a0: np.ndarray = A0) -> np.ndarray:
     return out
 
 
-def sampling_hc(
-    world: BatchWorld,
-    features: Percept | FeatureMap | HomeostaticGNG,
-    feature: int | None = None,
-    params: HCParams | None = None,
-    *,
-    a0: np.ndarray = A0,
-    record_poses: bool = False,
-) -> OptionResult:
-    """The sampling climber run to its end (``sampling_hc_steps``, same arguments)."""
-    return drive(
-        sampling_hc_steps(world, features, feature, params, a0=a0, record_poses=record_poses)
-    )
-
-
 def sampling_hc_steps(
     world: BatchWorld,
     features: Percept | FeatureMap | HomeostaticGNG,
@@ -508,6 +494,9 @@ def sampling_hc_steps(
     res.rewards = hc_rewards(res.trace, cause == CAUSE_NO_IMPROVEMENT, p)
     res.sampling_steps = sampling
     return res
+
+
+sampling_hc = run_to_end(sampling_hc_steps)
 
 
 # --------------------------------------------------------------------------------------------
@@ -663,21 +652,6 @@ def _predicted_activations(Y_hat, w, inv_sigma2, out):
         out[a] = math.exp(-sqdist(w, Y_hat[a]) * inv_sigma2)
 
 
-def model_hc(
-    world: BatchWorld,
-    features: Percept | FeatureMap | HomeostaticGNG,
-    feature: int | None = None,
-    params: HCParams | None = None,
-    *,
-    model: LinearActionModel | None = None,
-    record_poses: bool = False,
-) -> OptionResult:
-    """The model climber run to its end (``model_hc_steps``, same arguments)."""
-    return drive(
-        model_hc_steps(world, features, feature, params, model=model, record_poses=record_poses)
-    )
-
-
 def model_hc_steps(
     world: BatchWorld,
     features: Percept | FeatureMap | HomeostaticGNG,
@@ -749,6 +723,9 @@ def model_hc_steps(
     out.rewards = hc_rewards(out.trace, cause == CAUSE_K_MARKOV, p)
     out.info["mean_abs_prediction_error_m"] = err / max(1, len(acts))
     return out
+
+
+model_hc = run_to_end(model_hc_steps)
 
 
 # -- plumbing ----------------------------------------------------------------------------------

@@ -279,6 +279,35 @@ class EpisodeTrace:
         )
 
 
+class DecisionLog:
+    """The decisions of one recorded episode (plumbing): ``add`` each as it starts, ``trace``
+    at the end (None when the watch kept no trail)."""
+
+    def __init__(self) -> None:
+        self.starts: list[int] = []
+        self.winners: list[int] = []
+        self.actions: list[int] = []
+        self.hc: list[int] = []
+
+    def add(self, start: int, winner: int, action: int, hc_start: int = -1) -> None:
+        """A decision that began at step ``start``; ``hc_start`` steps into it HC began."""
+        self.starts.append(int(start))
+        self.winners.append(int(winner))
+        self.actions.append(int(action))
+        self.hc.append(-1 if hc_start < 0 else int(start + hc_start))
+
+    def trace(self, watch: GoalWatch) -> EpisodeTrace | None:
+        if watch.trail is None:
+            return None
+        return EpisodeTrace(
+            poses=np.array(watch.trail),
+            decision_steps=np.array(self.starts, np.int64),
+            decision_winners=np.array(self.winners, np.int64),
+            decision_actions=np.array(self.actions, np.int64),
+            hc_steps=np.array(self.hc, np.int64),
+        )
+
+
 @dataclass
 class Episode:
     """One navigation episode's metrics (one formula each, ``EPISODE_DEFINITIONS``)."""
@@ -777,7 +806,7 @@ class NavigationAgent:
         self.world.reset(np.array([self.task.start]))
         task = self.task
         watch = GoalWatch(self.world, task, task.max_steps, record)
-        dec_steps, dec_winners, dec_actions, hc_steps = [], [], [], []
+        log = DecisionLog()
         total = 0.0
         while True:
             s = self.state()
@@ -785,24 +814,11 @@ class NavigationAgent:
             start = watch.n_steps
             d = drive(self.act_steps(a, watch, learn=False))
             total += sum(d.rewards)
-            dec_steps.append(start)
-            dec_winners.append(s[-1])
-            dec_actions.append(a)
-            hc = -1 if d.progress is None else d.progress.hc_start
-            hc_steps.append(-1 if hc < 0 else start + hc)
+            log.add(start, s[-1], a, -1 if d.progress is None else d.progress.hc_start)
             if watch.reached or watch.n_steps >= task.max_steps:
                 break
-        trace = None
-        if record:
-            assert watch.trail is not None
-            trace = EpisodeTrace(
-                poses=np.array(watch.trail),
-                decision_steps=np.array(dec_steps, np.int64),
-                decision_winners=np.array(dec_winners, np.int64),
-                decision_actions=np.array(dec_actions, np.int64),
-                hc_steps=np.array(hc_steps, np.int64),
-            )
-        return Episode(watch.n_steps, len(dec_steps), total, watch.reached, watch.n_stalls, trace)
+        trace = log.trace(watch)
+        return Episode(watch.n_steps, len(log.starts), total, watch.reached, watch.n_stalls, trace)
 
     def act(
         self, a: int, *, learn: bool = False, budget: int | None = None, record: bool = False
@@ -842,10 +858,7 @@ class NavigationAgent:
         sarsa, task = self.learner, self.task
         gamma = self.params.gamma
         watch = GoalWatch(self.world, task, task.max_steps, record)
-        dec_steps: list[int] = []
-        dec_winners: list[int] = []
-        dec_actions: list[int] = []
-        hc_steps: list[int] = []
+        log = DecisionLog()
         s = self.state()
         a = self.decide(s)
         decisions = 0
@@ -854,12 +867,7 @@ class NavigationAgent:
         while True:
             start = watch.n_steps
             d = yield from self.act_steps(a, watch, learn=True)
-            if record:
-                dec_steps.append(start)
-                dec_winners.append(s[-1])
-                dec_actions.append(a)
-                hc_start = -1 if d.progress is None else d.progress.hc_start
-                hc_steps.append(-1 if hc_start < 0 else start + hc_start)
+            log.add(start, s[-1], a, -1 if d.progress is None else d.progress.hc_start)
             decisions += 1
             total += sum(d.rewards)
             rho, discount = smdp_return(d.rewards, gamma)
@@ -878,17 +886,9 @@ class NavigationAgent:
             sarsa.update(s, a, rho, s2, a2, discount=discount)
             s, a = s2, a2
         sarsa.steps = self.clock
-        trace = None
-        if record:
-            assert watch.trail is not None
-            trace = EpisodeTrace(
-                poses=np.array(watch.trail),
-                decision_steps=np.array(dec_steps, np.int64),
-                decision_winners=np.array(dec_winners, np.int64),
-                decision_actions=np.array(dec_actions, np.int64),
-                hc_steps=np.array(hc_steps, np.int64),
-            )
-        return Episode(watch.n_steps, decisions, total, watch.reached, watch.n_stalls, trace)
+        return Episode(
+            watch.n_steps, decisions, total, watch.reached, watch.n_stalls, log.trace(watch)
+        )
 
     def _a0_compiled(self, record: bool) -> Episode:
         ag = self._a0_args(record)

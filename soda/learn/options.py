@@ -36,8 +36,9 @@ motor vectors computed once, ``MotorBasis.velocities(u)``, which is exactly what
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Generator
+from collections.abc import Callable, Generator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -179,6 +180,18 @@ def drive(steps: Generator[Any, None, Any]) -> Any:
             next(steps)
     except StopIteration as stop:
         return stop.value
+
+
+def run_to_end(stepper: Callable[..., OptionSteps]) -> Callable[..., OptionResult]:
+    """The function that runs ``stepper(...)`` to its end (``drive``), same arguments."""
+
+    @functools.wraps(stepper)
+    def run(*args: Any, **kwargs: Any) -> OptionResult:
+        return drive(stepper(*args, **kwargs))
+
+    run.__name__ = run.__qualname__ = stepper.__name__.removesuffix("_steps")
+    run.__doc__ = f"``{stepper.__name__}`` run to its end (same arguments).\n\n{stepper.__doc__}"
+    return run
 
 
 # --------------------------------------------------------------------------------------------

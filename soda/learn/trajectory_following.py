@@ -61,6 +61,7 @@ from soda.learn.options import (
     check_single_robot,
     drive,
     learner_seed,
+    run_to_end,
 )
 from soda.learn.sarsa import SarsaLambda, SarsaParams
 from soda.sim.motor import A0
@@ -338,25 +339,6 @@ class TFOptions:
         return iter(self._options.items())
 
 
-def open_loop_tf(
-    world: BatchWorld,
-    features: Percept | FeatureMap | HomeostaticGNG,
-    i: int,
-    *,
-    max_steps: int = 2000,
-    stall_limit: int | None = 10,
-    a0: np.ndarray = A0,
-    record_poses: bool = False,
-) -> OptionResult:
-    """The open-loop TF macro run to its end (``open_loop_tf_steps``, same arguments)."""
-    return drive(
-        open_loop_tf_steps(
-            world, features, i, max_steps=max_steps, stall_limit=stall_limit, a0=a0,
-            record_poses=record_poses,
-        )
-    )  # fmt: skip
-
-
 def open_loop_tf_steps(
     world: BatchWorld,
     features: Percept | FeatureMap | HomeostaticGNG,
@@ -413,6 +395,9 @@ def open_loop_tf_steps(
         KIND_TF_MACRO, macro, cause, start_pose, world, trace, winners, rewards,
         [0] * len(stalls), stalls, poses, False, {},
     )  # fmt: skip
+
+
+open_loop_tf = run_to_end(open_loop_tf_steps)
 
 
 # -- plumbing ----------------------------------------------------------------------------------
