@@ -18,8 +18,12 @@ editor's are in ``server.api.editor``, the teaching demo's in ``server.api.demo`
     DELETE /api/maps/{name}               user maps only (built-ins: 403)
     POST   /api/runs                      {"kind", "map", "seed", "params", "speed", "paused"} -> 201 {"id"}
                                           kinds: GET /api/kinds (the registry, server.runs.kinds)
-    GET    /api/runs                      every run, newest first
-    GET    /api/runs/{id}                 status, progress (steps, episodes, ...), config, ...
+    GET    /api/runs                      every run, newest first; ?kind= &map= &status= &tag=
+    GET    /api/runs/{id}                 status, progress (steps, episodes, ...), config, name, tags
+    PATCH  /api/runs/{id}                 {"name", "tags"}: rename, retag (server.api.records)
+    DELETE /api/runs/{id}                 an ended run's rows and folder (a live one: 409)
+    GET    /api/runs/{id}/greedy          navigate: one greedy episode of the learned policy
+    GET    /api/compare?runs=ID,ID,...    their metric series aligned by episode or step; ?format=csv
     POST   /api/runs/{id}/pause|resume|step|stop
     POST   /api/runs/{id}/speed           {"speed": "x1" | "x10" | "max"}
     GET    /api/runs/{id}/metrics         JSON series per key; ?format=csv; ?key=...
@@ -45,6 +49,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import logging
 import secrets
 import threading
@@ -62,10 +67,12 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 import soda
 from server import faults
+from server import models as m
 from server.api import demo as api_demo
 from server.api import editor as api_editor
 from server.api import lab as lab_api
 from server.api import maps as maps_api
+from server.api import records as records_api
 from server.api import runs as runs_api
 from server.api import scene as scene_api
 from server.api.maps import MAX_UPLOAD_BYTES
@@ -108,8 +115,24 @@ def _clean_errors(errors: list[dict[str, Any]]) -> list[tuple[list[Any], str, st
         elif kind == "union_tag_not_found":
             loc = ["body", "kind"]
             msg = f"field required: one of {kinds}"
+        elif kind == "extra_forbidden" and len(loc) == 2 and loc[0] == "body":
+            msg = _misplaced(str(loc[1]), e.get("input"), msg)
+        elif kind == "string_pattern_mismatch" and ctx.get("pattern") in m.PATTERN_WORDS:
+            msg = m.PATTERN_WORDS[ctx["pattern"]]
         out.append((loc, msg, kind))
     return out
+
+
+def _misplaced(field: str, value: Any, msg: str) -> str:
+    """An unknown top-level field of a run body that is some kind's param: say so."""
+    owners = sorted(k for k, spec in KINDS.items() if field in spec.params_model.model_fields)
+    if not owners:
+        return "not a field of the body (unknown fields are refused, the schema at /openapi.json lists them)"
+    shown = json.dumps(value) if isinstance(value, int | float | str | bool) else "..."
+    return (
+        f"not a field of the body: {field!r} is a parameter of {', '.join(owners)} runs and "
+        f'belongs under params, e.g. "params": {{"{field}": {shown}}}'
+    )
 
 
 # -- access token (plumbing: a pure ASGI middleware, so websockets are covered too) ----------
@@ -294,7 +317,8 @@ def create_app(
     async def on_api_error(_: Request, exc: ApiError) -> JSONResponse:
         return exc.response()
 
-    for router in (lab_api.router, maps_api.router, runs_api.router, scene_api.router):
+    routers = (lab_api.router, maps_api.router, runs_api.router, records_api.router)
+    for router in (*routers, scene_api.router):
         app.include_router(router)
     app.include_router(api_editor.build_router(store, maps, manager))
     app.include_router(api_demo.build_router(store, maps, manager))

@@ -23,6 +23,12 @@ def soda(*args: str, ok: bool = True) -> subprocess.CompletedProcess:
     return proc
 
 
+def test_help_lists_every_experiment():
+    line = " ".join(soda("--help").stdout.split())  # argparse wraps the help text
+    for which in ("tf", "hc", "tmaze", "ablation", "aces", "a2"):
+        assert f"{which} (" in line, line
+
+
 def test_maps_list_names_the_builtin_maps():
     out = soda("maps", "list").stdout
     assert "tmaze" in out and "aces4" in out and "10 x 6" in out
@@ -129,9 +135,11 @@ def test_bad_input_is_one_clear_line():
 
 def test_bench_sim_json_keys():
     doc = json.loads(soda("bench", "sim", "--steps", "2000", "--repeats", "1", "--json").stdout)
-    for key in ("steps_per_s", "reference_steps_per_s", "peer_steps_per_s"):
+    for key in ("steps_per_s", "baseline_steps_per_s", "reference_steps_per_s", "peer_steps_per_s"):
         assert key in doc
     assert doc["steps_per_s"] > doc["reference_steps_per_s"] > 0
+    assert doc["baseline_steps_per_s"] > doc["reference_steps_per_s"]
+    assert doc["scan_kernel"] == "segments"
     assert doc["peer_steps_per_s"] is None
 
 
@@ -162,3 +170,18 @@ def test_demo_draws_a_random_walk(tmp_path):
     out = tmp_path / "demo.png"
     proc = soda("demo", "--steps", "500", "--out", str(out))
     assert "500 steps" in proc.stdout and out.stat().st_size > 10_000
+
+
+def test_bench_agent_with_built_units_and_lockstep_agents():
+    doc = json.loads(
+        soda(
+            "bench", "agent", "--kind", "A0", "--units", "12", "--agents", "3",
+            "--steps", "1000", "--json",
+        ).stdout
+    )  # fmt: skip
+    assert doc["units"] == 12 and doc["agents"] == 3 and doc["gng"].startswith("built")
+    assert doc["path"] == "compiled, lockstep"
+    assert doc["steps_per_s"] > 0 and doc["sim_steps_per_s"] > 0
+    assert doc["steps"] >= 1000 and doc["episodes"] % 3 == 0
+    err = soda("bench", "agent", "--units", "1", ok=False)
+    assert err.returncode != 0 and "units must be at least 2" in err.stderr

@@ -2,6 +2,7 @@
 // Plain JavaScript, no build step, no CDN. Talks to the REST API under /api; the scene is
 // viser's own client in an iframe, connected through the app's websocket relay (/viser/ws).
 import { api, messageOf } from "./api.js";
+import { records } from "./records.js"; // names, tags, filters, delete, compare
 
 (() => {
   const $ = (sel) => document.querySelector(sel);
@@ -339,11 +340,13 @@ import { api, messageOf } from "./api.js";
     const body = { kind, seed, params };
     if (!$("#map-row").hidden) body.map = $("#f-map").value; // an experiment has its own map
     if (state.formSpeed && KINDS[kind] && KINDS[kind].speed_control) body.speed = state.formSpeed;
+    Object.assign(body, records.formLabels());
     const btn = $("#start-btn");
     btn.disabled = true;
     btn.textContent = "Starting…";
     try {
       const created = await api("POST", "/api/runs", body);
+      $("#f-name").value = ""; // a name is for one run; the tags often go on to the next
       await refreshRuns();
       if (created && created.id) selectRun(created.id);
     } catch (e) {
@@ -381,6 +384,8 @@ import { api, messageOf } from "./api.js";
     out.label = byEpisodes
       ? `${fmt(out.episodes)} / ${fmt(out.episodesTotal)} episodes`
       : `${fmt(out.steps)}${total ? " / " + fmt(total) : ""} steps` + (p.phase === "gng" ? " (GNG)" : "");
+    out.preparing = !!p.preparing && run.status === "running";
+    if (out.preparing) out.label = "preparing (compiling, first run only)";
     return out;
   }
 
@@ -388,8 +393,11 @@ import { api, messageOf } from "./api.js";
     const ul = $("#runs");
     ul.textContent = "";
     $("#runs-empty").hidden = state.order.length > 0;
+    let shown = 0;
     for (const id of state.order) {
       const run = state.runs.get(id);
+      if (!records.keep(run)) continue;
+      shown += 1;
       const p = progressOf(run);
       const li = document.createElement("li");
       li.dataset.id = id;
@@ -411,9 +419,12 @@ import { api, messageOf } from "./api.js";
       fill.style.width = (100 * Math.min(1, p.fraction)).toFixed(1) + "%";
       mini.appendChild(fill);
       li.append(title, pill, sub, mini);
+      records.decorate(li, run, title);
       li.addEventListener("click", () => selectRun(id));
       ul.appendChild(li);
     }
+    records.afterList(shown);
+    return shown;
   }
 
   // -- the selected run: progress and controls -----------------------------------------------
@@ -422,6 +433,7 @@ import { api, messageOf } from "./api.js";
       state.selected = id;
       $("#control-msg").textContent = "";
       openEvents(id);
+      records.onSelect(id);
     }
     renderRuns();
     renderSelected();
@@ -480,6 +492,14 @@ import { api, messageOf } from "./api.js";
     }
   }
 
+  function deselect() {
+    state.selected = null;
+    closeEvents();
+    records.onSelect(null);
+    renderRuns();
+    renderSelected();
+  }
+
   function renderSelected() {
     const run = state.selected && state.runs.get(state.selected);
     $("#sel-none").hidden = !!run;
@@ -490,8 +510,11 @@ import { api, messageOf } from "./api.js";
     pill.className = "pill " + (run ? run.status : "");
     if (!run) return;
     const p = progressOf(run);
-    $("#sel-desc").textContent = `${run.kind} on ${run.map}, seed ${run.seed}` + (run.error ? ` · error: ${run.error}` : "");
-    $("#sel-steps").textContent = fmt(p.steps) + (p.total ? " / " + fmt(p.total) : "");
+    const cov = (run.progress || {}).coverage;
+    const reached = typeof cov === "number" ? ` · coverage: the walk has reached ${Math.round(100 * cov)} % of the floor (1 m squares)` : "";
+    $("#sel-desc").textContent = (run.name ? `${run.name}: ` : "") + `${run.kind} on ${run.map}, seed ${run.seed}` + reached + (run.error ? ` · error: ${run.error}` : "");
+    $("#sel-steps").textContent = p.preparing ? "preparing…" : fmt(p.steps) + (p.total ? " / " + fmt(p.total) : "");
+    $("#sel-steps").title = p.preparing ? "Compiling the simulator and learner (first run after an install only; later runs start at once)" : "";
     $("#sel-episodes").textContent = fmt(p.episodes) + (p.episodesTotal ? " / " + fmt(p.episodesTotal) : "");
     $("#sel-units").textContent = p.units === undefined ? "–" : fmt(p.units);
     $("#sel-speed").textContent = run.speed || "–";
@@ -511,7 +534,16 @@ import { api, messageOf } from "./api.js";
       b.disabled = !live || !can.speed_control;
       b.classList.toggle("active", b.dataset.speed === run.speed);
     }
-    if (TERMINAL.has(s)) closeEvents();
+    if (TERMINAL.has(s)) {
+      closeEvents();
+      // A control's "done (now running)" is stale once the run has ended.
+      const msg = $("#control-msg");
+      if (msg.dataset.status && msg.dataset.status !== s) {
+        msg.textContent = `The run is ${s}.`;
+        msg.dataset.status = s;
+      }
+    }
+    records.describe(run);
     renderArtifacts(run);
   }
 
@@ -559,6 +591,9 @@ import { api, messageOf } from "./api.js";
     const id = state.selected;
     if (!id) return;
     const msg = $("#control-msg");
+    const before = state.runs.get(id);
+    // Stopping is final: ask first when the run has done more than a minute of work.
+    if (cmd === "stop" && before && runLong(before) && !window.confirm(`Stop run ${id} for good? It cannot be resumed after a stop (pause can).`)) return;
     msg.className = "control-msg";
     msg.textContent = `${cmd}${speed ? " " + speed : ""}…`;
     try {
@@ -571,12 +606,20 @@ import { api, messageOf } from "./api.js";
         if (speed) run.speed = speed;
       }
       msg.textContent = `${cmd}${speed ? " " + speed : ""}: done` + (res && res.status ? ` (now ${res.status})` : "");
+      msg.dataset.status = (res && res.status) || "";
       renderSelected();
       renderRuns();
     } catch (e) {
       msg.className = "control-msg error";
       msg.textContent = `${cmd} failed: ${e.message}`;
     }
+  }
+
+  // More than a minute of simulated time (600 primitive steps) or of wall time since creation.
+  function runLong(run) {
+    const p = run.progress || {};
+    const created = Date.parse(run.created || "");
+    return (p.steps || 0) > 600 || (Number.isFinite(created) && Date.now() - created > 60000);
   }
 
   // Server-sent events make the selected run's progress live between two list polls.
@@ -651,13 +694,17 @@ import { api, messageOf } from "./api.js";
     for (const b of document.querySelectorAll("#sel-speeds button")) {
       b.addEventListener("click", () => control("speed", b.dataset.speed));
     }
+    records.wire();
     applyKindDefaults();
     loadScene();
     pollHealth();
     loadKinds();
     loadMaps();
     refreshRuns().then(() => {
-      // Reopening the page: watch the newest live run, if any.
+      // A link to one run (/?run=ID) selects it, running or not; else the newest live run.
+      const linked = records.linkedRun();
+      if (linked && state.runs.has(linked)) return selectRun(linked);
+      if (linked) $("#sel-none").textContent = `No run ${linked} in this lab (deleted?): select or start another.`;
       const live = state.order.find((id) => !TERMINAL.has(state.runs.get(id).status));
       if (live && !state.selected) selectRun(live);
     });
@@ -667,7 +714,7 @@ import { api, messageOf } from "./api.js";
   }
 
   // Tests and curious users can reach the page's state from the console.
-  window.sodaLab = { state, api, selectRun, refreshRuns };
+  window.sodaLab = { state, api, selectRun, refreshRuns, renderRuns, deselect };
   if (document.readyState === "loading") document.addEventListener("DOMContentLoaded", init);
   else init();
 })();

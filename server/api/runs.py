@@ -1,4 +1,6 @@
-"""``/api/runs``: create, list, read and control runs; their metrics, artifacts and events."""
+"""``/api/runs``: create, list, read and control runs; their metrics, artifacts and events.
+
+Names, tags, deletion, comparison and the greedy episode are ``server.api.records``."""
 
 from __future__ import annotations
 
@@ -47,8 +49,32 @@ def run_out(row: dict[str, Any]) -> dict[str, Any]:
 def run_or_404(manager: RunManager, run_id: str) -> dict[str, Any]:
     row = manager.get(run_id)
     if row is None:
-        raise ApiError(404, f"no run with id {run_id!r}")
+        raise ApiError(404, f"no run with id {run_id!r} (GET /api/runs lists them)")
     return row
+
+
+def unique(tags: list[str]) -> list[str]:
+    """Tags in their first order, each once."""
+    return list(dict.fromkeys(tags))
+
+
+def filter_runs(
+    rows: list[dict[str, Any]],
+    *,
+    kind: str | None = None,
+    map: str | None = None,
+    status: str | None = None,
+    tag: str | None = None,
+) -> list[dict[str, Any]]:
+    """The rows matching every filter given (``tag``: the run carries it)."""
+    return [
+        r
+        for r in rows
+        if (kind is None or r["kind"] == kind)
+        and (map is None or r["map"] == map)
+        and (status is None or r["status"] == status)
+        and (tag is None or tag in (r.get("tags") or []))
+    ]
 
 
 def _check_request(
@@ -85,14 +111,25 @@ def create_run(
     if problem is not None:
         return unprocessable(["body", *problem[0]], problem[1])
     row = manager.create(
-        body.kind, body.map, body.seed, body.params.model_dump(), body.speed, body.paused
-    )
+        body.kind, body.map, body.seed, body.params.model_dump(), body.speed, body.paused,
+        name=(body.name or "").strip() or None, tags=unique(body.tags),
+    )  # fmt: skip
     return JSONResponse({"id": row["id"], "status": "queued"}, status_code=201)
 
 
 @router.get("/runs", response_model=m.RunList)
-def list_runs(manager: ManagerDep) -> dict[str, Any]:
-    return {"runs": [run_out(r) for r in manager.list()]}
+def list_runs(
+    manager: ManagerDep,
+    kind: Annotated[str | None, Query(max_length=40, description="Only runs of this kind.")] = None,
+    map: Annotated[str | None, Query(max_length=200, description="Only runs on this map.")] = None,
+    status: Annotated[m.RunStatus | None, Query(description="Only runs in this status.")] = None,
+    tag: Annotated[str | None, Query(max_length=40, description="Only runs carrying this tag.")] = None,
+) -> Any:  # fmt: skip
+    """Every run, newest first; ``kind``, ``map``, ``status`` and ``tag`` narrow the list."""
+    if kind is not None and kind not in KINDS:
+        return unprocessable(["query", "kind"], f"unknown kind {kind!r}: the kinds are {', '.join(sorted(KINDS))}")  # fmt: skip
+    rows = filter_runs(manager.list(), kind=kind, map=map, status=status, tag=tag)
+    return {"runs": [run_out(r) for r in rows]}
 
 
 @router.get("/runs/{run_id}", response_model=m.Run, responses={404: {}})

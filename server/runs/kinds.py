@@ -104,8 +104,10 @@ KINDS: dict[str, KindSpec] = {
             label="Explore: random walk that trains the feature map (GNG)",
             hint="The robot wanders at random; every laser scan trains a Homeostatic Growing "
             "Neural Gas, whose units become its perceptual features. Thesis default: 500,000 "
-            "steps in the T-Maze (Sec. 4.2, about 14 simulated hours). Try 20,000 steps for a "
-            "quick look.",
+            "steps in the T-Maze (Sec. 4.2, about 14 simulated hours). A random walk spreads "
+            "slowly: in the T-Maze 20,000 steps reached 14-21 % of the floor, 100,000 steps "
+            "29-50 %, 500,000 steps 36-82 % (seeds 0-2). For a look at the whole map try 200,000 "
+            "steps (under a minute at max) and watch the coverage figure.",
             create_model=m.ExploreCreate,
         ),
         KindSpec(

@@ -37,13 +37,20 @@ LEGEND_TEXT = """
 - **Orange fan**: the 180-beam laser scan, beam 0 on the robot's right.
 - **Light-blue dots**: where the robot has been (the last 2000 positions).
 - **Green dots**: the map's targets; **blue arrows**: its start poses.
-- **Magenta diamonds**: distinctive states reached so far.
+- **Magenta diamonds**: the last 100 distinctive states reached.
 - **Blue / orange line**: the current option's path (trajectory-following / hill-climbing).
 - **Red polar plot** beside the robot: the prototype of the winning GNG unit, i.e. the
   perceptual feature that best matches the current scan.
-- **Gallery** to the right of the map: every GNG prototype; yellow boxes mark the Top-n
-  units, the red box the winner.
+- **Gallery** below a wide map (right of a tall one): every GNG prototype; yellow boxes
+  mark the Top-n units, the red box the winner.
 """
+
+
+def count_text(n: Any, noun: str) -> str:
+    """'1 edge', '3 edges', '? edges' (an unknown count)."""
+    if not isinstance(n, int | float):
+        return f"? {noun}s"
+    return f"{int(n):,} {noun}{'' if int(n) == 1 else 's'}"
 
 
 def status_text(snap: dict[str, Any]) -> str:
@@ -57,7 +64,8 @@ def status_text(snap: dict[str, Any]) -> str:
         err = gng.get("error")
         err_s = f"{float(err):.4f}" if isinstance(err, int | float) else "n/a"
         lines.append(
-            f"- GNG: **{gng.get('units', '?')}** units, {gng.get('edges', '?')} edges, "
+            f"- GNG: **{count_text(gng.get('units'), 'unit')}**, "
+            f"{count_text(gng.get('edges'), 'edge')}, "
             f"error {err_s}"
         )
     if snap.get("winner") is not None:

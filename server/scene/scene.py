@@ -98,6 +98,7 @@ LASER = (240, 120, 90)
 TRAIL = (120, 150, 220)
 OPTION_COLOURS = {"TF": (30, 120, 230), "HC": (240, 140, 20)}
 DSTATE = (200, 40, 170)
+DSTATES_SHOWN = 100  # the newest distinctive states drawn (thousands would flood the corridors)
 PROTO = (60, 60, 60)
 WINNER = (220, 40, 40)
 TOP_N = (245, 190, 0)
@@ -346,7 +347,7 @@ class LabScene:
             "/dstates",
             np.zeros((1, 3), np.float32),
             DSTATE,
-            point_size=0.22,
+            point_size=0.12,
             point_shape="diamond",
             precision="float32",
             visible=False,
@@ -698,7 +699,7 @@ class LabScene:
         sig = (len(dstates), tuple(dstates[-1][:2]))
         if sig == self._sig.get("dstates"):
             return
-        p = np.asarray([d[:2] for d in dstates], dtype=np.float32)
+        p = np.asarray([d[:2] for d in dstates[-DSTATES_SHOWN:]], dtype=np.float32)
         pts = np.column_stack([p, np.full(len(p), 0.05, np.float32)])
         self._dstates.points = pts
         self._dstates.colors = np.broadcast_to(np.array(DSTATE, np.uint8), pts.shape).copy()

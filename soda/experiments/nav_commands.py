@@ -7,10 +7,13 @@
                              [--gngs N] [--agents N] [--episodes N]
     soda experiment ablation --scale quick|full ...   (E6.2, A1 vs TF-only vs A0)
     soda experiment aces     --scale quick|full ...   (E6.3, aces4, A0 vs A1)
+    soda experiment a2 --map tmaze|aces4 --scale quick|full ...   (A2 over A1, Sec. 7.2.2)
     soda bench agent --kind A0|A1|TF [--map tmaze] [--steps N] [--json]
 
 ``tmaze`` is E6.1 (``e6_1_tmaze``), ``ablation`` E6.2 (``e6_2_ablation``), ``aces`` E6.3
-(``e6_3_aces``). ``--scale full`` is the thesis's size, ``quick`` a few minutes on two cores
+(``e6_3_aces``), ``a2`` the A2 layer of places, paths and gateways (``a2_places``; there
+``--gngs/--agents`` set phase 1's A1 agents, ``--episodes`` phase 2's, and ``--conditions``
+with A0 adds A0 agents). ``--scale full`` is the thesis's size, ``quick`` a few minutes on two cores
 (what CI runs). The GNGs are trained from the seed and cached in ``DIR/gngs``; every agent
 checkpoints in ``DIR/agents``, so the same command run again resumes an interrupted run
 (finished agents are read back, unfinished ones continue from their last checkpoint).
@@ -39,7 +42,8 @@ from typing import Any
 
 from soda.argtypes import add_hc_stop, non_negative_int, positive_int
 
-NAV_EXPERIMENTS = ("tmaze", "ablation", "aces")
+NAV_EXPERIMENTS = ("tmaze", "ablation", "aces", "a2")
+A2_MAPS = ("tmaze", "aces4")
 SCALE_CHOICES = ("quick", "full", "tiny")
 """``tiny`` (hidden from --help) is the smoke tests' size."""
 
@@ -58,10 +62,10 @@ def _conditions(text: str) -> tuple[str, ...]:
     from soda.learn.navigation import CONDITIONS  # lazily: `soda --help` stays fast
 
     conds = tuple(c.strip() for c in text.split(",") if c.strip())
-    bad = [c for c in conds if c not in CONDITIONS]
+    bad = [c for c in conds if c not in (*CONDITIONS, "A2")]
     if bad or not conds:
         raise argparse.ArgumentTypeError(
-            f"conditions are a comma list of {', '.join(CONDITIONS)}; got '{text}'"
+            f"conditions are a comma list of {', '.join(CONDITIONS)} (a2: A2); got '{text}'"
         )
     return conds
 
@@ -94,6 +98,12 @@ def _add_options(p: argparse.ArgumentParser) -> None:
         add(flag, type=positive_int, default=None, metavar="N",
             help=f"navigation experiments: {what} instead of the scale's (a reduced run "
             "re-run with the full scale's numbers continues where it stopped)")  # fmt: skip
+    add("--map", choices=A2_MAPS, default="tmaze",
+        help="a2: the map (tmaze: top-left -> bottom; aces4: its task)")  # fmt: skip
+    add("--log-lengths", action="store_true",
+        help="a2: split A1 actions into long and short by k-means on log length")  # fmt: skip
+    add("--gng-steps", type=positive_int, default=None, metavar="N",
+        help="navigation experiments: exploration steps per GNG instead of the scale's")  # fmt: skip
     add_hc_stop(add)
 
 
@@ -102,7 +112,8 @@ def configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument(
         "which",
         choices=NAV_EXPERIMENTS,
-        help="tmaze: E6.1 (Sec. 6.1); ablation: E6.2 (Sec. 6.2); aces: E6.3 (Sec. 6.3)",
+        help="tmaze: E6.1 (Sec. 6.1); ablation: E6.2 (Sec. 6.2); aces: E6.3 (Sec. 6.3); "
+        "a2: places, paths and gateways over A1 (Sec. 7.2.2)",
     )
     _add_options(p)
     p.set_defaults(func=cmd_navigation)
@@ -123,7 +134,17 @@ def add_navigation_parser(subparsers: Any) -> argparse.ArgumentParser:
     which.choices = tuple(which.choices or ()) + tuple(
         e for e in NAV_EXPERIMENTS if e not in (which.choices or ())
     )
-    which.help = (which.help or "") + "; tmaze: E6.1, ablation: E6.2, aces: E6.3 (Ch. 6)"
+    which.help = (
+        (which.help or "")
+        + "; tmaze: E6.1, ablation: E6.2, aces: E6.3 (Ch. 6); a2: A2 places, paths and gateways (Sec. 7.2.2)"
+    )
+    # The line `soda --help` shows for the command lists every experiment.
+    for listed in getattr(subparsers, "_choices_actions", ()):
+        if listed.dest == "experiment":
+            listed.help = (
+                "thesis experiments: tf (E5.1), hc (E5.2) of Ch. 5; tmaze (E6.1), "
+                "ablation (E6.2), aces (E6.3) of Ch. 6; a2 (A2 places, Sec. 7.2.2)"
+            )
     _add_options(existing)
     other = existing.get_default("func")
 
@@ -161,13 +182,15 @@ def run_experiment(args: argparse.Namespace, progress: Any = None) -> dict[str, 
 
     from soda.experiments import e6_1_tmaze, e6_2_ablation, e6_3_aces
 
+    if args.which == "a2":
+        return _run_a2(args, progress)
     mod = {"tmaze": e6_1_tmaze, "ablation": e6_2_ablation, "aces": e6_3_aces}[args.which]
     cfg = mod.SCALES[args.scale]
     if getattr(args, "routes", None):
         cfg = replace(cfg, routes=tuple(args.routes))
     if getattr(args, "conditions", None):
         cfg = replace(cfg, conditions=tuple(args.conditions))
-    for field in ("gngs", "agents", "episodes"):
+    for field in ("gngs", "agents", "episodes", "gng_steps"):
         if getattr(args, field, None):
             cfg = replace(cfg, **{field: getattr(args, field)})
     if getattr(args, "hc_stop", None):
@@ -180,6 +203,33 @@ def run_experiment(args: argparse.Namespace, progress: Any = None) -> dict[str, 
         "aces": e6_3_aces.run_aces_experiment,
     }[args.which]
     return runner(
+        cfg, args.out, seed=args.seed, workers=args.workers, backend=args.backend,
+        address=args.address, scale=args.scale, progress=progress,
+    )  # fmt: skip
+
+
+def _run_a2(args: argparse.Namespace, progress: Any) -> dict[str, Any]:
+    from dataclasses import replace
+
+    from soda.experiments import a2_places
+
+    cfg = a2_places.SCALES[args.map][args.scale]
+    p1 = cfg.phase1
+    for field in ("gngs", "agents", "gng_steps"):
+        if getattr(args, field, None):
+            p1 = replace(p1, **{field: getattr(args, field)})
+    if getattr(args, "hc_stop", None):
+        p1 = replace(p1, hc=replace(p1.hc, stop=args.hc_stop))
+    if getattr(args, "routes", None):
+        p1 = replace(p1, routes=tuple(args.routes[:1]))
+    cfg = replace(cfg, phase1=p1)
+    if getattr(args, "episodes", None):
+        cfg = replace(cfg, episodes=args.episodes)
+    conds = getattr(args, "conditions", None) or ()
+    if conds and not set(conds) <= {"A0", "A1", "A2"}:
+        raise ValueError(f"a2 runs A2 and A1 (and A0 if asked), not {', '.join(conds)}")
+    cfg = replace(cfg, a0="A0" in conds, log_lengths=bool(getattr(args, "log_lengths", False)))
+    return a2_places.run_a2_experiment(
         cfg, args.out, seed=args.seed, workers=args.workers, backend=args.backend,
         address=args.address, scale=args.scale, progress=progress,
     )  # fmt: skip
@@ -206,17 +256,19 @@ def cmd_navigation(args: argparse.Namespace) -> int:
         TimeElapsedColumn(),
         TimeRemainingColumn(),
     )
-    label = {"tmaze": "E6.1 T-Maze", "ablation": "E6.2 ablation", "aces": "E6.3 ACES"}[args.which]
+    label = {"tmaze": "E6.1 T-Maze", "ablation": "E6.2 ablation", "aces": "E6.3 ACES",
+             "a2": "A2 over A1"}[args.which]  # fmt: skip
     with Progress(*columns, console=console, transient=not console.is_terminal) as bar:
         res = run_experiment(args, _Bar(bar, label))
     out = Console(width=max(Console().width, 160))
-    c = res["config"]
+    c = res["config"].get("phase1", res["config"])
     title = (f"{res['experiment']}, scale {args.scale} ({c['gngs']} GNGs x {c['agents']} agents x "
              f"{c['episodes']} episodes), seed {args.seed}")  # fmt: skip
     table = Table(title=title)
     cols = ["route", "condition", "agents", "episodes", "final_mean_steps", "final_sem_steps",
             "success_rate_last_100", "abstract_actions_per_success", "transition_entropy_bits",
             "visited_states"]  # fmt: skip
+    cols += [k for k in ("a1_actions_per_success", "episodes_to_90") if k in res["summary"][0]]
     for c in cols:
         table.add_column(c, justify="left" if c in ("route", "condition") else "right")
     for row in res["summary"]:
@@ -246,66 +298,133 @@ def bench_agent(
     seed: int = 0,
     gng_steps: int = 100_000,
     reference: bool = False,
+    units: int | None = None,
+    agents: int = 1,
 ) -> dict[str, Any]:
-    """Primitive steps per second of a learning navigation agent (episodes from the map's
+    """Primitive steps per second of learning navigation agents (episodes from the map's
     first task, learning on, options untrained at the start) and, in the same process, of
-    the simulator alone (``BatchWorld.rollout`` of random A0 actions).
+    the simulator alone (``BatchWorld.rollout`` of random A0 actions, a quarter as many
+    steps, run between the agents' episode rounds).
 
-    ``reference=True`` runs the A0 agent's readable Python loop instead of the kernel.
+    ``units=None`` grows the GNG on the map (``explore``, ``gng_steps`` steps); ``units=N``
+    builds an N-unit feature map for the benchmark instead: N distinct scans of a random
+    A0 walk as prototypes (a homeostatic GNG on a small map stops growing far below the
+    thesis's 66-91 units). ``agents=K`` runs K agents (seeds ``seed .. seed + K - 1``) on
+    that GNG: A0 agents in lockstep (``batch.run_a0_lockstep``, one compiled call per
+    episode round), A1 and TF agents one after the other. ``steps`` counts all agents'
+    primitive steps together. ``reference=True`` runs the A0 agents' readable Python loop.
     Times are CPU seconds of this process (``time.process_time``), so other processes on
     the machine matter less; ``wall_steps_per_s`` is also given.
     """
     import numpy as np
 
+    from soda.learn.batch import run_a0_lockstep
     from soda.learn.explore import ExploreConfig, explore
     from soda.learn.navigation import NavigationAgent
     from soda.learn.options import Percept
     from soda.sim.env import resolve_task
     from soda.sim.mapio import load_map
     from soda.sim.motor import A0
+    from soda.sim.world import BatchWorld
 
+    if agents < 1:
+        raise ValueError(f"agents must be at least 1, got {agents}")
     grid = load_map(map_name)
-    gng = explore(grid, ExploreConfig(steps=gng_steps, seed=seed)).gng
-    percept = Percept(gng)
+    if units is None:
+        percept = Percept(explore(grid, ExploreConfig(steps=gng_steps, seed=seed)).gng)
+        gng_source = f"grown: Homeostatic-GNG after {gng_steps} exploration steps"
+    else:
+        percept = Percept(_benchmark_features(grid, units, seed))
+        gng_source = f"built: {units} distinct scans of a random A0 walk as prototypes"
     task = resolve_task(grid)  # the map's own time-out (ACES: 30,000, Sec. 6.3)
-    agent = NavigationAgent(grid, task, percept, kind, seed)
-    agent.run_episode(reference=reference)  # compiles the kernels (cached on disk)
-    c0, w0, s0 = time.process_time(), time.perf_counter(), agent.clock
-    episodes = 0
-    while agent.clock - s0 < steps:
-        agent.run_episode(reference=reference)
-        episodes += 1
-    cpu, wall, done = time.process_time() - c0, time.perf_counter() - w0, agent.clock - s0
-    world = agent.world
+    team = [NavigationAgent(grid, task, percept, kind, seed + i) for i in range(agents)]
+    lockstep = kind == "A0" and not reference
+
+    def episode_round() -> None:
+        if lockstep:
+            run_a0_lockstep(team)
+        else:
+            for agent in team:
+                agent.run_episode(reference=reference)
+
+    def clock() -> int:
+        return sum(agent.clock for agent in team)
+
+    world = BatchWorld(grid, 1, seed)  # the simulator alone, same map, same process
     world.reset(np.array([task.start]))
     rng = np.random.default_rng(seed)
     vel = world.motor.velocities(A0)[rng.integers(0, 4, size=(20_000,))][:, None, :]
     world.rollout(vel[:100])
-    c1 = time.process_time()
-    world.rollout(vel)
-    sim_cpu = time.process_time() - c1
+    episode_round()  # compiles the kernels (cached on disk)
+    # Agent rounds and simulator runs alternate, so drifting load hits both rates alike.
+    cpu = wall = sim_cpu = 0.0
+    s0 = clock()
+    rounds = sim_runs = 0
+    while clock() - s0 < steps:
+        c0, w0 = time.process_time(), time.perf_counter()
+        episode_round()
+        cpu += time.process_time() - c0
+        wall += time.perf_counter() - w0
+        rounds += 1
+        while sim_runs * len(vel) < (clock() - s0) // 4:  # a quarter of the agents' steps
+            c1 = time.process_time()
+            world.rollout(vel)
+            sim_cpu += time.process_time() - c1
+            sim_runs += 1
+    done = clock() - s0
+    sim_steps = sim_runs * len(vel)
+    if reference and kind == "A0":
+        path = "python reference"
+    elif kind == "A0":
+        path = "compiled, lockstep" if agents > 1 else "compiled"
+    else:
+        path = "python options"
     return {
         "kind": kind,
         "map": map_name,
-        "path": "python reference"
-        if reference and kind == "A0"
-        else "compiled"
-        if kind == "A0"
-        else "python options",
+        "path": path,
         "units": percept.features.n_units,
+        "gng": gng_source,
+        "agents": agents,
         "steps": int(done),
-        "episodes": episodes,
+        "episodes": rounds * agents,
         "steps_per_s": done / cpu,
         "wall_steps_per_s": done / wall,
         "us_per_step": 1e6 * cpu / done,
-        "sim_steps_per_s": len(vel) / sim_cpu,
-        "sim_us_per_step": 1e6 * sim_cpu / len(vel),
-        "ratio_to_sim": (done / cpu) / (len(vel) / sim_cpu),
+        "sim_steps_per_s": sim_steps / sim_cpu,
+        "sim_us_per_step": 1e6 * sim_cpu / sim_steps,
+        "ratio_to_sim": (done / cpu) / (sim_steps / sim_cpu),
     }
 
 
+def _benchmark_features(grid: Any, units: int, seed: int) -> Any:
+    """A ``units``-unit feature map for speed measurements: distinct scans of a random A0
+    walk as prototypes, sigma their mean nearest-neighbour distance (eq. 3.1 needs one)."""
+    import numpy as np
+
+    from soda.learn.features import FeatureMap, _sqdists
+    from soda.sim.motor import A0
+    from soda.sim.poses import default_start
+    from soda.sim.world import BatchWorld
+
+    if units < 2:
+        raise ValueError(f"units must be at least 2, got {units}")
+    world = BatchWorld(grid, seed=seed)
+    world.reset(np.array([default_start(grid)]))
+    rng = np.random.default_rng(seed)
+    walk = 200 * units
+    scans = world.rollout(world.motor.velocities(A0)[rng.integers(0, 4, (walk, 1))], record=True)
+    pool = np.unique(scans[:, 0].astype(np.float64), axis=0)
+    if pool.shape[0] < units:
+        raise ValueError(f"a {walk}-step walk gave only {pool.shape[0]} distinct scans")
+    weights = pool[rng.choice(pool.shape[0], units, replace=False)]
+    d2 = _sqdists(weights, weights)
+    np.fill_diagonal(d2, np.inf)
+    return FeatureMap(weights, np.arange(units), float(np.sqrt(d2.min(axis=1)).mean()))
+
+
 def add_bench_agent_parser(bench_subparsers: Any) -> argparse.ArgumentParser:
-    """``soda bench agent --kind A0|A1|TF [--map M] [--steps N] [--json]``."""
+    """``soda bench agent --kind A0|A1|TF [--map M] [--steps N] [--units N] [--agents K] [--json]``."""
     p = bench_subparsers.add_parser(
         "agent", help="navigation agent speed (steps/s) vs the simulator"
     )
@@ -313,6 +432,10 @@ def add_bench_agent_parser(bench_subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--map", default="tmaze")
     p.add_argument("--steps", type=positive_int, default=100_000)
     p.add_argument("--seed", type=non_negative_int, default=0)
+    p.add_argument("--units", type=positive_int, default=None,
+                   help="a feature map of N units built for the benchmark (default: grow a GNG)")  # fmt: skip
+    p.add_argument("--agents", type=positive_int, default=1,
+                   help="K agents; A0 agents run in lockstep in one compiled call")  # fmt: skip
     p.add_argument("--reference", action="store_true",
                    help="A0: the readable Python loop instead of the compiled kernel")  # fmt: skip
     p.add_argument("--json", action="store_true")
@@ -321,13 +444,16 @@ def add_bench_agent_parser(bench_subparsers: Any) -> argparse.ArgumentParser:
 
 
 def cmd_bench_agent(args: argparse.Namespace) -> int:
-    r = bench_agent(args.kind, args.map, args.steps, args.seed, reference=args.reference)
+    r = bench_agent(
+        args.kind, args.map, args.steps, args.seed, reference=args.reference,
+        units=args.units, agents=args.agents,
+    )  # fmt: skip
     if args.json:
         print(json.dumps(r))
     else:
-        print(f"{r['kind']} agent on {r['map']} ({r['path']}, {r['units']} units): "
-              f"{r['steps_per_s']:,.0f} steps/s ({r['us_per_step']:.1f} us/step); simulator "
-              f"alone {r['sim_steps_per_s']:,.0f} steps/s; ratio {r['ratio_to_sim']:.2f}")  # fmt: skip
+        print(f"{r['agents']} {r['kind']} agent(s) on {r['map']} ({r['path']}, {r['units']} units, "
+              f"{r['gng']}): {r['steps_per_s']:,.0f} steps/s ({r['us_per_step']:.1f} us/step); "
+              f"simulator alone {r['sim_steps_per_s']:,.0f} steps/s; ratio {r['ratio_to_sim']:.2f}")  # fmt: skip
     return 0
 
 

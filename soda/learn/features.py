@@ -24,20 +24,33 @@ If ``n`` exceeds the number of units, ``top_n`` returns all of them.
 ``FeatureMap`` is a frozen snapshot (weights, ids, sigma) taken once from a trained GNG;
 its numba kernels (``winner_index``, ``top_n_indices``) scan the weights once per call and
 can be called from other numba kernels (TF and HC options run one per primitive step).
+
+Speed (plumbing): ``winner_near`` finds the same winner as ``winner_index`` while computing
+the distances of only the units the triangle inequality cannot rule out, starting from a
+guess (the previous step's winner); the compiled A0 episode uses it every primitive step.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numba import njit
 
-from soda.learn.gng import HomeostaticGNG, sqdist
+from soda.learn.gng import HomeostaticGNG, sqdist, sqdist_below
 
 # --------------------------------------------------------------------------------------------
 # numba kernels over (n, dim) weights and (n,) ids
 # --------------------------------------------------------------------------------------------
+
+
+@njit(cache=True, inline="always")
+def _ranks_before(d: float, i: int, d_other: float, other: int, ids: np.ndarray) -> bool:
+    """Whether unit row ``i`` at squared distance ``d`` ranks before row ``other``:
+    nearer, or as near with the smaller id (the one tie rule of winner and Top-n)."""
+    return d < d_other or (d == d_other and ids[i] < ids[other])
 
 
 @njit(cache=True)
@@ -47,39 +60,78 @@ def winner_index(W: np.ndarray, ids: np.ndarray, y: np.ndarray) -> int:
     bi = -1
     for i in range(W.shape[0]):
         d = sqdist(W[i], y)
-        if bi < 0 or d < best or (d == best and ids[i] < ids[bi]):
+        if bi < 0 or _ranks_before(d, i, best, bi, ids):
             best = d
             bi = i
     return bi
 
 
 @njit(cache=True)
-def top_n_indices(W: np.ndarray, ids: np.ndarray, y: np.ndarray, n: int) -> np.ndarray:
-    """Rows of the ``min(n, len(W))`` units nearest ``y``, nearest first; ties by id.
-
-    One scan keeping a sorted buffer of the best ``n`` (insertion: O(n) per accepted unit).
-    """
-    m = W.shape[0]
+def top_n_of(d: np.ndarray, ids: np.ndarray, n: int) -> np.ndarray:
+    """Rows of the ``min(n, len(d))`` smallest distances ``d`` (n_units,), nearest first;
+    ties by id. A sorted buffer of the best ``n`` (insertion: O(n) per accepted unit)."""
+    m = d.shape[0]
     n = min(n, m)
     bd = np.empty(n, np.float64)
     bi = np.empty(n, np.int64)
     cnt = 0
     for i in range(m):
-        d = sqdist(W[i], y)
+        di = d[i]
         if cnt == n:
-            dl = bd[n - 1]
-            if d > dl or (d == dl and ids[i] > ids[bi[n - 1]]):
+            if not _ranks_before(di, i, bd[n - 1], bi[n - 1], ids):
                 continue
             j = n - 1
         else:
             j = cnt
             cnt += 1
-        while j > 0 and (bd[j - 1] > d or (bd[j - 1] == d and ids[bi[j - 1]] > ids[i])):
+        while j > 0 and _ranks_before(di, i, bd[j - 1], bi[j - 1], ids):
             bd[j] = bd[j - 1]
             bi[j] = bi[j - 1]
             j -= 1
-        bd[j] = d
+        bd[j] = di
         bi[j] = i
+    return bi
+
+
+@njit(cache=True)
+def top_n_indices(W: np.ndarray, ids: np.ndarray, y: np.ndarray, n: int) -> np.ndarray:
+    """Rows of the ``min(n, len(W))`` units nearest ``y``, nearest first; ties by id."""
+    d = np.empty(W.shape[0], np.float64)
+    for i in range(W.shape[0]):
+        d[i] = sqdist(W[i], y)
+    return top_n_of(d, ids, n)
+
+
+PRUNE_MARGIN = 1e-9
+"""Relative margin of ``winner_near``'s triangle-inequality test: far above the rounding
+of a 180-term squared distance (about 180 x 2^-53 = 2e-14 relative)."""
+
+
+@njit(cache=True)
+def winner_near(W: np.ndarray, ids: np.ndarray, D: np.ndarray, y: np.ndarray, guess: int) -> int:
+    """``winner_index(W, ids, y)``, exactly, skipping units that cannot win.
+
+    ``D`` (n, n) holds the prototypes' distances ``||w_i - w_j||`` (``FeatureMap.
+    unit_distances``); ``guess`` is a likely winner (the previous step's). With ``b`` the
+    best unit so far at distance ``d_b = ||y - w_b||``, the triangle inequality gives
+    ``||y - w_i|| >= ||w_i - w_b|| - d_b``, so a unit with ``||w_i - w_b|| > 2 d_b`` is
+    strictly farther than ``b``: it is skipped. The test has a margin (``PRUNE_MARGIN``)
+    that dwarfs rounding, so a skipped unit's computed ``sqdist`` is strictly above the
+    best one's: it could neither win nor tie, and the result is ``winner_index``'s, ties
+    included. Consecutive scans are close, so most units are skipped after one lookup;
+    of the others, most stop part-way (``gng.sqdist_below``).
+    """
+    bi = guess
+    best = sqdist(W[bi], y)
+    reach = 2.0 * math.sqrt(best) * (1.0 + PRUNE_MARGIN) + 1e-12
+    for i in range(W.shape[0]):
+        if i == guess or D[bi, i] > reach:
+            continue
+        d = sqdist_below(W[i], y, best)  # stops once above the best: cannot win or tie
+        if _ranks_before(d, i, best, bi, ids):
+            best = d
+            bi = i
+            reach = 2.0 * math.sqrt(best) * (1.0 + PRUNE_MARGIN) + 1e-12
     return bi
 
 
@@ -138,6 +190,13 @@ class FeatureMap:
     def from_gng(cls, gng: HomeostaticGNG) -> FeatureMap:
         """Snapshot of ``gng`` now: O(n_units * dim + n_units^2)."""
         return cls(gng.weights_of_alive, gng.unit_ids, gng.mean_edge_length)
+
+    @cached_property
+    def unit_distances(self) -> np.ndarray:
+        """(n_units, n_units) ``||w_i - w_j||`` between prototypes (``winner_near``'s ``D``)."""
+        d = np.sqrt(_sqdists(self.weights, self.weights))
+        d.setflags(write=False)
+        return d
 
     @property
     def n_units(self) -> int:

@@ -84,7 +84,7 @@ from numba import njit, types
 from numba.typed import Dict as NumbaDict
 
 from soda.learn.action_stats import ActionStats
-from soda.learn.features import FeatureMap, winner_index
+from soda.learn.features import FeatureMap, winner_near
 from soda.learn.gng import HomeostaticGNG
 from soda.learn.high_level import (
     HC_LEARNED,
@@ -279,6 +279,35 @@ class EpisodeTrace:
         )
 
 
+class DecisionLog:
+    """The decisions of one recorded episode (plumbing): ``add`` each as it starts, ``trace``
+    at the end (None when the watch kept no trail)."""
+
+    def __init__(self) -> None:
+        self.starts: list[int] = []
+        self.winners: list[int] = []
+        self.actions: list[int] = []
+        self.hc: list[int] = []
+
+    def add(self, start: int, winner: int, action: int, hc_start: int = -1) -> None:
+        """A decision that began at step ``start``; ``hc_start`` steps into it HC began."""
+        self.starts.append(int(start))
+        self.winners.append(int(winner))
+        self.actions.append(int(action))
+        self.hc.append(-1 if hc_start < 0 else int(start + hc_start))
+
+    def trace(self, watch: GoalWatch) -> EpisodeTrace | None:
+        if watch.trail is None:
+            return None
+        return EpisodeTrace(
+            poses=np.array(watch.trail),
+            decision_steps=np.array(self.starts, np.int64),
+            decision_winners=np.array(self.winners, np.int64),
+            decision_actions=np.array(self.actions, np.int64),
+            hc_steps=np.array(self.hc, np.int64),
+        )
+
+
 @dataclass
 class Episode:
     """One navigation episode's metrics (one formula each, ``EPISODE_DEFINITIONS``)."""
@@ -306,13 +335,18 @@ EPISODE_DEFINITIONS = {
 
 
 @njit(cache=True)
-def _state_code(poses, stall, ranges, W, ids, coding):
+def _state_code(poses, stall, ranges, units, ids, coding):
     """Dense code of the state tuple and the winner's row.
 
-    ``code = (((stall * 8 + compass) * nbx + bx) * nby + by) * n_units + winner_row``.
+    ``code = (((stall * 8 + compass) * nbx + bx) * nby + by) * n_units + winner_row``;
+    ``units = (W, D, last)``: the weights, their distances (``FeatureMap.unit_distances``)
+    and a (1,) array holding the last winner's row, ``winner_near``'s guess (updated); the
+    winner is ``features.winner_index``'s, bit for bit.
     """
     xmin, ymin, bin_m, nbx, nby = coding
-    wrow = winner_index(W, ids, ranges[0])
+    W, D, last = units
+    wrow = winner_near(W, ids, D, ranges[0], last[0])
+    last[0] = wrow
     th = poses[0, 2]
     c = int(math.floor((th + math.pi / 8) / (math.pi / 4))) % N_COMPASS
     bx = 0
@@ -418,77 +452,97 @@ def _mark(seen, order, n_order, code):
 
 
 @njit(cache=True)
-def _a0_episode(
-    poses, steps, robot_ids, seed, vel, motor_noise, laser_noise, robot, laser, cells, res,
-    gx0, gy0, geo, ranges, stall,
-    task, W, ids, coding, q, seen, order, n_order, rng, clock, learn, tk, tu, hm, sc,
-    trans, rec_poses, rec_winners, rec_actions,
-):  # fmt: skip
-    """One A0 episode from the world's current (reset) state; see ``a0_episode_reference``.
+def _a0_first(ag):
+    """The first decision of an A0 episode from the world's current (reset) state.
 
-    ``task = (goal x, goal y, radius, max_steps, r_goal, r_step, r_stall)``;
-    ``learn = (alpha, gamma, lambda, eps0, eps_inf, half_life, threshold)``; ``clock`` (1,)
-    the epsilon clock; ``trans`` counts ``(code * 4 + a) * n_codes + code'``. Returns
-    (steps, reward, success, stalls); the recorders are filled when non-empty.
+    ``ag`` is one agent's kernel arguments (``NavigationAgent._a0_args``):
+
+        (poses, steps, robot_ids, seed, vel, motor_noise, laser_noise, robot, laser,
+         cells, res, gx0, gy0, geo, ranges, stall, task, units, ids, coding, q, seen, order,
+         n_order, rng, clock, learn, tk, tu, hm, sc, trans, rec_poses, rec_winners, rec_actions)
+
+    ``task = (goal x, goal y, radius, max_steps, r_goal, r_step, r_stall)``; ``units`` as
+    ``_state_code``'s; ``learn = (alpha, gamma, lambda, eps0, eps_inf, half_life,
+    threshold)``; ``clock`` (1,) the epsilon clock; ``trans`` counts ``(code * 4 + a) *
+    n_codes + code'``; the recorders are filled when non-empty. Returns (code, action).
     """
-    gx, gy, radius, max_steps_f, r_goal, r_step, r_stall = task
-    alpha, gamma, lam, eps0, eps_inf, half_life, thr = learn
-    max_steps = int(max_steps_f)
-    n_a = q.shape[1]
-    n_codes = q.shape[0]
-    qf = q.reshape(-1)
-    record = rec_poses.shape[0] > 0
-    code, wrow = _state_code(poses, stall, ranges, W, ids, coding)
+    poses, _, _, _, _, _, _, _, _, _, _, _, _, _, ranges, stall = ag[:16]
+    _, units, ids, coding, q, seen, order, n_order, rng, clock, learn = ag[16:27]
+    rec_poses, rec_winners, rec_actions = ag[32:]
+    _, _, _, eps0, eps_inf, half_life, _ = learn
+    code, wrow = _state_code(poses, stall, ranges, units, ids, coding)
     _mark(seen, order, n_order, code)
     eps = eps_inf + (eps0 - eps_inf) * 2.0 ** (-clock[0] / half_life)
     clock[0] += 1
     a = _select(q, code, rng, eps)
-    if record:
+    if rec_poses.shape[0] > 0:
         for j in range(3):
             rec_poses[0, j] = poses[0, j]
         rec_winners[0] = ids[wrow]
         rec_actions[0] = a
+    return code, a
+
+
+@njit(cache=True)
+def _a0_step(ag, t, code, a):
+    """Primitive step ``t`` (1-based) of an A0 episode: act ``a`` in state ``code``, learn,
+    decide. Returns (next code, next action, reward, stalled, episode over, goal reached)."""
+    poses, steps, robot_ids, seed, vel, motor_noise, laser_noise, robot, laser = ag[:9]
+    cells, res, gx0, gy0, geo, ranges, stall = ag[9:16]
+    task, units, ids, coding, q, seen, order, n_order, rng, clock, learn = ag[16:27]
+    tk, tu, hm, sc, trans, rec_poses, rec_winners, rec_actions = ag[27:]
+    gx, gy, radius, max_steps_f, r_goal, r_step, r_stall = task
+    alpha, gamma, lam, eps0, eps_inf, half_life, thr = learn
+    n_a = q.shape[1]
+    n_codes = q.shape[0]
+    qf = q.reshape(-1)
+    step_batch(
+        poses, steps, robot_ids, seed, vel[a], motor_noise, laser_noise, robot, laser,
+        cells, res, gx0, gy0, geo, ranges, stall,
+    )  # fmt: skip
+    reached = math.hypot(poses[0, 0] - gx, poses[0, 1] - gy) <= radius
+    st = stall[0]
+    r = r_goal if reached else (r_stall if st else r_step)
+    code2, wrow2 = _state_code(poses, stall, ranges, units, ids, coding)
+    key = (code * n_a + a) * n_codes + code2
+    trans[key] = trans.get(key, 0) + 1
+    if rec_poses.shape[0] > 0:
+        for j in range(3):
+            rec_poses[t, j] = poses[0, j]
+    k = code * n_a + a
+    if reached:
+        _backup(qf, k, r, True, 0.0, alpha, thr, tk, tu, hm, sc)
+        return code2, a, r, st, True, True
+    _mark(seen, order, n_order, code2)
+    if t == int(max_steps_f):  # truncation: bootstrap from the greedy action, clock untouched
+        a2 = _select(q, code2, rng, 0.0)
+        _backup(qf, k, r + gamma * q[code2, a2], False, gamma * lam, alpha, thr, tk, tu, hm, sc)
+        return code2, a2, r, st, True, False
+    eps = eps_inf + (eps0 - eps_inf) * 2.0 ** (-clock[0] / half_life)
+    clock[0] += 1
+    a2 = _select(q, code2, rng, eps)
+    _backup(qf, k, r + gamma * q[code2, a2], False, gamma * lam, alpha, thr, tk, tu, hm, sc)
+    if rec_poses.shape[0] > 0:
+        rec_winners[t] = ids[wrow2]
+        rec_actions[t] = a2
+    return code2, a2, r, st, False, False
+
+
+@njit(cache=True)
+def _a0_episode(ag):
+    """One A0 episode (``_a0_first``, then ``_a0_step`` until the goal or the time-out);
+    see ``a0_episode_reference``. Returns (steps, reward, success, stalls)."""
+    code, a = _a0_first(ag)
     total = 0.0
     n_stalls = 0
-    success = False
     t = 0
-    for t in range(1, max_steps + 1):
-        step_batch(
-            poses, steps, robot_ids, seed, vel[a], motor_noise, laser_noise, robot, laser,
-            cells, res, gx0, gy0, geo, ranges, stall,
-        )  # fmt: skip
-        reached = math.hypot(poses[0, 0] - gx, poses[0, 1] - gy) <= radius
-        st = stall[0]
-        r = r_goal if reached else (r_stall if st else r_step)
+    while True:
+        t += 1
+        code, a, r, st, done, success = _a0_step(ag, t, code, a)
         total += r
-        if st:
-            n_stalls += 1
-        code2, wrow2 = _state_code(poses, stall, ranges, W, ids, coding)
-        key = (code * n_a + a) * n_codes + code2
-        trans[key] = trans.get(key, 0) + 1
-        if record:
-            for j in range(3):
-                rec_poses[t, j] = poses[0, j]
-        k = code * n_a + a
-        if reached:
-            _backup(qf, k, r, True, 0.0, alpha, thr, tk, tu, hm, sc)
-            success = True
-            break
-        _mark(seen, order, n_order, code2)
-        if t == max_steps:  # truncation: bootstrap from the greedy action, clock untouched
-            a2 = _select(q, code2, rng, 0.0)
-            _backup(qf, k, r + gamma * q[code2, a2], False, gamma * lam, alpha, thr, tk, tu, hm, sc)
-            break
-        eps = eps_inf + (eps0 - eps_inf) * 2.0 ** (-clock[0] / half_life)
-        clock[0] += 1
-        a2 = _select(q, code2, rng, eps)
-        _backup(qf, k, r + gamma * q[code2, a2], False, gamma * lam, alpha, thr, tk, tu, hm, sc)
-        if record:
-            rec_winners[t] = ids[wrow2]
-            rec_actions[t] = a2
-        code = code2
-        a = a2
-    return t, total, success, n_stalls
+        n_stalls += st
+        if done:
+            return t, total, success, n_stalls
 
 
 # --------------------------------------------------------------------------------------------
@@ -630,6 +684,8 @@ class NavigationAgent:
         self.seed = int(seed)
         self.params = params if params is not None else NavParams()
         self.percept = as_percept(features)
+        fm = self.percept.features
+        self._units = (fm.weights, fm.unit_distances, np.zeros(1, np.int64))
         seeds = agent_seeds(self.seed)
         self.world = BatchWorld(grid, 1, seeds["world"])
         self._vel = self.world.motor.velocities(A0)[:, None, :]  # (4, 1, 2) v m/s, w rad/s
@@ -711,7 +767,7 @@ class NavigationAgent:
         (``a0_episode_reference``) instead of the compiled kernel: same result, slower.
         """
         if self.condition == CONDITION_A0 and not reference:
-            self._begin_episode()
+            self.start_episode()
             ep = self._a0_compiled(record)
             self.episodes += 1
             return ep
@@ -720,7 +776,7 @@ class NavigationAgent:
     def episode_steps(self, record: bool = False) -> Generator[Any, None, Episode]:
         """One learning episode as a stepper: one primitive step per ``next()``, the
         ``Episode`` returned at the end (A0: the readable loop, ``a0_episode_reference``)."""
-        self._begin_episode()
+        self.start_episode()
         if self.condition == CONDITION_A0:
             ep = yield from a0_episode_steps(self, record)
         else:
@@ -728,7 +784,8 @@ class NavigationAgent:
         self.episodes += 1
         return ep
 
-    def _begin_episode(self) -> None:
+    def start_episode(self) -> None:
+        """Back to the start pose, traces cleared (the first half of ``run_episode``)."""
         self.world.reset(np.array([self.task.start]))
         self.learner.start_episode()
 
@@ -739,6 +796,29 @@ class NavigationAgent:
         sarsa.steps = self.clock
         return sarsa.select(self.state() if state is None else state, greedy=greedy,
                             advance_clock=False)  # fmt: skip
+
+    def greedy_episode(self, record: bool = True) -> Episode:
+        """One episode of the learned policy with nothing learned: from the start pose, the
+        greedy decision (``decide(greedy=True)``) in every state, each action run with its
+        options frozen (``act_steps(learn=False)``), until the goal or the time-out. The
+        learners, the clock and the statistics are left as they were (only the world's noise
+        counter moves on; an unseen state still gets its initial Q row)."""
+        self.world.reset(np.array([self.task.start]))
+        task = self.task
+        watch = GoalWatch(self.world, task, task.max_steps, record)
+        log = DecisionLog()
+        total = 0.0
+        while True:
+            s = self.state()
+            a = self.decide(s, greedy=True)
+            start = watch.n_steps
+            d = drive(self.act_steps(a, watch, learn=False))
+            total += sum(d.rewards)
+            log.add(start, s[-1], a, -1 if d.progress is None else d.progress.hc_start)
+            if watch.reached or watch.n_steps >= task.max_steps:
+                break
+        trace = log.trace(watch)
+        return Episode(watch.n_steps, len(log.starts), total, watch.reached, watch.n_stalls, trace)
 
     def act(
         self, a: int, *, learn: bool = False, budget: int | None = None, record: bool = False
@@ -778,10 +858,7 @@ class NavigationAgent:
         sarsa, task = self.learner, self.task
         gamma = self.params.gamma
         watch = GoalWatch(self.world, task, task.max_steps, record)
-        dec_steps: list[int] = []
-        dec_winners: list[int] = []
-        dec_actions: list[int] = []
-        hc_steps: list[int] = []
+        log = DecisionLog()
         s = self.state()
         a = self.decide(s)
         decisions = 0
@@ -790,12 +867,7 @@ class NavigationAgent:
         while True:
             start = watch.n_steps
             d = yield from self.act_steps(a, watch, learn=True)
-            if record:
-                dec_steps.append(start)
-                dec_winners.append(s[-1])
-                dec_actions.append(a)
-                hc_start = -1 if d.progress is None else d.progress.hc_start
-                hc_steps.append(-1 if hc_start < 0 else start + hc_start)
+            log.add(start, s[-1], a, -1 if d.progress is None else d.progress.hc_start)
             decisions += 1
             total += sum(d.rewards)
             rho, discount = smdp_return(d.rewards, gamma)
@@ -814,48 +886,50 @@ class NavigationAgent:
             sarsa.update(s, a, rho, s2, a2, discount=discount)
             s, a = s2, a2
         sarsa.steps = self.clock
-        trace = None
-        if record:
-            assert watch.trail is not None
-            trace = EpisodeTrace(
-                poses=np.array(watch.trail),
-                decision_steps=np.array(dec_steps, np.int64),
-                decision_winners=np.array(dec_winners, np.int64),
-                decision_actions=np.array(dec_actions, np.int64),
-                hc_steps=np.array(hc_steps, np.int64),
-            )
-        return Episode(watch.n_steps, decisions, total, watch.reached, watch.n_stalls, trace)
+        return Episode(
+            watch.n_steps, decisions, total, watch.reached, watch.n_stalls, log.trace(watch)
+        )
 
     def _a0_compiled(self, record: bool) -> Episode:
+        ag = self._a0_args(record)
+        return self._a0_result(ag, *_a0_episode(ag))
+
+    def _a0_args(self, record: bool) -> tuple:
+        """The compiled A0 episode's arguments (``_a0_first``), traces cleared (plumbing)."""
         d = self._dense
         assert d is not None
         if d.stale:
             d.from_sarsa()
         w, t, p = self.world, self.task, self.params
         n = t.max_steps + 1 if record else 0
-        rec_p = np.zeros((n, 3))
-        rec_w = np.full(n, -1, np.int64)
-        rec_a = np.full(n, -1, np.int64)
-        clock = np.array([self.clock], np.int64)
         d.hm[:] = 0  # a truncated episode leaves traces; every episode starts without
         d.sc[0] = 1.0
         r = t.rewards
-        steps, total, success, stalls = _a0_episode(
+        return (
             w.poses, w.steps, w.robot_ids, w.seed, self._vel, w.motor_noise, w.laser_noise,
             w._robot_args, w._laser_args, *w._grid_args, w._geo, w.ranges, w.stall,
             (float(t.goal[0]), float(t.goal[1]), float(t.goal_radius), float(t.max_steps),
              float(r.goal), float(r.step), float(r.stall)),
-            self.percept.W, self.percept.ids, self._coding, d.q, d.seen, d.order, d.n_order,
-            self.learner._rng, clock,
+            self._units, self.percept.ids, self._coding, d.q, d.seen, d.order, d.n_order,
+            self.learner._rng, np.array([self.clock], np.int64),
             (p.alpha, p.gamma, p.lambda_, p.epsilon0, p.epsilon_inf, float(p.half_life),
              p.trace_threshold),
-            d.tk, d.tu, d.hm, d.sc, d.trans, rec_p, rec_w, rec_a,
+            d.tk, d.tu, d.hm, d.sc, d.trans,
+            np.zeros((n, 3)), np.full(n, -1, np.int64), np.full(n, -1, np.int64),
         )  # fmt: skip
-        self.clock = int(clock[0])
+
+    def _a0_result(
+        self, ag: tuple, steps: int, total: float, success: bool, stalls: int
+    ) -> Episode:
+        """Book a finished compiled A0 episode (``ag`` from ``_a0_args``) into the agent."""
+        d = self._dense
+        assert d is not None
+        self.clock = int(ag[25][0])
         self.learner.steps = self.clock
         d.dirty = True
         trace = None
-        if record:
+        rec_p, rec_w, rec_a = ag[32:]
+        if rec_p.shape[0] > 0:
             k = int(steps)
             trace = EpisodeTrace(
                 poses=rec_p[: k + 1].copy(),
@@ -927,16 +1001,7 @@ class NavigationAgent:
         self.episodes = int(doc["episodes"])
         self.world.seed = int(doc["world_seed"])
         self.world.steps[0] = int(doc["world_steps"])
-        for name, episodes in doc["options"].items():
-            kind, *key = name.split("_")
-            if kind == "tf":
-                assert self.tf is not None
-                opt = self.tf.option(int(key[0]), int(key[1]))
-            else:
-                assert self.hc is not None
-                opt = self.hc.option(int(key[0]))
-            opt.learner = SarsaLambda.load(folder / "options" / name)
-            opt.episodes = int(episodes)
+        self._load_options(folder, doc)
         if "action_stats" in doc:
             self.stats = ActionStats.from_json(doc["action_stats"])
         counts = {(tuple(s), int(a), tuple(s2)): int(n) for s, a, s2, n in doc["transitions"]}
@@ -945,6 +1010,39 @@ class NavigationAgent:
             self._dense.set_transitions(counts)
         else:
             self._transitions = counts
+
+    def restore_options(self, folder: str | Path) -> int:
+        """Load only the learned options (TF_ij, HC_k) of a checkpoint ``save`` wrote, e.g.
+        a navigation run's agent, into this agent (the navigation learner and the counters
+        stay as they are); the options must be over the same features. Returns how many
+        options were loaded. A TF agent takes the TF options of an A1 checkpoint too (its
+        HC options are skipped)."""
+        folder = Path(folder)
+        try:
+            doc = json.loads((folder / "agent.json").read_text())
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"{folder}: not an agent checkpoint ({exc})") from None
+        if doc.get("format") != "soda-navigation-agent" or self.tf is None:
+            raise ValueError(
+                f"{folder}: not a checkpoint of options an {self.condition} agent can use"
+            )
+        return self._load_options(folder, doc)
+
+    def _load_options(self, folder: Path, doc: Mapping[str, Any]) -> int:
+        loaded = 0
+        for name, episodes in doc["options"].items():
+            kind, *key = name.split("_")
+            if kind == "tf":
+                assert self.tf is not None
+                opt = self.tf.option(int(key[0]), int(key[1]))
+            elif self.hc is not None:
+                opt = self.hc.option(int(key[0]))
+            else:
+                continue
+            opt.learner = SarsaLambda.load(folder / "options" / name)
+            opt.episodes = int(episodes)
+            loaded += 1
+        return loaded
 
 
 def a0_episode_reference(agent: NavigationAgent, record: bool = False) -> Episode:
