@@ -167,8 +167,10 @@ EXPERIMENTS: tuple[str, ...] = _experiment_choices()
 
 EXPERIMENT_MAPS: dict[str, str] = {
     "tf": "tmaze", "hc": "tmaze", "tmaze": "tmaze", "ablation": "tmaze", "aces": "aces4",
+    "a2": "tmaze",
 }  # fmt: skip
-"""The map each experiment runs on (fixed by the thesis): an experiment run's ``map``."""
+"""The map each experiment runs on (fixed by the thesis; a2: its ``--map`` default, which the
+lab does not pass): an experiment run's ``map``."""
 
 ExperimentName = Literal[EXPERIMENTS]  # type: ignore[valid-type]
 
@@ -178,7 +180,7 @@ class ExperimentParams(_Strict):
     inside the worker; results.json and the figures land in the run folder (its artifacts).
     The seed is the run's ``seed``. It cannot be paused or stepped (409); stop ends it."""
 
-    which: ExperimentName = Field("tf", description="tf: E5.1 trajectory following (Sec. 5.1); hc: E5.2 hill climbing (Sec. 5.2); tmaze, ablation, aces: E6.1-E6.3 navigation (Ch. 6), where installed.")  # fmt: skip
+    which: ExperimentName = Field("tf", description="tf: E5.1 trajectory following (Sec. 5.1); hc: E5.2 hill climbing (Sec. 5.2); tmaze, ablation, aces: E6.1-E6.3 navigation (Ch. 6); a2: A2 places, paths and gateways (Sec. 7.2.2), where installed.")  # fmt: skip
     scale: Literal["quick", "full", "tiny"] = Field("quick", description="'full': the thesis's size (hours); 'quick': a few minutes on two cores; 'tiny': the smoke tests' size.")  # fmt: skip
     workers: int = Field(1, ge=1, le=64, description="Processes for the experiment's independent conditions (results do not depend on it; the lab counts the run as one core).")  # fmt: skip
 

@@ -128,12 +128,19 @@ def test_experiment_maps_agree_with_the_experiments():
 
     assert EXPERIMENT_MAPS["tf"] == e51.SCALES["quick"].map_name
     assert EXPERIMENT_MAPS["hc"] == e52.SCALES["quick"].map_name
-    for which in set(EXPERIMENTS) - {"tf", "hc"}:  # the navigation experiments, if installed
+    for which in set(EXPERIMENTS) - {"tf", "hc", "a2"}:  # the navigation experiments, if installed
         mod = importlib.import_module(
             {"tmaze": "soda.experiments.e6_1_tmaze", "ablation": "soda.experiments.e6_2_ablation",
              "aces": "soda.experiments.e6_3_aces"}[which]
         )  # fmt: skip
         assert EXPERIMENT_MAPS[which] == mod.SCALES["quick"].map_name, which
+    if "a2" in EXPERIMENTS:  # its scales are per map; the lab runs it on --map's default
+        from soda.cli import build_parser
+        from soda.experiments import a2_places
+
+        default = build_parser().parse_args(["experiment", "a2", "--out", "x"]).map
+        assert EXPERIMENT_MAPS["a2"] == default
+        assert a2_places.SCALES[default]["quick"].phase1.map_name == default
 
 
 @pytest.mark.parametrize(

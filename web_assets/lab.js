@@ -29,8 +29,9 @@ import { records } from "./records.js"; // names, tags, filters, delete, compare
     tmaze: "tmaze: E6.1 navigation in the T-Maze (Sec. 6.1)",
     ablation: "ablation: E6.2 A1 vs TF-only vs A0 (Sec. 6.2)",
     aces: "aces: E6.3 navigation on the ACES floor (Sec. 6.3)",
+    a2: "a2: A2 places, paths and gateways over A1 (Sec. 7.2.2)",
   };
-  const EXPERIMENT_MAPS = { tf: "tmaze", hc: "tmaze", tmaze: "tmaze", ablation: "tmaze", aces: "aces4" };
+  const EXPERIMENT_MAPS = { tf: "tmaze", hc: "tmaze", tmaze: "tmaze", ablation: "tmaze", aces: "aces4", a2: "tmaze" };
   const FIGURE = /\.(png|svg)$/i;
   const TERMINAL = new Set(["finished", "failed", "stopped"]);
 

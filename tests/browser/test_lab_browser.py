@@ -213,6 +213,27 @@ def _wait_steps(url: str, run_id: str, steps: int, timeout: float = 20.0) -> int
     raise AssertionError(f"run {run_id} reached {got} steps, expected {steps}")
 
 
+def _settled_pose(frame: object, url: str, steps: int) -> tuple[float, float, float]:
+    """The scene's pose once it shows the paused run's step ``steps``: GET /api/scene's
+    ``snapshot_step`` has reached it (soft: up to 10 s) and the drawn pose has stayed put for
+    a second (under load the last snapshots before a pause can land late)."""
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        shown = _api(url, "/api/scene").get("snapshot_step")
+        if shown is not None and shown >= steps:
+            break
+        time.sleep(0.1)
+    pose = _wait_pose(frame)
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        time.sleep(1.0)
+        again = _wait_pose(frame)
+        if _moved(pose, again) < 1e-12:
+            break
+        pose = again
+    return pose
+
+
 def test_lab_start_pause_resume_step_stop(browser: object, lab_url: str) -> None:
     page = browser.new_page(viewport={"width": 1440, "height": 1000})  # type: ignore[attr-defined]
     try:
@@ -277,7 +298,7 @@ def test_lab_start_pause_resume_step_stop(browser: object, lab_url: str) -> None
         changed = False
         for _ in range(6):
             steps = int(_api(lab_url, f"/api/runs/{run_id}")["progress"]["steps"])
-            before = _wait_pose(frame)
+            before = _settled_pose(frame, lab_url, steps)
             page.click("#control-card [data-cmd=step]")
             assert _wait_steps(lab_url, run_id, steps + 1) == steps + 1
             deadline = time.monotonic() + 5
