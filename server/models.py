@@ -33,7 +33,12 @@ Speed = Literal["x1", "x10", "max"]
 
 SPEED_STEPS_PER_S: dict[str, float | None] = {"x1": 10.0, "x10": 100.0, "max": None}
 
-RunStatus = Literal["queued", "running", "paused", "finished", "failed", "stopped", "interrupted"]
+RunStatus = Literal[
+    "queued", "running", "paused", "finished", "failed", "stopped", "interrupted", "crashed"
+]
+"""``interrupted``: the server stopped or died under the run; ``crashed``: its worker died
+(killed, out of memory). Both resume from the last checkpoint."""
+RESUMABLE_STATUSES = ("interrupted", "crashed")
 TERMINAL_STATUSES = frozenset({"finished", "failed", "stopped"})
 
 MAP_NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$"

@@ -59,7 +59,7 @@ def test_a_killed_worker_leaves_a_resumable_run_with_the_cause(lab):
     row = _poll(lab, run_id, lambda r: r["heartbeat"] not in (None, beat), timeout=30)
     os.kill(row["pid"], signal.SIGKILL)  # what the kernel's OOM killer sends
     row = _poll(lab, run_id, lambda r: r["status"] not in ("running", "paused"))
-    assert row["status"] == "interrupted", row
+    assert row["status"] == "crashed", row
     assert "SIGKILL" in row["error"] and "MB" in row["error"]
     exit_doc = json.loads((lab.data / "runs" / run_id / "worker-exit.json").read_text())
     assert exit_doc["signal"] == "SIGKILL" and exit_doc["exit_code"] == -9
@@ -131,7 +131,7 @@ def test_the_pump_survives_an_unwritable_store_without_flooding_the_log(lab, cap
         assert 1 <= len(pump_errors) <= 2, len(pump_errors)
     finally:
         store.update_run = real  # space freed
-    row = _poll(lab, run_id, lambda r: r["status"] == "interrupted", timeout=30)
+    row = _poll(lab, run_id, lambda r: r["status"] == "crashed", timeout=30)
     assert "SIGKILL" in row["error"]
 
 

@@ -526,7 +526,7 @@ import { records } from "./records.js"; // names, tags, filters, delete, compare
     const can = KINDS[run.kind] || { pausable: true, steppable: true, speed_control: true };
     const enable = {
       pause: can.pausable && (s === "running" || s === "queued"),
-      resume: s === "paused" || s === "interrupted",
+      resume: s === "paused" || s === "interrupted" || s === "crashed",
       step: can.steppable && s === "paused",
       stop: live,
     };

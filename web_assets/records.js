@@ -8,7 +8,7 @@ import { api } from "./api.js";
 
 const $ = (sel) => document.querySelector(sel);
 const SVG = "http://www.w3.org/2000/svg";
-const ENDED = new Set(["finished", "failed", "stopped", "interrupted"]);
+const ENDED = new Set(["finished", "failed", "stopped", "interrupted", "crashed"]);
 const PALETTE = ["#1e5ac8", "#d9480f", "#2b8a3e", "#862e9c", "#c92a2a", "#0b7285", "#e67700", "#5f3dc4"];
 // What each shared series means to a reader; the server's definitions say it exactly.
 const KEY_LABELS = {

@@ -82,7 +82,7 @@ from soda.sim.motor import A0, A0_NAMES
 from soda.sim.world import BatchWorld
 
 DEMO_KINDS = ("explore", "options", "navigate")
-DEMO_STATUSES = ("finished", "stopped", "paused", "interrupted")
+DEMO_STATUSES = ("finished", "stopped", "paused", "interrupted", "crashed")
 MAX_SCANS = 120_000
 """Most noise-free scans one activation field may cast (free points x headings); about
 90 MB of float32 scans. A T-Maze at 0.1 m x 16 headings is about 25,000."""

@@ -26,7 +26,7 @@ from server.store import MapStore, Store
 from soda.sim.grid import MapError
 
 ARTIFACT_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,200}$")
-END_STATUSES = (*m.TERMINAL_STATUSES, "interrupted")
+END_STATUSES = (*m.TERMINAL_STATUSES, *m.RESUMABLE_STATUSES)
 INLINE_ARTIFACTS = frozenset({".png", ".json", ".txt", ".log", ".csv"})
 CONTROL_RESPONSES: dict[int | str, dict[str, Any]] = {404: {}, 409: {}}
 

@@ -4,8 +4,8 @@ Life of a run (statuses as the API shows them)::
 
     create -> queued --(a slot frees)--> running <-> paused --> finished | stopped | failed
                                             \\-- server stops or dies --> interrupted
-                                            \\-- its worker is killed --> interrupted
-    interrupted --resume--> queued --> running (from the last checkpoint)
+                                            \\-- its worker is killed --> crashed
+    interrupted | crashed --resume--> queued --> running (from the last checkpoint)
 
 - Slots: at most ``max_concurrent`` live workers (default ``os.cpu_count()``); a paused run
   keeps its slot (its process and state stay in memory). Further runs wait ``queued``, FIFO.
@@ -16,7 +16,7 @@ Life of a run (statuses as the API shows them)::
   heartbeats and metrics into the store, wakes the callers waiting for an ``ack``, notices
   workers that died without a word and starts queued runs. A worker killed by a signal
   (SIGKILL, the kernel's out-of-memory killer) or gone without a ``done`` leaves its run
-  ``interrupted``, resumable from its last checkpoint, with the cause in ``error`` and in
+  ``crashed``, resumable from its last checkpoint, with the cause in ``error`` and in
   ``worker-exit.json`` of the run folder (exit code, signal, last sampled memory).
 - When the store cannot be written (a full disk), the pump keeps going: what it could not
   record it retries every cycle, and it logs each kind of failure at most once every
@@ -56,7 +56,7 @@ from typing import Any
 
 from server.errors import ApiError
 from server.faults import RateLimitedLog
-from server.models import TERMINAL_STATUSES
+from server.models import RESUMABLE_STATUSES, TERMINAL_STATUSES
 from server.runs.kinds import KINDS
 from server.runs.worker import latest_checkpoint
 from server.scene.channel import SnapshotReceiver
@@ -203,14 +203,14 @@ class RunManager:
         return row
 
     def delete(self, run_id: str) -> None:
-        """Remove an ended run (finished, failed, stopped, interrupted): its rows and its
+        """Remove an ended run (finished, failed, stopped, interrupted, crashed): its rows and its
         folder. A queued, running or paused run is refused (409): stop it first."""
         with self._lock:
             row = self.get(run_id)
             if row is None:
                 raise RunError(404, f"no run with id {run_id!r}")
             live = run_id in self._workers or any(r == run_id for r, _ in self._pending)
-            if live or row["status"] not in (*TERMINAL_STATUSES, "interrupted"):
+            if live or row["status"] not in (*TERMINAL_STATUSES, *RESUMABLE_STATUSES):
                 raise RunError(409, f"run {run_id} is {row['status']}: stop it before deleting it")  # fmt: skip
             self.store.delete_run(run_id)
             self._live.pop(run_id, None)
@@ -228,15 +228,13 @@ class RunManager:
         refusal = spec.refusal(cmd) if spec is not None else None
         if refusal is not None:  # e.g. pause or step on an experiment run
             raise RunError(409, f"run {run_id}: {refusal}")
-        if status == "interrupted":
+        if status in RESUMABLE_STATUSES:
             if cmd == "resume":
                 self._resume_interrupted(run_id)
             elif cmd == "stop":
                 self._finalise(run_id, "stopped", None)
             else:
-                raise RunError(
-                    409, f"run {run_id} is interrupted: resume it first (POST .../resume)"
-                )
+                raise RunError(409, f"run {run_id} is {status}: resume it first (POST .../resume)")
             return self.get(run_id)  # type: ignore[return-value]
         if status == "queued":
             return self._control_queued(run_id, cmd, speed)
@@ -420,7 +418,7 @@ class RunManager:
         elif w.terminate_as is not None:
             status, error = w.terminate_as, None
         else:  # killed (SIGKILL, out of memory) or crashed: its last checkpoint still stands
-            status, error = "interrupted", self._death(w)
+            status, error = "crashed", self._death(w)
         with self._cond:
             if w.run_id not in self._workers:
                 return  # reaped already
