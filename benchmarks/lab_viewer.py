@@ -293,7 +293,8 @@ def scene_cpu(seconds: float) -> dict[str, float]:
     at 100 Hz (the writer applies at most 30 Hz); with no client, then with one websocket
     client on viser's own port.
     """
-    from server.scene.scene import LabScene
+    from soda_lab.scene.scene import LabScene
+
     from soda.sim.mapio import load_map
 
     scene = LabScene()

@@ -1,13 +1,13 @@
 """The lab's FastAPI app: REST under ``/api``, server-sent events, the scene, the pages.
 
-``create_app(data_dir, token=None)`` wires the store (``server.store``), the run manager
-(``server.runs.manager``, one spawned worker per run), the live scene
-(``server.scene.scene.LabScene`` with its websocket relay ``server.scene.relay``, both
-optional), the routers of ``server.api`` (one module per resource; they find these parts on
+``create_app(data_dir, token=None)`` wires the store (``soda_lab.store``), the run manager
+(``soda_lab.runs.manager``, one spawned worker per run), the live scene
+(``soda_lab.scene.scene.LabScene`` with its websocket relay ``soda_lab.scene.relay``, both
+optional), the routers of ``soda_lab.api`` (one module per resource; they find these parts on
 ``app.state``) and the static pages of ``web_assets/`` (``index.html`` at ``/``).
 
 Endpoints (the OpenAPI schema at ``/openapi.json`` has every body and answer; the map
-editor's are in ``server.api.editor``, the teaching demo's in ``server.api.demo``)::
+editor's are in ``soda_lab.api.editor``, the teaching demo's in ``soda_lab.api.demo``)::
 
     GET    /api/health                    {"status": "ok", "version", "runs_active"}
     GET    /api/kinds                     run kinds, their params' JSON schema and defaults
@@ -17,10 +17,10 @@ editor's are in ``server.api.editor``, the teaching demo's in ``server.api.demo`
     POST   /api/maps                      multipart: name, image, yaml | resolution, overwrite
     DELETE /api/maps/{name}               user maps only (built-ins: 403)
     POST   /api/runs                      {"kind", "map", "seed", "params", "speed", "paused"} -> 201 {"id"}
-                                          kinds: GET /api/kinds (the registry, server.runs.kinds)
+                                          kinds: GET /api/kinds (the registry, soda_lab.runs.kinds)
     GET    /api/runs                      every run, newest first; ?kind= &map= &status= &tag=
     GET    /api/runs/{id}                 status, progress (steps, episodes, ...), config, name, tags
-    PATCH  /api/runs/{id}                 {"name", "tags"}: rename, retag (server.api.records)
+    PATCH  /api/runs/{id}                 {"name", "tags"}: rename, retag (soda_lab.api.records)
     DELETE /api/runs/{id}                 an ended run's rows and folder (a live one: 409)
     GET    /api/runs/{id}/greedy          navigate: one greedy episode of the learned policy
     GET    /api/compare?runs=ID,ID,...    their metric series aligned by episode or step; ?format=csv
@@ -33,15 +33,15 @@ editor's are in ``server.api.editor``, the teaching demo's in ``server.api.demo`
     GET    /api/scene                     {"run_id", "snapshot_step", "watched", ...}: what the scene shows
     POST   /api/scene/watch               {"run_id"}: show that run (a live one, or an ended one's last state)
 
-Errors (``server.errors``): every error body has ``detail`` and a human ``message``, and
+Errors (``soda_lab.errors``): every error body has ``detail`` and a human ``message``, and
 ``field`` where the problem is one field; validation errors (422) list ``detail`` entries
 with ``loc`` (the field) and ``msg`` (the problem), and ``message`` joins them in one line.
 
 Access: with a ``token``, every request (pages, REST, events, websockets) must carry it as
 ``Authorization: Bearer T``, ``?token=T`` or the ``soda_token`` cookie, which the app sets
-when a request came with a valid ``?token=``. Before any of that, ``server.security``
+when a request came with a valid ``?token=``. Before any of that, ``soda_lab.security``
 refuses foreign ``Host`` names, cross-site state changes and websockets, and bodies over
-their route's limit; ``server.faults`` answers a full disk with 507 and documents every
+their route's limit; ``soda_lab.faults`` answers a full disk with 507 and documents every
 error answer in the schema (``docs/security.md`` has the whole model).
 """
 
@@ -62,31 +62,36 @@ from urllib.parse import parse_qs
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from soda_lab import faults
+from soda_lab import models as m
+from soda_lab.api import demo as api_demo
+from soda_lab.api import editor as api_editor
+from soda_lab.api import lab as lab_api
+from soda_lab.api import maps as maps_api
+from soda_lab.api import records as records_api
+from soda_lab.api import runs as runs_api
+from soda_lab.api import scene as scene_api
+from soda_lab.api.maps import MAX_UPLOAD_BYTES
+from soda_lab.errors import ApiError, error_body, validation_body
+from soda_lab.runs.kinds import KINDS
+from soda_lab.runs.manager import RunManager
+from soda_lab.scene.feeder import SceneFeeder
+from soda_lab.security import LOOPBACK_HOSTS, TEST_HOST, SecurityGate
+from soda_lab.store import MapStore, Store
 from starlette.datastructures import Headers, MutableHeaders
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 import soda
-from server import faults
-from server import models as m
-from server.api import demo as api_demo
-from server.api import editor as api_editor
-from server.api import lab as lab_api
-from server.api import maps as maps_api
-from server.api import records as records_api
-from server.api import runs as runs_api
-from server.api import scene as scene_api
-from server.api.maps import MAX_UPLOAD_BYTES
-from server.errors import ApiError, error_body, validation_body
-from server.runs.kinds import KINDS
-from server.runs.manager import RunManager
-from server.scene.feeder import SceneFeeder
-from server.security import LOOPBACK_HOSTS, TEST_HOST, SecurityGate
-from server.store import MapStore, Store
 from soda.sim.grid import MapError
 
 log = logging.getLogger("soda.server")
 
-WEB_ASSETS = Path(__file__).resolve().parents[1] / "web_assets"
+_HERE = Path(__file__).resolve().parent
+WEB_ASSETS = (
+    _HERE / "web_assets" if (_HERE / "web_assets").is_dir() else _HERE.parent / "web_assets"
+)
+"""The pages: ``soda_lab/web_assets`` in an installed wheel, the repository's ``web_assets/``
+beside ``server/`` in a checkout."""
 TOKEN_COOKIE = "soda_token"
 
 
@@ -212,13 +217,13 @@ def create_app(
 
     Args:
         token: when set, every request must carry it (see the module docstring).
-        scene: True: a ``server.scene.scene.LabScene`` if it imports and starts (else none);
+        scene: True: a ``soda_lab.scene.scene.LabScene`` if it imports and starts (else none);
             False: none; any other object with ``set_map`` and ``update``: that one.
         max_concurrent: most runs with a live worker (default ``os.cpu_count()``).
         checkpoint_every_s: seconds between two scheduled checkpoints of a run.
         max_upload_bytes: larger map uploads are refused with 413.
         scene_hz: most scene updates per second (``LabScene(max_hz=...)``).
-        allowed_hosts: the names the ``Host`` header may carry (``server.security``);
+        allowed_hosts: the names the ``Host`` header may carry (``soda_lab.security``);
             default: the loopback names and TestClient's.
         close_on_shutdown: the ASGI lifespan's end stops everything (``app.state.close``);
             False for hosts that cycle the lifespan (schemathesis does per test): then the
@@ -236,7 +241,7 @@ def create_app(
     lab_scene: Any = None
     if scene is True:
         try:
-            from server.scene.scene import LabScene
+            from soda_lab.scene.scene import LabScene
 
             def load_for_scene(name: str) -> Any:
                 try:
@@ -325,7 +330,7 @@ def create_app(
 
     if lab_scene is not None and scene is True:
         try:
-            from server.scene.relay import mount_viser
+            from soda_lab.scene.relay import mount_viser
 
             mount_viser(app, lab_scene)
         except Exception as exc:

@@ -9,7 +9,7 @@ anything starts, so a busy port fails at once with a clear message (uvicorn is h
 bound socket: no race, and never a silent move to another port). One uvicorn worker, no
 reload: the run manager and the viser scene live in this one process. Requests for another
 host name than the bound address's, loopback's or ``--allow-host``'s are refused
-(``server.security``).
+(``soda_lab.security``).
 """
 
 from __future__ import annotations
@@ -87,14 +87,16 @@ def bind_socket(host: str, port: int) -> socket.socket:
         raise OSError(
             f"cannot listen on {host}:{port}: {exc.strerror or exc} (is another server using it? pick another --port)"
         ) from None
+    # Listen now, so a client that reads the printed URL is queued by the kernel while the
+    # app starts (viser, the store) instead of refused (seen in a loaded test run).
+    sock.listen(2048)
     sock.set_inheritable(True)
     return sock
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
-
-    from server.app import create_app
+    from soda_lab.app import create_app
 
     if not 0 <= args.port <= 65535:
         print(f"soda: error: --port must be 0-65535, got {args.port}", file=sys.stderr)
@@ -114,7 +116,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         sock.close()
         return 2
     port = sock.getsockname()[1]
-    from server.security import default_allowed_hosts
+    from soda_lab.security import default_allowed_hosts
 
     app = create_app(
         args.data,

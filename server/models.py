@@ -8,7 +8,7 @@ is one navigation agent (A1, TF or A0) learning a start -> goal task (Ch. 6); an
 run is one ``soda experiment`` (tf|hc, and tmaze|ablation|aces where those are installed).
 
 Every kind of run here has one ``*Params`` model and one ``*Create`` body; the registry
-``server.runs.kinds.KINDS`` ties each to its run class, default speed and capabilities, and builds
+``soda_lab.runs.kinds.KINDS`` ties each to its run class, default speed and capabilities, and builds
 the ``RunCreate`` union from them (a new kind needs no create model: the registry makes one).
 
 This module imports only pydantic: the spawned workers import it too.
@@ -363,7 +363,7 @@ class Metrics(BaseModel):
 
 
 class KindInfo(BaseModel):
-    """One entry of ``server.runs.kinds.KINDS`` (``KindSpec.info``)."""
+    """One entry of ``soda_lab.runs.kinds.KINDS`` (``KindSpec.info``)."""
 
     kind: str
     label: str = Field(description="What the robot does, for a menu.")

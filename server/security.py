@@ -28,10 +28,10 @@ covers websockets too) applies, in this order:
 
 Every refusal is JSON like the API's other errors: ``detail`` and a human ``message``.
 
-``relay_only`` guards viser's own server (``server.scene.LabScene``): viser 1.1 serves its
+``relay_only`` guards viser's own server (``soda_lab.scene.LabScene``): viser 1.1 serves its
 client and the scene's websocket on a second port of its own with no access check, so
 while the scene is built every request to that port must carry ``RELAY_HEADER`` with a
-secret only this process knows (``server.scene.relay`` sends it); all others get 403.
+secret only this process knows (``soda_lab.scene.relay`` sends it); all others get 403.
 """
 
 from __future__ import annotations
@@ -320,7 +320,7 @@ def relay_secret() -> str:
 def relay_only(secret: str) -> Iterator[None]:
     """While viser's server is built (``with relay_only(s): viser.ViserServer(...)``), give
     the websockets server it starts a first check: the request must carry
-    ``RELAY_HEADER: secret`` (the relay's, ``server.scene.relay``), else 403.
+    ``RELAY_HEADER: secret`` (the relay's, ``soda_lab.scene.relay``), else 403.
 
     Plumbing: viser 1.1 has no hook for this, so ``websockets.asyncio.server.serve`` is
     wrapped for the moment viser's thread calls it (the constructor waits for that call)."""

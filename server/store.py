@@ -44,10 +44,10 @@ from typing import Any
 
 import numpy as np
 import yaml
+from soda_lab.errors import ApiError
+from soda_lab.models import MAP_NAME_PATTERN
 
 import soda
-from server.errors import ApiError
-from server.models import MAP_NAME_PATTERN
 from soda.sim import map_checks
 from soda.sim.grid import FREE, OCCUPIED, UNKNOWN, MapError, OccupancyGrid
 from soda.sim.mapio import (

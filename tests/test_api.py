@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 from PIL import Image
+from soda_lab.app import create_app
 
-from server.app import create_app
 from soda.sim.mapio import load_map
 
 SNAPSHOT_KEYS = {

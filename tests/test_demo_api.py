@@ -1,4 +1,4 @@
-"""The teaching demos' REST endpoints (``server.api.demo``), in process (TestClient).
+"""The teaching demos' REST endpoints (``soda_lab.api.demo``), in process (TestClient).
 
 Real runs made through the lab's own API (spawned workers, a few seconds each): an explore
 run (the GNG), an options run (learned A1 options: TF and HC) and a navigate run (a learned
@@ -16,8 +16,8 @@ import time
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from soda_lab.app import create_app
 
-from server.app import create_app
 from soda.learn.activation_map import activation_map
 from soda.learn.gng import HomeostaticGNG
 from soda.sim.mapio import load_map

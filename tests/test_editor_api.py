@@ -1,4 +1,4 @@
-"""The map editor's endpoints (``server.api.editor``) in process (TestClient).
+"""The map editor's endpoints (``soda_lab.api.editor``) in process (TestClient).
 
 Save (201 new, 200 replaced keeping a version), never over a built-in (403), ask before
 replacing (409), refuse bad content with 422 naming the field, validate without saving, the
@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 from PIL import Image
+from soda_lab.app import create_app
 
-from server.app import create_app
 from soda.sim.grid import OCCUPIED, OccupancyGrid
 from soda.sim.mapio import load_map
 from soda.sim.world import BatchWorld

@@ -1,13 +1,12 @@
-"""One error model (``server.errors``): every error answer has ``detail`` and a human
+"""One error model (``soda_lab.errors``): every error answer has ``detail`` and a human
 ``message``, and ``field`` (the path) where the problem is one field."""
 
 from __future__ import annotations
 
 import pytest
 from fastapi.testclient import TestClient
-
-from server.app import create_app
-from server.errors import ApiError, field_path, validation_body
+from soda_lab.app import create_app
+from soda_lab.errors import ApiError, field_path, validation_body
 
 RUN = "0123456789ab"
 

@@ -20,10 +20,9 @@ import time
 
 import pytest
 from fastapi.testclient import TestClient
-
-from server.app import create_app
-from server.runs import worker
-from server.runs.worker import latest_checkpoint
+from soda_lab.app import create_app
+from soda_lab.runs import worker
+from soda_lab.runs.worker import latest_checkpoint
 
 DEV_FULL = "/dev/full"
 WALK = {"kind": "walk", "speed": "x1", "params": {"steps": 100_000, "figures": False}}

@@ -1,14 +1,13 @@
-"""The registry of run kinds (``server.runs.kinds``): the one list every other part reads."""
+"""The registry of run kinds (``soda_lab.runs.kinds``): the one list every other part reads."""
 
 from __future__ import annotations
 
 import pytest
 from fastapi.testclient import TestClient
 from pydantic import BaseModel, Field, TypeAdapter, ValidationError
-
-from server.app import create_app
-from server.runs.base import LabRun
-from server.runs.kinds import KINDS, KindSpec, RunCreate
+from soda_lab.app import create_app
+from soda_lab.runs.base import LabRun
+from soda_lab.runs.kinds import KINDS, KindSpec, RunCreate
 
 
 @pytest.fixture(scope="module")

@@ -16,10 +16,10 @@ import time
 
 import pytest
 from fastapi.testclient import TestClient
+from soda_lab.app import create_app
+from soda_lab.models import EXPERIMENT_MAPS, EXPERIMENTS, OptionsParams
+from soda_lab.runs.worker import OptionsRun, latest_checkpoint, write_checkpoint
 
-from server.app import create_app
-from server.models import EXPERIMENT_MAPS, EXPERIMENTS, OptionsParams
-from server.runs.worker import OptionsRun, latest_checkpoint, write_checkpoint
 from soda.sim.mapio import load_map
 
 STEP_M = 0.025  # one A0 drive step (0.25 m/s x 0.1 s)

@@ -12,6 +12,8 @@ import math
 import time
 
 import pytest
+from soda_lab.models import NavigateParams
+from soda_lab.runs.worker import NavigateRun, latest_checkpoint, navigation_task, write_checkpoint
 from test_lab_kinds import (
     STEP_M,
     _artifacts,
@@ -22,8 +24,6 @@ from test_lab_kinds import (
     wait_for,
 )
 
-from server.models import NavigateParams
-from server.runs.worker import NavigateRun, latest_checkpoint, navigation_task, write_checkpoint
 from soda.learn.gng import HomeostaticGNG
 from soda.learn.navigation import NavigationAgent
 from soda.learn.options import Percept

@@ -9,7 +9,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 SERVER = ROOT / "server"
 MAX_LINES = 800
-TOO_LONG_FOR_NOW = {"server.api.demo"}
+TOO_LONG_FOR_NOW = {"soda_lab.api.demo"}
 """Modules still over the limit: the teaching demo's router, which the option engine's
 rewrite (issue 8) is changing at the same time; split it once that has landed."""
 
@@ -17,7 +17,7 @@ rewrite (issue 8) is changing at the same time; split it once that has landed.""
 def _modules() -> dict[str, Path]:
     out = {}
     for p in sorted(SERVER.rglob("*.py")):
-        parts = p.relative_to(ROOT).with_suffix("").parts
+        parts = ("soda_lab", *p.relative_to(SERVER).with_suffix("").parts)  # its import name
         name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
         out[name] = p
     return out
@@ -34,7 +34,7 @@ def _imports(name: str, path: Path, known: set[str]) -> list[tuple[str, list[str
             if node.module in known:
                 names = [a.name for a in node.names]
                 subs = [f"{node.module}.{n}" for n in names if f"{node.module}.{n}" in known]
-                if subs:  # from server.api import demo: the submodule is the import
+                if subs:  # from soda_lab.api import demo: the submodule is the import
                     out += [(s, [], node.lineno) for s in subs]
                     names = [n for n in names if f"{node.module}.{n}" not in known]
                 if names:
@@ -91,21 +91,21 @@ def test_no_server_module_is_much_over_800_lines() -> None:
 
 
 def test_every_server_import_names_a_module_of_this_tree() -> None:
-    # A stale path (e.g. ``from server import worker`` after a move) would be found through
+    # A stale path (e.g. ``from soda_lab import worker`` after a move) would be found through
     # another checkout on the path, or fail only when a worker starts.
     mods = _modules()
     dangling = []
     for name, path in mods.items():
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                if node.module.split(".")[0] != "server":
+                if node.module.split(".")[0] != "soda_lab":
                     continue
                 for a in node.names:
                     full = f"{node.module}.{a.name}"
-                    if node.module not in mods or (node.module == "server" and full not in mods):
+                    if node.module not in mods or (node.module == "soda_lab" and full not in mods):
                         dangling.append(f"{name}:{node.lineno} from {node.module} import {a.name}")
             elif isinstance(node, ast.Import):
                 for a in node.names:
-                    if a.name.split(".")[0] == "server" and a.name not in mods:
+                    if a.name.split(".")[0] == "soda_lab" and a.name not in mods:
                         dangling.append(f"{name}:{node.lineno} import {a.name}")
     assert dangling == []

@@ -17,9 +17,9 @@ import math
 
 import numpy as np
 import pytest
+from soda_lab.models import NavigateParams
+from soda_lab.runs.navigate import NavigateRun, navigation_task
 
-from server.models import NavigateParams
-from server.runs.navigate import NavigateRun, navigation_task
 from soda.experiments import e5_1_trajectory_following as e51
 from soda.learn.action_stats import ActionStats
 from soda.learn.explore import ExploreConfig, explore

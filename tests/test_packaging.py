@@ -52,6 +52,10 @@ CHECK = textwrap.dedent(
     a1.reset(seed=0)
     obs, reward, terminated, truncated, info = a1.step(0)
     assert info["tau"] >= 1 and reward == sum(info["rewards"])
+    # The lab installs as soda_lab (never a generic top-level "server"), with its pages.
+    assert not (site / "server").exists()
+    assert (site / "soda_lab" / "app.py").is_file()
+    assert (site / "soda_lab" / "web_assets" / "index.html").is_file()
     print("wheel ok", soda.__file__)
     """
 )
@@ -61,9 +65,17 @@ def test_every_package_folder_is_in_the_wheel_list():
     """``[tool.setuptools] packages`` is written out (soda._maps is mapped from maps/): a new
     package folder must be added there, or the wheel would silently lack it."""
     listed = set(PYPROJECT["tool"]["setuptools"]["packages"])
-    found = set(find_packages(ROOT, include=["soda*", "server*"]))
-    assert found | {"soda._maps"} == listed
-    assert PYPROJECT["tool"]["setuptools"]["package-dir"] == {"soda._maps": "maps"}
+    found = set(find_packages(ROOT, include=["soda*"]))
+    # The lab's folder server/ installs as soda_lab (a name that cannot collide).
+    found |= {
+        "soda_lab" + p.removeprefix("server") for p in find_packages(ROOT, include=["server*"])
+    }
+    assert found | {"soda._maps", "soda_lab.web_assets"} == listed
+    assert PYPROJECT["tool"]["setuptools"]["package-dir"] == {
+        "soda._maps": "maps",
+        "soda_lab": "server",
+        "soda_lab.web_assets": "web_assets",
+    }
 
 
 def test_core_dependencies_leave_the_lab_out():

@@ -1,4 +1,4 @@
-"""Runs as records (``server.api.records``): names and tags, filters, deletion, comparison,
+"""Runs as records (``soda_lab.api.records``): names and tags, filters, deletion, comparison,
 the greedy episode, the store's migration of an older database, and the worded errors.
 
 Real spawned workers on tiny runs: one explore run (3000 steps) whose GNG three navigate
@@ -15,10 +15,9 @@ import sqlite3
 
 import numpy as np
 import pytest
+from soda_lab.api.records import mean_se, smoothed
+from soda_lab.store import Store
 from test_lab_kinds import create, ended, live_lab, wait_for
-
-from server.api.records import mean_se, smoothed
-from server.store import Store
 
 
 @pytest.fixture(scope="module")
@@ -335,7 +334,8 @@ def test_an_older_database_gains_name_and_tags(tmp_path):
 
 
 def test_trail_coverage_by_hand():
-    from server.runs.walk import trail_coverage
+    from soda_lab.runs.walk import trail_coverage
+
     from soda.sim.grid import FREE, OCCUPIED, OccupancyGrid
 
     cells = np.full((8, 8), FREE, np.uint8)  # 4 m x 4 m at 0.5 m: 16 squares of 1 m

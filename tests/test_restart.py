@@ -22,10 +22,10 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
+from soda_lab.models import ExploreParams, WalkParams
+from soda_lab.runs.worker import ExploreRun, WalkRun, latest_checkpoint, write_checkpoint
+from soda_lab.store import Store
 
-from server.models import ExploreParams, WalkParams
-from server.runs.worker import ExploreRun, WalkRun, latest_checkpoint, write_checkpoint
-from server.store import Store
 from soda.learn.explore import explore
 from soda.learn.gng import HomeostaticGNG
 from soda.sim.mapio import load_map

@@ -24,7 +24,7 @@ from hypothesis.extra.numpy import arrays
 
 pytest.importorskip("viser")
 
-from server.scene.geometry import (
+from soda_lab.scene.geometry import (
     beam_angles,
     boxes_mesh,
     laser_fan,
@@ -32,8 +32,9 @@ from server.scene.geometry import (
     occupied_rectangles,
     polar_polygon,
 )
-from server.scene.scene import LabScene
-from server.security import RELAY_HEADER
+from soda_lab.scene.scene import LabScene
+from soda_lab.security import RELAY_HEADER
+
 from soda.sim.mapio import load_map
 
 
@@ -341,8 +342,7 @@ def relay_app(scene: LabScene):
     """A tiny FastAPI app with the relay mounted, served by uvicorn on a free port."""
     import uvicorn
     from fastapi import FastAPI
-
-    from server.scene.relay import mount_viser
+    from soda_lab.scene.relay import mount_viser
 
     app = FastAPI()
     mount_viser(app, scene, token="s3cret")

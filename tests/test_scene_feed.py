@@ -1,6 +1,6 @@
 """What the live scene shows: the snapshot channel, the feeder and ``GET /api/scene``.
 
-- the channel (``server.scene.channel``) never blocks its reader, even on half a frame
+- the channel (``soda_lab.scene.channel``) never blocks its reader, even on half a frame
   left by a worker that exited in the middle of writing one (the cause of the frozen
   scene), keeps the newest snapshot and delivers the last one;
 - the freeze sequence with real workers: an A1 navigate run that finishes at speed
@@ -20,15 +20,14 @@ import time
 
 import numpy as np
 import pytest
-from test_lab_kinds import create, live_lab, wait_for
-
-from server.scene.channel import (
+from soda_lab.scene.channel import (
     HEADER,
     TAG_SNAPSHOT,
     SnapshotReceiver,
     SnapshotSender,
     read_final_snapshot,
 )
+from test_lab_kinds import create, live_lab, wait_for
 
 
 class _Conn:

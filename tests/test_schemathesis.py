@@ -1,6 +1,6 @@
 """Schemathesis against the app's own ``/openapi.json`` (in process, ASGI): every operation,
 every check: no 5xx, every status code and body as the schema documents them (errors
-included: ``server.faults.ErrorBody``), content types and headers conformant, invalid data
+included: ``soda_lab.faults.ErrorBody``), content types and headers conformant, invalid data
 refused, unsupported methods answered 405 with a matching ``Allow``.
 
 One check is left out: ``positive_data_acceptance`` (ST202, "schema-valid request
@@ -28,8 +28,7 @@ import pytest
 import schemathesis
 from hypothesis import HealthCheck, settings
 from schemathesis.specs.openapi.checks import positive_data_acceptance
-
-from server.app import create_app
+from soda_lab.app import create_app
 
 _DATA = tempfile.mkdtemp(prefix="soda-schemathesis-")
 _APP = create_app(

@@ -24,10 +24,10 @@ import pytest
 import uvicorn
 from fastapi.testclient import TestClient
 from PIL import Image
+from soda_lab.app import create_app
+from soda_lab.security import BODY_LIMIT, RELAY_HEADER, default_allowed_hosts
 from starlette.websockets import WebSocketDisconnect
 
-from server.app import create_app
-from server.security import BODY_LIMIT, RELAY_HEADER, default_allowed_hosts
 from soda.sim import map_checks
 from soda.sim.grid import MapError
 from soda.sim.mapio import MAX_YAML_BYTES, load_map, load_yaml
@@ -302,10 +302,9 @@ def test_viser_port_answers_only_the_relay():
     import asyncio
 
     import viser
+    from soda_lab.scene.scene import LabScene
     from websockets.asyncio.client import connect
     from websockets.exceptions import InvalidStatus
-
-    from server.scene.scene import LabScene
 
     scene = LabScene()
     try:

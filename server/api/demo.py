@@ -1,7 +1,7 @@
 """The teaching demos' endpoints (issue 7): units, activation maps, options from a click.
 
 ``build_router(store, maps, manager)`` returns an ``APIRouter`` (prefix ``/api``) that
-``server.app.create_app`` includes. The page is ``web_assets/demo.html``.
+``soda_lab.app.create_app`` includes. The page is ``web_assets/demo.html``.
 
 Endpoints (poses are ``x`` m, ``y`` m, ``theta_deg`` degrees counter-clockwise from +x)::
 
@@ -52,8 +52,8 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from fastapi import APIRouter, Query
 from pydantic import BaseModel, Field
+from soda_lab.errors import ApiError
 
-from server.errors import ApiError
 from soda.learn.activation_map import (
     DEFAULT_HEADINGS,
     ActivationField,
@@ -169,7 +169,7 @@ class _RunDemo:
 
 
 def _latest_checkpoint_dir(run_dir: Path) -> Path | None:
-    from server.runs.base import latest_checkpoint
+    from soda_lab.runs.base import latest_checkpoint
 
     found = latest_checkpoint(run_dir)
     return found[0] if found else None
@@ -996,9 +996,9 @@ def build_router(store: Any, maps: Any, manager: Any) -> APIRouter:
 
 
 def _task_of(d: _RunDemo) -> Any:
-    """The navigate run's task, as the run built it (``server.runs.navigate``)."""
-    from server.models import NavigateParams
-    from server.runs.navigate import navigation_task
+    """The navigate run's task, as the run built it (``soda_lab.runs.navigate``)."""
+    from soda_lab.models import NavigateParams
+    from soda_lab.runs.navigate import navigation_task
 
     return navigation_task(d.grid, NavigateParams(**d.config))
 

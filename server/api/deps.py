@@ -1,4 +1,4 @@
-"""The lab's parts as FastAPI dependencies, read from ``app.state`` (``server.app`` sets them).
+"""The lab's parts as FastAPI dependencies, read from ``app.state`` (``soda_lab.app`` sets them).
 
 A route asks for what it uses: ``store: StoreDep``, ``maps: MapsDep``, ``manager:
 ManagerDep``, ``feeder: FeederDep`` (None without a live scene), ``scene: SceneDep``.
@@ -10,9 +10,8 @@ import threading
 from typing import Annotated, Any
 
 from fastapi import Depends, Request
-
-from server.runs.manager import RunManager
-from server.store import MapStore, Store
+from soda_lab.runs.manager import RunManager
+from soda_lab.store import MapStore, Store
 
 
 def get_store(request: Request) -> Store:

@@ -1,7 +1,7 @@
 """The map editor's endpoints (issue 7): save a drawn map, validate it, preview the laser.
 
 ``build_router(store, maps, manager)`` returns an ``APIRouter`` (prefix ``/api``) that
-``server.app.create_app`` includes. The page is ``web_assets/editor.html``.
+``soda_lab.app.create_app`` includes. The page is ``web_assets/editor.html``.
 
 Endpoints (bodies and answers in ``/openapi.json``)::
 
@@ -17,7 +17,7 @@ Endpoints (bodies and answers in ``/openapi.json``)::
     GET    /api/maps/{name}/versions      the kept versions of a user map (oldest first)
     GET    /api/maps/{name}/download      a zip of NAME.yaml + NAME.pgm (?version=N: a kept one)
 
-A draft's ``grid`` is what ``GET /api/maps/{name}`` answers (``server.store.grid_rle``:
+A draft's ``grid`` is what ``GET /api/maps/{name}`` answers (``soda_lab.store.grid_rle``:
 ``{"encoding": "rle", "rows", "cols", "rle": [value, count, ...]}``, row-major from the
 bottom row, values 0 free, 1 occupied, 2 unknown), or ``{"encoding": "base64", "rows",
 "cols", "data"}`` with one byte per cell in the same order.
@@ -28,7 +28,7 @@ refused with 422 listing every error by field (``["body", "starts", "a"]``), war
 come back with the saved map. An overwritten user map is kept as a version
 (``MapStore.save_grid``); a failed save leaves the old map untouched.
 
-Errors: as the rest of the API (``server.app``): every 4xx carries ``detail``; 422s list
+Errors: as the rest of the API (``soda_lab.app``): every 4xx carries ``detail``; 422s list
 ``{"loc", "msg", "type"}`` entries and ``message`` joins them in one line.
 """
 
@@ -53,14 +53,14 @@ import yaml
 from fastapi import APIRouter, Body, File, Form, Query, UploadFile
 from fastapi.responses import JSONResponse, Response
 from pydantic import BaseModel, ConfigDict, Field
+from soda_lab.errors import error_response, unprocessable_many
+from soda_lab.store import MapConflict, MapFieldError, grid_rle
 
-from server.errors import error_response, unprocessable_many
-from server.store import MapConflict, MapFieldError, grid_rle
 from soda.sim import map_checks
 from soda.sim.grid import FREE, UNKNOWN, MapError, OccupancyGrid
 from soda.sim.mapio import load_yaml
 
-MAX_BODY_BYTES = 20 * 1024 * 1024  # as the lab's map upload (server.app.MAX_UPLOAD_BYTES)
+MAX_BODY_BYTES = 20 * 1024 * 1024  # as the lab's map upload (soda_lab.app.MAX_UPLOAD_BYTES)
 MANAGED_META = (
     "name",
     "description",
@@ -141,7 +141,7 @@ class ScanRequest(_Strict):
     robot_radius_m: float | None = Field(None, gt=0, le=map_checks.MAX_ROBOT_RADIUS_M)
 
 
-# -- plumbing: errors shaped like server.app's -----------------------------------------------
+# -- plumbing: errors shaped like soda_lab.app's -----------------------------------------------
 
 
 class Unprocessable(Exception):

@@ -5,10 +5,9 @@ from __future__ import annotations
 from typing import Any
 
 from fastapi import APIRouter
-
-from server import models as m
-from server.api.deps import ManagerDep, StoreDep
-from server.runs.kinds import KINDS
+from soda_lab import models as m
+from soda_lab.api.deps import ManagerDep, StoreDep
+from soda_lab.runs.kinds import KINDS
 
 router = APIRouter(prefix="/api")
 
@@ -20,6 +19,6 @@ def health(store: StoreDep, manager: ManagerDep) -> dict[str, Any]:
 
 @router.get("/kinds", response_model=m.KindList, tags=["runs"])
 def kinds() -> dict[str, Any]:
-    """The kinds of run (``server.runs.kinds``), each with its params' JSON schema, defaults
+    """The kinds of run (``soda_lab.runs.kinds``), each with its params' JSON schema, defaults
     (thesis values) and capabilities."""
     return {"kinds": [spec.info() for spec in KINDS.values()]}

@@ -1,5 +1,5 @@
 """``/api/maps``: list, read, upload and delete maps (the editor's routes, which save drawn
-maps, are ``server.api.editor``; both read and write the same ``server.store.MapStore``)."""
+maps, are ``soda_lab.api.editor``; both read and write the same ``soda_lab.store.MapStore``)."""
 
 from __future__ import annotations
 
@@ -10,16 +10,16 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, File, Form, Request, UploadFile
 from fastapi.responses import JSONResponse, Response
+from soda_lab import models as m
+from soda_lab.api.deps import MapsDep, StoreDep
+from soda_lab.errors import ApiError, error_response, unprocessable
+from soda_lab.store import MapStore, grid_png, grid_rle
 
-from server import models as m
-from server.api.deps import MapsDep, StoreDep
-from server.errors import ApiError, error_response, unprocessable
-from server.store import MapStore, grid_png, grid_rle
 from soda.sim.grid import MapError
 
 MAX_UPLOAD_BYTES = 20 * 1024 * 1024
 """Largest map upload (image + YAML); ``create_app(max_upload_bytes=...)`` lowers the limit
-on declared lengths (``server.app.UploadLimit``)."""
+on declared lengths (``soda_lab.app.UploadLimit``)."""
 
 router = APIRouter(prefix="/api", tags=["maps"])
 

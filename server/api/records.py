@@ -1,8 +1,8 @@
 """Runs as records (issue 16): names and tags, deletion, comparison, a greedy episode.
 
-``router`` (prefix ``/api``) is included by ``server.app.create_app``; its routes find the
-store, maps and run manager on ``app.state`` (``server.api.deps``). The filters of ``GET
-/api/runs`` and the create body's name and tags are ``server.api.runs``'s.
+``router`` (prefix ``/api``) is included by ``soda_lab.app.create_app``; its routes find the
+store, maps and run manager on ``app.state`` (``soda_lab.api.deps``). The filters of ``GET
+/api/runs`` and the create body's name and tags are ``soda_lab.api.runs``'s.
 
 Endpoints::
 
@@ -45,12 +45,11 @@ from typing import Annotated, Any
 import numpy as np
 from fastapi import APIRouter, Body, Query
 from fastapi.responses import Response
-
-from server import models as m
-from server.api.deps import ManagerDep, MapsDep, StoreDep
-from server.api.runs import END_STATUSES, run_or_404, run_out, unique
-from server.errors import ApiError, unprocessable
-from server.runs.kinds import KINDS
+from soda_lab import models as m
+from soda_lab.api.deps import ManagerDep, MapsDep, StoreDep
+from soda_lab.api.runs import END_STATUSES, run_or_404, run_out, unique
+from soda_lab.errors import ApiError, unprocessable
+from soda_lab.runs.kinds import KINDS
 
 PLUMBING_PARAMS = frozenset({"gng_run", "chunk", "figures", "history_every", "pose_every"})
 """Params that do not make two runs' configurations differ (``compare``'s groups)."""
@@ -203,7 +202,8 @@ def compare_csv(doc: dict[str, Any]) -> str:
 
 def greedy_episode(row: dict[str, Any], run_dir: Any, grid: Any) -> dict[str, Any]:
     """One greedy episode of a navigate run's saved agent (see the module docstring)."""
-    from server.runs.navigate import navigation_task
+    from soda_lab.runs.navigate import navigation_task
+
     from soda.learn.gng import HomeostaticGNG
     from soda.learn.navigation import NavigationAgent
     from soda.learn.options import Percept

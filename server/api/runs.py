@@ -1,6 +1,6 @@
 """``/api/runs``: create, list, read and control runs; their metrics, artifacts and events.
 
-Names, tags, deletion, comparison and the greedy episode are ``server.api.records``."""
+Names, tags, deletion, comparison and the greedy episode are ``soda_lab.api.records``."""
 
 from __future__ import annotations
 
@@ -16,13 +16,13 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Query, Request
 from fastapi.responses import FileResponse, JSONResponse, Response, StreamingResponse
+from soda_lab import models as m
+from soda_lab.api.deps import ClosedDep, ManagerDep, MapsDep, StoreDep
+from soda_lab.errors import ApiError, error_response, unprocessable
+from soda_lab.runs.kinds import KINDS, RunCreate
+from soda_lab.runs.manager import RunManager
+from soda_lab.store import MapStore, Store
 
-from server import models as m
-from server.api.deps import ClosedDep, ManagerDep, MapsDep, StoreDep
-from server.errors import ApiError, error_response, unprocessable
-from server.runs.kinds import KINDS, RunCreate
-from server.runs.manager import RunManager
-from server.store import MapStore, Store
 from soda.sim.grid import MapError
 
 ARTIFACT_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,200}$")

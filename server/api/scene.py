@@ -6,11 +6,10 @@ import time
 from typing import Any
 
 from fastapi import APIRouter
-
-from server import models as m
-from server.api.deps import FeederDep, ManagerDep, SceneDep
-from server.api.runs import run_or_404
-from server.errors import error_response
+from soda_lab import models as m
+from soda_lab.api.deps import FeederDep, ManagerDep, SceneDep
+from soda_lab.api.runs import run_or_404
+from soda_lab.errors import error_response
 
 WATCH_WAIT_S = 2.0
 """How long ``POST /api/scene/watch`` waits for the scene to show the run it was told to."""

@@ -3,6 +3,6 @@
 (``base.LabRun``), the registry of kinds (``kinds.KINDS``) and one module per kind
 (``walk``: walk and explore, ``options``, ``navigate``, ``experiment``).
 
-This package imports nothing of ``server.api`` or ``server.scene`` except the snapshot
-channel the worker writes to (``server.scene.channel``).
+This package imports nothing of ``soda_lab.api`` or ``soda_lab.scene`` except the snapshot
+channel the worker writes to (``soda_lab.scene.channel``).
 """

@@ -1,4 +1,4 @@
-"""The interface every lab run kind implements, and its checkpoint folders (see ``server.runs.worker``)."""
+"""The interface every lab run kind implements, and its checkpoint folders (see ``soda_lab.runs.worker``)."""
 
 from __future__ import annotations
 

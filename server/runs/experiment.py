@@ -11,11 +11,11 @@ import traceback
 from pathlib import Path
 from typing import Any, ClassVar
 
-from server.models import (
+from soda_lab.models import (
     EXPERIMENT_MAPS,
     ExperimentParams,
 )
-from server.runs.base import (
+from soda_lab.runs.base import (
     TARGET_CHUNK_S,
     LabRun,
     read_state_json,

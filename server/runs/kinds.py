@@ -1,7 +1,7 @@
 """The registry of run kinds: one ``KindSpec`` per kind, read by everything that lists kinds.
 
-A kind is its params model (``server.models``), its run class (``server.runs.*``, the
-``LabRun`` interface of ``server.runs.base``), its default speed and its capabilities:
+A kind is its params model (``soda_lab.models``), its run class (``soda_lab.runs.*``, the
+``LabRun`` interface of ``soda_lab.runs.base``), its default speed and its capabilities:
 whether it can be paused, single-stepped and have its speed changed. The request body
 union (``RunCreate``), the run manager, the worker, the controls' refusals, ``GET
 /api/kinds`` and the lab page (which builds its kind menu, hints and buttons from that
@@ -17,13 +17,12 @@ from dataclasses import dataclass
 from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, Field, create_model
-
-from server import models as m
-from server.runs.base import LabRun
-from server.runs.experiment import ExperimentRun
-from server.runs.navigate import NavigateRun
-from server.runs.options import OptionsRun
-from server.runs.walk import ExploreRun, WalkRun
+from soda_lab import models as m
+from soda_lab.runs.base import LabRun
+from soda_lab.runs.experiment import ExperimentRun
+from soda_lab.runs.navigate import NavigateRun
+from soda_lab.runs.options import OptionsRun
+from soda_lab.runs.walk import ExploreRun, WalkRun
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ Life of a run (statuses as the API shows them)::
   keeps its slot (its process and state stay in memory). Further runs wait ``queued``, FIFO.
 - Workers are started only by the pump thread (one long-lived thread owns every process),
   with ``multiprocessing.get_context("spawn")`` (never fork a process that runs threads).
-- The pump drains every worker's status queue (``server.runs.worker`` documents the messages),
+- The pump drains every worker's status queue (``soda_lab.runs.worker`` documents the messages),
   writes status, progress (at most once a second per run, plus at every status change),
   heartbeats and metrics into the store, wakes the callers waiting for an ``ack``, notices
   workers that died without a word and starts queued runs. A worker killed by a signal
@@ -25,7 +25,7 @@ Life of a run (statuses as the API shows them)::
 - Controls (pause, resume, step, speed, stop) are put on the worker's control queue and
   wait for its ``ack`` (a few seconds at most), so after ``pause`` returns the step count no
   longer changes, and ``step`` returns the progress after exactly one primitive step.
-- Snapshots: each worker writes them to its own pipe (``server.scene.channel``); the
+- Snapshots: each worker writes them to its own pipe (``soda_lab.scene.channel``); the
   pump is the one reader of every pipe, never waits on one, and keeps each run's newest
   snapshot in memory (``snapshot_source``), which the app's scene feeder takes from there.
   When a run ends its pipe is read to the end before the worker leaves the table; the run's
@@ -54,13 +54,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from server.errors import ApiError
-from server.faults import RateLimitedLog
-from server.models import RESUMABLE_STATUSES, TERMINAL_STATUSES
-from server.runs.kinds import KINDS
-from server.runs.worker import latest_checkpoint
-from server.scene.channel import SnapshotReceiver
-from server.store import Store
+from soda_lab.errors import ApiError
+from soda_lab.faults import RateLimitedLog
+from soda_lab.models import RESUMABLE_STATUSES, TERMINAL_STATUSES
+from soda_lab.runs.kinds import KINDS
+from soda_lab.runs.worker import latest_checkpoint
+from soda_lab.scene.channel import SnapshotReceiver
+from soda_lab.store import Store
 
 log = logging.getLogger("soda.server")
 
@@ -496,7 +496,7 @@ class RunManager:
                 self._finalise(run_id, "failed", f"could not start: {type(exc).__name__}: {exc}")
 
     def _spawn(self, run_id: str, resume: bool, live: dict[str, Any]) -> None:
-        from server.runs import worker
+        from soda_lab.runs import worker
 
         row = self.store.get_run(run_id)
         if row is None:

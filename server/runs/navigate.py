@@ -10,18 +10,18 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
-
-from server.models import (
+from soda_lab.models import (
     NavigateParams,
 )
-from server.runs.base import TOP_N, StepDriver
-from server.runs.base import finite as _finite
-from server.runs.base import read_state_json as _read_state_json
-from server.runs.base import write_state_json as _write_state_json
-from server.runs.options import DSTATE_POINTS
-from server.runs.options import GNGPhaseRun as _GNGPhaseRun
-from server.runs.options import gng_run_problem as _gng_run_problem
-from server.runs.walk import ExploreRun
+from soda_lab.runs.base import TOP_N, StepDriver
+from soda_lab.runs.base import finite as _finite
+from soda_lab.runs.base import read_state_json as _read_state_json
+from soda_lab.runs.base import write_state_json as _write_state_json
+from soda_lab.runs.options import DSTATE_POINTS
+from soda_lab.runs.options import GNGPhaseRun as _GNGPhaseRun
+from soda_lab.runs.options import gng_run_problem as _gng_run_problem
+from soda_lab.runs.walk import ExploreRun
+
 from soda.learn.navigation import EPISODE_DEFINITIONS, NavigationAgent
 from soda.learn.options import Percept
 from soda.sim.env import NavTask, resolve_task

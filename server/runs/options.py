@@ -16,20 +16,20 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
-
-from server.models import (
+from soda_lab.models import (
     ExploreParams,
     OptionsParams,
 )
-from server.runs.base import (
+from soda_lab.runs.base import (
     TOP_N,
     LabRun,
     StepDriver,
     on_phase,
 )
-from server.runs.base import read_state_json as _read_state_json
-from server.runs.base import write_state_json as _write_state_json
-from server.runs.walk import ExploreRun
+from soda_lab.runs.base import read_state_json as _read_state_json
+from soda_lab.runs.base import write_state_json as _write_state_json
+from soda_lab.runs.walk import ExploreRun
+
 from soda.learn.gng import HomeostaticGNG
 from soda.learn.high_level import HC_LEARNED, ActionProgress, HighLevelActions
 from soda.learn.hill_climbing import HCParams
@@ -654,6 +654,6 @@ class OptionsRun(_GNGPhaseRun):
         fig.savefig(self.run_dir / "options.png", dpi=100)
 
 
-# The GNG-phase base, shared with the navigate kind (server.runs.navigate).
+# The GNG-phase base, shared with the navigate kind (soda_lab.runs.navigate).
 GNGPhaseRun = _GNGPhaseRun
 gng_run_problem = _gng_run_problem

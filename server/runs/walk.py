@@ -9,18 +9,18 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
-
-from server.models import (
+from soda_lab.models import (
     ExploreParams,
     WalkParams,
 )
-from server.runs.base import (
+from soda_lab.runs.base import (
     TOP_N,
     LabRun,
     finite,
     read_state_json,
     write_state_json,
 )
+
 from soda.learn.explore import DEFINITIONS as EXPLORE_DEFINITIONS
 from soda.learn.explore import ExploreConfig, Explorer, random_actions
 from soda.learn.features import top_n_indices

@@ -1,6 +1,6 @@
 """One run in one spawned process: the stepping loop, its controls and its checkpoints.
 
-Each kind of run is a class (its ``server.runs.kinds.KINDS`` entry names it) with the same small interface
+Each kind of run is a class (its ``soda_lab.runs.kinds.KINDS`` entry names it) with the same small interface
 (``LabRun``): ``step_chunk(n)`` advances exactly ``n`` primitive steps (fewer only at the
 end), ``checkpoint(folder)`` / ``restore(folder)`` save and load everything that determines
 the future, ``snapshot()`` is what a viewer sees, ``progress()`` what the run list shows,
@@ -8,7 +8,7 @@ the future, ``snapshot()`` is what a viewer sees, ``progress()`` what the run li
 artifacts. ``main`` drives any of them. Optional hooks: ``checkpoint_step()`` (the step
 the state a checkpoint writes belongs to), ``check_request`` (what the app checks at
 creation beyond the params model), ``close()`` (end helper threads and child processes
-before the worker exits). Which controls a kind refuses is its ``server.runs.kinds`` entry's.
+before the worker exits). Which controls a kind refuses is its ``soda_lab.runs.kinds`` entry's.
 
 Kinds: ``walk`` and ``explore`` (random walks), ``options`` (TF / HC / A1 option training on
 a frozen GNG, ``OptionsRun``: the options' own blocking ``run`` executes in a helper thread
@@ -18,7 +18,7 @@ goal task, ``NavigateRun``: the agent's episode loop runs behind the same gate, 
 steps are exact primitive steps too), ``experiment`` (one ``soda experiment`` in a helper
 thread; pause, step and speed are refused, stop ends it).
 
-The protocol with the server (``server.runs.manager``), all through ``multiprocessing`` queues:
+The protocol with the server (``soda_lab.runs.manager``), all through ``multiprocessing`` queues:
 
 - control (server -> worker, unbounded, few messages): ``{"cmd": "pause" | "resume" |
   "step" | "speed" | "stop" | "shutdown", "seq": int, "speed": "x1" | "x10" | "max"}``,
@@ -30,9 +30,9 @@ The protocol with the server (``server.runs.manager``), all through ``multiproce
   ``done`` (status ``finished`` | ``stopped`` | ``failed`` | ``interrupted``). Sent with
   ``put_nowait``; what does not fit waits in an outbox for the next chunk, so the learner
   never blocks on the server.
-- snapshots (worker -> viewer): a ``server.scene.channel`` pipe, at most ``SNAPSHOT_HZ``
+- snapshots (worker -> viewer): a ``soda_lab.scene.channel`` pipe, at most ``SNAPSHOT_HZ``
   a second, latest wins (a helper thread writes the newest; learning never waits for a
-  viewer). The dict is the scene contract (``server.scene.scene``); every ``PROTOTYPES_EVERY_S``
+  viewer). The dict is the scene contract (``soda_lab.scene.scene``); every ``PROTOTYPES_EVERY_S``
   (and with the last one) the GNG's prototypes ``{"weights": (n, 180) float32, "ids":
   [...]}`` ride along for the scene's gallery. When the run ends, for whatever reason, its
   last snapshot and prototypes are also written to ``final-snapshot.json`` in the run
@@ -75,10 +75,10 @@ from collections import deque
 from pathlib import Path
 from typing import Any
 
-from server.models import (
+from soda_lab.models import (
     SPEED_STEPS_PER_S,
 )
-from server.runs.base import (
+from soda_lab.runs.base import (
     PROGRESS_HZ,
     PROTOTYPES_EVERY_S,
     SNAPSHOT_HZ,
@@ -87,12 +87,12 @@ from server.runs.base import (
     latest_checkpoint,
     write_checkpoint,
 )
-from server.runs.experiment import ExperimentRun
-from server.runs.kinds import KINDS
-from server.runs.navigate import NavigateRun, navigation_task
-from server.runs.options import OptionsRun, start_pose_of
-from server.runs.walk import ExploreRun, WalkRun
-from server.scene.channel import SnapshotSender, write_final_snapshot
+from soda_lab.runs.experiment import ExperimentRun
+from soda_lab.runs.kinds import KINDS
+from soda_lab.runs.navigate import NavigateRun, navigation_task
+from soda_lab.runs.options import OptionsRun, start_pose_of
+from soda_lab.runs.walk import ExploreRun, WalkRun
+from soda_lab.scene.channel import SnapshotSender, write_final_snapshot
 
 __all__ = [
     "ExperimentRun",
@@ -186,7 +186,7 @@ def main(
 ) -> None:
     """Entry point of the spawned worker process (see the module docstring).
 
-    ``snapshot_conn`` is the write end of the run's snapshot pipe (``server.scene.channel``).
+    ``snapshot_conn`` is the write end of the run's snapshot pipe (``soda_lab.scene.channel``).
     """
     # Ctrl-C in a terminal reaches the whole process group: the server handles it and tells
     # its workers; SIGTERM (e.g. sent to the group) ends the run like the server's shutdown.

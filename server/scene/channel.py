@@ -19,7 +19,7 @@ end-of-file is dropped, and the final snapshot of a run does not depend on the p
 (``write_final_snapshot``: the worker writes it to the run's folder before it exits).
 
 Frames: a 5-byte header (big-endian uint32 payload length, one tag byte) and a pickle.
-Tag ``S``: a snapshot dict (the scene contract, ``server.scene.scene``). Tag ``P``: the GNG's
+Tag ``S``: a snapshot dict (the scene contract, ``soda_lab.scene.scene``). Tag ``P``: the GNG's
 prototypes ``{"weights": (n, d) float32, "ids": [n]}``; a sender writes the newest
 prototypes before the snapshot they came with, so a receiver that has a snapshot has its
 gallery too.

@@ -6,7 +6,7 @@ What it shows, in order of precedence:
   that run (the newest started run takes the scene over);
 - while that run has a worker, its newest snapshot, which the run manager's pump keeps in
   memory (``RunManager.snapshot_source``): the feeder only compares counters and copies,
-  so it cannot block on a worker (see ``server.scene.channel`` for the freeze this
+  so it cannot block on a worker (see ``soda_lab.scene.channel`` for the freeze this
   replaced);
 - once the run has no worker (ended, interrupted, or watched after a restart), the last
   snapshot the worker wrote to its folder (``final-snapshot.json``), shown once: its
@@ -16,7 +16,7 @@ When the watched run changes, the scene gets that run's map first and the galler
 run's prototypes with the first snapshot. A watched run that is ``running`` but sends no
 snapshot for ``STALL_S`` seconds is logged (once per stall, and again when it recovers).
 
-The scene protocol (``server.scene.LabScene``, or any object with these methods):
+The scene protocol (``soda_lab.scene.LabScene``, or any object with these methods):
 ``set_map(grid)``, ``set_prototypes(weights, ids, run_id=...)``, ``update(snapshot)``.
 """
 
@@ -27,7 +27,7 @@ import threading
 import time
 from typing import Any
 
-from server.scene.channel import read_final_snapshot
+from soda_lab.scene.channel import read_final_snapshot
 
 log = logging.getLogger("soda.server")
 

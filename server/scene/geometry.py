@@ -1,6 +1,6 @@
 """The scene's geometry: pure functions from poses, scans, masks and extents to arrays.
 
-Arrays in, float32 / uint32 arrays out, no viser: what ``server.scene.scene.LabScene``
+Arrays in, float32 / uint32 arrays out, no viser: what ``soda_lab.scene.scene.LabScene``
 draws (beam fans, meshes of merged wall rectangles, polar plots of prototypes, the gallery's
 layout beside the map, the top-down camera that frames them) and what it precomputes in
 the caller's thread (``MapGeometry``, ``Gallery``). Beam i of n lies at -90 deg + i *

@@ -1,7 +1,7 @@
 """The map's nodes in the scene: floor, walls, unknown cells, targets (with labels), starts.
 
 ``draw_map`` (re)draws them under fixed names (``/map/...``) from a ``MapGeometry`` the
-caller precomputed; the writer thread of ``server.scene.scene.LabScene`` calls it.
+caller precomputed; the writer thread of ``soda_lab.scene.scene.LabScene`` calls it.
 """
 
 from __future__ import annotations
@@ -9,8 +9,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-
-from server.scene.geometry import MapGeometry, boxes_mesh
+from soda_lab.scene.geometry import MapGeometry, boxes_mesh
 
 FLOOR = (246, 246, 242)
 WALL = (70, 76, 88)

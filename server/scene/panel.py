@@ -1,7 +1,7 @@
 """The scene's side panel (viser's GUI): which run it shows, its controls, its progress,
 its live curves and the view settings. Built once; its callbacks only enqueue.
 
-``ScenePanel`` is driven by ``server.scene.scene.LabScene``'s writer thread: ``show_run``,
+``ScenePanel`` is driven by ``soda_lab.scene.scene.LabScene``'s writer thread: ``show_run``,
 ``show_status`` and ``show_curves`` assign only what changed; ``reset`` empties it for the
 next run.
 """

@@ -14,7 +14,7 @@ The client connects to ``?websocket=URL`` when the page URL has it (``SearchPara
 trailing slash, hence the second route. It offers the subprotocol ``viser-v<version>`` and
 viser closes any connection whose subprotocol does not name its own version, so the relay
 forwards the browser's subprotocol upstream and echoes the one viser selected. viser's own
-port answers only requests carrying the scene's relay secret (``server.security.relay_only``),
+port answers only requests carrying the scene's relay secret (``soda_lab.security.relay_only``),
 which only this relay sends: nothing reaches the scene without passing the app's checks.
 
 Access token: when ``token`` is given (or ``app.state.token`` is set by the time a client
@@ -34,11 +34,10 @@ from typing import TYPE_CHECKING, Any
 
 from fastapi import FastAPI, Request, WebSocket
 from fastapi.responses import RedirectResponse, Response
-
-from server.security import RELAY_HEADER
+from soda_lab.security import RELAY_HEADER
 
 if TYPE_CHECKING:
-    from server.scene.scene import LabScene
+    from soda_lab.scene.scene import LabScene
 
 PREFIX = "/viser"
 MAX_MESSAGE_BYTES = 50 * 1024 * 1024  # what viser itself accepts
@@ -124,7 +123,7 @@ async def relay_to(
     ws: WebSocket, host: str, port: int, headers: dict[str, str] | None = None
 ) -> None:
     """Accept ``ws`` and pump frames both ways to ``ws://host:port`` until either side ends
-    (``headers`` go with the upstream handshake: the relay's secret, ``server.security``)."""
+    (``headers`` go with the upstream handshake: the relay's secret, ``soda_lab.security``)."""
     from websockets.asyncio.client import connect
     from websockets.exceptions import ConnectionClosed
 

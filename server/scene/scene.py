@@ -59,8 +59,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-
-from server.scene.geometry import (
+from soda_lab.scene.geometry import (
     Gallery,
     MapGeometry,
     disc_mesh,
@@ -74,9 +73,10 @@ from server.scene.geometry import (
     square_outlines,
     yaw_wxyz,
 )
-from server.scene.mapnodes import NO_SEG, draw_map
-from server.scene.panel import SPEEDS, ScenePanel
-from server.security import relay_only, relay_secret
+from soda_lab.scene.mapnodes import NO_SEG, draw_map
+from soda_lab.scene.panel import SPEEDS, ScenePanel
+from soda_lab.security import relay_only, relay_secret
+
 from soda.sim.grid import OccupancyGrid
 
 ControlCallback = Callable[[str, str, Any], None]
@@ -142,7 +142,7 @@ class LabScene:
         self.on_control: ControlCallback | None = None
 
         # viser prints a banner with its own address: the lab's users never open that one.
-        # Its port answers only the lab's relay (server.security.relay_only).
+        # Its port answers only the lab's relay (soda_lab.security.relay_only).
         self.relay_secret = relay_secret()
         with contextlib.redirect_stdout(io.StringIO()), relay_only(self.relay_secret):
             self._server = viser.ViserServer(host=host, port=port, verbose=False, label="SODA Lab")

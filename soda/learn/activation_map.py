@@ -26,7 +26,7 @@ distances are summed in float64. Measured on the T-Maze (a shared 2-core machine
 16 headings: 1,586 free points, 25,376 scans, a 20-unit GNG): building the field 0.26 s
 (0.6 s with the first numba cache load), one unit's map then 0.02 s.
 
-No web code here: the lab's demo endpoints (``server.api.demo``) call these functions.
+No web code here: the lab's demo endpoints (``soda_lab.api.demo``) call these functions.
 """
 
 from __future__ import annotations

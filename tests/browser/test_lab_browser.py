@@ -106,9 +106,9 @@ def test_scene_through_the_relay_shows_a_moving_robot(browser: object, tmp_path:
     pytest.importorskip("viser")
     import uvicorn
     from fastapi import FastAPI
+    from soda_lab.scene.relay import mount_viser
+    from soda_lab.scene.scene import LabScene
 
-    from server.scene.relay import mount_viser
-    from server.scene.scene import LabScene
     from soda.sim.mapio import load_map
 
     scene = LabScene()
