@@ -74,13 +74,14 @@ def sarsa(env_id: str, budget: int, seed: int, episodes: int) -> dict[str, Any]:
     t0 = time.perf_counter()
     while agent.clock < budget:
         agent.run_episode()
-    trained = {"train_primitive_steps": agent.clock,
-               "train_wall_s": round(time.perf_counter() - t0, 1)}  # fmt: skip
+    trained = {
+        "train_primitive_steps": agent.clock,
+        "train_wall_s": round(time.perf_counter() - t0, 1),
+    }
     greedy = [agent.greedy_episode(record=False) for _ in range(episodes)]
     wins = [ep.success for ep in greedy]
     lengths = [ep.steps for ep in greedy]
-    return {"success_rate": float(np.mean(wins)), "mean_length": float(np.mean(lengths)),
-            **trained}  # fmt: skip
+    return {"success_rate": float(np.mean(wins)), "mean_length": float(np.mean(lengths)), **trained}
 
 
 def train(algo: str, env_id: str, budget: int, seed: int) -> tuple[gym.Env, Any]:
@@ -127,8 +128,13 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--eval", type=int, default=10, help="greedy episodes per seed")
     parser.add_argument("--out", type=Path, default=Path("runs/baselines"))
-    parser.add_argument("--plot", type=Path, default=None, metavar="RESULTS_JSON",
-                        help="only redraw the figure of a finished run, into --out")  # fmt: skip
+    parser.add_argument(
+        "--plot",
+        type=Path,
+        default=None,
+        metavar="RESULTS_JSON",
+        help="only redraw the figure of a finished run, into --out",
+    )
     args = parser.parse_args()
     if args.plot is not None:
         args.out.mkdir(parents=True, exist_ok=True)
@@ -145,8 +151,10 @@ def main() -> None:
                     continue
                 t0 = time.perf_counter()
                 env, act = train(algo, env_id, args.budget, seed)
-                trained = {"train_primitive_steps": env.primitive_steps,
-                           "train_wall_s": round(time.perf_counter() - t0, 1)}  # fmt: skip
+                trained = {
+                    "train_primitive_steps": env.primitive_steps,
+                    "train_wall_s": round(time.perf_counter() - t0, 1),
+                }
                 per_seed.append({**evaluate(env, act, args.eval, seed), **trained})
             row = {
                 "algo": algo,
@@ -172,8 +180,10 @@ def plot(results: dict[str, Any], path: Path) -> None:
     labels = [f"{r['algo']}\n{'A1' if 'A1' in r['env'] else 'A0'}" for r in rows]
     x = np.arange(len(rows))
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.4))
-    for ax, key, name in ((axes[0], "success_rate", "greedy success rate"),
-                          (axes[1], "mean_length", "greedy episode length (primitive steps)")):  # fmt: skip
+    for ax, key, name in (
+        (axes[0], "success_rate", "greedy success rate"),
+        (axes[1], "mean_length", "greedy episode length (primitive steps)"),
+    ):
         colours = ["tab:orange" if "A1" in r["env"] else "tab:blue" for r in rows]
         ax.bar(x, [r[key] for r in rows], color=colours, alpha=0.6)
         for k, r in enumerate(rows):

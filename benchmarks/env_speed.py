@@ -93,12 +93,23 @@ def main() -> None:
     rows = [
         ("kernel, 1 robot (BatchWorld.step)", best_rate(kernel, n), None),
         ("SodaNavEnv.step", best_rate(env_loop(SodaNavEnv("tmaze")), n), "kernel1"),
-        ("gym.make('soda/TMaze-v0').step", best_rate(env_loop(gym.make("soda/TMaze-v0")), n),
-         "kernel1"),
+        (
+            "gym.make('soda/TMaze-v0').step",
+            best_rate(env_loop(gym.make("soda/TMaze-v0")), n),
+            "kernel1",
+        ),
         (f"kernel, {k} robots", best_rate(kernel_k, n // 10, k), None),
-        (f"SodaNavVectorEnv x{k}, NEXT_STEP", best_rate(vec_loop("NextStep"), n // 10, k), "kernelk"),
-        (f"SodaNavVectorEnv x{k}, SAME_STEP", best_rate(vec_loop("SameStep"), n // 10, k), "kernelk"),
-    ]  # fmt: skip
+        (
+            f"SodaNavVectorEnv x{k}, NEXT_STEP",
+            best_rate(vec_loop("NextStep"), n // 10, k),
+            "kernelk",
+        ),
+        (
+            f"SodaNavVectorEnv x{k}, SAME_STEP",
+            best_rate(vec_loop("SameStep"), n // 10, k),
+            "kernelk",
+        ),
+    ]
     base = {"kernel1": rows[0][1], "kernelk": rows[3][1]}
     print(f"python {platform.python_version()}, {platform.machine()}, T-Maze, {n} steps\n")
     print("| loop | robot steps/s | us/robot step | env / kernel |")

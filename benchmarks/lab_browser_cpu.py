@@ -90,21 +90,29 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--window", type=float, default=8.0, help="seconds per condition")
     args = parser.parse_args()
-    print("| scene updates/s (max) | run | viewport | chromium total % | gpu-process % | renderer % | scene frames/s | run steps/s |")  # fmt: skip
+    print(
+        "| scene updates/s (max) | run | viewport | chromium total % | gpu-process % | renderer % | scene frames/s | run steps/s |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=[*CHROMIUM_ARGS, MARKER])
         for hz in (30, 3, 1):
-            with lab_server("--scene-hz", str(hz)) as base, httpx.Client(base_url=base, timeout=10) as api:  # fmt: skip
+            with (
+                lab_server("--scene-hz", str(hz)) as base,
+                httpx.Client(base_url=base, timeout=10) as api,
+            ):
                 conditions = [(None, (1440, 1000))] if hz == 30 else []
                 run_id = start_run(api, 1)
                 conditions += [(run_id, (1440, 1000)), (run_id, (400, 300))]
                 for rid, size in conditions:
                     r = measure(browser, base, api, rid, size, args.window)
                     total = sum(v for k, v in r.items() if k not in ("frames_per_s", "steps_per_s"))
-                    print(f"| {hz} | {'explore at max' if rid else 'none'} | {size[0]} x {size[1]} | "
-                          f"{total:.0f} | {r.get('gpu-process', 0):.0f} | {r.get('renderer', 0):.0f} | "
-                          f"{r['frames_per_s']:.1f} | {r['steps_per_s']:,.0f} |", flush=True)  # fmt: skip
+                    print(
+                        f"| {hz} | {'explore at max' if rid else 'none'} | {size[0]} x {size[1]} | "
+                        f"{total:.0f} | {r.get('gpu-process', 0):.0f} | {r.get('renderer', 0):.0f} | "
+                        f"{r['frames_per_s']:.1f} | {r['steps_per_s']:,.0f} |",
+                        flush=True,
+                    )
         browser.close()
 
 

@@ -81,10 +81,19 @@ def bench_map(map_name: str, steps: int, profile: bool) -> list[dict]:
     ):
         agent = NavigationAgent(grid, task, percept, kind, 1)
         done, cpu, wall = run_agent(agent, n, ref)
-        rows.append({"map": map_name, "units": gng.n_units, "agent": label, "steps": done,
-                     "steps_per_s": done / cpu, "wall_steps_per_s": done / wall,
-                     "us_per_step": 1e6 * cpu / done, "sim_steps_per_s": sim,
-                     "ratio": (done / cpu) / sim})  # fmt: skip
+        rows.append(
+            {
+                "map": map_name,
+                "units": gng.n_units,
+                "agent": label,
+                "steps": done,
+                "steps_per_s": done / cpu,
+                "wall_steps_per_s": done / wall,
+                "us_per_step": 1e6 * cpu / done,
+                "sim_steps_per_s": sim,
+                "ratio": (done / cpu) / sim,
+            }
+        )
     if profile:
         for kind, ref in (("A0", True), ("A1", False)):
             agent = NavigationAgent(grid, task, percept, kind, 2)
@@ -121,14 +130,30 @@ def bench_runner(episodes: int = 30, agents: int = 4) -> list[tuple[str, int, fl
         reference = None
         for backend, workers in backends:
             tasks = [
-                {"key": f"a{k}", "dir": f"{tmp}/{backend}{workers}/a{k}", "route": "r",
-                 "route_index": 0, "map": "tmaze", "start": "top_left", "goal": "bottom",
-                 "max_steps": 10_000, "condition": "A0", "gng_index": 0, "agent_index": k,
-                 "seed": agent_seed(0, 0, "A0", 0, k), "gng": str(base) + ".npz", "gng_sha1": "",
-                 "episodes": episodes, "record_last": 0, "checkpoint_every": 1000,
-                 "nav": {}, "tf": {}, "hc": {}}
+                {
+                    "key": f"a{k}",
+                    "dir": f"{tmp}/{backend}{workers}/a{k}",
+                    "route": "r",
+                    "route_index": 0,
+                    "map": "tmaze",
+                    "start": "top_left",
+                    "goal": "bottom",
+                    "max_steps": 10_000,
+                    "condition": "A0",
+                    "gng_index": 0,
+                    "agent_index": k,
+                    "seed": agent_seed(0, 0, "A0", 0, k),
+                    "gng": str(base) + ".npz",
+                    "gng_sha1": "",
+                    "episodes": episodes,
+                    "record_last": 0,
+                    "checkpoint_every": 1000,
+                    "nav": {},
+                    "tf": {},
+                    "hc": {},
+                }
                 for k in range(agents)
-            ]  # fmt: skip
+            ]
             t0 = time.perf_counter()
             results = run_agents(run_agent_task, tasks, workers=workers, backend=backend)
             wall = time.perf_counter() - t0
@@ -157,9 +182,11 @@ def main() -> None:
     )
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['map']} | {r['units']} | {r['agent']} | {r['steps']:,} | "
-              f"{r['steps_per_s']:,.0f} | {r['us_per_step']:.1f} | {r['wall_steps_per_s']:,.0f} | "
-              f"{r['sim_steps_per_s']:,.0f} | {r['ratio']:.2f} |")  # fmt: skip
+        print(
+            f"| {r['map']} | {r['units']} | {r['agent']} | {r['steps']:,} | "
+            f"{r['steps_per_s']:,.0f} | {r['us_per_step']:.1f} | {r['wall_steps_per_s']:,.0f} | "
+            f"{r['sim_steps_per_s']:,.0f} | {r['ratio']:.2f} |"
+        )
     if args.runner:
         res = bench_runner(args.runner_episodes, args.runner_agents)
         t1 = res[0][2]

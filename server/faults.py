@@ -58,14 +58,19 @@ def install(app: FastAPI) -> None:
     async def on_os_error(request: Request, exc: Exception) -> JSONResponse:
         if is_disk_full(exc):
             log.error("%s %s: %s", request.method, request.url.path, exc)
-            return _json(507, f"{NO_SPACE}: the lab's data folder is full, nothing was saved; free some disk space and try again")  # fmt: skip
-        if isinstance(exc, sqlite3.OperationalError) and any(w in str(exc) for w in ("locked", "busy")):  # fmt: skip
+            return _json(
+                507,
+                f"{NO_SPACE}: the lab's data folder is full, nothing was saved; free some disk space and try again",
+            )
+        if isinstance(exc, sqlite3.OperationalError) and any(
+            w in str(exc) for w in ("locked", "busy")
+        ):
             return _json(503, "the lab's store is busy: try again in a moment")
         return await on_error(request, exc)
 
     async def on_error(request: Request, exc: Exception) -> JSONResponse:
         log.error("%s %s failed", request.method, request.url.path, exc_info=exc)
-        return _json(500, f"internal error ({type(exc).__name__}): the server log has the details")  # fmt: skip
+        return _json(500, f"internal error ({type(exc).__name__}): the server log has the details")
 
     app.add_exception_handler(OSError, on_os_error)
     app.add_exception_handler(sqlite3.OperationalError, on_os_error)
@@ -109,7 +114,9 @@ def document_errors(app: FastAPI, *, token: bool = False) -> None:
             return app.openapi_schema
         schema = plain_openapi()
         comps = schema.setdefault("components", {}).setdefault("schemas", {})
-        comps["ErrorBody"] = ErrorBody.model_json_schema(ref_template="#/components/schemas/{model}")  # fmt: skip
+        comps["ErrorBody"] = ErrorBody.model_json_schema(
+            ref_template="#/components/schemas/{model}"
+        )
         ref = {"$ref": "#/components/schemas/ErrorBody"}
         for path, ops in schema.get("paths", {}).items():
             if not path.startswith("/api/"):
@@ -183,11 +190,11 @@ class RateLimitedLog:
     def exception(self, message: str) -> None:
         due, repeats = self._due(message)
         if due:
-            more = f" (and {repeats} times more in the last {self.every_s:g} s)" if repeats else ""  # fmt: skip
+            more = f" (and {repeats} times more in the last {self.every_s:g} s)" if repeats else ""
             self.logger.exception(message + more)
 
     def warning(self, message: str) -> None:
         due, repeats = self._due(message)
         if due:
-            more = f" (and {repeats} times more in the last {self.every_s:g} s)" if repeats else ""  # fmt: skip
+            more = f" (and {repeats} times more in the last {self.every_s:g} s)" if repeats else ""
             self.logger.warning(message + more)

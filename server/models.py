@@ -50,7 +50,9 @@ RUN_NAME_MAX = 200
 """A run's ``name``: free text, at most this many characters."""
 
 TAG_PATTERN = r"^[^,]+$"
-RunTag = Annotated[str, StringConstraints(strip_whitespace=True, min_length=1, max_length=40, pattern=TAG_PATTERN)]  # fmt: skip
+RunTag = Annotated[
+    str, StringConstraints(strip_whitespace=True, min_length=1, max_length=40, pattern=TAG_PATTERN)
+]
 """One tag of a run: 1-40 characters, no comma (lists of tags are written with commas)."""
 
 PATTERN_WORDS: dict[str, str] = {
@@ -60,7 +62,7 @@ PATTERN_WORDS: dict[str, str] = {
     TAG_PATTERN: "must not contain a comma",
     "^(json|csv)$": "must be 'json' or 'csv'",
     "^(episode|step)$": "must be 'episode' or 'step'",
-}  # fmt: skip
+}
 """Each pattern of this API in words: validation errors say these instead of the regex."""
 
 
@@ -77,15 +79,49 @@ class _Strict(BaseModel):
 class GNGParamsModel(_Strict):
     """Homeostatic-GNG parameters (``soda.learn.gng.GNGParams``); Sec. 4.2 defaults."""
 
-    lambda_: int = Field(_GNG.lambda_, ge=1, le=10_000_000, description="Growth-check period lambda, inputs (Sec. 4.2: 2000).")  # fmt: skip
-    alpha: float = Field(_GNG.alpha, ge=0.0, le=1.0, description="Fraction of E_q, E_f removed at an insertion (Sec. 4.2: 0.5).")  # fmt: skip
-    beta: float = Field(_GNG.beta, ge=0.0, lt=1.0, description="Per-input error decay, 1/input (Sec. 4.2: 0.0005).")  # fmt: skip
-    eps_b: float = Field(_GNG.eps_b, ge=0.0, le=1.0, description="Winner learning rate (Sec. 4.2: 0.05).")  # fmt: skip
-    eps_n: float = Field(_GNG.eps_n, ge=0.0, le=1.0, description="Neighbour learning rate (Sec. 4.2: 0.0006).")  # fmt: skip
-    a_max: int = Field(_GNG.a_max, ge=1, le=10_000_000, description="Maximum edge age, winning steps (Sec. 4.2: 100).")  # fmt: skip
-    error_threshold: float = Field(_GNG.error_threshold, ge=0.0, le=1e6, description='Homeostatic threshold on mean_i(beta E_i) (Sec. 4.2: "0.5 %").')  # fmt: skip
-    normalize_error: bool = Field(_GNG.normalize_error, description="Accumulate ||y - w|| / ||y|| (PLASTK) instead of ||y - w||^2.")  # fmt: skip
-    max_units: int = Field(_GNG.max_units, ge=2, le=3000, description="Preallocated capacity, units (not a thesis parameter; memory grows as its square).")  # fmt: skip
+    lambda_: int = Field(
+        _GNG.lambda_,
+        ge=1,
+        le=10_000_000,
+        description="Growth-check period lambda, inputs (Sec. 4.2: 2000).",
+    )
+    alpha: float = Field(
+        _GNG.alpha,
+        ge=0.0,
+        le=1.0,
+        description="Fraction of E_q, E_f removed at an insertion (Sec. 4.2: 0.5).",
+    )
+    beta: float = Field(
+        _GNG.beta, ge=0.0, lt=1.0, description="Per-input error decay, 1/input (Sec. 4.2: 0.0005)."
+    )
+    eps_b: float = Field(
+        _GNG.eps_b, ge=0.0, le=1.0, description="Winner learning rate (Sec. 4.2: 0.05)."
+    )
+    eps_n: float = Field(
+        _GNG.eps_n, ge=0.0, le=1.0, description="Neighbour learning rate (Sec. 4.2: 0.0006)."
+    )
+    a_max: int = Field(
+        _GNG.a_max,
+        ge=1,
+        le=10_000_000,
+        description="Maximum edge age, winning steps (Sec. 4.2: 100).",
+    )
+    error_threshold: float = Field(
+        _GNG.error_threshold,
+        ge=0.0,
+        le=1e6,
+        description='Homeostatic threshold on mean_i(beta E_i) (Sec. 4.2: "0.5 %").',
+    )
+    normalize_error: bool = Field(
+        _GNG.normalize_error,
+        description="Accumulate ||y - w|| / ||y|| (PLASTK) instead of ||y - w||^2.",
+    )
+    max_units: int = Field(
+        _GNG.max_units,
+        ge=2,
+        le=3000,
+        description="Preallocated capacity, units (not a thesis parameter; memory grows as its square).",
+    )
 
     def to_params(self) -> GNGParams:
         return GNGParams(**self.model_dump())
@@ -94,15 +130,49 @@ class GNGParamsModel(_Strict):
 class ExploreParams(_Strict):
     """An exploration run (``soda.learn.explore``): random walk over A0 training the GNG."""
 
-    steps: int = Field(_EXPLORE.steps, ge=2, le=100_000_000, description="Primitive steps to walk (Sec. 4.2: 500,000 in the T-Maze, about 14 simulated hours).")  # fmt: skip
-    gng: GNGParamsModel = Field(default_factory=GNGParamsModel, description="Overrides of the GNG parameters.")  # fmt: skip
-    stop_after: int | None = Field(_EXPLORE.stop_after, ge=1, le=100_000_000, description="Stop once no unit was added for this many steps (Sec. 7.4); null walks all steps.")  # fmt: skip
-    start: Literal["map", "random"] = Field(_EXPLORE.start, description="'map': the map's first start pose; 'random': a free pose drawn from the seed.")  # fmt: skip
-    chunk: int = Field(_EXPLORE.chunk, ge=1, le=100_000, description="At most this many steps per compiled call (plumbing; the worker also keeps calls near 1/30 s so controls stay responsive).")  # fmt: skip
-    history_every: int = Field(_EXPLORE.history_every, ge=1, le=100_000_000, description="Steps between two metric records.")  # fmt: skip
-    pose_every: int = Field(_EXPLORE.pose_every, ge=1, le=100_000_000, description="Steps between two trail poses.")  # fmt: skip
-    coverage_samples: int = Field(_EXPLORE.coverage_samples, ge=1, le=100_000, description="At most this many scans kept along the walk for the final coverage error.")  # fmt: skip
-    figures: bool = Field(True, description="Draw trail.png (map, trail, final pose) when the run ends.")  # fmt: skip
+    steps: int = Field(
+        _EXPLORE.steps,
+        ge=2,
+        le=100_000_000,
+        description="Primitive steps to walk (Sec. 4.2: 500,000 in the T-Maze, about 14 simulated hours).",
+    )
+    gng: GNGParamsModel = Field(
+        default_factory=GNGParamsModel, description="Overrides of the GNG parameters."
+    )
+    stop_after: int | None = Field(
+        _EXPLORE.stop_after,
+        ge=1,
+        le=100_000_000,
+        description="Stop once no unit was added for this many steps (Sec. 7.4); null walks all steps.",
+    )
+    start: Literal["map", "random"] = Field(
+        _EXPLORE.start,
+        description="'map': the map's first start pose; 'random': a free pose drawn from the seed.",
+    )
+    chunk: int = Field(
+        _EXPLORE.chunk,
+        ge=1,
+        le=100_000,
+        description="At most this many steps per compiled call (plumbing; the worker also keeps calls near 1/30 s so controls stay responsive).",
+    )
+    history_every: int = Field(
+        _EXPLORE.history_every,
+        ge=1,
+        le=100_000_000,
+        description="Steps between two metric records.",
+    )
+    pose_every: int = Field(
+        _EXPLORE.pose_every, ge=1, le=100_000_000, description="Steps between two trail poses."
+    )
+    coverage_samples: int = Field(
+        _EXPLORE.coverage_samples,
+        ge=1,
+        le=100_000,
+        description="At most this many scans kept along the walk for the final coverage error.",
+    )
+    figures: bool = Field(
+        True, description="Draw trail.png (map, trail, final pose) when the run ends."
+    )
 
     def to_config(self, seed: int) -> ExploreConfig:
         d = self.model_dump(exclude={"gng", "figures"})
@@ -112,11 +182,26 @@ class ExploreParams(_Strict):
 class WalkParams(_Strict):
     """A plain random walk over A0 (no learning): the robot, its laser and stalls, for demos."""
 
-    steps: int = Field(36_000, ge=1, le=100_000_000, description="Primitive steps (36,000 = one simulated hour at 0.1 s a step).")  # fmt: skip
-    start: Literal["map", "random"] = Field("map", description="'map': the map's first start pose; 'random': a free pose drawn from the seed.")  # fmt: skip
-    chunk: int = Field(10_000, ge=1, le=100_000, description="At most this many steps per compiled call (plumbing).")  # fmt: skip
-    pose_every: int = Field(100, ge=1, le=100_000_000, description="Steps between two trail poses.")  # fmt: skip
-    history_every: int = Field(1000, ge=1, le=100_000_000, description="Steps between two metric records (stall fraction).")  # fmt: skip
+    steps: int = Field(
+        36_000,
+        ge=1,
+        le=100_000_000,
+        description="Primitive steps (36,000 = one simulated hour at 0.1 s a step).",
+    )
+    start: Literal["map", "random"] = Field(
+        "map",
+        description="'map': the map's first start pose; 'random': a free pose drawn from the seed.",
+    )
+    chunk: int = Field(
+        10_000,
+        ge=1,
+        le=100_000,
+        description="At most this many steps per compiled call (plumbing).",
+    )
+    pose_every: int = Field(100, ge=1, le=100_000_000, description="Steps between two trail poses.")
+    history_every: int = Field(
+        1000, ge=1, le=100_000_000, description="Steps between two metric records (stall fraction)."
+    )
     figures: bool = Field(True, description="Draw trail.png when the run ends.")
 
 
@@ -126,17 +211,58 @@ class OptionsParams(_Strict):
     on the winner TF ended in). The GNG comes from a finished explore run of this lab
     (``gng_run``) or, without one, from an exploration of ``gng_steps`` inside this run."""
 
-    gng_run: str | None = Field(None, pattern=RUN_ID_PATTERN, description="Id of a finished explore run of this lab whose artifacts hold gng.npz (trained on the same map); null: train a GNG here first, gng_steps steps.")  # fmt: skip
-    gng_steps: int = Field(_EXPLORE.steps, ge=2, le=100_000_000, description="Exploration steps of the GNG trained when gng_run is null (Sec. 4.2: 500,000).")  # fmt: skip
-    option: Literal["tf", "hc", "a1"] = Field("tf", description="'tf': the trajectory-following option TF_ij, i = action, j = the start scan's winner (Sec. 3.3, 5.1); 'hc': the hill-climbing option HC_i of the start winner (Sec. 3.4.2, 5.2); 'a1': one A1 action, TF then HC on the winner TF ended in (Sec. 3.5).")  # fmt: skip
-    episodes: int = Field(2000, ge=1, le=100_000, description="Option executions (Sec. 5.1: 2000 training episodes per start).")  # fmt: skip
-    start: str = Field("map", pattern=r"^[A-Za-z0-9_-]{1,64}$", description="Where every episode starts: a start name of the map (T-Maze: top_left, top_right, bottom), 'map' for its first one, or 'random' for a free pose drawn per episode from the seed.")  # fmt: skip
-    action: int = Field(0, ge=0, le=3, description="TF's progress action a_i in A0: 0 forward, 1 backward, 2 left, 3 right (Sec. 5.1: 0).")  # fmt: skip
-    tf_top_n: int = Field(3, ge=1, le=10, description="TF state: Top-n winners (Sec. 5.1: Top-3).")  # fmt: skip
-    hc_top_n: int = Field(4, ge=1, le=10, description="HC state: Top-n winners (Sec. 5.2.2: Top-4).")  # fmt: skip
-    max_steps: int = Field(2000, ge=1, le=100_000, description="Safety cap on primitive steps per option execution, a truncation (not in the thesis; TFParams/HCParams: 2000).")  # fmt: skip
-    chunk: int = Field(10_000, ge=1, le=100_000, description="At most this many primitive steps between two looks at the controls (plumbing).")  # fmt: skip
-    figures: bool = Field(True, description="Draw options.png (map, end points, last trajectory) and curves.png when the run ends.")  # fmt: skip
+    gng_run: str | None = Field(
+        None,
+        pattern=RUN_ID_PATTERN,
+        description="Id of a finished explore run of this lab whose artifacts hold gng.npz (trained on the same map); null: train a GNG here first, gng_steps steps.",
+    )
+    gng_steps: int = Field(
+        _EXPLORE.steps,
+        ge=2,
+        le=100_000_000,
+        description="Exploration steps of the GNG trained when gng_run is null (Sec. 4.2: 500,000).",
+    )
+    option: Literal["tf", "hc", "a1"] = Field(
+        "tf",
+        description="'tf': the trajectory-following option TF_ij, i = action, j = the start scan's winner (Sec. 3.3, 5.1); 'hc': the hill-climbing option HC_i of the start winner (Sec. 3.4.2, 5.2); 'a1': one A1 action, TF then HC on the winner TF ended in (Sec. 3.5).",
+    )
+    episodes: int = Field(
+        2000,
+        ge=1,
+        le=100_000,
+        description="Option executions (Sec. 5.1: 2000 training episodes per start).",
+    )
+    start: str = Field(
+        "map",
+        pattern=r"^[A-Za-z0-9_-]{1,64}$",
+        description="Where every episode starts: a start name of the map (T-Maze: top_left, top_right, bottom), 'map' for its first one, or 'random' for a free pose drawn per episode from the seed.",
+    )
+    action: int = Field(
+        0,
+        ge=0,
+        le=3,
+        description="TF's progress action a_i in A0: 0 forward, 1 backward, 2 left, 3 right (Sec. 5.1: 0).",
+    )
+    tf_top_n: int = Field(3, ge=1, le=10, description="TF state: Top-n winners (Sec. 5.1: Top-3).")
+    hc_top_n: int = Field(
+        4, ge=1, le=10, description="HC state: Top-n winners (Sec. 5.2.2: Top-4)."
+    )
+    max_steps: int = Field(
+        2000,
+        ge=1,
+        le=100_000,
+        description="Safety cap on primitive steps per option execution, a truncation (not in the thesis; TFParams/HCParams: 2000).",
+    )
+    chunk: int = Field(
+        10_000,
+        ge=1,
+        le=100_000,
+        description="At most this many primitive steps between two looks at the controls (plumbing).",
+    )
+    figures: bool = Field(
+        True,
+        description="Draw options.png (map, end points, last trajectory) and curves.png when the run ends.",
+    )
 
 
 class NavigateParams(_Strict):
@@ -145,15 +271,53 @@ class NavigateParams(_Strict):
     the start), over A1 actions (TF then HC), TF alone or A0, on a frozen GNG that comes from
     a finished explore run (``gng_run``) or an exploration of ``gng_steps`` inside this run."""
 
-    condition: Literal["A1", "TF", "A0"] = Field("A1", description="'A1': SODA's high-level actions, TF_ij then HC on the new winner (Sec. 3.1 step 5, 6.1); 'TF': TF_ij alone, the ablation of Sec. 6.2; 'A0': the four primitive actions (the baseline of Sec. 6.1).")  # fmt: skip
-    start: str | None = Field(None, pattern=r"^[A-Za-z0-9_-]{1,64}$", description="A start name of the map (T-Maze: top_left, top_right, bottom, junction); null: the start of the map's first task (T-Maze: top_left, Fig. 6.1).")  # fmt: skip
-    goal: str | None = Field(None, pattern=r"^[A-Za-z0-9_-]{1,64}$", description="A target name of the map (its targets or starts); null: the goal of the map's first task (T-Maze: top_right, Fig. 6.1). Reached within the map's goal radius (0.5 m).")  # fmt: skip
-    episodes: int = Field(1000, ge=1, le=100_000, description="Navigation episodes (Sec. 6.1: 1000; 6.2: 5000; 6.3: 3000).")  # fmt: skip
-    max_steps: int | None = Field(None, ge=1, le=1_000_000, description="Time-out of an episode, primitive steps (a truncation); null: the thesis's, T-Maze 10,000 (Sec. 6.1), ACES 30,000 (Sec. 6.3).")  # fmt: skip
-    gng_run: str | None = Field(None, pattern=RUN_ID_PATTERN, description="Id of a finished explore run of this lab whose artifacts hold gng.npz (trained on the same map); null: train a GNG here first, gng_steps steps.")  # fmt: skip
-    gng_steps: int = Field(_EXPLORE.steps, ge=2, le=100_000_000, description="Exploration steps of the GNG trained when gng_run is null (Sec. 4.2: 500,000).")  # fmt: skip
-    chunk: int = Field(10_000, ge=1, le=100_000, description="At most this many primitive steps between two looks at the controls (plumbing).")  # fmt: skip
-    figures: bool = Field(True, description="Draw navigate.png (map, last episode's path, learning curve) when the run ends.")  # fmt: skip
+    condition: Literal["A1", "TF", "A0"] = Field(
+        "A1",
+        description="'A1': SODA's high-level actions, TF_ij then HC on the new winner (Sec. 3.1 step 5, 6.1); 'TF': TF_ij alone, the ablation of Sec. 6.2; 'A0': the four primitive actions (the baseline of Sec. 6.1).",
+    )
+    start: str | None = Field(
+        None,
+        pattern=r"^[A-Za-z0-9_-]{1,64}$",
+        description="A start name of the map (T-Maze: top_left, top_right, bottom, junction); null: the start of the map's first task (T-Maze: top_left, Fig. 6.1).",
+    )
+    goal: str | None = Field(
+        None,
+        pattern=r"^[A-Za-z0-9_-]{1,64}$",
+        description="A target name of the map (its targets or starts); null: the goal of the map's first task (T-Maze: top_right, Fig. 6.1). Reached within the map's goal radius (0.5 m).",
+    )
+    episodes: int = Field(
+        1000,
+        ge=1,
+        le=100_000,
+        description="Navigation episodes (Sec. 6.1: 1000; 6.2: 5000; 6.3: 3000).",
+    )
+    max_steps: int | None = Field(
+        None,
+        ge=1,
+        le=1_000_000,
+        description="Time-out of an episode, primitive steps (a truncation); null: the thesis's, T-Maze 10,000 (Sec. 6.1), ACES 30,000 (Sec. 6.3).",
+    )
+    gng_run: str | None = Field(
+        None,
+        pattern=RUN_ID_PATTERN,
+        description="Id of a finished explore run of this lab whose artifacts hold gng.npz (trained on the same map); null: train a GNG here first, gng_steps steps.",
+    )
+    gng_steps: int = Field(
+        _EXPLORE.steps,
+        ge=2,
+        le=100_000_000,
+        description="Exploration steps of the GNG trained when gng_run is null (Sec. 4.2: 500,000).",
+    )
+    chunk: int = Field(
+        10_000,
+        ge=1,
+        le=100_000,
+        description="At most this many primitive steps between two looks at the controls (plumbing).",
+    )
+    figures: bool = Field(
+        True,
+        description="Draw navigate.png (map, last episode's path, learning curve) when the run ends.",
+    )
 
 
 def _experiment_choices() -> tuple[str, ...]:
@@ -171,9 +335,13 @@ def _experiment_choices() -> tuple[str, ...]:
 EXPERIMENTS: tuple[str, ...] = _experiment_choices()
 
 EXPERIMENT_MAPS: dict[str, str] = {
-    "tf": "tmaze", "hc": "tmaze", "tmaze": "tmaze", "ablation": "tmaze", "aces": "aces4",
+    "tf": "tmaze",
+    "hc": "tmaze",
+    "tmaze": "tmaze",
+    "ablation": "tmaze",
+    "aces": "aces4",
     "a2": "tmaze",
-}  # fmt: skip
+}
 """The map each experiment runs on (fixed by the thesis; a2: its ``--map`` default, which the
 lab does not pass): an experiment run's ``map``."""
 
@@ -185,9 +353,20 @@ class ExperimentParams(_Strict):
     inside the worker; results.json and the figures land in the run folder (its artifacts).
     The seed is the run's ``seed``. It cannot be paused or stepped (409); stop ends it."""
 
-    which: ExperimentName = Field("tf", description="tf: E5.1 trajectory following (Sec. 5.1); hc: E5.2 hill climbing (Sec. 5.2); tmaze, ablation, aces: E6.1-E6.3 navigation (Ch. 6); a2: A2 places, paths and gateways (Sec. 7.2.2), where installed.")  # fmt: skip
-    scale: Literal["quick", "full", "tiny"] = Field("quick", description="'full': the thesis's size (hours); 'quick': a few minutes on two cores; 'tiny': the smoke tests' size.")  # fmt: skip
-    workers: int = Field(1, ge=1, le=64, description="Processes for the experiment's independent conditions (results do not depend on it; the lab counts the run as one core).")  # fmt: skip
+    which: ExperimentName = Field(
+        "tf",
+        description="tf: E5.1 trajectory following (Sec. 5.1); hc: E5.2 hill climbing (Sec. 5.2); tmaze, ablation, aces: E6.1-E6.3 navigation (Ch. 6); a2: A2 places, paths and gateways (Sec. 7.2.2), where installed.",
+    )
+    scale: Literal["quick", "full", "tiny"] = Field(
+        "quick",
+        description="'full': the thesis's size (hours); 'quick': a few minutes on two cores; 'tiny': the smoke tests' size.",
+    )
+    workers: int = Field(
+        1,
+        ge=1,
+        le=64,
+        description="Processes for the experiment's independent conditions (results do not depend on it; the lab counts the run as one core).",
+    )
 
 
 # -- run requests ----------------------------------------------------------------------------
@@ -196,12 +375,28 @@ class ExperimentParams(_Strict):
 class RunCreateBase(_Strict):
     """What every ``POST /api/runs`` body has besides ``kind`` and ``params``."""
 
-    map: str = Field("tmaze", min_length=1, max_length=200, description="A map name (GET /api/maps).")  # fmt: skip
-    seed: int = Field(0, ge=0, le=2**31 - 1, description="Seeds the walk and the motor and laser noise.")  # fmt: skip
-    speed: Speed | None = Field(None, description="Initial speed; null: the kind's default (explore 'max', walk 'x1').")  # fmt: skip
-    paused: bool = Field(False, description="Start paused (then 'step' advances one primitive step).")  # fmt: skip
-    name: str | None = Field(None, max_length=RUN_NAME_MAX, description="A name for the run (free text, at most 200 characters); PATCH /api/runs/{id} changes it.")  # fmt: skip
-    tags: list[RunTag] = Field(default_factory=list, max_length=20, description="Labels for finding and grouping runs (at most 20, each 1-40 characters, no comma); GET /api/runs?tag=T lists the runs that carry T.")  # fmt: skip
+    map: str = Field(
+        "tmaze", min_length=1, max_length=200, description="A map name (GET /api/maps)."
+    )
+    seed: int = Field(
+        0, ge=0, le=2**31 - 1, description="Seeds the walk and the motor and laser noise."
+    )
+    speed: Speed | None = Field(
+        None, description="Initial speed; null: the kind's default (explore 'max', walk 'x1')."
+    )
+    paused: bool = Field(
+        False, description="Start paused (then 'step' advances one primitive step)."
+    )
+    name: str | None = Field(
+        None,
+        max_length=RUN_NAME_MAX,
+        description="A name for the run (free text, at most 200 characters); PATCH /api/runs/{id} changes it.",
+    )
+    tags: list[RunTag] = Field(
+        default_factory=list,
+        max_length=20,
+        description="Labels for finding and grouping runs (at most 20, each 1-40 characters, no comma); GET /api/runs?tag=T lists the runs that carry T.",
+    )
 
 
 class ExploreCreate(RunCreateBase):
@@ -240,8 +435,14 @@ class ExperimentCreate(RunCreateBase):
 class RunEdit(_Strict):
     """``PATCH /api/runs/{id}``: the fields sent are changed, the others kept."""
 
-    name: str | None = Field(None, max_length=RUN_NAME_MAX, description="The new name; null or empty: no name.")  # fmt: skip
-    tags: list[RunTag] | None = Field(None, max_length=20, description="The new tags (they replace the old ones); [] removes them all.")  # fmt: skip
+    name: str | None = Field(
+        None, max_length=RUN_NAME_MAX, description="The new name; null or empty: no name."
+    )
+    tags: list[RunTag] | None = Field(
+        None,
+        max_length=20,
+        description="The new tags (they replace the old ones); [] removes them all.",
+    )
 
 
 class SpeedRequest(_Strict):
@@ -388,26 +589,36 @@ class CompareRun(BaseModel):
     status: RunStatus
     name: str | None
     tags: list[str]
-    condition: str | None = Field(None, description="navigate: A1, TF or A0; options: tf, hc or a1.")  # fmt: skip
-    group: str = Field(description="The runs of one group share kind, map and params (seed and gng_run aside).")  # fmt: skip
+    condition: str | None = Field(
+        None, description="navigate: A1, TF or A0; options: tf, hc or a1."
+    )
+    group: str = Field(
+        description="The runs of one group share kind, map and params (seed and gng_run aside)."
+    )
 
 
 class CompareSeries(BaseModel):
-    x: list[int] = Field(description="The episodes (or steps) where any of the runs has a value.")  # fmt: skip
-    values: dict[str, list[float | None]] = Field(description="run id -> its (smoothed) value at each x, null where it has none.")  # fmt: skip
+    x: list[int] = Field(description="The episodes (or steps) where any of the runs has a value.")
+    values: dict[str, list[float | None]] = Field(
+        description="run id -> its (smoothed) value at each x, null where it has none."
+    )
 
 
 class CompareGroup(BaseModel):
     group: str
     runs: list[str]
-    series: dict[str, dict[str, list[float | None]]] = Field(description="key -> {'mean', 'se', 'n'} at each x of the key's series: mean over the group's runs with a value there, s.e. = sample std / sqrt(n) (null for n < 2).")  # fmt: skip
+    series: dict[str, dict[str, list[float | None]]] = Field(
+        description="key -> {'mean', 'se', 'n'} at each x of the key's series: mean over the group's runs with a value there, s.e. = sample std / sqrt(n) (null for n < 2)."
+    )
 
 
 class Compare(BaseModel):
     by: Literal["episode", "step"]
     smooth: int
     runs: list[CompareRun]
-    keys: list[str] = Field(description="The metric keys every compared run logged (or those asked for).")  # fmt: skip
+    keys: list[str] = Field(
+        description="The metric keys every compared run logged (or those asked for)."
+    )
     definitions: dict[str, str]
     series: dict[str, CompareSeries]
     groups: list[CompareGroup]
@@ -417,12 +628,18 @@ class GreedyEpisode(BaseModel):
     run_id: str
     condition: str
     steps: int = Field(description="Primitive steps of the episode.")
-    decisions: int = Field(description="Actions the navigation learner chose (A1/TF actions, or A0 steps).")  # fmt: skip
+    decisions: int = Field(
+        description="Actions the navigation learner chose (A1/TF actions, or A0 steps)."
+    )
     success: bool
     reward: float
-    poses: list[list[float]] = Field(description="[x m, y m, theta rad]: the start, then after each step.")  # fmt: skip
-    decision_steps: list[int] = Field(description="Index into poses where each decision began.")  # fmt: skip
-    hc_steps: list[int] = Field(description="Index into poses where each A1 action's HC climb began (-1: none).")  # fmt: skip
+    poses: list[list[float]] = Field(
+        description="[x m, y m, theta rad]: the start, then after each step."
+    )
+    decision_steps: list[int] = Field(description="Index into poses where each decision began.")
+    hc_steps: list[int] = Field(
+        description="Index into poses where each A1 action's HC climb began (-1: none)."
+    )
     start: list[float]
     goal: list[float]
     goal_radius: float

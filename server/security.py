@@ -158,7 +158,7 @@ class SecurityGate:
     @staticmethod
     def origin_problem(headers: Headers, scheme: str) -> str | None:
         if headers.get("sec-fetch-site", "") == "cross-site":
-            return "cross-site request refused (Sec-Fetch-Site: cross-site): the lab only answers its own pages"  # fmt: skip
+            return "cross-site request refused (Sec-Fetch-Site: cross-site): the lab only answers its own pages"
         source = headers.get("origin") or headers.get("referer")
         if source is None:
             return None  # not a browser page: scripts and curl send neither
@@ -166,7 +166,7 @@ class SecurityGate:
         own = headers.get("host", "").lower()
         if parts.netloc.lower() == own and parts.scheme in (scheme, scheme.replace("ws", "http")):
             return None
-        return f"cross-origin request refused: it comes from {source[:100]!r}, not from this server's own pages (http://{own})"  # fmt: skip
+        return f"cross-origin request refused: it comes from {source[:100]!r}, not from this server's own pages (http://{own})"
 
     def limit_for(self, method: str, path: str) -> int:
         if any(method == m and rx.match(path) for m, rx in LARGE_BODY_ROUTES):
@@ -209,7 +209,9 @@ class SecurityGate:
         limit = self.limit_for(method, path)
         length = headers.get("content-length", "")
         if length.isdigit() and int(length) > limit:
-            await _too_large(int(length), limit, method, path)(scope, receive, _with_headers(send, path))  # fmt: skip
+            await _too_large(int(length), limit, method, path)(
+                scope, receive, _with_headers(send, path)
+            )
             return
         await self._counted(scope, receive, _with_headers(send, path), limit)
 
@@ -292,7 +294,11 @@ def _not_allowed(scope: Any) -> Response | None:
     if not methods or scope["method"] in methods:
         return None
     allow = ", ".join(sorted(methods | {"OPTIONS"}))
-    return refusal(405, f"{scope['method']} is not allowed on {scope.get('path', '')}: use {allow}", headers={"Allow": allow})  # fmt: skip
+    return refusal(
+        405,
+        f"{scope['method']} is not allowed on {scope.get('path', '')}: use {allow}",
+        headers={"Allow": allow},
+    )
 
 
 def _with_headers(send: Any, path: str) -> Any:

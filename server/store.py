@@ -543,7 +543,10 @@ class MapStore:
             raise MapConflict(409, f"'{name}' is a built-in map: it cannot be replaced")
         other = self.case_clash(name)
         if other is not None:
-            raise MapConflict(409, f"map name '{name}' differs from the existing map '{other}' only in letter case: choose another name")  # fmt: skip
+            raise MapConflict(
+                409,
+                f"map name '{name}' differs from the existing map '{other}' only in letter case: choose another name",
+            )
         if (self.folder / f"{name}.yaml").exists() and not overwrite:
             raise MapConflict(
                 409, f"a user map '{name}' exists already (send overwrite=true to replace it)"

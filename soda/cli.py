@@ -212,37 +212,63 @@ def cmd_explore(args: argparse.Namespace) -> int:
         TextColumn("{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),
-        TextColumn("units {task.fields[units]:>4}  edges {task.fields[edges]:>4}  "
-                   "mean error {task.fields[err]}"),
+        TextColumn(
+            "units {task.fields[units]:>4}  edges {task.fields[edges]:>4}  "
+            "mean error {task.fields[err]}"
+        ),
         TimeElapsedColumn(),
         TimeRemainingColumn(),
-    )  # fmt: skip
+    )
     console = Console(stderr=True)
     try:
         with Progress(*columns, console=console, transient=not console.is_terminal) as bar:
             if args.runs == 1:
-                task = bar.add_task(f"explore {grid.name}", total=args.steps, units=2, edges=0,
-                                    err="-")  # fmt: skip
+                task = bar.add_task(
+                    f"explore {grid.name}", total=args.steps, units=2, edges=0, err="-"
+                )
 
                 def one(p):
-                    bar.update(task, completed=p.step, units=p.units, edges=p.edges,
-                               err=f"{p.quantisation_error:.3f}")  # fmt: skip
+                    bar.update(
+                        task,
+                        completed=p.step,
+                        units=p.units,
+                        edges=p.edges,
+                        err=f"{p.quantisation_error:.3f}",
+                    )
 
                 s = run_explore(args.map, load_options, config, args.out, one, not args.no_figure)
                 runs = [s]
             else:
                 tasks = [
-                    bar.add_task(f"run {k:02d} seed {args.seed + k}", total=args.steps,
-                                 units=2, edges=0, err="-")
+                    bar.add_task(
+                        f"run {k:02d} seed {args.seed + k}",
+                        total=args.steps,
+                        units=2,
+                        edges=0,
+                        err="-",
+                    )
                     for k in range(args.runs)
-                ]  # fmt: skip
+                ]
 
                 def many(k, p):
-                    bar.update(tasks[k], completed=p.step, units=p.units, edges=p.edges,
-                               err=f"{p.quantisation_error:.3f}")  # fmt: skip
+                    bar.update(
+                        tasks[k],
+                        completed=p.step,
+                        units=p.units,
+                        edges=p.edges,
+                        err=f"{p.quantisation_error:.3f}",
+                    )
 
-                doc = run_many(args.map, load_options, config, args.out, args.runs,
-                               args.workers, many, not args.no_figure)  # fmt: skip
+                doc = run_many(
+                    args.map,
+                    load_options,
+                    config,
+                    args.out,
+                    args.runs,
+                    args.workers,
+                    many,
+                    not args.no_figure,
+                )
     except GNGCapacityError as exc:
         raise ValueError(str(exc)) from None
     if args.runs == 1:

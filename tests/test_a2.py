@@ -50,8 +50,12 @@ def test_options_and_initiation_sets(setup):
     ab = agent.abstraction
     # places {u0}, {u2, u3, u4}; paths u0 -> u2 and u4 -> END (test_places by hand)
     kinds = [(o.kind, o.element, o.target) for o in agent.options]
-    assert kinds[:4] == [(GATEWAY, 0, u[0]), (GATEWAY, 1, u[4]), (SEGMENT, 0, u[2]),
-                         (SEGMENT, 1, END)]  # fmt: skip
+    assert kinds[:4] == [
+        (GATEWAY, 0, u[0]),
+        (GATEWAY, 1, u[4]),
+        (SEGMENT, 0, u[2]),
+        (SEGMENT, 1, END),
+    ]
     assert [o.kind for o in agent.options[4:]] == [A1_ACTION] * 4
     # in u0 (a gateway, its place's only exit): only the path out of it
     assert [o.name for o in agent.available(u[0])] == [f"path 0 -> gateway {u[2]}"]

@@ -11,8 +11,14 @@ import pytest
 from soda.experiments import commands, nav_commands
 from soda.experiments.a2_places import SCALES, first_to_90, must_show
 
-KEYS = {"final_mean_steps", "abstract_actions_per_success", "success_rate_last_100",
-        "episodes_to_90", "a1_actions_per_success", "phase1_episodes"}  # fmt: skip
+KEYS = {
+    "final_mean_steps",
+    "abstract_actions_per_success",
+    "success_rate_last_100",
+    "episodes_to_90",
+    "a1_actions_per_success",
+    "phase1_episodes",
+}
 
 
 def test_first_to_90_by_hand():
@@ -48,8 +54,9 @@ def test_a2_joins_the_experiment_parser():
 
 
 def test_a2_rejects_other_conditions(tmp_path, capsys):
-    rc = nav_commands.main(["a2", "--scale", "tiny", "--conditions", "TF",
-                            "--out", str(tmp_path / "x")])  # fmt: skip
+    rc = nav_commands.main(
+        ["a2", "--scale", "tiny", "--conditions", "TF", "--out", str(tmp_path / "x")]
+    )
     assert rc == 2
     assert "a2 runs A2 and A1" in capsys.readouterr().err
 
@@ -89,8 +96,13 @@ def _route_trace(points, winners, actions):
         starts.append(len(poses))
         poses.extend(np.linspace(a, b, n, endpoint=False).tolist())
     poses.append(list(points[-1]))
-    return EpisodeTrace(np.array(poses), np.array(starts), np.array(winners), np.array(actions),
-                        np.full(len(starts), -1))  # fmt: skip
+    return EpisodeTrace(
+        np.array(poses),
+        np.array(starts),
+        np.array(winners),
+        np.array(actions),
+        np.full(len(starts), -1),
+    )
 
 
 def test_junction_gateways_from_the_tmaze_geometry():
@@ -101,9 +113,17 @@ def test_junction_gateways_from_the_tmaze_geometry():
     grid = load_map("tmaze")
     # top-left -> bottom as in the traces: forward to the junction, four small turns, down the
     # stem; forward actions are the long ones (at least 1.5 m), turns 5 steps
-    pts = [(0.9, 5.0, 0.0), (2.5, 5.0, 0.0), (4.9, 4.7, 0.0), (4.9, 4.7, -0.4),
-           (4.9, 4.7, -0.8), (4.9, 4.7, -1.2), (5.0, 4.3, -1.57), (5.1, 2.6, -1.57),
-           (5.0, 0.9, -1.57)]  # fmt: skip
+    pts = [
+        (0.9, 5.0, 0.0),
+        (2.5, 5.0, 0.0),
+        (4.9, 4.7, 0.0),
+        (4.9, 4.7, -0.4),
+        (4.9, 4.7, -0.8),
+        (4.9, 4.7, -1.2),
+        (5.0, 4.3, -1.57),
+        (5.1, 2.6, -1.57),
+        (5.0, 0.9, -1.57),
+    ]
     winners = [1, 2, 3, 4, 5, 6, 7, 8]
     actions = [0, 0, 3, 3, 3, 0, 0, 0]
     ab = build_abstraction([_route_trace(pts, winners, actions)])

@@ -23,9 +23,21 @@ from soda_lab.app import create_app
 from soda.sim.mapio import load_map
 
 SNAPSHOT_KEYS = {
-    "run_id", "kind", "map", "steps", "episodes", "pose", "ranges", "stall", "winner",
-    "top_n", "gng", "curves", "option", "dstates",
-}  # fmt: skip
+    "run_id",
+    "kind",
+    "map",
+    "steps",
+    "episodes",
+    "pose",
+    "ranges",
+    "stall",
+    "winner",
+    "top_n",
+    "gng",
+    "curves",
+    "option",
+    "dstates",
+}
 
 
 class FakeScene:
@@ -190,7 +202,10 @@ def test_map_upload_image_and_resolution(lab):
     assert lab.get("/api/maps/box").json()["grid"]["rows"] == 40
     # Same name again: refused unless overwrite.
     again = {"image": ("box.png", png_bytes(box_map()), "image/png")}
-    assert lab.post("/api/maps", data={"name": "box", "resolution": "0.05"}, files=again).status_code == 409  # fmt: skip
+    assert (
+        lab.post("/api/maps", data={"name": "box", "resolution": "0.05"}, files=again).status_code
+        == 409
+    )
     r = lab.post(
         "/api/maps", data={"name": "box", "resolution": "0.1", "overwrite": "true"}, files=again
     )
@@ -236,7 +251,11 @@ def test_map_upload_bad_input(lab):
     # A bare image without its scale; a file that is not an image; a bad YAML.
     r = lab.post("/api/maps", data={"name": "x"}, files=img)
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "resolution"]
-    r = lab.post("/api/maps", data={"name": "x", "resolution": "0.05"}, files={"image": ("x.png", b"not a picture", "image/png")})  # fmt: skip
+    r = lab.post(
+        "/api/maps",
+        data={"name": "x", "resolution": "0.05"},
+        files={"image": ("x.png", b"not a picture", "image/png")},
+    )
     assert r.status_code == 422 and "not a readable" in r.json()["message"]
     bad_yaml = {"yaml": ("x.yaml", b"image: x.png\nresolution: -1\n", "text/plain"), **img}
     r = lab.post("/api/maps", data={"name": "x"}, files=bad_yaml)
@@ -299,7 +318,9 @@ def test_create_run_bad_input(lab, body, field, words):
 
 
 def test_create_run_malformed_json(lab):
-    r = lab.post("/api/runs", content=b'{"kind": "explore",', headers={"content-type": "application/json"})  # fmt: skip
+    r = lab.post(
+        "/api/runs", content=b'{"kind": "explore",', headers={"content-type": "application/json"}
+    )
     assert r.status_code == 422 and "not valid JSON" in r.json()["message"]
     n = len(lab.get("/api/runs").json()["runs"])
     r = lab.post("/api/runs", content=b"[1, 2]", headers={"content-type": "application/json"})
@@ -323,7 +344,9 @@ def test_explore_run_finishes_with_its_artifacts(lab, finished_run):
     units = m["series"]["units"]
     assert units["step"] == [1000, 2000, 3000] and units["value"][-1] == p["units"]
     assert "quantisation_error" in m["definitions"]
-    assert lab.get(f"/api/runs/{finished_run}/metrics?key=edges").json()["series"].keys() == {"edges"}  # fmt: skip
+    assert lab.get(f"/api/runs/{finished_run}/metrics?key=edges").json()["series"].keys() == {
+        "edges"
+    }
     r = lab.get(f"/api/runs/{finished_run}/metrics?format=csv")
     assert r.status_code == 200 and r.headers["content-type"].startswith("text/csv")
     rows = list(csv.DictReader(io.StringIO(r.text)))
@@ -477,7 +500,9 @@ def test_scene_watch_switches_the_map(lab):
         files={"image": ("pen.png", png_bytes(box_map()), "image/png")},
     )
     assert r.status_code == 201
-    a = create(lab, kind="walk", map="pen", speed="x10", params={"steps": 100_000, "figures": False})  # fmt: skip
+    a = create(
+        lab, kind="walk", map="pen", speed="x10", params={"steps": 100_000, "figures": False}
+    )
     wait_for(lab, a, lambda r: r["status"] == "running" and r["progress"]["steps"] > 0)
     deadline = time.monotonic() + 10
     while "pen" not in lab.scene.maps and time.monotonic() < deadline:

@@ -175,10 +175,19 @@ def test_demo_draws_a_random_walk(tmp_path):
 def test_bench_agent_with_built_units_and_lockstep_agents():
     doc = json.loads(
         soda(
-            "bench", "agent", "--kind", "A0", "--units", "12", "--agents", "3",
-            "--steps", "1000", "--json",
+            "bench",
+            "agent",
+            "--kind",
+            "A0",
+            "--units",
+            "12",
+            "--agents",
+            "3",
+            "--steps",
+            "1000",
+            "--json",
         ).stdout
-    )  # fmt: skip
+    )
     assert doc["units"] == 12 and doc["agents"] == 3 and doc["gng"].startswith("built")
     assert doc["path"] == "compiled, lockstep"
     assert doc["steps_per_s"] > 0 and doc["sim_steps_per_s"] > 0

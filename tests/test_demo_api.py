@@ -66,19 +66,26 @@ def runs(client) -> dict[str, str]:
         kind="options",
         seed=1,
         params={
-            "gng_run": explore, "option": "a1", "episodes": 4, "start": "random",
-            "max_steps": 300, "figures": False,
+            "gng_run": explore,
+            "option": "a1",
+            "episodes": 4,
+            "start": "random",
+            "max_steps": 300,
+            "figures": False,
         },
-    )  # fmt: skip
+    )
     navigate = _create(
         client,
         kind="navigate",
         seed=1,
         params={
-            "gng_run": explore, "condition": "A1", "episodes": 2, "max_steps": 400,
+            "gng_run": explore,
+            "condition": "A1",
+            "episodes": 2,
+            "max_steps": 400,
             "figures": False,
         },
-    )  # fmt: skip
+    )
     for rid in (walk, options, navigate):
         _wait(client, rid)
     return {"explore": explore, "walk": walk, "options": options, "navigate": navigate}
@@ -388,8 +395,13 @@ def test_bad_input_names_the_field_and_the_problem(client, runs):
     assert r.status_code == 422 and _loc_msg(r)[0] == ["body", "unit"]
     op = runs["options"]
     learned = client.get(f"/api/runs/{op}/demo").json()["learned_hc"]
-    other = next(u for u in client.get(f"/api/runs/{op}/demo/units").json()["ids"] if u not in learned)  # fmt: skip
-    r = client.post(f"/api/runs/{op}/demo/hill-climb", json={"x": 5.0, "y": 1.5, "unit": other, "method": "learned"})  # fmt: skip
+    other = next(
+        u for u in client.get(f"/api/runs/{op}/demo/units").json()["ids"] if u not in learned
+    )
+    r = client.post(
+        f"/api/runs/{op}/demo/hill-climb",
+        json={"x": 5.0, "y": 1.5, "unit": other, "method": "learned"},
+    )
     loc, msg = _loc_msg(r)
     assert (
         r.status_code == 422

@@ -249,14 +249,21 @@ def test_base64_cells_are_accepted(lab):
     import base64
 
     cells = room_cells()
-    grid = {"encoding": "base64", "rows": 60, "cols": 80, "data": base64.b64encode(cells.tobytes()).decode()}  # fmt: skip
+    grid = {
+        "encoding": "base64",
+        "rows": 60,
+        "cols": 80,
+        "data": base64.b64encode(cells.tobytes()).decode(),
+    }
     r = lab.put("/api/maps/room-b64", json={**draft(), "grid": grid})
     assert r.status_code == 201, r.text
     assert np.array_equal(cells_of(lab.get("/api/maps/room-b64").json()), cells)
 
 
 def test_validate_reports_warnings_and_saves_nothing(lab):
-    v = lab.post("/api/maps/validate", json={**draft(starts={}, targets={}, tasks=[]), "name": "fresh"})  # fmt: skip
+    v = lab.post(
+        "/api/maps/validate", json={**draft(starts={}, targets={}, tasks=[]), "name": "fresh"}
+    )
     assert v.status_code == 200
     doc = v.json()
     assert doc["ok"] and [p["loc"] for p in doc["problems"]] == [["body", "starts"]]
@@ -281,7 +288,9 @@ def test_scan_matches_the_simulators_laser(lab):
         assert doc["angles"][0] == pytest.approx(math.radians(pose[2]) - math.pi / 2, abs=1e-5)
         assert doc["fits"] is True
     # Facing the wall stub's face at x = 2 m from x = 1 m: 1 m straight ahead (beam 89/90).
-    r = lab.post("/api/maps/scan", json={"grid": rle(cells), "resolution": RES, "pose": [1.0, 0.7, 0.0]})  # fmt: skip
+    r = lab.post(
+        "/api/maps/scan", json={"grid": rle(cells), "resolution": RES, "pose": [1.0, 0.7, 0.0]}
+    )
     assert r.json()["ranges"][90] == pytest.approx(1.0, abs=1e-3)
     assert r.json()["clearance_m"] == pytest.approx(0.65)  # to the border wall's top (y = 0.05)
 
@@ -289,7 +298,9 @@ def test_scan_matches_the_simulators_laser(lab):
 def test_scan_on_a_saved_map_and_where_the_robot_does_not_fit(lab):
     r = lab.post("/api/maps/scan", json={"map": "tmaze", "pose": [5.0, 5.0, 270.0]})
     assert r.status_code == 200 and r.json()["fits"]
-    expected = BatchWorld(load_map("tmaze"), laser_noise=False).scan_at((5.0, 5.0, math.radians(270)))  # fmt: skip
+    expected = BatchWorld(load_map("tmaze"), laser_noise=False).scan_at(
+        (5.0, 5.0, math.radians(270))
+    )
     np.testing.assert_allclose(r.json()["ranges"], expected, atol=1e-5)
     r = lab.post("/api/maps/scan", json={"map": "tmaze", "pose": [1.0, 1.0, 0.0]})  # in the wall
     assert r.status_code == 200 and not r.json()["fits"] and "inside a wall" in r.json()["message"]
@@ -325,7 +336,10 @@ def test_download_is_a_ros_map_that_loads_back(lab, tmp_path):
     assert np.array_equal(grid.cells, room_cells())
     assert grid.resolution == RES and grid.meta["starts"] == {"a": [1.0, 2.0, 0.0]}
     # A built-in map downloads too; unknown maps and versions are 404.
-    assert np.array_equal(_load_zip(lab.get("/api/maps/tmaze/download").content, "tmaze").cells, load_map("tmaze").cells)  # fmt: skip
+    assert np.array_equal(
+        _load_zip(lab.get("/api/maps/tmaze/download").content, "tmaze").cells,
+        load_map("tmaze").cells,
+    )
     assert lab.get("/api/maps/nowhere/download").status_code == 404
     assert lab.get("/api/maps/room-dl/download?version=7").status_code == 404
     assert lab.get("/api/maps/nowhere/versions").status_code == 404
@@ -338,7 +352,11 @@ def test_parse_a_plain_image_a_ros_map_and_a_stage_world(lab):
     cells = room_cells()
     before = sorted(p.name for p in folder(lab).iterdir())
     # Plain image + resolution.
-    r = lab.post("/api/maps/parse", data={"resolution": str(RES)}, files={"image": ("plan.png", png(cells), "image/png")})  # fmt: skip
+    r = lab.post(
+        "/api/maps/parse",
+        data={"resolution": str(RES)},
+        files={"image": ("plan.png", png(cells), "image/png")},
+    )
     assert r.status_code == 200, r.text
     doc = r.json()
     assert doc["name"] == "plan" and doc["cells"] == [80, 60]
@@ -347,22 +365,40 @@ def test_parse_a_plain_image_a_ros_map_and_a_stage_world(lab):
     r = lab.post("/api/maps/parse", files={"image": ("plan.png", png(cells), "image/png")})
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "resolution"]
     # ROS YAML + image: origin and the soda block come along.
-    ros = b"image: anything.pgm\nresolution: 0.1\norigin: [-1.0, -2.0, 0.0]\nsoda:\n  targets:\n    door: [1.0, 1.0]\n"  # fmt: skip
-    r = lab.post("/api/maps/parse", files={"yaml": ("office.yaml", ros, "text/plain"), "image": ("office.pgm", png(cells), "image/png")})  # fmt: skip
+    ros = b"image: anything.pgm\nresolution: 0.1\norigin: [-1.0, -2.0, 0.0]\nsoda:\n  targets:\n    door: [1.0, 1.0]\n"
+    r = lab.post(
+        "/api/maps/parse",
+        files={
+            "yaml": ("office.yaml", ros, "text/plain"),
+            "image": ("office.pgm", png(cells), "image/png"),
+        },
+    )
     assert r.status_code == 200, r.text
     doc = r.json()
     assert doc["name"] == "office" and doc["origin"] == [-1.0, -2.0] and doc["resolution"] == 0.1
     assert doc["meta"]["targets"] == {"door": [1.0, 1.0]}
     # A Stage world whose floorplan bitmap is the uploaded image: stretched to its size.
-    world = b'include "map.inc"\nfloorplan\n(\n  bitmap "bitmaps/lab.png"\n  size [8.0 6.0 0.5]\n  pose [4.0 3.0 0 0]\n)\n'  # fmt: skip
-    r = lab.post("/api/maps/parse", files={"world": ("lab.world", world, "text/plain"), "image": ("lab.png", png(cells), "image/png")})  # fmt: skip
+    world = b'include "map.inc"\nfloorplan\n(\n  bitmap "bitmaps/lab.png"\n  size [8.0 6.0 0.5]\n  pose [4.0 3.0 0 0]\n)\n'
+    r = lab.post(
+        "/api/maps/parse",
+        files={
+            "world": ("lab.world", world, "text/plain"),
+            "image": ("lab.png", png(cells), "image/png"),
+        },
+    )
     assert r.status_code == 200, r.text
     doc = r.json()
     assert doc["name"] == "lab"
     assert doc["cells"][0] * doc["resolution"] == pytest.approx(8.0, abs=0.2)
     assert any("include" in n for n in doc["notes"])
     # A broken world names its field; nothing is ever saved by a parse.
-    r = lab.post("/api/maps/parse", files={"world": ("x.world", b"nothing here", "text/plain"), "image": ("x.png", png(cells), "image/png")})  # fmt: skip
+    r = lab.post(
+        "/api/maps/parse",
+        files={
+            "world": ("x.world", b"nothing here", "text/plain"),
+            "image": ("x.png", png(cells), "image/png"),
+        },
+    )
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "world"]
     assert sorted(p.name for p in folder(lab).iterdir()) == before
 
@@ -372,7 +408,9 @@ def test_parse_a_plain_image_a_ros_map_and_a_stage_world(lab):
 
 def test_a_saved_map_is_usable_by_a_run_at_once(lab):
     assert lab.put("/api/maps/room-run", json=draft()).status_code == 201
-    r = lab.post("/api/runs", json={"kind": "walk", "map": "room-run", "seed": 1, "params": {"steps": 200}})  # fmt: skip
+    r = lab.post(
+        "/api/runs", json={"kind": "walk", "map": "room-run", "seed": 1, "params": {"steps": 200}}
+    )
     assert r.status_code == 201, r.text
     run_id = r.json()["id"]
     deadline = time.monotonic() + 60
@@ -385,7 +423,10 @@ def test_a_saved_map_is_usable_by_a_run_at_once(lab):
     assert row["progress"]["steps"] == 200
     # A finished run does not hold its map; a live one does: no replacing it under the run.
     assert lab.put("/api/maps/room-run", json=draft(overwrite=True)).status_code == 200
-    r = lab.post("/api/runs", json={"kind": "walk", "map": "room-run", "paused": True, "params": {"steps": 10**6}})  # fmt: skip
+    r = lab.post(
+        "/api/runs",
+        json={"kind": "walk", "map": "room-run", "paused": True, "params": {"steps": 10**6}},
+    )
     live = r.json()["id"]
     r = lab.put("/api/maps/room-run", json=draft(overwrite=True))
     assert r.status_code == 409 and live in r.json()["detail"]

@@ -26,9 +26,18 @@ from soda.experiments.e5_common import (
 TF_ROW = {"start", "method", "mean_steps", "sem_steps", "mean_endpoint_spread_m", "p_value"}
 HC_ROW = {"feature", "method", "mean_final_activation", "mean_steps"}
 RESULT_KEYS = {
-    "format", "summary", "must_show", "config", "gng", "definitions", "wall_s", "seed",
-    "scale", "figures", "thesis",
-}  # fmt: skip
+    "format",
+    "summary",
+    "must_show",
+    "config",
+    "gng",
+    "definitions",
+    "wall_s",
+    "seed",
+    "scale",
+    "figures",
+    "thesis",
+}
 
 
 # --------------------------------------------------------------------------------------------
@@ -102,22 +111,28 @@ def test_classify_rules():
 
 
 def test_choose_features_by_class_then_share_with_fallback():
-    W = np.stack([
-        _proto(1.0, 1.2, 1.1),  # id 10: dead end
-        _proto(6.0, 0.8, 1.0),  # id 11: corridor, small share
-        _proto(7.0, 0.7, 0.9),  # id 12: corridor, large share
-        _proto(0.7, 6.0, 0.8),  # id 13: wall
-        _proto(3.0, 0.8, 0.8),  # id 14: other, near the junction
-        _proto(0.6, 0.8, 6.0),  # id 15: wall, too rare to pick
-    ])  # fmt: skip
+    W = np.stack(
+        [
+            _proto(1.0, 1.2, 1.1),  # id 10: dead end
+            _proto(6.0, 0.8, 1.0),  # id 11: corridor, small share
+            _proto(7.0, 0.7, 0.9),  # id 12: corridor, large share
+            _proto(0.7, 6.0, 0.8),  # id 13: wall
+            _proto(3.0, 0.8, 0.8),  # id 14: other, near the junction
+            _proto(0.6, 0.8, 6.0),  # id 15: wall, too rare to pick
+        ]
+    )
     ids = np.arange(10, 16)
     winners = np.repeat(ids, [30, 10, 40, 15, 5, 0])
     xy = np.zeros((winners.size, 2))
     xy[winners == 14] = [5.0, 5.0]
     picks = e52.choose_features(ids, W, winners, xy, n=5, min_share=0.01, junction_xy=(5, 5))
     got = [(c["unit"], c["role"], c["fallback"]) for c in picks]
-    assert got[:4] == [(10, "dead_end", False), (14, "junction", True),
-                       (12, "corridor", False), (13, "wall", False)]  # fmt: skip
+    assert got[:4] == [
+        (10, "dead_end", False),
+        (14, "junction", True),
+        (12, "corridor", False),
+        (13, "wall", False),
+    ]
     assert got[4][0] == 11 and not got[4][2]  # largest remaining of the four classes
     assert all(c["unit"] != 15 for c in picks)
 
@@ -153,9 +168,15 @@ def _check_results(out: Path, row_keys: set[str], figures: list[str]) -> dict:
 def test_tf_tiny_run_and_workers_give_identical_summaries(tiny_gng, tmp_path):
     cfg = e51.SCALES["tiny"]
     res = e51.run_tf_experiment(cfg, tmp_path / "w1", seed=1, workers=1, gng_path=tiny_gng)
-    doc = _check_results(tmp_path / "w1", TF_ROW, [
-        "fig5_1_endpoints.png", "fig5_2_lengths.png", "fig5_tf_topn_convergence.png",
-    ])  # fmt: skip
+    doc = _check_results(
+        tmp_path / "w1",
+        TF_ROW,
+        [
+            "fig5_1_endpoints.png",
+            "fig5_2_lengths.png",
+            "fig5_tf_topn_convergence.png",
+        ],
+    )
     rows = doc["summary"]
     assert [(r["start"], r["method"]) for r in rows] == [
         (s, m) for s in cfg.starts for m in ("open_loop", "learned")
@@ -171,10 +192,21 @@ def test_tf_tiny_run_and_workers_give_identical_summaries(tiny_gng, tmp_path):
         assert all(len(c["learning_curve"]) == cfg.episodes for c in entry["top_n"].values())
     assert res["must_show"]["rule"]
     # The command, two workers: the same numbers.
-    rc = commands.main([
-        "tf", "--scale", "tiny", "--seed", "1", "--out", str(tmp_path / "w2"),
-        "--workers", "2", "--gng", str(tiny_gng),
-    ])  # fmt: skip
+    rc = commands.main(
+        [
+            "tf",
+            "--scale",
+            "tiny",
+            "--seed",
+            "1",
+            "--out",
+            str(tmp_path / "w2"),
+            "--workers",
+            "2",
+            "--gng",
+            str(tiny_gng),
+        ]
+    )
     assert rc == 0
     doc2 = json.loads((tmp_path / "w2" / "results.json").read_text())
     assert doc2["summary"] == rows
@@ -184,9 +216,15 @@ def test_tf_tiny_run_and_workers_give_identical_summaries(tiny_gng, tmp_path):
 def test_hc_tiny_run_and_workers_give_identical_summaries(tiny_gng, tmp_path):
     cfg = e52.SCALES["tiny"]
     e52.run_hc_experiment(cfg, tmp_path / "w1", seed=2, workers=1, gng_path=tiny_gng)
-    doc = _check_results(tmp_path / "w1", HC_ROW, [
-        "fig5_3_features.png", "fig5_4_learning.png", "fig5_5_bars.png",
-    ])  # fmt: skip
+    doc = _check_results(
+        tmp_path / "w1",
+        HC_ROW,
+        [
+            "fig5_3_features.png",
+            "fig5_4_learning.png",
+            "fig5_5_bars.png",
+        ],
+    )
     methods = ["sampling", "model", "learned_top3", "learned_top4", "learned_top5"]
     feats = list(doc["features"])
     assert 1 <= len(feats) <= cfg.n_features and len(set(feats)) == len(feats)
@@ -204,19 +242,41 @@ def test_hc_tiny_run_and_workers_give_identical_summaries(tiny_gng, tmp_path):
                     assert 0.0 <= d[k] <= 1.0
         s = e["methods"]["sampling"]
         assert s["mean_sampling_steps"] > 0  # sampling counts its try-and-undo steps
-    rc = commands.main([
-        "hc", "--scale", "tiny", "--seed", "2", "--out", str(tmp_path / "w2"),
-        "--workers", "2", "--gng", str(tiny_gng),
-    ])  # fmt: skip
+    rc = commands.main(
+        [
+            "hc",
+            "--scale",
+            "tiny",
+            "--seed",
+            "2",
+            "--out",
+            str(tmp_path / "w2"),
+            "--workers",
+            "2",
+            "--gng",
+            str(tiny_gng),
+        ]
+    )
     assert rc == 0
     doc2 = json.loads((tmp_path / "w2" / "results.json").read_text())
     assert doc2["summary"] == doc["summary"]
     assert doc2["census"] == doc["census"]
     assert doc["config"]["hc"]["stop"] == "signed"  # net progress, the default
-    rc = commands.main([
-        "hc", "--scale", "tiny", "--seed", "2", "--out", str(tmp_path / "abs"),
-        "--gng", str(tiny_gng), "--hc-stop", "abs",
-    ])  # fmt: skip
+    rc = commands.main(
+        [
+            "hc",
+            "--scale",
+            "tiny",
+            "--seed",
+            "2",
+            "--out",
+            str(tmp_path / "abs"),
+            "--gng",
+            str(tiny_gng),
+            "--hc-stop",
+            "abs",
+        ]
+    )
     assert rc == 0
     doc3 = json.loads((tmp_path / "abs" / "results.json").read_text())
     assert doc3["config"]["hc"]["stop"] == "abs"  # eq. 3.12 as printed

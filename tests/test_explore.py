@@ -26,15 +26,42 @@ from soda.sim.mapio import load_map
 
 SODA = Path(sys.executable).parent / "soda"
 EXPLORE_KEYS = {
-    "format", "map", "seed", "steps", "steps_requested", "stopped_early", "reason",
-    "stop_after", "units", "edges", "units_added", "units_deleted", "quantisation_error",
-    "growth_statistic", "coverage_error", "visited_fraction", "wall_s", "sim_s", "gng_s",
-    "params", "config", "history", "trail", "definitions", "code_version",
-}  # fmt: skip
+    "format",
+    "map",
+    "seed",
+    "steps",
+    "steps_requested",
+    "stopped_early",
+    "reason",
+    "stop_after",
+    "units",
+    "edges",
+    "units_added",
+    "units_deleted",
+    "quantisation_error",
+    "growth_statistic",
+    "coverage_error",
+    "visited_fraction",
+    "wall_s",
+    "sim_s",
+    "gng_s",
+    "params",
+    "config",
+    "history",
+    "trail",
+    "definitions",
+    "code_version",
+}
 HISTORY_KEYS = {
-    "step", "units", "edges", "units_added", "units_deleted", "quantisation_error",
-    "growth_statistic", "wall_s",
-}  # fmt: skip
+    "step",
+    "units",
+    "edges",
+    "units_added",
+    "units_deleted",
+    "quantisation_error",
+    "growth_statistic",
+    "wall_s",
+}
 
 
 def soda(*args: str, ok: bool = True) -> subprocess.CompletedProcess:
@@ -226,8 +253,18 @@ def test_soda_explore_writes_the_three_files(tmp_path):
     assert (out / "walk.png").stat().st_size > 10_000
     # Same seed, same network (through the console script too).
     again = tmp_path / "again"
-    soda("explore", "--map", "tmaze", "--steps", "3000", "--seed", "4", "--out", str(again),
-         "--no-figure")  # fmt: skip
+    soda(
+        "explore",
+        "--map",
+        "tmaze",
+        "--steps",
+        "3000",
+        "--seed",
+        "4",
+        "--out",
+        str(again),
+        "--no-figure",
+    )
     g2 = HomeostaticGNG.load(again / "gng")
     assert np.array_equal(g2.weights_of_alive, gng.weights_of_alive)
     assert not (again / "prototypes.png").exists()
@@ -236,8 +273,9 @@ def test_soda_explore_writes_the_three_files(tmp_path):
 def test_soda_explore_reports_the_automatic_stop(tmp_path):
     # lambda = 2000: no insertion can happen before step 2000, so the clock expires at 700.
     out = tmp_path / "stop"
-    proc = soda("explore", "--steps", "5000", "--stop-after", "700", "--out", str(out),
-                "--no-figure")  # fmt: skip
+    proc = soda(
+        "explore", "--steps", "5000", "--stop-after", "700", "--out", str(out), "--no-figure"
+    )
     assert "stopped early" in proc.stdout and "700" in proc.stdout
     doc = json.loads((out / "explore.json").read_text())
     assert doc["stopped_early"] is True and doc["reason"] == "no_growth"
@@ -246,8 +284,20 @@ def test_soda_explore_reports_the_automatic_stop(tmp_path):
 
 def test_soda_explore_runs_in_parallel(tmp_path):
     out = tmp_path / "many"
-    proc = soda("explore", "--steps", "2500", "--seed", "10", "--runs", "2", "--workers", "2",
-                "--out", str(out), "--no-figure")  # fmt: skip
+    proc = soda(
+        "explore",
+        "--steps",
+        "2500",
+        "--seed",
+        "10",
+        "--runs",
+        "2",
+        "--workers",
+        "2",
+        "--out",
+        str(out),
+        "--no-figure",
+    )
     assert "2 runs" in proc.stdout
     summary = json.loads((out / "summary.json").read_text())
     assert summary["runs"] == 2 and summary["seeds"] == [10, 11] and summary["workers"] == 2
@@ -285,8 +335,20 @@ def test_soda_explore_on_the_real_aces_floor(tmp_path):
     opts = next(m[1] for m in REAL_MAPS if m[0] == "aces.pgm")
     assert opts == {"resolution": 0.05, "unknown_as_wall": True, "close_gaps_m": 0.1}
     out = tmp_path / "aces"
-    soda("explore", "--map", str(path), "--resolution", "0.05", "--unknown-as-wall",
-         "--close-gaps", "0.1", "--steps", "2500", "--out", str(out))  # fmt: skip
+    soda(
+        "explore",
+        "--map",
+        str(path),
+        "--resolution",
+        "0.05",
+        "--unknown-as-wall",
+        "--close-gaps",
+        "0.1",
+        "--steps",
+        "2500",
+        "--out",
+        str(out),
+    )
     doc = json.loads((out / "explore.json").read_text())
     assert doc["map"]["name"] == "aces" and doc["steps"] == 2500
     assert doc["map"]["load_options"]["unknown_as_wall"] is True

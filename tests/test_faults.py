@@ -87,7 +87,10 @@ def test_creating_a_run_on_a_full_disk_answers_507_and_leaves_nothing(lab, monke
     monkeypatch.undo()
 
     # The run's config.json on a full disk: the row just inserted is removed again.
-    monkeypatch.setattr("pathlib.Path.write_text", lambda *a, **k: (_ for _ in ()).throw(OSError(errno.ENOSPC, "No space left on device")))  # fmt: skip
+    monkeypatch.setattr(
+        "pathlib.Path.write_text",
+        lambda *a, **k: (_ for _ in ()).throw(OSError(errno.ENOSPC, "No space left on device")),
+    )
     r = lab.post("/api/runs", json=WALK)
     assert r.status_code == 507 and "no space left on device" in r.json()["detail"]
     monkeypatch.undo()
@@ -142,11 +145,18 @@ def test_an_orphaned_worker_writes_no_checkpoint_the_server_never_heard_of(tmp_p
     one may be lost with the server, and the resumed run must log them again."""
     ctx = mp.get_context("spawn")
     spec = {
-        "run_id": "orphan", "kind": "walk", "map": "tmaze", "map_spec": "tmaze", "seed": 0,
+        "run_id": "orphan",
+        "kind": "walk",
+        "map": "tmaze",
+        "map_spec": "tmaze",
+        "seed": 0,
         "params": {"steps": 1000, "history_every": 1, "figures": False},
-        "run_dir": str(tmp_path), "resume": False, "speed": "max", "paused": False,
+        "run_dir": str(tmp_path),
+        "resume": False,
+        "speed": "max",
+        "paused": False,
         "checkpoint_every_s": 3600,
-    }  # fmt: skip
+    }
     control, status = ctx.Queue(), ctx.Queue()
     _snap_read, snap_write = ctx.Pipe(duplex=False)  # the snapshot channel's two ends
     # parent_pid names a process that is not its parent: it finds itself orphaned at once.
@@ -155,7 +165,7 @@ def test_an_orphaned_worker_writes_no_checkpoint_the_server_never_heard_of(tmp_p
     proc.join(120)
     assert proc.exitcode == 3
     assert latest_checkpoint(tmp_path) is None
-    assert not (tmp_path / "checkpoints").exists() or not any((tmp_path / "checkpoints").iterdir())  # fmt: skip
+    assert not (tmp_path / "checkpoints").exists() or not any((tmp_path / "checkpoints").iterdir())
 
 
 # -- 8b. a run whose folder was deleted ----------------------------------------------------------

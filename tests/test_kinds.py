@@ -61,8 +61,16 @@ def test_a_new_kind_needs_only_params_and_a_run_class() -> None:
         kind = "toy"
         params_model = ToyParams
 
-    spec = KindSpec("toy", ToyParams, ToyRun, "x1", label="Toy", hint="A toy.", pausable=False,
-                    why_not="it is a toy")  # fmt: skip
+    spec = KindSpec(
+        "toy",
+        ToyParams,
+        ToyRun,
+        "x1",
+        label="Toy",
+        hint="A toy.",
+        pausable=False,
+        why_not="it is a toy",
+    )
     body = spec.body_model()
     ok = body.model_validate({"kind": "toy", "params": {"steps": 3}, "seed": 2})
     assert ok.params.steps == 3 and ok.seed == 2 and ok.map == "tmaze"

@@ -130,9 +130,12 @@ def test_experiment_maps_agree_with_the_experiments():
     assert EXPERIMENT_MAPS["hc"] == e52.SCALES["quick"].map_name
     for which in set(EXPERIMENTS) - {"tf", "hc", "a2"}:  # the navigation experiments, if installed
         mod = importlib.import_module(
-            {"tmaze": "soda.experiments.e6_1_tmaze", "ablation": "soda.experiments.e6_2_ablation",
-             "aces": "soda.experiments.e6_3_aces"}[which]
-        )  # fmt: skip
+            {
+                "tmaze": "soda.experiments.e6_1_tmaze",
+                "ablation": "soda.experiments.e6_2_ablation",
+                "aces": "soda.experiments.e6_3_aces",
+            }[which]
+        )
         assert EXPERIMENT_MAPS[which] == mod.SCALES["quick"].map_name, which
     if "a2" in EXPERIMENTS:  # its scales are per map; the lab runs it on --map's default
         from soda.cli import build_parser
@@ -311,7 +314,9 @@ def test_options_run_on_a_finished_explore_run(lab):
     assert summary["gng_run"] == explore
     assert list(summary["options"]) and all(k.startswith("tf_a0_") for k in summary["options"])
     # Another map than the GNG's is refused.
-    r = lab.post("/api/runs", json={"kind": "options", "map": "aces4", "params": {"gng_run": explore}})  # fmt: skip
+    r = lab.post(
+        "/api/runs", json={"kind": "options", "map": "aces4", "params": {"gng_run": explore}}
+    )
     assert r.status_code == 422 and "trained its GNG on map 'tmaze'" in r.json()["message"]
 
 

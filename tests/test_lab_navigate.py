@@ -106,9 +106,16 @@ def test_navigate_run_a1_single_steps_on_an_explore_run(lab):
         kind="navigate",
         seed=4,
         paused=True,
-        params={"gng_run": explore, "episodes": 2, "max_steps": 300, "condition": "A1",
-                "start": "bottom", "goal": "top_left", "figures": False},
-    )  # fmt: skip
+        params={
+            "gng_run": explore,
+            "episodes": 2,
+            "max_steps": 300,
+            "condition": "A1",
+            "start": "bottom",
+            "goal": "top_left",
+            "figures": False,
+        },
+    )
     row = wait_for(lab, run_id, lambda r: r["status"] == "paused")
     p = row["progress"]
     assert p["phase"] == "navigate" and p["steps"] == 0 and p["gng_steps"] == 3000
@@ -134,7 +141,11 @@ def test_navigate_run_a1_single_steps_on_an_explore_run(lab):
     row = wait_for(lab, run_id, ended, timeout=60)
     assert row["status"] == "finished", row
     p = row["progress"]
-    assert p["episodes"] == 2 and p["steps"] == p["nav_steps"] and "explore.json" not in _artifacts(lab, run_id)  # fmt: skip
+    assert (
+        p["episodes"] == 2
+        and p["steps"] == p["nav_steps"]
+        and "explore.json" not in _artifacts(lab, run_id)
+    )
     summary = json.loads(lab.get(f"/api/runs/{run_id}/artifacts/navigate.json").content)
     assert summary["gng_run"] == explore and summary["goal"] == "top_left"
     last = [s for s in _snapshots(lab, run_id) if s.get("curves")][-1]
@@ -190,4 +201,6 @@ def test_navigate_run_resumes_bit_identically_and_matches_the_agent(tmp_path, co
     eps = [agent.run_episode() for _ in range(3)]
     with open(d / "episodes.csv") as fh:
         rows = list(csv.DictReader(fh))
-    assert [(e.steps, e.reward) for e in eps] == [(int(r["steps"]), float(r["reward"])) for r in rows]  # fmt: skip
+    assert [(e.steps, e.reward) for e in eps] == [
+        (int(r["steps"]), float(r["reward"])) for r in rows
+    ]

@@ -109,3 +109,16 @@ def test_every_server_import_names_a_module_of_this_tree() -> None:
                     if a.name.split(".")[0] == "soda_lab" and a.name not in mods:
                         dangling.append(f"{name}:{node.lineno} import {a.name}")
     assert dangling == []
+
+
+def test_the_formatter_is_left_to_do_its_job() -> None:
+    """No formatter skip or off markers anywhere in the project's Python (issue 9):
+    what the formatter would wrap, it wraps; tables that want alignment become data."""
+    marked = [
+        f"{p.relative_to(ROOT)}:{i}"
+        for top in ("soda", "server", "tests", "benchmarks", "docs")
+        for p in sorted((ROOT / top).rglob("*.py"))
+        for i, line in enumerate(p.read_text().splitlines(), 1)
+        if "# fmt: " + "skip" in line or "# fmt: " + "off" in line
+    ]
+    assert not marked, f"formatter markers at {marked}"

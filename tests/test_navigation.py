@@ -30,11 +30,24 @@ from soda.sim.mapio import load_map
 from soda.sim.sensors import compass
 
 SUMMARY_KEYS = {
-    "route", "condition", "agents", "episodes", "final_mean_steps", "final_sem_steps",
-    "success_rate_last_100", "abstract_actions_per_success", "transition_entropy_bits",
-    "transition_entropy_winner_bits", "end_spread_m", "tf_end_spread_m", "null_action_rate",
-    "ping_pong_rate", "hc_winner_change_rate", "entropy_decomposition", "hc_stop",
-}  # fmt: skip
+    "route",
+    "condition",
+    "agents",
+    "episodes",
+    "final_mean_steps",
+    "final_sem_steps",
+    "success_rate_last_100",
+    "abstract_actions_per_success",
+    "transition_entropy_bits",
+    "transition_entropy_winner_bits",
+    "end_spread_m",
+    "tf_end_spread_m",
+    "null_action_rate",
+    "ping_pong_rate",
+    "hc_winner_change_rate",
+    "entropy_decomposition",
+    "hc_stop",
+}
 
 
 @pytest.fixture(scope="module")
@@ -88,8 +101,13 @@ def test_agent_state_reads_stall_compass_bins_and_winner(tmaze, percept):
 
 
 def test_transition_entropy_by_hand():
-    counts = {("s", 0, "x"): 2, ("s", 0, "y"): 2, ("s", 1, "x"): 3, ("t", 0, "x"): 1,
-              ("t", 0, "z"): 3}  # fmt: skip
+    counts = {
+        ("s", 0, "x"): 2,
+        ("s", 0, "y"): 2,
+        ("s", 1, "x"): 3,
+        ("t", 0, "x"): 1,
+        ("t", 0, "z"): 3,
+    }
     h = pair_entropies(counts)
     assert h[("s", 0)] == pytest.approx(1.0)
     assert h[("s", 1)] == 0.0
@@ -160,8 +178,10 @@ def test_compiled_a0_equals_reference(map_name, tmaze, percept):
     fm = percept if map_name == "tmaze" else explore(grid, ExploreConfig(steps=3000, seed=1)).gng
     task = resolve_task(grid, max_steps=400)
     agents = [NavigationAgent(grid, task, fm, "A0", seed=9) for _ in range(2)]
-    runs = [[a.run_episode(record=True, reference=ref) for _ in range(3)]
-            for a, ref in zip(agents, (False, True))]  # fmt: skip
+    runs = [
+        [a.run_episode(record=True, reference=ref) for _ in range(3)]
+        for a, ref in zip(agents, (False, True))
+    ]
     for e1, e2 in zip(*runs):
         assert (e1.steps, e1.reward, e1.success, e1.stalls) == (
             e2.steps,
@@ -192,13 +212,28 @@ def test_compiled_a0_equals_reference(map_name, tmaze, percept):
 
 def _task(tmp: Path, gng_file: Path, condition: str, episodes: int, every: int, name: str):
     return {
-        "key": name, "dir": str(tmp / name), "route": "top_left->bottom", "route_index": 0,
-        "map": "tmaze", "start": "top_left", "goal": "bottom", "max_steps": 250,
-        "condition": condition, "gng_index": 0, "agent_index": 0,
-        "seed": agent_seed(0, 0, condition, 0, 0), "gng": str(gng_file), "gng_sha1": "x",
-        "episodes": episodes, "record_last": 1, "checkpoint_every": every,
-        "nav": {}, "tf": {}, "hc": {}, "units": episodes,
-    }  # fmt: skip
+        "key": name,
+        "dir": str(tmp / name),
+        "route": "top_left->bottom",
+        "route_index": 0,
+        "map": "tmaze",
+        "start": "top_left",
+        "goal": "bottom",
+        "max_steps": 250,
+        "condition": condition,
+        "gng_index": 0,
+        "agent_index": 0,
+        "seed": agent_seed(0, 0, condition, 0, 0),
+        "gng": str(gng_file),
+        "gng_sha1": "x",
+        "episodes": episodes,
+        "record_last": 1,
+        "checkpoint_every": every,
+        "nav": {},
+        "tf": {},
+        "hc": {},
+        "units": episodes,
+    }
 
 
 def _comparable(r):
@@ -339,8 +374,19 @@ def test_tiny_experiment_command_writes_results(tmp_path, which, capsys):
 
 def test_oracle_condition_runs_and_is_labelled(tmp_path):
     out = tmp_path / "oracle"
-    rc = nav_commands.main(["tmaze", "--scale", "tiny", "--out", str(out), "--seed", "1",
-                            "--conditions", "A1,A1-oracle"])  # fmt: skip
+    rc = nav_commands.main(
+        [
+            "tmaze",
+            "--scale",
+            "tiny",
+            "--out",
+            str(out),
+            "--seed",
+            "1",
+            "--conditions",
+            "A1,A1-oracle",
+        ]
+    )
     assert rc == 0
     rows = {r["condition"]: r for r in json.loads((out / "results.json").read_text())["summary"]}
     assert rows["A1-oracle"]["hc_stop"].startswith("sampling climber")

@@ -28,7 +28,7 @@ def lab(tmp_path_factory):
 @pytest.fixture(scope="module")
 def nav_runs(lab) -> dict[str, str]:
     """A finished explore run and three finished navigate runs on its GNG."""
-    gng = create(lab, kind="explore", map="tmaze", seed=1, params={"steps": 3000, "figures": False})  # fmt: skip
+    gng = create(lab, kind="explore", map="tmaze", seed=1, params={"steps": 3000, "figures": False})
     assert wait_for(lab, gng, ended, timeout=120)["status"] == "finished"
     nav = {"gng_run": gng, "episodes": 3, "max_steps": 300, "figures": False}
     ids = {
@@ -77,7 +77,9 @@ def test_name_and_tags_at_creation_come_back_and_can_be_edited(lab, nav_runs):
     assert row["name"] == "A1 seed 1" and row["tags"] == ["thesis", "A1"]
     listed = {r["id"]: r for r in lab.get("/api/runs").json()["runs"]}
     assert listed[rid]["name"] == "A1 seed 1"
-    r = lab.patch(f"/api/runs/{rid}", json={"name": "renamed", "tags": ["thesis", "A1", "A1", " x "]})  # fmt: skip
+    r = lab.patch(
+        f"/api/runs/{rid}", json={"name": "renamed", "tags": ["thesis", "A1", "A1", " x "]}
+    )
     assert r.status_code == 200, r.text
     assert r.json()["name"] == "renamed" and r.json()["tags"] == ["thesis", "A1", "x"]
     r = lab.patch(f"/api/runs/{rid}", json={"tags": ["thesis", "A1"]})  # the name stays
@@ -140,7 +142,11 @@ def test_a_param_at_the_top_level_says_it_belongs_under_params(lab):
     r = lab.post("/api/runs", json={"kind": "explore", "steps": 500})
     assert r.status_code == 422
     msg = r.json()["message"]
-    assert msg.startswith("steps: ") and "belongs under params" in msg and '"params": {"steps": 500}' in msg, msg  # fmt: skip
+    assert (
+        msg.startswith("steps: ")
+        and "belongs under params" in msg
+        and '"params": {"steps": 500}' in msg
+    ), msg
 
 
 def test_a_pattern_is_said_in_words(lab):
@@ -203,7 +209,7 @@ def test_compare_smooths_and_exports_csv(lab, nav_runs):
     assert rows[0][:5] == ["key", "episode", *ids]
     assert rows[0][5:] == ["navigate A1 · tmaze mean", "navigate A1 · tmaze se"]
     assert len(rows) == 1 + 3
-    assert float(rows[1][2]) == pytest.approx(doc["series"]["episode_steps"]["values"][ids[0]][0])  # fmt: skip
+    assert float(rows[1][2]) == pytest.approx(doc["series"]["episode_steps"]["values"][ids[0]][0])
 
 
 def test_compare_by_step_for_explore_runs(lab, nav_runs):
@@ -284,7 +290,12 @@ def test_delete_refuses_a_live_run_then_removes_a_stopped_one(lab):
 
 
 def test_delete_keeps_a_gng_a_live_run_reads(lab, nav_runs):
-    rid = create(lab, kind="navigate", paused=True, params={"gng_run": nav_runs["gng"], "episodes": 1, "max_steps": 50})  # fmt: skip
+    rid = create(
+        lab,
+        kind="navigate",
+        paused=True,
+        params={"gng_run": nav_runs["gng"], "episodes": 1, "max_steps": 50},
+    )
     wait_for(lab, rid, lambda r: r["status"] in ("paused", "running"))
     r = lab.delete(f"/api/runs/{nav_runs['gng']}")
     assert r.status_code == 409 and rid in r.json()["message"], r.text
@@ -324,7 +335,9 @@ def test_an_older_database_gains_name_and_tags(tmp_path):
     again = Store(tmp_path)  # opening twice adds nothing twice
     assert again.get_run("00000000000a")["name"] == "old run"
     assert again.get_run("00000000000a")["tags"] == ["kept"]
-    cols = [r[1] for r in sqlite3.connect(tmp_path / "lab.sqlite").execute("PRAGMA table_info(runs)")]  # fmt: skip
+    cols = [
+        r[1] for r in sqlite3.connect(tmp_path / "lab.sqlite").execute("PRAGMA table_info(runs)")
+    ]
     assert cols.count("name") == 1 and cols.count("tags") == 1
     again.close()
     json.dumps(row)  # a row stays JSON-ready

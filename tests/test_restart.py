@@ -119,8 +119,19 @@ def _free_port() -> int:
 
 
 def _serve(data: Path, port: int) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "soda.cli", "serve", "--port", str(port), "--data", str(data),
-           "--checkpoint-every", "0.5", "--no-scene"]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "soda.cli",
+        "serve",
+        "--port",
+        str(port),
+        "--data",
+        str(data),
+        "--checkpoint-every",
+        "0.5",
+        "--no-scene",
+    ]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
@@ -202,13 +213,20 @@ def test_sigkill_restart_resume(tmp_path, servers):
 
     steps = 30_000
     with httpx.Client(base_url=url, timeout=30) as c:
-        done_id = c.post("/api/runs", json={"kind": "walk", "speed": "max", "params": {"steps": 500, "figures": False}}).json()["id"]  # fmt: skip
+        done_id = c.post(
+            "/api/runs",
+            json={"kind": "walk", "speed": "max", "params": {"steps": 500, "figures": False}},
+        ).json()["id"]
         _poll(c, done_id, lambda r: r["status"] == "finished")
         run_id = c.post(
             "/api/runs",
-            json={"kind": "explore", "seed": 7, "speed": "x10",
-                  "params": {"steps": steps, "history_every": 5000, "figures": False}},
-        ).json()["id"]  # fmt: skip
+            json={
+                "kind": "explore",
+                "seed": 7,
+                "speed": "x10",
+                "params": {"steps": steps, "history_every": 5000, "figures": False},
+            },
+        ).json()["id"]
         row = _poll(c, run_id, lambda r: r["progress"].get("checkpoint_step", 0) > 0)
         worker_pid = row["pid"]
         workers.append(worker_pid)
@@ -258,7 +276,9 @@ def test_sigkill_restart_resume(tmp_path, servers):
         assert row["progress"]["steps"] == steps
         units = c.get(f"/api/runs/{run_id}/metrics?key=units").json()["series"]["units"]
         assert units["step"] == [5000, 10000, 15000, 20000, 25000, 30000]  # no duplicates
-        live_id = c.post("/api/runs", json={"kind": "explore", "params": {"figures": False}}).json()["id"]  # fmt: skip
+        live_id = c.post(
+            "/api/runs", json={"kind": "explore", "params": {"figures": False}}
+        ).json()["id"]
         row = _poll(c, live_id, lambda r: r["progress"]["steps"] > 0)
         workers.append(row["pid"])
 

@@ -182,8 +182,12 @@ def test_a_run_without_a_gng_hides_the_previous_runs_gallery(scene: LabScene) ->
 
 
 def test_explore_curves_show_units_and_error_only(scene: LabScene) -> None:
-    curves = {"x": [0, 1000, 2000], "x_label": "step", "units": [2, 9, 24],
-              "quantisation_error": [0.3, None, 0.1]}  # fmt: skip
+    curves = {
+        "x": [0, 1000, 2000],
+        "x_label": "step",
+        "units": [2, 9, 24],
+        "quantisation_error": [0.3, None, 0.1],
+    }
     scene.update(snapshot(2000, curves=curves))
     assert scene.wait_idle()
     shown = {k for k, p in scene._panel.plots.items() if p.visible}

@@ -122,8 +122,11 @@ def test_alias_bomb_upload_is_refused_and_the_lab_stays_responsive(tmp_path):
     with live_lab(tmp_path) as url:
 
         def upload(path: str) -> httpx.Response:
-            files = {"image": ("m.png", ROOM, "image/png"), "yaml": ("m.yaml", ALIAS_BOMB.encode(), "text/yaml")}  # fmt: skip
-            return httpx.post(url + path, files=files, data={"name": "bomb"}, timeout=UPLOAD_WAIT_S)  # fmt: skip
+            files = {
+                "image": ("m.png", ROOM, "image/png"),
+                "yaml": ("m.yaml", ALIAS_BOMB.encode(), "text/yaml"),
+            }
+            return httpx.post(url + path, files=files, data={"name": "bomb"}, timeout=UPLOAD_WAIT_S)
 
         for path in ("/api/maps", "/api/maps/parse"):  # the upload and the editor's import
             r = responsive_while(url, lambda p=path: upload(p))
@@ -138,10 +141,12 @@ def test_a_bad_file_in_the_maps_folder_is_skipped_and_reported(tmp_path):
     maps.mkdir()
     (maps / "bomb.yaml").write_text(ALIAS_BOMB)
     (maps / "m.png").write_bytes(ROOM)
-    (maps / "huge.yaml").write_text("image: m.png\nresolution: 0.05\nsoda: {description: '" + "x" * (2 << 20) + "'}\n")  # fmt: skip
+    (maps / "huge.yaml").write_text(
+        "image: m.png\nresolution: 0.05\nsoda: {description: '" + "x" * (2 << 20) + "'}\n"
+    )
     (maps / "good.yaml").write_text("image: m.png\nresolution: 0.05\n")
     with live_lab(tmp_path) as url:  # the lab starts on this folder (as after a restart)
-        listing = responsive_while(url, lambda: httpx.get(url + "/api/maps", timeout=UPLOAD_WAIT_S))  # fmt: skip
+        listing = responsive_while(url, lambda: httpx.get(url + "/api/maps", timeout=UPLOAD_WAIT_S))
         assert listing.status_code == 200
         doc = listing.json()
         names = [m["name"] for m in doc["maps"]]
@@ -198,11 +203,19 @@ def test_an_uploaded_stage_world_reads_only_the_uploaded_image(tmp_path):
     with live_lab(data) as url:
 
         def parse(world: str) -> httpx.Response:
-            files = {"world": ("lab.world", world.encode(), "text/plain"), "image": ("lab.png", ROOM, "image/png")}  # fmt: skip
+            files = {
+                "world": ("lab.world", world.encode(), "text/plain"),
+                "image": ("lab.png", ROOM, "image/png"),
+            }
             return httpx.post(url + "/api/maps/parse", files=files, timeout=UPLOAD_WAIT_S)
 
         answers = []
-        for bitmap in (str(secret), "../../server-files/secret.png", f'"{secret}"', str(secret_dir / "absent.png")):  # fmt: skip
+        for bitmap in (
+            str(secret),
+            "../../server-files/secret.png",
+            f'"{secret}"',
+            str(secret_dir / "absent.png"),
+        ):
             world = f"floorplan\n(\n  bitmap {bitmap}\n  size [6.0 4.0 0.5]\n  pose [0 0 0 0]\n)\n"
             r = responsive_while(url, lambda w=world: parse(w))
             assert r.status_code == 200, r.text[:300]
@@ -218,7 +231,7 @@ def test_an_uploaded_stage_world_reads_only_the_uploaded_image(tmp_path):
 
         # A second bitmap model naming a server file: the notes never tell whether it exists.
         def two_models(path: Path) -> list[str]:
-            world = f'floorplan\n(\n  bitmap "a.png"\n  size [6.0 4.0 0.5]\n)\nmodel\n(\n  bitmap "{path}"\n)\n'  # fmt: skip
+            world = f'floorplan\n(\n  bitmap "a.png"\n  size [6.0 4.0 0.5]\n)\nmodel\n(\n  bitmap "{path}"\n)\n'
             return parse(world).json()["notes"]
 
         present, absent = two_models(secret), two_models(secret_dir / "nothing.png")
@@ -259,7 +272,9 @@ def test_the_allow_list_is_configurable(tmp_path):
 def test_a_cross_origin_post_is_refused(client):
     files = {"image": ("room.png", ROOM, "image/png")}
     evil = {"Origin": "http://attacker.example"}
-    r = client.post("/api/maps", files=files, data={"name": "csrf", "resolution": "0.1"}, headers=evil)  # fmt: skip
+    r = client.post(
+        "/api/maps", files=files, data={"name": "csrf", "resolution": "0.1"}, headers=evil
+    )
     assert r.status_code == 403 and "cross-origin" in r.json()["message"]
     assert client.get("/api/maps/csrf").status_code == 404
     for headers in (
@@ -272,7 +287,9 @@ def test_a_cross_origin_post_is_refused(client):
         assert client.delete("/api/maps/x", headers=headers).status_code == 403
     # The lab's own pages (same origin) and scripts (no Origin) are served.
     own = {"Origin": "http://testserver", "Referer": "http://testserver/editor.html"}
-    r = client.post("/api/maps", files=files, data={"name": "mine", "resolution": "0.1"}, headers=own)  # fmt: skip
+    r = client.post(
+        "/api/maps", files=files, data={"name": "mine", "resolution": "0.1"}, headers=own
+    )
     assert r.status_code == 201
     assert client.delete("/api/maps/mine").status_code == 204
 
@@ -285,10 +302,14 @@ def test_scene_websocket_refuses_foreign_origins(tmp_path):
     with TestClient(app) as c:
         proto = {"Sec-WebSocket-Protocol": f"viser-v{__import__('viser').__version__}"}
         with pytest.raises(WebSocketDisconnect) as refused:
-            with c.websocket_connect("/viser/ws", headers={**proto, "Origin": "http://attacker.example"}) as ws:  # fmt: skip
+            with c.websocket_connect(
+                "/viser/ws", headers={**proto, "Origin": "http://attacker.example"}
+            ) as ws:
                 ws.receive_bytes()
         assert refused.value.code == 1008
-        with c.websocket_connect("/viser/ws", headers={**proto, "Origin": "http://testserver"}) as ws:  # fmt: skip
+        with c.websocket_connect(
+            "/viser/ws", headers={**proto, "Origin": "http://testserver"}
+        ) as ws:
             assert len(ws.receive_bytes()) > 0  # the scene streams to the lab's own page
 
     app.state.close()
@@ -314,7 +335,12 @@ def test_viser_port_answers_only_the_relay():
         assert direct.value.code == 403
 
         async def direct_ws(headers: dict[str, str]) -> bytes:
-            async with connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"], additional_headers=headers, open_timeout=5) as ws:  # type: ignore[list-item]  # fmt: skip
+            async with connect(
+                f"ws://127.0.0.1:{port}",
+                subprotocols=[f"viser-v{viser.__version__}"],
+                additional_headers=headers,
+                open_timeout=5,
+            ) as ws:  # type: ignore[list-item]
                 return await asyncio.wait_for(ws.recv(), 5)  # type: ignore[return-value]
 
         with pytest.raises(InvalidStatus) as ws_refused:  # the scene's stream, no token
@@ -354,7 +380,9 @@ def test_oversized_json_bodies_are_refused_before_parsing(client):
 
     r = client.post("/api/runs", content=chunks(), headers={"Content-Type": "application/json"})
     assert r.status_code == 413 and r.json()["detail"].startswith("body too large")
-    r = client.post("/api/scene/watch", content=chunks(), headers={"Content-Type": "application/json"})  # fmt: skip
+    r = client.post(
+        "/api/scene/watch", content=chunks(), headers={"Content-Type": "application/json"}
+    )
     assert r.status_code == 413
     assert client.get("/api/health").status_code == 200
 

@@ -314,8 +314,14 @@ def test_compass_sectors():
 
 def test_compass_scalar_path_equals_the_array_path():
     edges = np.arange(-8, 9) * (np.pi / 8)  # every sector boundary, and around it
-    theta = np.concatenate([edges, np.nextafter(edges, 9), np.nextafter(edges, -9),
-                            np.random.default_rng(0).uniform(-np.pi, np.pi, 500)])  # fmt: skip
+    theta = np.concatenate(
+        [
+            edges,
+            np.nextafter(edges, 9),
+            np.nextafter(edges, -9),
+            np.random.default_rng(0).uniform(-np.pi, np.pi, 500),
+        ]
+    )
     scalar = [compass(float(t)) for t in theta] + [compass(t) for t in theta]  # float, np.float64
     assert all(isinstance(c, np.int64) for c in scalar)
     assert scalar == compass(theta).tolist() * 2

@@ -20,11 +20,19 @@ from soda.experiments.e6_common import run_navigation_experiment
 from soda.learn.hill_climbing import HCParams
 
 COLUMNS = (
-    "final_mean_steps", "final_sem_steps", "success_rate_last_100",
-    "abstract_actions_per_success", "transition_entropy_bits", "transition_entropy_winner_bits",
-    "end_spread_m", "tf_end_spread_m", "null_action_rate", "ping_pong_rate",
-    "hc_winner_change_rate", "first_success_episode_median",
-)  # fmt: skip
+    "final_mean_steps",
+    "final_sem_steps",
+    "success_rate_last_100",
+    "abstract_actions_per_success",
+    "transition_entropy_bits",
+    "transition_entropy_winner_bits",
+    "end_spread_m",
+    "tf_end_spread_m",
+    "null_action_rate",
+    "ping_pong_rate",
+    "hc_winner_change_rate",
+    "first_success_episode_median",
+)
 
 
 def _value(current: object, text: str) -> object:

@@ -451,7 +451,7 @@ def build_router(store: Any, maps: Any, manager: Any) -> APIRouter:
             return [{"loc": ["body", "name"], "msg": msg, "severity": "error"}]
         other = maps.case_clash(name)
         if other is not None:
-            msg = f"map name '{name}' differs from the existing map '{other}' only in letter case: choose another name"  # fmt: skip
+            msg = f"map name '{name}' differs from the existing map '{other}' only in letter case: choose another name"
             return [{"loc": ["body", "name"], "msg": msg, "severity": "error"}]
         if name in maps.user_names():
             msg = f"a user map '{name}' exists: saving replaces it (after you confirm) and keeps the old one as a version"

@@ -150,12 +150,18 @@ def compare(
             labels[gk] = base if not taken else f"{base} (config {taken + 1})"
     out_runs = [
         {
-            "id": r["id"], "kind": r["kind"], "map": r["map"], "seed": r["seed"],
-            "status": r["status"], "name": r.get("name"), "tags": r.get("tags") or [],
-            "condition": condition_of(r), "group": labels[group_key(r)],
+            "id": r["id"],
+            "kind": r["kind"],
+            "map": r["map"],
+            "seed": r["seed"],
+            "status": r["status"],
+            "name": r.get("name"),
+            "tags": r.get("tags") or [],
+            "condition": condition_of(r),
+            "group": labels[group_key(r)],
         }
         for r in rows
-    ]  # fmt: skip
+    ]
     series: dict[str, Any] = {}
     for key in chosen:
         xs = sorted(set().union(*(per_run[rid][key] for rid in per_run)))
@@ -184,7 +190,9 @@ def compare_csv(doc: dict[str, Any]) -> str:
     w = csv.writer(buf, lineterminator="\n")
     ids = [r["id"] for r in doc["runs"]]
     groups = [g for g in doc["groups"] if len(g["runs"]) >= 2]
-    w.writerow(["key", doc["by"], *ids, *(f"{g['group']} {s}" for g in groups for s in ("mean", "se"))])  # fmt: skip
+    w.writerow(
+        ["key", doc["by"], *ids, *(f"{g['group']} {s}" for g in groups for s in ("mean", "se"))]
+    )
     cell = lambda v: "" if v is None else repr(float(v))  # noqa: E731
     for key in doc["keys"]:
         s = doc["series"][key]
@@ -239,7 +247,9 @@ _locks_lock = threading.Lock()
 
 
 @router.patch("/runs/{run_id}", response_model=m.Run, responses={404: {}, 422: {}})
-def edit_run(run_id: str, body: Annotated[m.RunEdit, Body()], store: StoreDep, manager: ManagerDep) -> Any:  # fmt: skip
+def edit_run(
+    run_id: str, body: Annotated[m.RunEdit, Body()], store: StoreDep, manager: ManagerDep
+) -> Any:
     """Rename or retag a run (any status): the fields sent change, the others stay."""
     run_or_404(manager, run_id)
     sent = body.model_fields_set
@@ -263,11 +273,15 @@ def delete_run(run_id: str, manager: ManagerDep) -> Response:
     row = run_or_404(manager, run_id)
     if row["status"] in END_STATUSES:
         users = [
-            r["id"] for r in manager.list()
+            r["id"]
+            for r in manager.list()
             if r["status"] not in END_STATUSES and (r.get("config") or {}).get("gng_run") == run_id
-        ]  # fmt: skip
+        ]
         if users:
-            raise ApiError(409, f"run {run_id}'s GNG is in use by live run(s) {', '.join(users)}: stop them first")  # fmt: skip
+            raise ApiError(
+                409,
+                f"run {run_id}'s GNG is in use by live run(s) {', '.join(users)}: stop them first",
+            )
     manager.delete(run_id)
     return Response(status_code=204)
 
@@ -280,12 +294,32 @@ def delete_run(run_id: str, manager: ManagerDep) -> Response:
 def compare_runs(
     store: StoreDep,
     manager: ManagerDep,
-    runs: Annotated[str, Query(max_length=20 * 13, description="Run ids, comma-separated (2-20 of them; 1 works too).")],
-    by: Annotated[str | None, Query(pattern="^(episode|step)$", description="Align by episode or by step; default: episode when every run has episodes (options, navigate), else step.")] = None,
-    key: Annotated[str | None, Query(max_length=1000, description="Metric keys, comma-separated; default: every key all the runs logged.")] = None,
-    smooth: Annotated[int, Query(ge=1, le=10_000, description="Trailing moving-average window, in points (1: raw).")] = 1,
+    runs: Annotated[
+        str,
+        Query(
+            max_length=20 * 13, description="Run ids, comma-separated (2-20 of them; 1 works too)."
+        ),
+    ],
+    by: Annotated[
+        str | None,
+        Query(
+            pattern="^(episode|step)$",
+            description="Align by episode or by step; default: episode when every run has episodes (options, navigate), else step.",
+        ),
+    ] = None,
+    key: Annotated[
+        str | None,
+        Query(
+            max_length=1000,
+            description="Metric keys, comma-separated; default: every key all the runs logged.",
+        ),
+    ] = None,
+    smooth: Annotated[
+        int,
+        Query(ge=1, le=10_000, description="Trailing moving-average window, in points (1: raw)."),
+    ] = 1,
     format: Annotated[str, Query(pattern="^(json|csv)$")] = "json",
-) -> Any:  # fmt: skip
+) -> Any:
     """The runs' metric series side by side, aligned, smoothed, with mean +- s.e. per group."""
     ids = unique([p.strip() for p in runs.split(",") if p.strip()])
     if not ids:
@@ -294,7 +328,7 @@ def compare_runs(
         return unprocessable(["query", "runs"], f"at most {MAX_COMPARED} runs, got {len(ids)}")
     bad = [i for i in ids if not _is_run_id(i)]
     if bad:
-        return unprocessable(["query", "runs"], f"{bad[0]!r} {m.PATTERN_WORDS[m.RUN_ID_PATTERN]}")  # fmt: skip
+        return unprocessable(["query", "runs"], f"{bad[0]!r} {m.PATTERN_WORDS[m.RUN_ID_PATTERN]}")
     rows = [run_or_404(manager, i) for i in ids]
     if by is None:
         by = "episode" if all(r["kind"] in ("options", "navigate") for r in rows) else "step"
@@ -320,9 +354,14 @@ def run_greedy(run_id: str, store: StoreDep, maps: MapsDep, manager: ManagerDep)
     row = run_or_404(manager, run_id)
     folder = store.run_dir(run_id)
     if row["kind"] != "navigate":
-        raise ApiError(409, f"run {run_id} is a {row['kind']} run: only navigate runs have a policy to follow")  # fmt: skip
+        raise ApiError(
+            409, f"run {run_id} is a {row['kind']} run: only navigate runs have a policy to follow"
+        )
     if row["status"] not in END_STATUSES or not (folder / "agent" / "agent.json").is_file():
-        raise ApiError(409, f"run {run_id} is {row['status']}: its learned agent is saved when it ends (finished or stopped in the navigation phase)")  # fmt: skip
+        raise ApiError(
+            409,
+            f"run {run_id} is {row['status']}: its learned agent is saved when it ends (finished or stopped in the navigation phase)",
+        )
     with _locks_lock:
         lock = _greedy_locks.setdefault(str(folder), threading.Lock())
     with lock:  # one computation per run, however many pages ask at once

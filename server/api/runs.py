@@ -111,9 +111,15 @@ def create_run(
     if problem is not None:
         return unprocessable(["body", *problem[0]], problem[1])
     row = manager.create(
-        body.kind, body.map, body.seed, body.params.model_dump(), body.speed, body.paused,
-        name=(body.name or "").strip() or None, tags=unique(body.tags),
-    )  # fmt: skip
+        body.kind,
+        body.map,
+        body.seed,
+        body.params.model_dump(),
+        body.speed,
+        body.paused,
+        name=(body.name or "").strip() or None,
+        tags=unique(body.tags),
+    )
     return JSONResponse({"id": row["id"], "status": "queued"}, status_code=201)
 
 
@@ -123,11 +129,15 @@ def list_runs(
     kind: Annotated[str | None, Query(max_length=40, description="Only runs of this kind.")] = None,
     map: Annotated[str | None, Query(max_length=200, description="Only runs on this map.")] = None,
     status: Annotated[m.RunStatus | None, Query(description="Only runs in this status.")] = None,
-    tag: Annotated[str | None, Query(max_length=40, description="Only runs carrying this tag.")] = None,
-) -> Any:  # fmt: skip
+    tag: Annotated[
+        str | None, Query(max_length=40, description="Only runs carrying this tag.")
+    ] = None,
+) -> Any:
     """Every run, newest first; ``kind``, ``map``, ``status`` and ``tag`` narrow the list."""
     if kind is not None and kind not in KINDS:
-        return unprocessable(["query", "kind"], f"unknown kind {kind!r}: the kinds are {', '.join(sorted(KINDS))}")  # fmt: skip
+        return unprocessable(
+            ["query", "kind"], f"unknown kind {kind!r}: the kinds are {', '.join(sorted(KINDS))}"
+        )
     rows = filter_runs(manager.list(), kind=kind, map=map, status=status, tag=tag)
     return {"runs": [run_out(r) for r in rows]}
 

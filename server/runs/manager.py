@@ -211,7 +211,7 @@ class RunManager:
                 raise RunError(404, f"no run with id {run_id!r}")
             live = run_id in self._workers or any(r == run_id for r, _ in self._pending)
             if live or row["status"] not in (*TERMINAL_STATUSES, *RESUMABLE_STATUSES):
-                raise RunError(409, f"run {run_id} is {row['status']}: stop it before deleting it")  # fmt: skip
+                raise RunError(409, f"run {run_id} is {row['status']}: stop it before deleting it")
             self.store.delete_run(run_id)
             self._live.pop(run_id, None)
         shutil.rmtree(self.store.run_dir(run_id), ignore_errors=True)
@@ -284,11 +284,19 @@ class RunManager:
     def _resume_interrupted(self, run_id: str) -> None:
         run_dir = self.store.run_dir(run_id)
         found = latest_checkpoint(run_dir)
-        known = int((self.store.get_run(run_id) or {}).get("progress", {}).get("checkpoint_step") or 0)  # fmt: skip
+        known = int(
+            (self.store.get_run(run_id) or {}).get("progress", {}).get("checkpoint_step") or 0
+        )
         if not run_dir.is_dir():
-            raise RunError(409, f"run {run_id} cannot resume: its folder was deleted (with its checkpoints); start a new run")  # fmt: skip
+            raise RunError(
+                409,
+                f"run {run_id} cannot resume: its folder was deleted (with its checkpoints); start a new run",
+            )
         if found is None and known > 0:
-            raise RunError(409, f"run {run_id} cannot resume: its checkpoint (step {known}) was deleted; start a new run")  # fmt: skip
+            raise RunError(
+                409,
+                f"run {run_id} cannot resume: its checkpoint (step {known}) was deleted; start a new run",
+            )
         step = found[1] if found else 0
         # Rows logged after the checkpoint will be logged again by the resumed worker.
         self.store.drop_metrics_after(run_id, step)
@@ -435,8 +443,13 @@ class RunManager:
     def _death(self, w: _Worker) -> str:
         """Why a worker ended without a word, kept in ``worker-exit.json`` and the error."""
         code = w.process.exitcode
-        doc: dict[str, Any] = {"exit_code": code, "signal": None, "rss_mb": w.rss_mb,
-                               "peak_rss_mb": w.peak_rss_mb, "at": time.time()}  # fmt: skip
+        doc: dict[str, Any] = {
+            "exit_code": code,
+            "signal": None,
+            "rss_mb": w.rss_mb,
+            "peak_rss_mb": w.peak_rss_mb,
+            "at": time.time(),
+        }
         if code is not None and code < 0:
             try:
                 doc["signal"] = signal.Signals(-code).name

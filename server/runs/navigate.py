@@ -97,21 +97,32 @@ class NavigateRun(_GNGPhaseRun):
         targets = grid.meta.get("targets") or {}
         if params.start is not None and params.start not in starts:
             names = ", ".join(sorted(starts)) or "none"
-            return ["params", "start"], f"map {map_name!r} has no start {params.start!r} (its starts: {names})"  # fmt: skip
+            return [
+                "params",
+                "start",
+            ], f"map {map_name!r} has no start {params.start!r} (its starts: {names})"
         if params.goal is not None and params.goal not in targets and params.goal not in starts:
             names = ", ".join(sorted(set(targets) | set(starts))) or "none"
-            return ["params", "goal"], f"map {map_name!r} has no target {params.goal!r} (its targets: {names})"  # fmt: skip
+            return [
+                "params",
+                "goal",
+            ], f"map {map_name!r} has no target {params.goal!r} (its targets: {names})"
         try:
             task = navigation_task(grid, params)
         except ValueError as exc:
             return ["params"], str(exc)
         d = math.hypot(task.start[0] - task.goal[0], task.start[1] - task.goal[1])
         if d <= task.goal_radius:
-            return ["params", "goal"], f"the goal is within {task.goal_radius} m of the start: every episode would end at once"  # fmt: skip
+            return (
+                ["params", "goal"],
+                f"the goal is within {task.goal_radius} m of the start: every episode would end at once",
+            )
         return None
 
     def _make_agent(self) -> NavigationAgent:
-        agent = NavigationAgent(self.grid, self.task, self.percept, self.params.condition, self.seed)  # fmt: skip
+        agent = NavigationAgent(
+            self.grid, self.task, self.percept, self.params.condition, self.seed
+        )
         agent._dense = None  # A0: the Python loop on SarsaLambda (see the class docstring)
         return agent
 
@@ -306,8 +317,11 @@ class NavigateRun(_GNGPhaseRun):
             "gng_steps": self.gng_steps,
             "gng_run": p.gng_run,
             "wall_s": self.wall_s,
-            "definitions": {k: self.definitions[k] for k in ("episode_steps", "a1_actions", "reward", "success", "stalls")},
-        }  # fmt: skip
+            "definitions": {
+                k: self.definitions[k]
+                for k in ("episode_steps", "a1_actions", "reward", "success", "stalls")
+            },
+        }
         if self.phase == "navigate":
             a = self.agent
             summary |= {
@@ -330,7 +344,9 @@ class NavigateRun(_GNGPhaseRun):
             self._draw(status)
 
     def _write_episodes_csv(self) -> None:
-        self._write_records_csv(["episode", "step", "steps", "a1_actions", "reward", "success", "stalls"])  # fmt: skip
+        self._write_records_csv(
+            ["episode", "step", "steps", "a1_actions", "reward", "success", "stalls"]
+        )
 
     def _draw(self, status: str) -> None:
         from matplotlib.backends.backend_agg import FigureCanvasAgg

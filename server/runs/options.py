@@ -368,11 +368,13 @@ class OptionsRun(_GNGPhaseRun):
         self._load_gng()
         self.percept = Percept(self.gng)  # needs sigma > 0 (edges), eq. 3.1
         self.actions = HighLevelActions(
-            self.percept, HC_LEARNED,
+            self.percept,
+            HC_LEARNED,
             TFParams(top_n=p.tf_top_n, max_steps=p.max_steps),
             HCParams(top_n=p.hc_top_n, max_steps=p.max_steps),
-            tf_seed=self.seed, hc_seed=self.seed,
-        )  # fmt: skip
+            tf_seed=self.seed,
+            hc_seed=self.seed,
+        )
         self.tf, self.hc = self.actions.tf, self.actions.hc
         self._driver = StepDriver(self._episodes(), self._on_step)
         self._memo_learners: dict[str, tuple[SarsaLambda, int]] = {}
@@ -419,7 +421,9 @@ class OptionsRun(_GNGPhaseRun):
             else:
                 prog = ActionProgress()
                 steps = self.actions.steps(self.world, p.action, learn=True, progress=prog)
-                out = yield from on_phase(steps, prog, lambda pr: self._begin_option("HC", pr.tf.end_pose))  # fmt: skip
+                out = yield from on_phase(
+                    steps, prog, lambda pr: self._begin_option("HC", pr.tf.end_pose)
+                )
                 results.append((f"tf_a{p.action}_f{out.tf.feature}", out.tf))
                 results.append((f"hc_f{out.hc.feature}", out.hc))
             if p.option != "tf":
@@ -460,7 +464,11 @@ class OptionsRun(_GNGPhaseRun):
                 {"step": self.steps, "episode": self.episodes, "key": key, "value": value}
             )
         for name, r in results:
-            opt = self.tf.option(p.action, r.feature) if name.startswith("tf") else self.hc.option(r.feature)  # fmt: skip
+            opt = (
+                self.tf.option(p.action, r.feature)
+                if name.startswith("tf")
+                else self.hc.option(r.feature)
+            )
             self._memo_learners[name] = (copy.deepcopy(opt.learner), opt.episodes)
         self._memo = self._make_memo()
 
@@ -570,9 +578,12 @@ class OptionsRun(_GNGPhaseRun):
             "gng_steps": self.gng_steps,
             "gng_run": p.gng_run,
             "wall_s": self.wall_s,
-            "definitions": {k: v for k, v in self.definitions.items() if k in (
-                "episode_steps", "pseudo_return", "final_activation", "cause", "feature")},
-        }  # fmt: skip
+            "definitions": {
+                k: v
+                for k, v in self.definitions.items()
+                if k in ("episode_steps", "pseudo_return", "final_activation", "cause", "feature")
+            },
+        }
         if self.phase == "options":
             if self._records:
                 last = self._records[-100:]
@@ -605,9 +616,22 @@ class OptionsRun(_GNGPhaseRun):
 
     def _write_episodes_csv(self) -> None:
         self._write_records_csv(
-            ["episode", "step", "option", "feature", "steps", "pseudo_return", "final_activation",
-             "cause", "end_x", "end_y", "tf_steps", "tf_cause", "hc_feature"]
-        )  # fmt: skip
+            [
+                "episode",
+                "step",
+                "option",
+                "feature",
+                "steps",
+                "pseudo_return",
+                "final_activation",
+                "cause",
+                "end_x",
+                "end_y",
+                "tf_steps",
+                "tf_cause",
+                "hc_feature",
+            ]
+        )
 
     def _draw(self, status: str) -> None:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -630,7 +654,13 @@ class OptionsRun(_GNGPhaseRun):
         poses = np.array(self._current["poses"])
         if len(poses) > 1:
             c = "#f08c14" if self._current["kind"] == "HC" else "#1e78e6"
-            ax.plot(poses[:, 0], poses[:, 1], color=c, lw=1.2, label=f"last {self._current['kind']} path")  # fmt: skip
+            ax.plot(
+                poses[:, 0],
+                poses[:, 1],
+                color=c,
+                lw=1.2,
+                label=f"last {self._current['kind']} path",
+            )
         if self._fixed_start is not None:
             ax.plot([self._fixed_start[0]], [self._fixed_start[1]], "ko", ms=8, label="start")
         xmin, xmax, ymin, ymax = g.extent

@@ -307,8 +307,15 @@ class ExploreRun(_RandomWalk):
         self.steps = self.explorer.steps
         h = self.explorer.history
         for k in range(self._records_sent, len(h["step"])):
-            for key in ("units", "edges", "units_added", "units_deleted",
-                        "quantisation_error", "growth_statistic", "wall_s"):  # fmt: skip
+            for key in (
+                "units",
+                "edges",
+                "units_added",
+                "units_deleted",
+                "quantisation_error",
+                "growth_statistic",
+                "wall_s",
+            ):
                 self._metrics.append(
                     {"step": int(h["step"][k]), "episode": 0, "key": key, "value": h[key][k]}
                 )

@@ -265,7 +265,7 @@ def failure_message(exc: BaseException, run_dir: Path) -> str:
     """The run's ``error``: the exception, with the run folder's path left out (replies
     never name server paths); a full disk says so in words."""
     if isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT):
-        return f"no space left on device while writing the run's files ({exc.strerror}): free disk space; its last checkpoint is kept"  # fmt: skip
+        return f"no space left on device while writing the run's files ({exc.strerror}): free disk space; its last checkpoint is kept"
     text = f"{type(exc).__name__}: {exc}"
     for form in {str(run_dir), str(run_dir.resolve())}:
         text = text.replace(form, "<run folder>")

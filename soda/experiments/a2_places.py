@@ -121,49 +121,115 @@ class A2ExperimentConfig:
 
 
 def _phase1(experiment: str, map_name: str, route: tuple[str, str], **kw: Any) -> Any:
-    return NavExperimentConfig(experiment=experiment, map_name=map_name, routes=(route,),
-                               conditions=(CONDITION_A1,), **kw)  # fmt: skip
+    return NavExperimentConfig(
+        experiment=experiment, map_name=map_name, routes=(route,), conditions=(CONDITION_A1,), **kw
+    )
 
 
 SCALES: dict[str, dict[str, A2ExperimentConfig]] = {
     "tmaze": {
         "full": A2ExperimentConfig(
-            _phase1("A2", "tmaze", ("top_left", "bottom"), gngs=3, agents=3, episodes=1000,
-                    gng_steps=500_000, record_last=50, smooth=20),
+            _phase1(
+                "A2",
+                "tmaze",
+                ("top_left", "bottom"),
+                gngs=3,
+                agents=3,
+                episodes=1000,
+                gng_steps=500_000,
+                record_last=50,
+                smooth=20,
+            ),
             episodes=300,
         ),
         "quick": A2ExperimentConfig(
-            _phase1("A2", "tmaze", ("top_left", "bottom"), gngs=1, agents=2, episodes=250,
-                    gng_steps=500_000, record_last=50, smooth=10, checkpoint_every=50),
+            _phase1(
+                "A2",
+                "tmaze",
+                ("top_left", "bottom"),
+                gngs=1,
+                agents=2,
+                episodes=250,
+                gng_steps=500_000,
+                record_last=50,
+                smooth=10,
+                checkpoint_every=50,
+            ),
             episodes=60,
         ),
         "tiny": A2ExperimentConfig(
-            _phase1("A2", "tmaze", ("top_left", "bottom"), gngs=1, agents=1, episodes=4,
-                    gng_steps=20_000, max_steps=1500, record_last=4, smooth=2,
-                    checkpoint_every=2),
-            episodes=2, record_last=1, success_window_90=2,
+            _phase1(
+                "A2",
+                "tmaze",
+                ("top_left", "bottom"),
+                gngs=1,
+                agents=1,
+                episodes=4,
+                gng_steps=20_000,
+                max_steps=1500,
+                record_last=4,
+                smooth=2,
+                checkpoint_every=2,
+            ),
+            episodes=2,
+            record_last=1,
+            success_window_90=2,
         ),
     },
     "aces4": {
         "full": A2ExperimentConfig(
-            _phase1("A2", "aces4", ("start", "goal"), gngs=10, agents=5, episodes=3000,
-                    gng_steps=5_000_000, record_last=50, smooth=50, record_last_a0=0),
+            _phase1(
+                "A2",
+                "aces4",
+                ("start", "goal"),
+                gngs=10,
+                agents=5,
+                episodes=3000,
+                gng_steps=5_000_000,
+                record_last=50,
+                smooth=50,
+                record_last_a0=0,
+            ),
             episodes=1000,
         ),
         "quick": A2ExperimentConfig(
-            _phase1("A2", "aces4", ("start", "goal"), gngs=1, agents=1, episodes=10,
-                    gng_steps=500_000, record_last=10, smooth=3, checkpoint_every=5,
-                    record_last_a0=0),
-            episodes=10, success_window_90=5,
+            _phase1(
+                "A2",
+                "aces4",
+                ("start", "goal"),
+                gngs=1,
+                agents=1,
+                episodes=10,
+                gng_steps=500_000,
+                record_last=10,
+                smooth=3,
+                checkpoint_every=5,
+                record_last_a0=0,
+            ),
+            episodes=10,
+            success_window_90=5,
         ),
         "tiny": A2ExperimentConfig(
-            _phase1("A2", "aces4", ("start", "goal"), gngs=1, agents=1, episodes=2,
-                    gng_steps=20_000, max_steps=1000, record_last=2, smooth=2,
-                    checkpoint_every=2, record_last_a0=0),
-            episodes=1, record_last=1, success_window_90=1,
+            _phase1(
+                "A2",
+                "aces4",
+                ("start", "goal"),
+                gngs=1,
+                agents=1,
+                episodes=2,
+                gng_steps=20_000,
+                max_steps=1000,
+                record_last=2,
+                smooth=2,
+                checkpoint_every=2,
+                record_last_a0=0,
+            ),
+            episodes=1,
+            record_last=1,
+            success_window_90=1,
         ),
     },
-}  # fmt: skip
+}
 """Per map: ``full`` the thesis's E6.1 / E6.3 sizes for phase 1; ``quick`` the smallest run
 that records successful A1 episodes here (T-Maze: a 500,000-step GNG and 250 A1 episodes;
 with E6.1's quick 100,000-step GNG and 150 episodes no recorded episode reached the goal);
@@ -179,14 +245,29 @@ def _abstraction_of(task: dict[str, Any]) -> Any:
     from soda.learn.places import build_abstraction, traces_of
 
     results = [json.loads(Path(p).read_text()) for p in task["trace_sources"]]
-    return build_abstraction(*traces_of(results, failed_if_none=True),
-                             log_lengths=task["log_lengths"])  # fmt: skip
+    return build_abstraction(
+        *traces_of(results, failed_if_none=True), log_lengths=task["log_lengths"]
+    )
 
 
 def _a2_signature(task: dict[str, Any]) -> dict[str, Any]:
     """What an A2 agent's result depends on (a saved one is read back only if it matches)."""
-    keys = ("map", "start", "goal", "max_steps", "seed", "a1_seed", "gng_sha1", "nav", "tf",
-            "hc", "a2", "record_last", "trace_sources", "log_lengths")  # fmt: skip
+    keys = (
+        "map",
+        "start",
+        "goal",
+        "max_steps",
+        "seed",
+        "a1_seed",
+        "gng_sha1",
+        "nav",
+        "tf",
+        "hc",
+        "a2",
+        "record_last",
+        "trace_sources",
+        "log_lengths",
+    )
     return rounded({k: task[k] for k in keys})
 
 
@@ -210,17 +291,27 @@ def run_a2_task(task: dict[str, Any], report: Callable[[int], None]) -> dict[str
             return prev
     folder.mkdir(parents=True, exist_ok=True)
     grid = load_map(task["map"])
-    nav_task = resolve_task(grid, start=task["start"], goal=task["goal"],
-                            max_steps=task["max_steps"])  # fmt: skip
+    nav_task = resolve_task(
+        grid, start=task["start"], goal=task["goal"], max_steps=task["max_steps"]
+    )
     percept = Percept(HomeostaticGNG.load(task["gng"]))
     nav = NavigationAgent(
-        grid, nav_task, percept, CONDITION_A1, task["a1_seed"],
-        NavParams(**task["nav"]), TFParams(**task["tf"]), HCParams(**task["hc"]),
-    )  # fmt: skip
+        grid,
+        nav_task,
+        percept,
+        CONDITION_A1,
+        task["a1_seed"],
+        NavParams(**task["nav"]),
+        TFParams(**task["tf"]),
+        HCParams(**task["hc"]),
+    )
     nav.restore(task["snapshot"])
     ab = _abstraction_of(task)
-    params = A2Params(fail_reward=task["a2"]["fail_reward"], max_a1=task["a2"]["max_a1"],
-                      nav=NavParams(**task["a2"]["nav"]))  # fmt: skip
+    params = A2Params(
+        fail_reward=task["a2"]["fail_reward"],
+        max_a1=task["a2"]["max_a1"],
+        nav=NavParams(**task["a2"]["nav"]),
+    )
     agent = A2Agent(nav, ab, task["seed"], params)
     log = EpisodeLog()
     a1_decisions: list[int] = []
@@ -285,8 +376,9 @@ def run_a2_experiment(
     out = Path(out_dir)
     p1 = cfg.phase1
     n1, n2 = p1.episodes, cfg.episodes
-    run1 = run_navigation_experiment(p1, out, seed=seed, workers=workers, backend=backend,
-                                     address=address)  # fmt: skip
+    run1 = run_navigation_experiment(
+        p1, out, seed=seed, workers=workers, backend=backend, address=address
+    )
     tasks1 = agent_tasks(p1, out, seed, run1["gngs"])
     by_key = {r["key"]: r for r in run1["agents"]}
     abstractions: dict[int, Any] = {}
@@ -295,8 +387,12 @@ def run_a2_experiment(
     for g in range(p1.gngs):
         results = [r for r in run1["agents"] if r["gng"] == g]
         traces, ok = traces_of(results, failed_if_none=True)
-        doc: dict[str, Any] = {"gng": g, "traces": len(traces), "successful_traces": sum(ok),
-                               "from_timeouts": bool(traces) and not any(ok)}  # fmt: skip
+        doc: dict[str, Any] = {
+            "gng": g,
+            "traces": len(traces),
+            "successful_traces": sum(ok),
+            "from_timeouts": bool(traces) and not any(ok),
+        }
         if traces:
             ab = build_abstraction(traces, ok, log_lengths=cfg.log_lengths)
             abstractions[g] = ab
@@ -316,19 +412,22 @@ def run_a2_experiment(
                 shutil.rmtree(a1dir)
             shutil.copytree(Path(t["dir"]) / "final", a1dir / "final")
             shutil.copy2(Path(t["dir"]) / "result.json", a1dir / "result.json")
-        a1_tasks.append(t | {"dir": str(a1dir), "episodes": n1 + n2, "units": n2,
-                             "cost": float(n2)})  # fmt: skip
+        a1_tasks.append(
+            t | {"dir": str(a1dir), "episodes": n1 + n2, "units": n2, "cost": float(n2)}
+        )
         if t["gng_index"] in abstractions:
             key = t["key"].replace(f"/{CONDITION_A1}/", f"/{CONDITION_A2}/")
             a2_tasks.append(
-                t | {
+                t
+                | {
                     "key": key,
                     "dir": str(out / "a2" / "agents" / key.replace("/", "_").replace(">", "")),
                     "a1_seed": t["seed"],
                     "seed": int(np.random.SeedSequence([t["seed"], 0xA2]).generate_state(1)[0]),
                     "snapshot": str(Path(t["dir"]) / "final"),
                     "trace_sources": [
-                        str(Path(x["dir"]) / "result.json") for x in tasks1
+                        str(Path(x["dir"]) / "result.json")
+                        for x in tasks1
                         if x["gng_index"] == t["gng_index"]
                     ],
                     "episodes": n2,
@@ -338,7 +437,7 @@ def run_a2_experiment(
                     "units": n2,
                     "cost": float(n2),
                 }
-            )  # fmt: skip
+            )
     a0_tasks = []
     if cfg.a0:
         p0 = replace(p1, conditions=(CONDITION_A0,), episodes=n1 + n2)
@@ -346,10 +445,17 @@ def run_a2_experiment(
     if progress is not None:
         progress.start(sum(t["units"] for t in a1_tasks + a2_tasks + a0_tasks))
     adv = (lambda k, n: progress.advance(n)) if progress is not None else None
-    res_a2 = run_agents(run_a2_task, a2_tasks, workers=workers, backend=backend,
-                        address=address, progress=adv)  # fmt: skip
-    res_a1 = run_agents(run_agent_task, a1_tasks + a0_tasks, workers=workers, backend=backend,
-                        address=address, progress=adv)  # fmt: skip
+    res_a2 = run_agents(
+        run_a2_task, a2_tasks, workers=workers, backend=backend, address=address, progress=adv
+    )
+    res_a1 = run_agents(
+        run_agent_task,
+        a1_tasks + a0_tasks,
+        workers=workers,
+        backend=backend,
+        address=address,
+        progress=adv,
+    )
     phase2 = [_phase2_part(r, n2) for r in res_a1] + res_a2
     p2cfg = replace(p1, episodes=n2)
     summary, tests = summarise(p2cfg, phase2)
@@ -365,9 +471,8 @@ def run_a2_experiment(
             [full_logs[a["key"]] for a in agents], cfg.success_window_90
         )
         row["a1_actions_per_success"] = (
-            _a1_per_success(agents, p1.success_window) if row["condition"] == CONDITION_A2
-            else None
-        )  # fmt: skip
+            _a1_per_success(agents, p1.success_window) if row["condition"] == CONDITION_A2 else None
+        )
     shown = must_show(p1.map_name, scale, summary)
     if p1.map_name == "tmaze":
         grid = load_map(p1.map_name)
@@ -396,8 +501,13 @@ def run_a2_experiment(
     }
     if figures:
         results["figures"] = make_figures(
-            cfg, abstractions, traces_by_gng, {d["gng"]: d["successful_traces"] for d in
-                                               abstraction_docs}, phase2, out)  # fmt: skip
+            cfg,
+            abstractions,
+            traces_by_gng,
+            {d["gng"]: d["successful_traces"] for d in abstraction_docs},
+            phase2,
+            out,
+        )
     results["wall_s"] = time.perf_counter() - t0
     write_json(out / "results.json", results)
     return results
@@ -515,8 +625,13 @@ def plot_places(grid: Any, ab: Any, traces: list[Any], path: Path, *, title: str
         s0 = int(traces[first.episode].decision_steps[first.index])
         s1 = s0 + sum(ab.instances[k].length for k in run.instances)
         seg = seg_of.get((run.start, run.end), 0)
-        ax.plot(P[s0 : s1 + 1, 0], P[s0 : s1 + 1, 1], color=_PALETTE[seg % len(_PALETTE)],
-                lw=1.4, alpha=0.8)  # fmt: skip
+        ax.plot(
+            P[s0 : s1 + 1, 0],
+            P[s0 : s1 + 1, 1],
+            color=_PALETTE[seg % len(_PALETTE)],
+            lw=1.4,
+            alpha=0.8,
+        )
     for q in ab.places:
         col = "#444" if len(ab.places) == 1 else _PALETTE[(q.id + 3) % len(_PALETTE)]
         for wv in q.states:
@@ -529,16 +644,25 @@ def plot_places(grid: Any, ab: Any, traces: list[Any], path: Path, *, title: str
         ax.plot(x, y, "*", ms=11, mec="#b00", mfc="#f33" if filled else "none", mew=1.0)
         if ev["winner"] not in labelled:
             labelled.add(ev["winner"])
-            ax.annotate(str(ev["winner"]), (x, y), xytext=(4, 4), textcoords="offset points",
-                        fontsize=7, color="#700")  # fmt: skip
+            ax.annotate(
+                str(ev["winner"]),
+                (x, y),
+                xytext=(4, 4),
+                textcoords="offset points",
+                fontsize=7,
+                color="#700",
+            )
     n_place_states = sum(1 for v in ab.element_of.values() if v[0] == PLACE)
     ax.set_xlim(xmin, xmax)
     ax.set_ylim(ymin, ymax)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title(title + f"\n{len(ab.gateways)} gateways, {len(ab.paths)} path segments, "
-                 f"{len(ab.places)} places ({n_place_states} units in places)", fontsize=8)  # fmt: skip
+    ax.set_title(
+        title + f"\n{len(ab.gateways)} gateways, {len(ab.paths)} path segments, "
+        f"{len(ab.places)} places ({n_place_states} units in places)",
+        fontsize=8,
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     return path
@@ -563,18 +687,24 @@ def make_figures(
         sp = ab.split
         figs.append(
             plot_places(
-                grid, ab, traces[g], out / "fig7_1_places.png",
+                grid,
+                ab,
+                traces[g],
+                out / "fig7_1_places.png",
                 title=f"A2 (Fig. 7.1): places, paths and gateways on {p1.map_name}, GNG {g}, "
                 f"from {len(traces[g])} recorded A1 episodes ({ok[g]} successful); long = "
                 f"tau > {sp.threshold:.0f} steps (k-means centres {sp.short_centre:.0f} / "
                 f"{sp.long_centre:.0f})",
             ).name
-        )  # fmt: skip
+        )
     figs.append(
         plot_learning_curves(
-            phase2, out / "fig7_2_learning_curves.png", smooth=p1.smooth,
+            phase2,
+            out / "fig7_2_learning_curves.png",
+            smooth=p1.smooth,
             title=f"A2 vs A1, {route_name(p1.routes[0])}: phase 2 ({cfg.episodes} episodes after "
-            f"{p1.episodes} A1 episodes)", timeout=p1.timeout(),
+            f"{p1.episodes} A1 episodes)",
+            timeout=p1.timeout(),
         ).name
-    )  # fmt: skip
+    )
     return figs

@@ -147,9 +147,12 @@ def cmd_experiment(args: argparse.Namespace) -> int:
             if getattr(args, "hc_stop", None):
                 cfg = replace(cfg, hc=replace(cfg.hc, stop=args.hc_stop))
             res = e52.run_hc_experiment(
-                cfg, args.out, progress=_Bar(bar, "E5.2 HC"),
-                log=lambda s: bar.console.print(s, highlight=False), **kw,
-            )  # fmt: skip
+                cfg,
+                args.out,
+                progress=_Bar(bar, "E5.2 HC"),
+                log=lambda s: bar.console.print(s, highlight=False),
+                **kw,
+            )
     out = Console()
     table = Table(title=res["experiment"] + f", scale {args.scale}, seed {args.seed}")
     cols = list(res["summary"][0])

@@ -103,13 +103,22 @@ def network_task(task: dict[str, Any], report: Any) -> dict[str, Any]:
     from soda.learn.gng import GNGParams, HomeostaticGNG
 
     params = replace(GNGParams(), error_threshold=float(task["threshold"]))
-    npz, prov = provide_gng(Path(task["dir"]), steps=task["steps"], seed=task["seed"],
-                            map_name=task["map"], params=params)  # fmt: skip
+    npz, prov = provide_gng(
+        Path(task["dir"]),
+        steps=task["steps"],
+        seed=task["seed"],
+        map_name=task["map"],
+        params=params,
+    )
     gng = HomeostaticGNG.load(npz.with_suffix(""))
     census = census_scans(task["map"], task["census_poses"])
     report(1)
-    return {"threshold": task["threshold"], "seed": task["seed"], "source": prov["source"],
-            **coverage_of(gng, census)}  # fmt: skip
+    return {
+        "threshold": task["threshold"],
+        "seed": task["seed"],
+        "source": prov["source"],
+        **coverage_of(gng, census),
+    }
 
 
 def run_coverage(
@@ -120,25 +129,36 @@ def run_coverage(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     tasks = [
-        {"dir": str(out / f"t{t:g}" / f"seed-{k}"), "threshold": t, "seed": seed * 1000 + k,
-         "steps": cfg.steps, "map": cfg.map_name, "census_poses": cfg.census_poses}
-        for t in cfg.thresholds for k in range(cfg.seeds)
-    ]  # fmt: skip
+        {
+            "dir": str(out / f"t{t:g}" / f"seed-{k}"),
+            "threshold": t,
+            "seed": seed * 1000 + k,
+            "steps": cfg.steps,
+            "map": cfg.map_name,
+            "census_poses": cfg.census_poses,
+        }
+        for t in cfg.thresholds
+        for k in range(cfg.seeds)
+    ]
     nets = run_agents(network_task, tasks, workers=workers)
     summary = []
     for t in cfg.thresholds:
         rows = [r for r in nets if r["threshold"] == t]
-        summary.append({
-            "threshold": t,
-            "networks": len(rows),
-            "units_mean": float(np.mean([r["units"] for r in rows])),
-            "units_min": min(r["units"] for r in rows),
-            "units_max": max(r["units"] for r in rows),
-            "class_complete_all": all(r["class_complete"] for r in rows),
-            "class_complete_count": sum(r["class_complete"] for r in rows),
-            "missing_classes": sorted({c for r in rows for c in CLASSES if r["classes"][c] == 0}),
-            "q95_relative_error_mean": float(np.mean([r["q95_relative_error"] for r in rows])),
-        })  # fmt: skip
+        summary.append(
+            {
+                "threshold": t,
+                "networks": len(rows),
+                "units_mean": float(np.mean([r["units"] for r in rows])),
+                "units_min": min(r["units"] for r in rows),
+                "units_max": max(r["units"] for r in rows),
+                "class_complete_all": all(r["class_complete"] for r in rows),
+                "class_complete_count": sum(r["class_complete"] for r in rows),
+                "missing_classes": sorted(
+                    {c for r in rows for c in CLASSES if r["classes"][c] == 0}
+                ),
+                "q95_relative_error_mean": float(np.mean([r["q95_relative_error"] for r in rows])),
+            }
+        )
     ok = [r["threshold"] for r in summary if r["class_complete_all"]]
     res = {
         "format": RESULTS_FORMAT,

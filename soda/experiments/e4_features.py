@@ -196,10 +196,11 @@ def run_many(
         q = manager.Queue() if progress is not None else None
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
             futures = {
-                pool.submit(_worker, k, map_spec, load_options, configs[k], str(dirs[k]),
-                            figure, q): k
+                pool.submit(
+                    _worker, k, map_spec, load_options, configs[k], str(dirs[k]), figure, q
+                ): k
                 for k in range(runs)
-            }  # fmt: skip
+            }
             pending = set(futures)
             while pending:
                 if q is not None:
@@ -296,8 +297,12 @@ def plot_unit_history(
             ax.plot(np.asarray(h["step"]) / 1e3, h["units"], color=colour, lw=0.8, alpha=0.6)
             finals.append(doc["units"])
         sd = np.std(finals, ddof=1) if len(finals) > 1 else 0.0
-        ax.plot([], [], color=colour, label=f"{label}: {len(finals)} runs, final units "
-                f"{np.mean(finals):.1f} ± {sd:.1f} (sd)")  # fmt: skip
+        ax.plot(
+            [],
+            [],
+            color=colour,
+            label=f"{label}: {len(finals)} runs, final units {np.mean(finals):.1f} ± {sd:.1f} (sd)",
+        )
     if log_steps:
         ax.set_xscale("log")
     ax.set_xlabel("steps (thousands)" + (", log scale" if log_steps else ""))

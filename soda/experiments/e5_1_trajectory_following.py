@@ -158,8 +158,14 @@ def run_condition(task: dict[str, Any], report: Any) -> dict[str, Any]:
         world.reset(pose)  # exact start pose; noise from the running step counters
         last = e == runs - 1
         if tf is None:
-            r = open_loop_tf(world, percept, i, max_steps=params.max_steps,
-                             stall_limit=params.stall_limit, record_poses=last)  # fmt: skip
+            r = open_loop_tf(
+                world,
+                percept,
+                i,
+                max_steps=params.max_steps,
+                stall_limit=params.stall_limit,
+                record_poses=last,
+            )
         else:
             r = tf.run(world, i, learn=True, record_poses=last)
         steps.append(r.steps)
@@ -173,8 +179,11 @@ def run_condition(task: dict[str, Any], report: Any) -> dict[str, Any]:
     options = {}
     if tf is not None:
         for (_, j), opt in tf.items():
-            options[str(j)] = {"states": opt.learner.n_states(), "episodes": opt.episodes,
-                               "epsilon_end": opt.learner.epsilon()}  # fmt: skip
+            options[str(j)] = {
+                "states": opt.learner.n_states(),
+                "episodes": opt.episodes,
+                "epsilon_end": opt.learner.epsilon(),
+            }
     return {
         "steps": steps,
         "end_pose": ends,
@@ -202,13 +211,20 @@ def conditions(config: TFExperimentConfig, seed: int, gng_npz: Path) -> list[dic
         pose = [float(x), float(y), math.radians(float(th))]
         for code in (_OPEN_LOOP, *config.top_ns):
             tf = asdict(replace(config.tf, top_n=code if code else config.tf.top_n))
-            tasks.append({
-                "map": config.map_name, "gng": str(gng_npz), "start": name, "pose": pose,
-                "top_n": code, "action": config.action, "tf": tf,
-                "runs": config.open_loop_runs if code == _OPEN_LOOP else config.episodes,
-                "world_seed": condition_seed(seed, _EXPERIMENT_KEY, s, code, 0),
-                "learner_seed": condition_seed(seed, _EXPERIMENT_KEY, s, code, 1),
-            })  # fmt: skip
+            tasks.append(
+                {
+                    "map": config.map_name,
+                    "gng": str(gng_npz),
+                    "start": name,
+                    "pose": pose,
+                    "top_n": code,
+                    "action": config.action,
+                    "tf": tf,
+                    "runs": config.open_loop_runs if code == _OPEN_LOOP else config.episodes,
+                    "world_seed": condition_seed(seed, _EXPERIMENT_KEY, s, code, 0),
+                    "learner_seed": condition_seed(seed, _EXPERIMENT_KEY, s, code, 1),
+                }
+            )
     return tasks
 
 
@@ -232,28 +248,34 @@ def run_tf_experiment(
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     gng_npz, gng_prov = provide_gng(
-        out, steps=config.gng_steps, seed=seed, map_name=config.map_name, gng_path=gng_path,
+        out,
+        steps=config.gng_steps,
+        seed=seed,
+        map_name=config.map_name,
+        gng_path=gng_path,
         progress=None if progress is None else progress.gng,
-    )  # fmt: skip
+    )
     tasks = conditions(config, seed, gng_npz)
     if progress is not None:
         progress.start(sum(t["runs"] for t in tasks))
     cb: ProgressFn | None = None if progress is None else (lambda k, n: progress.advance(n))
     raw = run_conditions(run_condition, tasks, workers, cb)
     results = analyse(config, tasks, raw)
-    results.update({
-        "format": RESULTS_FORMAT,
-        "format_version": 1,
-        "experiment": "E5.1 trajectory following (thesis Sec. 5.1, Fig. 5.1-5.2, Table 5.1)",
-        "scale": scale,
-        "seed": seed,
-        "workers": workers,
-        "config": _config_dict(config),
-        "gng": gng_prov,
-        "thesis": THESIS,
-        "definitions": DEFINITIONS,
-        "wall_s": time.perf_counter() - t0,
-    })  # fmt: skip
+    results.update(
+        {
+            "format": RESULTS_FORMAT,
+            "format_version": 1,
+            "experiment": "E5.1 trajectory following (thesis Sec. 5.1, Fig. 5.1-5.2, Table 5.1)",
+            "scale": scale,
+            "seed": seed,
+            "workers": workers,
+            "config": _config_dict(config),
+            "gng": gng_prov,
+            "thesis": THESIS,
+            "definitions": DEFINITIONS,
+            "wall_s": time.perf_counter() - t0,
+        }
+    )
     if figures:
         results["figures"] = plot_all(results, out, config.map_name)
     write_json(out / "results.json", results)
@@ -295,8 +317,14 @@ def analyse(
         for method, (steps, ends) in samples.items():
             m, sd, se = mean_sd_sem(steps)
             spread, spread_se = pairwise_spread(ends)
-            row = {"start": name, "method": method, "mean_steps": m, "sem_steps": se,
-                   "mean_endpoint_spread_m": spread, "p_value": p}  # fmt: skip
+            row = {
+                "start": name,
+                "method": method,
+                "mean_steps": m,
+                "sem_steps": se,
+                "mean_endpoint_spread_m": spread,
+                "p_value": p,
+            }
             summary.append(row)
             src = ol if method == "open_loop" else ln
             feats = src["feature"] if method == "open_loop" else src["feature"][-n_eval:]
@@ -361,10 +389,18 @@ def must_show(summary: list[dict[str, Any]]) -> dict[str, Any]:
     """Issue 4's E5.1 claims: learned longer (p < 0.01) from >= 2 starts; tighter ends."""
     rows = {(r["start"], r["method"]): r for r in summary}
     starts = sorted({r["start"] for r in summary}, key=[r["start"] for r in summary].index)
-    longer = [s for s in starts if rows[(s, "learned")]["mean_steps"]
-              > rows[(s, "open_loop")]["mean_steps"] and rows[(s, "learned")]["p_value"] < 0.01]  # fmt: skip
-    tighter = [s for s in starts if rows[(s, "learned")]["mean_endpoint_spread_m"]
-               < rows[(s, "open_loop")]["mean_endpoint_spread_m"]]  # fmt: skip
+    longer = [
+        s
+        for s in starts
+        if rows[(s, "learned")]["mean_steps"] > rows[(s, "open_loop")]["mean_steps"]
+        and rows[(s, "learned")]["p_value"] < 0.01
+    ]
+    tighter = [
+        s
+        for s in starts
+        if rows[(s, "learned")]["mean_endpoint_spread_m"]
+        < rows[(s, "open_loop")]["mean_endpoint_spread_m"]
+    ]
     return {
         "learned_longer_p_lt_0.01": longer,
         "learned_tighter_endpoints": tighter,
@@ -437,24 +473,40 @@ def plot_endpoints(results: dict[str, Any], grid: Any, path: Path) -> Path:
             x, y, th = grid.meta["starts"][name]
             if m["last_path"]:
                 ax.plot(*np.array(m["last_path"]).T, color=c, lw=0.8, alpha=0.6)
-            ax.plot(ends[:, 0], ends[:, 1], "+", color=c, ms=7, mew=1.1,
-                    label=f"{name}: {m['mean_steps']:.0f} steps, spread "
-                          f"{m['mean_endpoint_spread_m']:.2f} m")  # fmt: skip
+            ax.plot(
+                ends[:, 0],
+                ends[:, 1],
+                "+",
+                color=c,
+                ms=7,
+                mew=1.1,
+                label=f"{name}: {m['mean_steps']:.0f} steps, spread "
+                f"{m['mean_endpoint_spread_m']:.2f} m",
+            )
             ax.plot([x], [y], "o", color="k", ms=11)
             t = math.radians(th)
-            ax.annotate("", xy=(x + 0.6 * math.cos(t), y + 0.6 * math.sin(t)), xytext=(x, y),
-                        arrowprops={"arrowstyle": "-|>", "color": "k", "lw": 1.5})  # fmt: skip
+            ax.annotate(
+                "",
+                xy=(x + 0.6 * math.cos(t), y + 0.6 * math.sin(t)),
+                xytext=(x, y),
+                arrowprops={"arrowstyle": "-|>", "color": "k", "lw": 1.5},
+            )
         xmin, xmax, ymin, ymax = grid.extent
         ax.set_xlim(xmin, xmax)
         ax.set_ylim(ymin, ymax)
         ax.set_aspect("equal")
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
-        what = (f"open-loop TF macro, {n_ol} runs" if method == "open_loop"
-                else f"learned TF option (Top-{results['config']['top_ns'][0]}), last {n_eval} "
-                     f"of {results['config']['episodes']} training episodes")  # fmt: skip
-        ax.set_title(f"{what}\nend points (+), start (black disc, heading arrow), last run's path",
-                     fontsize=10)  # fmt: skip
+        what = (
+            f"open-loop TF macro, {n_ol} runs"
+            if method == "open_loop"
+            else f"learned TF option (Top-{results['config']['top_ns'][0]}), last {n_eval} "
+            f"of {results['config']['episodes']} training episodes"
+        )
+        ax.set_title(
+            f"{what}\nend points (+), start (black disc, heading arrow), last run's path",
+            fontsize=10,
+        )
         ax.legend(loc="lower left", fontsize=8, framealpha=0.9)
     fig.suptitle("E5.1 (Fig. 5.1): forward trajectory following from the three corridor ends")
     fig.tight_layout()
@@ -468,31 +520,63 @@ def plot_bars(results: dict[str, Any], path: Path) -> Path:
     starts = list(results["starts"])
     x = np.arange(len(starts))
     wdt = 0.38
-    for row, (key, se_key, label) in enumerate((
-        ("mean_steps", "sem_steps", "mean trajectory length (primitive steps)"),
-        ("mean_endpoint_spread_m", "sem_endpoint_spread_m", "mean inter-end-point distance (m)"),
-    )):  # fmt: skip
+    for row, (key, se_key, label) in enumerate(
+        (
+            ("mean_steps", "sem_steps", "mean trajectory length (primitive steps)"),
+            (
+                "mean_endpoint_spread_m",
+                "sem_endpoint_spread_m",
+                "mean inter-end-point distance (m)",
+            ),
+        )
+    ):
         ax = fig.add_subplot(2, 1, row + 1)
         for k, method in enumerate(("open_loop", "learned")):
             vals = [results["starts"][s]["methods"][method][key] for s in starts]
             errs = [results["starts"][s]["methods"][method][se_key] or 0.0 for s in starts]
-            bars = ax.bar(x + (k - 0.5) * wdt, vals, wdt, yerr=errs, capsize=4,
-                          color=_METHOD_COLOURS[method], label=method.replace("_", "-"))  # fmt: skip
+            bars = ax.bar(
+                x + (k - 0.5) * wdt,
+                vals,
+                wdt,
+                yerr=errs,
+                capsize=4,
+                color=_METHOD_COLOURS[method],
+                label=method.replace("_", "-"),
+            )
             for b, v, er in zip(bars, vals, errs):
-                ax.annotate(f"{v:.0f}" if row == 0 else f"{v:.2f}",
-                            (b.get_x() + b.get_width() / 2, v + er), xytext=(0, 3),
-                            textcoords="offset points", ha="center", va="bottom", fontsize=8)  # fmt: skip
+                ax.annotate(
+                    f"{v:.0f}" if row == 0 else f"{v:.2f}",
+                    (b.get_x() + b.get_width() / 2, v + er),
+                    xytext=(0, 3),
+                    textcoords="offset points",
+                    ha="center",
+                    va="bottom",
+                    fontsize=8,
+                )
         if row == 0:
             thesis = results["thesis"]["table_5_1_mean_steps"]
             for k, method in enumerate(("open_loop", "learned")):
                 tv = [thesis.get(s, {}).get(method, np.nan) for s in starts]
-                ax.plot(x + (k - 0.5) * wdt, tv, "_", color="#e08000", ms=22, mew=2.5,
-                        label="thesis (Table 5.1)" if k == 0 else None)  # fmt: skip
+                ax.plot(
+                    x + (k - 0.5) * wdt,
+                    tv,
+                    "_",
+                    color="#e08000",
+                    ms=22,
+                    mew=2.5,
+                    label="thesis (Table 5.1)" if k == 0 else None,
+                )
             for xi, s in zip(x, starts):
                 p = results["starts"][s]["p_value"]
-                ax.annotate(f"p = {p:.1e}" if p is not None else "p = n/a", (xi, 0),
-                            xytext=(0, -26), textcoords="offset points", ha="center",
-                            fontsize=8, color="#444")  # fmt: skip
+                ax.annotate(
+                    f"p = {p:.1e}" if p is not None else "p = n/a",
+                    (xi, 0),
+                    xytext=(0, -26),
+                    textcoords="offset points",
+                    ha="center",
+                    fontsize=8,
+                    color="#444",
+                )
         ax.set_xticks(x)
         ax.set_xticklabels(starts)
         ax.set_ylabel(label)
@@ -517,11 +601,14 @@ def plot_topn(results: dict[str, Any], path: Path) -> Path:
         entry = results["starts"][s]
         for c, (key, cur) in zip(colours, entry["top_n"].items()):
             conv, reach = cur["convergence_episode"], cur["reach_episode"]
-            ax.plot(np.arange(1, len(cur["learning_curve"]) + 1), cur["learning_curve"],
-                    color=c, lw=1.2,
-                    label=f"Top-{key[3:]}: final {cur['final_mean_steps']:.0f}; within 10 % "
-                          f"at ep. {reach}, "
-                          + ("never stays" if conv is None else f"stays from {conv}"))  # fmt: skip
+            ax.plot(
+                np.arange(1, len(cur["learning_curve"]) + 1),
+                cur["learning_curve"],
+                color=c,
+                lw=1.2,
+                label=f"Top-{key[3:]}: final {cur['final_mean_steps']:.0f}; within 10 % "
+                f"at ep. {reach}, " + ("never stays" if conv is None else f"stays from {conv}"),
+            )
         ol = entry["methods"]["open_loop"]["mean_steps"]
         ax.axhline(ol, color="#666", ls="--", lw=1.0, label=f"open-loop mean {ol:.0f}")
         ax.set_title(s)

@@ -221,18 +221,26 @@ def choose_features(
     eligible = [int(u) for u in ids if share[int(u)] >= min_share]
     scores = {
         "dead_end": lambda u: -prof[u]["far"],
-        "junction": (lambda u: near_j[u]) if junction_xy is not None
+        "junction": (lambda u: near_j[u])
+        if junction_xy is not None
         else (lambda u: min(prof[u]["centre"], prof[u]["side"])),
         "corridor": lambda u: prof[u]["centre"] - prof[u]["side"],
         "wall": lambda u: -prof[u]["centre"],
-    }  # fmt: skip
+    }
     picked: list[dict[str, Any]] = []
 
     def pick(u: int, role: str, fallback: bool) -> None:
-        picked.append({
-            "unit": u, "class": cls[u], "role": role, "fallback": fallback,
-            "neighbourhood_share": share[u], "junction_fraction": near_j[u], **prof[u],
-        })  # fmt: skip
+        picked.append(
+            {
+                "unit": u,
+                "class": cls[u],
+                "role": role,
+                "fallback": fallback,
+                "neighbourhood_share": share[u],
+                "junction_fraction": near_j[u],
+                **prof[u],
+            }
+        )
 
     taken: set[int] = set()
     for c in CLASSES:
@@ -293,8 +301,15 @@ def draw_starts(
     cp, cw = np.concatenate(census_p), np.concatenate(census_w)
     cp, cw = cp[: config.census_poses], cw[: config.census_poses]
     junction = (grid.meta.get("targets") or {}).get("junction")
-    chosen = choose_features(fm.ids, fm.weights, cw, cp[:, :2], config.n_features,
-                             config.min_share, None if junction is None else tuple(junction))  # fmt: skip
+    chosen = choose_features(
+        fm.ids,
+        fm.weights,
+        cw,
+        cp[:, :2],
+        config.n_features,
+        config.min_share,
+        None if junction is None else tuple(junction),
+    )
     want = config.starts_per_feature
     found: dict[int, list[np.ndarray]] = {c["unit"]: [] for c in chosen}
     for u in found:
@@ -345,10 +360,20 @@ def run_condition(task: dict[str, Any], report: Any) -> dict[str, Any]:
         model = LinearActionModel.for_world(world)
     elif method != _SAMPLING:
         option = HillClimbing(i, percept, params, seed=task["learner_seed"])
-    out: dict[str, list[Any]] = {k: [] for k in (
-        "steps", "sampling_steps", "final_activation", "max_activation", "start_activation",
-        "start_winner_ok", "cause", "end_xy", "steps_to_max",
-    )}  # fmt: skip
+    out: dict[str, list[Any]] = {
+        k: []
+        for k in (
+            "steps",
+            "sampling_steps",
+            "final_activation",
+            "max_activation",
+            "start_activation",
+            "start_winner_ok",
+            "cause",
+            "end_xy",
+            "steps_to_max",
+        )
+    }
     t0 = time.perf_counter()
     n = len(starts)
     for e in range(n):
@@ -407,48 +432,61 @@ def run_hc_experiment(
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     gng_npz, gng_prov = provide_gng(
-        out, steps=config.gng_steps, seed=seed, map_name=config.map_name, gng_path=gng_path,
+        out,
+        steps=config.gng_steps,
+        seed=seed,
+        map_name=config.map_name,
+        gng_path=gng_path,
         progress=None if progress is None else progress.gng,
-    )  # fmt: skip
+    )
     chosen, starts, census = draw_starts(config, seed, gng_npz)
     if log is not None:
         for c in chosen:
-            log(f"feature {c['unit']:>4}: {c['role']:<28} class {c['class']:<9} "
+            log(
+                f"feature {c['unit']:>4}: {c['role']:<28} class {c['class']:<9} "
                 f"share {100 * c['neighbourhood_share']:5.1f} %  centre {c['centre']:.2f} m "
                 f"side {c['side']:.2f} m far {c['far']:.2f} m"
-                f"{'  (fallback)' if c['fallback'] else ''}  starts {c['starts_found']}")  # fmt: skip
+                f"{'  (fallback)' if c['fallback'] else ''}  starts {c['starts_found']}"
+            )
     tasks = []
     for f, c in enumerate(chosen):
         u = c["unit"]
         for name, code in methods(config):
             top_n = code - 10 if code >= 10 else config.hc.top_n
-            tasks.append({
-                "map": config.map_name, "gng": str(gng_npz), "feature": u, "method": name,
-                "hc": asdict(replace(config.hc, top_n=top_n)),
-                "starts": _cycled(starts[u], config.starts_per_feature).tolist(),
-                "world_seed": condition_seed(seed, _EXPERIMENT_KEY, 10 + f, code, 0),
-                "learner_seed": condition_seed(seed, _EXPERIMENT_KEY, 10 + f, code, 1),
-            })  # fmt: skip
+            tasks.append(
+                {
+                    "map": config.map_name,
+                    "gng": str(gng_npz),
+                    "feature": u,
+                    "method": name,
+                    "hc": asdict(replace(config.hc, top_n=top_n)),
+                    "starts": _cycled(starts[u], config.starts_per_feature).tolist(),
+                    "world_seed": condition_seed(seed, _EXPERIMENT_KEY, 10 + f, code, 0),
+                    "learner_seed": condition_seed(seed, _EXPERIMENT_KEY, 10 + f, code, 1),
+                }
+            )
     if progress is not None:
         progress.start(sum(len(t["starts"]) for t in tasks))
     cb: ProgressFn | None = None if progress is None else (lambda k, n: progress.advance(n))
     raw = run_conditions(run_condition, tasks, workers, cb)
     results = analyse(config, chosen, tasks, raw)
-    results.update({
-        "format": RESULTS_FORMAT,
-        "format_version": 1,
-        "experiment": "E5.2 hill climbing (thesis Sec. 5.2, Fig. 5.3-5.5)",
-        "scale": scale,
-        "seed": seed,
-        "workers": workers,
-        "config": _config_dict(config),
-        "gng": gng_prov,
-        "census": census,
-        "thesis": THESIS,
-        "definitions": DEFINITIONS,
-        "feature_rule": _feature_rule(),
-        "wall_s": time.perf_counter() - t0,
-    })  # fmt: skip
+    results.update(
+        {
+            "format": RESULTS_FORMAT,
+            "format_version": 1,
+            "experiment": "E5.2 hill climbing (thesis Sec. 5.2, Fig. 5.3-5.5)",
+            "scale": scale,
+            "seed": seed,
+            "workers": workers,
+            "config": _config_dict(config),
+            "gng": gng_prov,
+            "census": census,
+            "thesis": THESIS,
+            "definitions": DEFINITIONS,
+            "feature_rule": _feature_rule(),
+            "wall_s": time.perf_counter() - t0,
+        }
+    )
     if figures:
         results["figures"] = plot_all(results, out, config.map_name, gng_npz, starts)
     write_json(out / "results.json", results)
@@ -486,10 +524,17 @@ def analyse(
         for name, _ in methods(config):
             r = by[(u, name)]
             sl = slice(-n_eval, None) if name.startswith("learned") else slice(None)
-            samples[name] = {k: np.asarray(r[k][sl], dtype=np.float64)
-                             for k in ("steps", "final_activation", "max_activation",
-                                       "sampling_steps", "start_activation",
-                                       "steps_to_max")}  # fmt: skip
+            samples[name] = {
+                k: np.asarray(r[k][sl], dtype=np.float64)
+                for k in (
+                    "steps",
+                    "final_activation",
+                    "max_activation",
+                    "sampling_steps",
+                    "start_activation",
+                    "steps_to_max",
+                )
+            }
         for name, _ in methods(config):
             r, s = by[(u, name)], samples[name]
             fm, fsd, fse = mean_sd_sem(s["final_activation"])
@@ -499,27 +544,33 @@ def analyse(
             summary.append(row)
             detail = {
                 **row,
-                "sample": f"last {n_eval} episodes" if name.startswith("learned")
+                "sample": f"last {n_eval} episodes"
+                if name.startswith("learned")
                 else "all episodes",
                 "n": int(s["steps"].size),
-                "sd_final_activation": fsd, "sem_final_activation": fse,
-                "sd_steps": ssd, "sem_steps": sse,
-                "mean_max_activation": mm, "sem_max_activation": mse,
+                "sd_final_activation": fsd,
+                "sem_final_activation": fse,
+                "sd_steps": ssd,
+                "sem_steps": sse,
+                "mean_max_activation": mm,
+                "sem_max_activation": mse,
                 "mean_start_activation": float(s["start_activation"].mean()),
                 "mean_sampling_steps": float(s["sampling_steps"].mean()),
                 "median_steps": float(np.median(s["steps"])),
                 "mean_steps_to_max": float(s["steps_to_max"].mean()),
                 "timeout_rate": float(np.mean(np.array(r["cause"])[sl] == "timeout")),
                 "start_winner_rate": float(np.mean(r["start_winner_ok"])),
-                "causes": _counts(r["cause"][-n_eval:] if name.startswith("learned") else r["cause"]),
+                "causes": _counts(
+                    r["cause"][-n_eval:] if name.startswith("learned") else r["cause"]
+                ),
                 "wall_s": r["wall_s"],
-            }  # fmt: skip
+            }
             for base in (_SAMPLING, _MODEL):
                 if name != base:
                     detail[f"p_final_vs_{base}"] = welch(
                         s["final_activation"], samples[base]["final_activation"]
                     )[1]
-                    detail[f"p_steps_vs_{base}"] = welch(s["steps"], samples[base]["steps"])[1]  # fmt: skip
+                    detail[f"p_steps_vs_{base}"] = welch(s["steps"], samples[base]["steps"])[1]
             if name.startswith("learned"):
                 fa = np.asarray(r["final_activation"], dtype=np.float64)
                 detail["learning_curve"] = moving_average(fa, config.smooth).tolist()
@@ -530,8 +581,11 @@ def analyse(
                 detail["states"] = r.get("states")
             entry["methods"][name] = detail
         per_feature[str(u)] = entry
-    return {"summary": summary, "features": per_feature,
-            "must_show": must_show(summary, f"learned_top{config.bars_top_n}")}  # fmt: skip
+    return {
+        "summary": summary,
+        "features": per_feature,
+        "must_show": must_show(summary, f"learned_top{config.bars_top_n}"),
+    }
 
 
 def must_show(summary: list[dict[str, Any]], learned: str = "learned_top4") -> dict[str, Any]:
@@ -544,8 +598,11 @@ def must_show(summary: list[dict[str, Any]], learned: str = "learned_top4") -> d
         lr, sr = rows[(u, learned)], rows[(u, _SAMPLING)]
         a = lr["mean_final_activation"] / sr["mean_final_activation"]
         st = sr["mean_steps"] / lr["mean_steps"]
-        per[str(u)] = {"activation_ratio": a, "step_ratio": st,
-                       "holds": bool(a >= 0.9 and st >= 3.0)}  # fmt: skip
+        per[str(u)] = {
+            "activation_ratio": a,
+            "step_ratio": st,
+            "holds": bool(a >= 0.9 and st >= 3.0),
+        }
     la = np.mean([rows[(u, learned)]["mean_final_activation"] for u in feats])
     sa = np.mean([rows[(u, _SAMPLING)]["mean_final_activation"] for u in feats])
     ls = np.mean([rows[(u, learned)]["mean_steps"] for u in feats])
@@ -653,18 +710,28 @@ def plot_features(
         ax.set_xlim(0, 179)
         ax.set_xticks([0, 45, 90, 135, 179])
         ax.tick_params(labelsize=7)
-        ax.set_title(f"centre {c['centre']:.1f} m, side {c['side']:.1f} m, far {c['far']:.1f} m",
-                     fontsize=8)  # fmt: skip
+        ax.set_title(
+            f"centre {c['centre']:.1f} m, side {c['side']:.1f} m, far {c['far']:.1f} m", fontsize=8
+        )
         if k == 0:
             ax.set_ylabel("range (m)", fontsize=8)
         ax.set_xlabel("beam (0 right, 90 ahead, 179 left)", fontsize=7)
         ax = fig.add_subplot(3, n, 2 * n + k + 1)
         ax.imshow(map_image(grid), origin="lower", extent=grid.extent, interpolation="nearest")
         p = starts[c["unit"]][:200]
-        ax.quiver(p[:, 0], p[:, 1], np.cos(p[:, 2]), np.sin(p[:, 2]), color="#d62728",
-                  scale=30, width=0.006, headwidth=3)  # fmt: skip
-        ax.set_title(f"share {100 * c['neighbourhood_share']:.1f} %; {len(p)} of the starts",
-                     fontsize=8)  # fmt: skip
+        ax.quiver(
+            p[:, 0],
+            p[:, 1],
+            np.cos(p[:, 2]),
+            np.sin(p[:, 2]),
+            color="#d62728",
+            scale=30,
+            width=0.006,
+            headwidth=3,
+        )
+        ax.set_title(
+            f"share {100 * c['neighbourhood_share']:.1f} %; {len(p)} of the starts", fontsize=8
+        )
         ax.set_xticks([])
         ax.set_yticks([])
     fig.suptitle(
@@ -690,18 +757,36 @@ def plot_learning(results: dict[str, Any], path: Path) -> Path:
         m = e["methods"]
         for name, d in m.items():
             if name.startswith("learned"):
-                ax.plot(np.arange(1, len(d["learning_curve"]) + 1), d["learning_curve"],
-                        color=_COLOURS.get(name, "k"), lw=1.2,
-                        label=f"learned Top-{name[-1]}")  # fmt: skip
+                ax.plot(
+                    np.arange(1, len(d["learning_curve"]) + 1),
+                    d["learning_curve"],
+                    color=_COLOURS.get(name, "k"),
+                    lw=1.2,
+                    label=f"learned Top-{name[-1]}",
+                )
         s = m[_SAMPLING]
         ax.axhline(s["mean_final_activation"], color="k", lw=2.2, label="sampling mean")
         for sign in (-1, 1):
-            ax.axhline(s["mean_final_activation"] + sign * s["sd_final_activation"], color="k",
-                       lw=0.7, label="sampling +- sd" if sign < 0 else None)  # fmt: skip
-        ax.axhline(m[_MODEL]["mean_final_activation"], color=_COLOURS[_MODEL], lw=1.4, ls="--",
-                   label="linear model mean")  # fmt: skip
-        ax.axhline(s["mean_start_activation"], color="#888", lw=1.0, ls=":",
-                   label="start f_i (mean; no climb)")  # fmt: skip
+            ax.axhline(
+                s["mean_final_activation"] + sign * s["sd_final_activation"],
+                color="k",
+                lw=0.7,
+                label="sampling +- sd" if sign < 0 else None,
+            )
+        ax.axhline(
+            m[_MODEL]["mean_final_activation"],
+            color=_COLOURS[_MODEL],
+            lw=1.4,
+            ls="--",
+            label="linear model mean",
+        )
+        ax.axhline(
+            s["mean_start_activation"],
+            color="#888",
+            lw=1.0,
+            ls=":",
+            label="start f_i (mean; no climb)",
+        )
         ax.set_title(_label(e["choice"]))
         ax.set_xlabel("episode (random start in the neighbourhood)")
         ax.set_ylabel(f"final f_i (moving average, {results['config']['smooth']})")
@@ -729,35 +814,70 @@ def plot_bars(results: dict[str, Any], path: Path) -> Path:
     x = np.arange(len(feats))
     wdt = 0.27
     fig = _figure(max(8.0, 1.9 * len(feats) + 2), 8.0)
-    for row, (key, se_key, label) in enumerate((
-        ("mean_steps", "sem_steps", "mean primitive steps per episode (log)"),
-        ("mean_final_activation", "sem_final_activation", "mean final activation f_i"),
-    )):  # fmt: skip
+    for row, (key, se_key, label) in enumerate(
+        (
+            ("mean_steps", "sem_steps", "mean primitive steps per episode (log)"),
+            ("mean_final_activation", "sem_final_activation", "mean final activation f_i"),
+        )
+    ):
         ax = fig.add_subplot(2, 1, row + 1)
         for k, name in enumerate(shown):
             vals = [e["methods"][name][key] for e in feats]
             errs = [e["methods"][name][se_key] or 0.0 for e in feats]
             lab = {"sampling": "sampling (all episodes)", "model": "linear model (all episodes)"}
-            bars = ax.bar(x + (k - 1) * wdt, vals, wdt, yerr=errs, capsize=3,
-                          color=_COLOURS[name],
-                          label=lab.get(name, f"learned Top-{name[-1]} (last "
-                                              f"{results['config']['eval_last']})"))  # fmt: skip
+            bars = ax.bar(
+                x + (k - 1) * wdt,
+                vals,
+                wdt,
+                yerr=errs,
+                capsize=3,
+                color=_COLOURS[name],
+                label=lab.get(
+                    name, f"learned Top-{name[-1]} (last {results['config']['eval_last']})"
+                ),
+            )
             for b, v, er in zip(bars, vals, errs):
-                ax.annotate(f"{v:.0f}" if row == 0 else f"{v:.2f}",
-                            (b.get_x() + b.get_width() / 2, v + er), xytext=(0, 2),
-                            textcoords="offset points", ha="center", va="bottom", fontsize=7)  # fmt: skip
+                ax.annotate(
+                    f"{v:.0f}" if row == 0 else f"{v:.2f}",
+                    (b.get_x() + b.get_width() / 2, v + er),
+                    xytext=(0, 2),
+                    textcoords="offset points",
+                    ha="center",
+                    va="bottom",
+                    fontsize=7,
+                )
         p_key = "p_steps_vs_sampling" if row == 0 else "p_final_vs_sampling"
         for xi, e in zip(x, feats):
             p = e["methods"][learned][p_key]
-            ax.annotate(f"p = {p:.1e}" if p is not None else "p n/a", (xi, 0), xytext=(0, -24),
-                        xycoords=("data", "axes fraction"), textcoords="offset points",
-                        ha="center", fontsize=7, color="#444")  # fmt: skip
+            ax.annotate(
+                f"p = {p:.1e}" if p is not None else "p n/a",
+                (xi, 0),
+                xytext=(0, -24),
+                xycoords=("data", "axes fraction"),
+                textcoords="offset points",
+                ha="center",
+                fontsize=7,
+                color="#444",
+            )
         med_key = "median_steps" if row == 0 else "mean_max_activation"
         for k, name in enumerate(shown):
             vals = [e["methods"][name].get(med_key) for e in feats]
-            ax.plot(x + (k - 1) * wdt, vals, "D" if row == 0 else "o", mfc="white", mec="k",
-                    ms=5, ls="none", label=("median" if row == 0 else "mean maximum f_i over "
-                                            "the climb (the thesis's measure)") if k == 0 else None)  # fmt: skip
+            ax.plot(
+                x + (k - 1) * wdt,
+                vals,
+                "D" if row == 0 else "o",
+                mfc="white",
+                mec="k",
+                ms=5,
+                ls="none",
+                label=(
+                    "median"
+                    if row == 0
+                    else "mean maximum f_i over the climb (the thesis's measure)"
+                )
+                if k == 0
+                else None,
+            )
         if row == 0:
             from matplotlib.ticker import FixedLocator, NullFormatter, ScalarFormatter
 

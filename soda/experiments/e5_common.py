@@ -215,14 +215,27 @@ def provide_gng(
         **want,
         "exploration": "uniformly random A0 walk from the map's first start pose, GNG trained "
         "on every scan (Sec. 4.2; soda.learn.explore)",
-        "explore_summary": {k: summary[k] for k in ("units", "edges", "units_added",
-                                                    "units_deleted", "quantisation_error",
-                                                    "coverage_error", "visited_fraction")},
+        "explore_summary": {
+            k: summary[k]
+            for k in (
+                "units",
+                "edges",
+                "units_added",
+                "units_deleted",
+                "quantisation_error",
+                "coverage_error",
+                "visited_fraction",
+            )
+        },
         "explore_wall_s": time.perf_counter() - t0,
-    }  # fmt: skip
+    }
     res.gng.save(base, provenance=rounded(saved))
-    return npz, {"source": "trained", "path": str(npz.resolve()), **rounded(saved),
-                 **_gng_facts(res.gng, npz)}  # fmt: skip
+    return npz, {
+        "source": "trained",
+        "path": str(npz.resolve()),
+        **rounded(saved),
+        **_gng_facts(res.gng, npz),
+    }
 
 
 def _gng_facts(gng: Any, npz: Path) -> dict[str, Any]:

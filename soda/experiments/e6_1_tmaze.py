@@ -132,9 +132,14 @@ def run_tmaze_experiment(
     out = Path(out_dir)
     t0 = time.perf_counter()
     run = run_navigation_experiment(
-        cfg, out, seed=seed, workers=workers, backend=backend, address=address,
+        cfg,
+        out,
+        seed=seed,
+        workers=workers,
+        backend=backend,
+        address=address,
         progress=progress,
-    )  # fmt: skip
+    )
     summary = run["summary"]
     results: dict[str, Any] = {
         **results_header(
@@ -162,9 +167,20 @@ def run_tmaze_experiment(
 
 
 def _agent_row(a: dict[str, Any]) -> dict[str, Any]:
-    keys = ("key", "route", "condition", "gng", "agent", "seed", "visited_states",
-            "transition_entropy_bits", "transition_pairs", "primitive_steps", "options",
-            "wall_s")  # fmt: skip
+    keys = (
+        "key",
+        "route",
+        "condition",
+        "gng",
+        "agent",
+        "seed",
+        "visited_states",
+        "transition_entropy_bits",
+        "transition_pairs",
+        "primitive_steps",
+        "options",
+        "wall_s",
+    )
     return {k: a[k] for k in keys}
 
 
@@ -203,16 +219,22 @@ def make_figures(
 
     grid = load_map(cfg.map_name)
     est = grid.meta.get("path_estimates") or {}
-    min_path = {route_name(r): int(est[f"{r[0]}->{r[1]}"]["primitive_actions"])
-                for r in cfg.routes if f"{r[0]}->{r[1]}" in est}  # fmt: skip
+    min_path = {
+        route_name(r): int(est[f"{r[0]}->{r[1]}"]["primitive_actions"])
+        for r in cfg.routes
+        if f"{r[0]}->{r[1]}" in est
+    }
     figs = [
         plot_learning_curves(
-            run["agents"], out / "fig6_2_learning_curves.png", smooth=cfg.smooth,
+            run["agents"],
+            out / "fig6_2_learning_curves.png",
+            smooth=cfg.smooth,
             title=f"E6.1 (Fig. 6.2): T-Maze learning, {cfg.gngs} GNGs x {cfg.agents} agents "
             f"per condition; A1's HC stop: {HC_STOP_LABELS[cfg.hc.stop]}",
-            timeout=cfg.timeout(), min_path=min_path,
+            timeout=cfg.timeout(),
+            min_path=min_path,
         ).name
-    ]  # fmt: skip
+    ]
     trace_doc = None
     route = route_name(TRACE_ROUTE) if TRACE_ROUTE in cfg.routes else route_name(cfg.routes[0])
     a1 = group(run["agents"]).get((route, "A1"))
@@ -224,21 +246,26 @@ def make_figures(
         state = "successful" if ok else "NOT successful (no recorded episode reached the goal)"
         figs.append(
             plot_trace(
-                grid, trace, out / "fig6_3_trace.png", goal=task.goal,
+                grid,
+                trace,
+                out / "fig6_3_trace.png",
+                goal=task.goal,
                 goal_radius=task.goal_radius,
                 title=f"E6.1 (Fig. 6.3): {route}, A1 agent {agent['key']}, episode {episode + 1}: "
                 f"{state}, {n} A1 actions, {len(trace.poses) - 1} primitive steps; triangles: "
                 f"where each A1 action began (label: winner)",
             ).name
-        )  # fmt: skip
+        )
         gng = HomeostaticGNG.load(run["gngs"][agent["gng"]]["path"])
         figs.append(
             plot_decision_prototypes(
-                gng, trace.decision_winners.tolist(), out / "fig6_4_prototypes.png",
+                gng,
+                trace.decision_winners.tolist(),
+                out / "fig6_4_prototypes.png",
                 title=f"E6.1 (Fig. 6.4): prototypes of the {n} distinctive states of Fig. 6.3, "
                 f"in the order traversed (egocentric: robot at the bottom, heading up)",
             ).name
-        )  # fmt: skip
+        )
         trace_doc = {
             "agent": agent["key"],
             "episode": episode,

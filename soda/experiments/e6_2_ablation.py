@@ -111,9 +111,14 @@ def run_ablation_experiment(
     out = Path(out_dir)
     t0 = time.perf_counter()
     run = run_navigation_experiment(
-        cfg, out, seed=seed, workers=workers, backend=backend, address=address,
+        cfg,
+        out,
+        seed=seed,
+        workers=workers,
+        backend=backend,
+        address=address,
         progress=progress,
-    )  # fmt: skip
+    )
     per_gng = entropy_per_gng(run["agents"], cfg.gngs)
     results: dict[str, Any] = {
         **results_header(
@@ -154,8 +159,13 @@ def entropy_per_gng(agents: list[dict[str, Any]], n_gngs: int) -> list[dict[str,
     for g in range(n_gngs):
         row: dict[str, Any] = {"gng": g}
         for cond in ("A1", "TF"):
-            h = [a["transition_entropy_bits"] for a in agents
-                 if a["gng"] == g and a["condition"] == cond and a["transition_entropy_bits"] is not None]  # fmt: skip
+            h = [
+                a["transition_entropy_bits"]
+                for a in agents
+                if a["gng"] == g
+                and a["condition"] == cond
+                and a["transition_entropy_bits"] is not None
+            ]
             m, _, sem = mean_sd_sem(h)
             ci = float(stats.t.ppf(0.975, len(h) - 1) * sem) if len(h) > 1 else math.nan
             row[cond] = {"mean": m, "sem": sem, "ci95": ci, "n": len(h)}
@@ -175,8 +185,11 @@ def must_show(
         if agents:
             n = min(1000, cfg.episodes)
             early[cond] = float(np.mean([np.mean(a["log"]["steps"][:n]) for a in agents]))
-    diffs = [r["TF"]["mean"] - r["A1"]["mean"] for r in per_gng
-             if math.isfinite(r["TF"]["mean"]) and math.isfinite(r["A1"]["mean"])]  # fmt: skip
+    diffs = [
+        r["TF"]["mean"] - r["A1"]["mean"]
+        for r in per_gng
+        if math.isfinite(r["TF"]["mean"]) and math.isfinite(r["A1"]["mean"])
+    ]
     from scipy import stats
 
     p_ent = float(stats.ttest_1samp(diffs, 0.0).pvalue) if len(diffs) > 1 else math.nan
@@ -215,12 +228,15 @@ def make_figures(
 ) -> list[str]:
     figs = [
         plot_learning_curves(
-            run["agents"], out / "fig6_5_learning_curves.png", smooth=cfg.smooth,
+            run["agents"],
+            out / "fig6_5_learning_curves.png",
+            smooth=cfg.smooth,
             title=f"E6.2 (Fig. 6.5): A1 vs TF-only vs A0, top-left -> bottom, {cfg.gngs} GNGs "
             f"x {cfg.agents} agents; A1's HC stop: {HC_STOP_LABELS[cfg.hc.stop]}",
-            timeout=cfg.timeout(), ncols=1,
+            timeout=cfg.timeout(),
+            ncols=1,
         ).name
-    ]  # fmt: skip
+    ]
     fig = _figure(4.6, 4.4)
     ax = fig.add_subplot(1, 1, 1)
     xs, ys = [], []
@@ -230,9 +246,17 @@ def make_figures(
             continue
         xs.append(x)
         ys.append(y)
-        ax.errorbar(x, y, xerr=r["A1"]["ci95"] if math.isfinite(r["A1"]["ci95"]) else None,
-                    yerr=r["TF"]["ci95"] if math.isfinite(r["TF"]["ci95"]) else None,
-                    fmt="o", color="#444", ms=4, capsize=2, lw=0.8)  # fmt: skip
+        ax.errorbar(
+            x,
+            y,
+            xerr=r["A1"]["ci95"] if math.isfinite(r["A1"]["ci95"]) else None,
+            yerr=r["TF"]["ci95"] if math.isfinite(r["TF"]["ci95"]) else None,
+            fmt="o",
+            color="#444",
+            ms=4,
+            capsize=2,
+            lw=0.8,
+        )
         ax.annotate(f"g{r['gng']}", (x, y), xytext=(3, 3), textcoords="offset points", fontsize=6)
     lim = [0.0, max([*xs, *ys, 0.5]) * 1.15]
     ax.plot(lim, lim, color="k", lw=0.8, label="y = x")
@@ -258,9 +282,14 @@ def make_figures(
             if dec.size:
                 per_agent.append(dec.mean())
         m, _, sem = mean_sd_sem(per_agent) if per_agent else (math.nan, 0, 0)
-        ax.bar(k, m if math.isfinite(m) else 0.0, yerr=sem if len(per_agent) > 1 else None,
-               color=CONDITION_COLOURS[cond], capsize=4,
-               label=f"{CONDITION_LABELS[cond]}, {len(per_agent)} agents")  # fmt: skip
+        ax.bar(
+            k,
+            m if math.isfinite(m) else 0.0,
+            yerr=sem if len(per_agent) > 1 else None,
+            color=CONDITION_COLOURS[cond],
+            capsize=4,
+            label=f"{CONDITION_LABELS[cond]}, {len(per_agent)} agents",
+        )
     ax.set_xticks([0, 1], ["A1 (TF + HC)", "TF only"])
     ax.set_ylabel("abstract actions per successful episode")
     ax.set_title("E6.2 (Fig. 6.7): last 100 episodes, +- 1 s.e.", fontsize=9)
@@ -286,9 +315,14 @@ def plot_entropy_decomposition(summary: list[dict[str, Any]], path: Path) -> str
         for e, est in enumerate(("plugin", "miller_madow")):
             x = np.arange(len(parts)) + (2 * k + e - len(rows)) * width + width / 2
             y = [d[p][est] if d[p][est] is not None else 0.0 for p in parts]
-            ax.bar(x, y, width, color=CONDITION_COLOURS.get(r["condition"], "#777"),
-                   alpha=1.0 if est == "plugin" else 0.45,
-                   label=f"{r['condition']}, {'plug-in' if est == 'plugin' else 'Miller-Madow'}")  # fmt: skip
+            ax.bar(
+                x,
+                y,
+                width,
+                color=CONDITION_COLOURS.get(r["condition"], "#777"),
+                alpha=1.0 if est == "plugin" else 0.45,
+                label=f"{r['condition']}, {'plug-in' if est == 'plugin' else 'Miller-Madow'}",
+            )
     ax.set_xticks(np.arange(len(parts)), [labels[p] for p in parts])
     ax.set_ylabel("mean transition entropy, bits")
     ax.set_title(

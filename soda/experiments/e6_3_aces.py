@@ -111,9 +111,14 @@ def run_aces_experiment(
     out = Path(out_dir)
     t0 = time.perf_counter()
     run = run_navigation_experiment(
-        cfg, out, seed=seed, workers=workers, backend=backend, address=address,
+        cfg,
+        out,
+        seed=seed,
+        workers=workers,
+        backend=backend,
+        address=address,
         progress=progress,
-    )  # fmt: skip
+    )
     timeout = cfg.timeout()
     ms: dict[str, Any] = {}
     for row in run["summary"]:
@@ -153,17 +158,27 @@ def run_aces_experiment(
             est[route_name(ROUTE)] = int(pe["primitive_actions"])
         figs = [
             plot_learning_curves(
-                run["agents"], out / "fig6_9_learning_curves.png", smooth=cfg.smooth,
+                run["agents"],
+                out / "fig6_9_learning_curves.png",
+                smooth=cfg.smooth,
                 title=f"E6.3 (Fig. 6.9): aces4, centre-right -> lower-left, {cfg.gngs} GNGs x "
-                f"{cfg.agents} agents", timeout=timeout, min_path=est, ncols=1,
+                f"{cfg.agents} agents",
+                timeout=timeout,
+                min_path=est,
+                ncols=1,
             ).name
-        ]  # fmt: skip
+        ]
         fig = _figure(4.4, 3.4)
         ax = fig.add_subplot(1, 1, 1)
         for k, ((_, cond), agents) in enumerate(group(run["agents"]).items()):
             v = [a["visited_states"] for a in agents]
-            ax.scatter(np.full(len(v), k) + np.linspace(-0.15, 0.15, len(v)), v,
-                       color=CONDITION_COLOURS.get(cond), s=12, label=cond)  # fmt: skip
+            ax.scatter(
+                np.full(len(v), k) + np.linspace(-0.15, 0.15, len(v)),
+                v,
+                color=CONDITION_COLOURS.get(cond),
+                s=12,
+                label=cond,
+            )
             ax.hlines(np.mean(v), k - 0.3, k + 0.3, color="k", lw=1)
         ax.axhspan(4000, 5000, color="#ddd", zorder=0, label="thesis A1: 4000-5000")
         ax.set_xticks(range(len(group(run["agents"]))), [c for _, c in group(run["agents"])])

@@ -261,9 +261,15 @@ def run_agent_task(task: dict[str, Any], report: Callable[[int], None]) -> dict[
     )
     percept = Percept(HomeostaticGNG.load(task["gng"]))
     agent = NavigationAgent(
-        grid, nav_task, percept, task["condition"], task["seed"],
-        NavParams(**task["nav"]), TFParams(**task["tf"]), HCParams(**task["hc"]),
-    )  # fmt: skip
+        grid,
+        nav_task,
+        percept,
+        task["condition"],
+        task["seed"],
+        NavParams(**task["nav"]),
+        TFParams(**task["tf"]),
+        HCParams(**task["hc"]),
+    )
     log = EpisodeLog()
     traces: dict[int, EpisodeTrace] = {}
     ckpt = folder / "checkpoint"
@@ -418,9 +424,13 @@ def run_navigation_experiment(
     if progress is not None:
         progress.start(sum(t["episodes"] for t in tasks))
     results = run_agents(
-        run_agent_task, tasks, workers=workers, backend=backend, address=address,
+        run_agent_task,
+        tasks,
+        workers=workers,
+        backend=backend,
+        address=address,
         progress=(lambda k, n: progress.advance(n)) if progress is not None else None,
-    )  # fmt: skip
+    )
     write_episode_csv(out / "episodes.csv", results)
     summary, tests = summarise(cfg, results)
     return {
@@ -468,14 +478,37 @@ def write_episode_csv(path: Path, results: list[dict[str, Any]]) -> Path:
     decisions, reward, success, stalls."""
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["route", "condition", "gng", "agent", "episode", "steps", "decisions",
-                    "reward", "success", "stalls"])  # fmt: skip
+        w.writerow(
+            [
+                "route",
+                "condition",
+                "gng",
+                "agent",
+                "episode",
+                "steps",
+                "decisions",
+                "reward",
+                "success",
+                "stalls",
+            ]
+        )
         for r in results:
             lg = r["log"]
             for e in range(len(lg["steps"])):
-                w.writerow([r["route"], r["condition"], r["gng"], r["agent"], e, lg["steps"][e],
-                            lg["decisions"][e], lg["reward"][e], int(lg["success"][e]),
-                            lg["stalls"][e]])  # fmt: skip
+                w.writerow(
+                    [
+                        r["route"],
+                        r["condition"],
+                        r["gng"],
+                        r["agent"],
+                        e,
+                        lg["steps"][e],
+                        lg["decisions"][e],
+                        lg["reward"][e],
+                        int(lg["success"][e]),
+                        lg["stalls"][e],
+                    ]
+                )
     return path
 
 
@@ -648,8 +681,13 @@ def plot_learning_curves(
             mean, sem = learning_curve(agents, smooth)
             x = np.arange(1, mean.size + 1)
             colour = CONDITION_COLOURS.get(cond, None)
-            ax.plot(x, mean, color=colour, lw=1.2,
-                    label=f"{CONDITION_LABELS.get(cond, cond)}, n = {len(agents)}")  # fmt: skip
+            ax.plot(
+                x,
+                mean,
+                color=colour,
+                lw=1.2,
+                label=f"{CONDITION_LABELS.get(cond, cond)}, n = {len(agents)}",
+            )
             ax.fill_between(x, mean - sem, mean + sem, color=colour, alpha=0.25, lw=0)
         ax.axhline(timeout, color="#888", lw=0.6, ls=":")
         if min_path and route in min_path:
@@ -726,11 +764,23 @@ def plot_trace(
         tri = np.array([[size * 1.6, 0.0], [-size, size * 0.9], [-size, -size * 0.9]])
         c, sn = math.cos(th), math.sin(th)
         pts = tri @ np.array([[c, sn], [-sn, c]]) + [x, y]
-        ax.fill(pts[:, 0], pts[:, 1], color="#ff9900", ec="#7a4f00", lw=0.6,
-                label="start of an abstract action" if k == 0 else None)  # fmt: skip
+        ax.fill(
+            pts[:, 0],
+            pts[:, 1],
+            color="#ff9900",
+            ec="#7a4f00",
+            lw=0.6,
+            label="start of an abstract action" if k == 0 else None,
+        )
         if len(D) <= 60:
-            ax.annotate(str(int(trace.decision_winners[k])), (x, y), xytext=(3, 3),
-                        textcoords="offset points", fontsize=font, color="#5a3500")  # fmt: skip
+            ax.annotate(
+                str(int(trace.decision_winners[k])),
+                (x, y),
+                xytext=(3, 3),
+                textcoords="offset points",
+                fontsize=font,
+                color="#5a3500",
+            )
     ax.set_xlim(xmin, xmax)
     ax.set_ylim(ymin, ymax)
     ax.set_aspect("equal")

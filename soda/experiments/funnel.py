@@ -34,9 +34,14 @@ CLIMBERS = ("none", "sampling", "model")
 
 
 def run_funnel(
-    gng_npz: str | Path, out: Path | None = None, *, map_name: str = "tmaze", starts: int = 300,
-    seed: int = 0, laser_noise: bool = True,
-) -> dict[str, Any]:  # fmt: skip
+    gng_npz: str | Path,
+    out: Path | None = None,
+    *,
+    map_name: str = "tmaze",
+    starts: int = 300,
+    seed: int = 0,
+    laser_noise: bool = True,
+) -> dict[str, Any]:
     """The measurement of the module docstring; writes ``out/results.json`` if ``out``."""
     from soda.learn.gng import HomeostaticGNG
     from soda.learn.hill_climbing import HCParams, model_hc, sampling_hc

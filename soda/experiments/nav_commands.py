@@ -78,32 +78,79 @@ def _add_options(p: argparse.ArgumentParser) -> None:
         if flag not in have:
             p.add_argument(flag, **kw)
 
-    add("--scale", choices=SCALE_CHOICES, default="quick", metavar="{quick,full}",
-        help="full: the thesis's size; quick: a few minutes on two cores (default)")  # fmt: skip
+    add(
+        "--scale",
+        choices=SCALE_CHOICES,
+        default="quick",
+        metavar="{quick,full}",
+        help="full: the thesis's size; quick: a few minutes on two cores (default)",
+    )
     add("--seed", type=non_negative_int, default=0, help="experiment seed")
     add("--out", required=True, type=Path, help="output folder (also the resume point)")
-    add("--workers", type=positive_int, default=1,
-        help="agents run at a time (results do not depend on it)")  # fmt: skip
-    add("--backend", choices=("local", "ray"), default="local",
-        help="local: a process pool (default); ray: Ray tasks (pip install '.[ray]')")  # fmt: skip
-    add("--address", default=None, metavar="ADDR",
-        help="with --backend ray: join the Ray cluster at ADDR (default: start one locally)")  # fmt: skip
-    add("--routes", type=_routes, default=None, metavar="A-B,...",
-        help="navigation experiments: only these start-goal routes, e.g. top_left-bottom")  # fmt: skip
-    add("--conditions", type=_conditions, default=None, metavar="A0,A1,TF",
+    add(
+        "--workers",
+        type=positive_int,
+        default=1,
+        help="agents run at a time (results do not depend on it)",
+    )
+    add(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="local: a process pool (default); ray: Ray tasks (pip install '.[ray]')",
+    )
+    add(
+        "--address",
+        default=None,
+        metavar="ADDR",
+        help="with --backend ray: join the Ray cluster at ADDR (default: start one locally)",
+    )
+    add(
+        "--routes",
+        type=_routes,
+        default=None,
+        metavar="A-B,...",
+        help="navigation experiments: only these start-goal routes, e.g. top_left-bottom",
+    )
+    add(
+        "--conditions",
+        type=_conditions,
+        default=None,
+        metavar="A0,A1,TF",
         help="navigation experiments: run these conditions instead of the experiment's "
-        "(A1-oracle: A1 with the sampling climber as its HC step)")  # fmt: skip
-    for flag, what in (("--gngs", "GNGs (feature sets)"), ("--agents", "agents per GNG and condition"),
-                       ("--episodes", "episodes per agent")):  # fmt: skip
-        add(flag, type=positive_int, default=None, metavar="N",
+        "(A1-oracle: A1 with the sampling climber as its HC step)",
+    )
+    for flag, what in (
+        ("--gngs", "GNGs (feature sets)"),
+        ("--agents", "agents per GNG and condition"),
+        ("--episodes", "episodes per agent"),
+    ):
+        add(
+            flag,
+            type=positive_int,
+            default=None,
+            metavar="N",
             help=f"navigation experiments: {what} instead of the scale's (a reduced run "
-            "re-run with the full scale's numbers continues where it stopped)")  # fmt: skip
-    add("--map", choices=A2_MAPS, default="tmaze",
-        help="a2: the map (tmaze: top-left -> bottom; aces4: its task)")  # fmt: skip
-    add("--log-lengths", action="store_true",
-        help="a2: split A1 actions into long and short by k-means on log length")  # fmt: skip
-    add("--gng-steps", type=positive_int, default=None, metavar="N",
-        help="navigation experiments: exploration steps per GNG instead of the scale's")  # fmt: skip
+            "re-run with the full scale's numbers continues where it stopped)",
+        )
+    add(
+        "--map",
+        choices=A2_MAPS,
+        default="tmaze",
+        help="a2: the map (tmaze: top-left -> bottom; aces4: its task)",
+    )
+    add(
+        "--log-lengths",
+        action="store_true",
+        help="a2: split A1 actions into long and short by k-means on log length",
+    )
+    add(
+        "--gng-steps",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help="navigation experiments: exploration steps per GNG instead of the scale's",
+    )
     add_hc_stop(add)
 
 
@@ -203,9 +250,15 @@ def run_experiment(args: argparse.Namespace, progress: Any = None) -> dict[str, 
         "aces": e6_3_aces.run_aces_experiment,
     }[args.which]
     return runner(
-        cfg, args.out, seed=args.seed, workers=args.workers, backend=args.backend,
-        address=args.address, scale=args.scale, progress=progress,
-    )  # fmt: skip
+        cfg,
+        args.out,
+        seed=args.seed,
+        workers=args.workers,
+        backend=args.backend,
+        address=args.address,
+        scale=args.scale,
+        progress=progress,
+    )
 
 
 def _run_a2(args: argparse.Namespace, progress: Any) -> dict[str, Any]:
@@ -230,9 +283,15 @@ def _run_a2(args: argparse.Namespace, progress: Any) -> dict[str, Any]:
         raise ValueError(f"a2 runs A2 and A1 (and A0 if asked), not {', '.join(conds)}")
     cfg = replace(cfg, a0="A0" in conds, log_lengths=bool(getattr(args, "log_lengths", False)))
     return a2_places.run_a2_experiment(
-        cfg, args.out, seed=args.seed, workers=args.workers, backend=args.backend,
-        address=args.address, scale=args.scale, progress=progress,
-    )  # fmt: skip
+        cfg,
+        args.out,
+        seed=args.seed,
+        workers=args.workers,
+        backend=args.backend,
+        address=args.address,
+        scale=args.scale,
+        progress=progress,
+    )
 
 
 def cmd_navigation(args: argparse.Namespace) -> int:
@@ -256,18 +315,33 @@ def cmd_navigation(args: argparse.Namespace) -> int:
         TimeElapsedColumn(),
         TimeRemainingColumn(),
     )
-    label = {"tmaze": "E6.1 T-Maze", "ablation": "E6.2 ablation", "aces": "E6.3 ACES",
-             "a2": "A2 over A1"}[args.which]  # fmt: skip
+    label = {
+        "tmaze": "E6.1 T-Maze",
+        "ablation": "E6.2 ablation",
+        "aces": "E6.3 ACES",
+        "a2": "A2 over A1",
+    }[args.which]
     with Progress(*columns, console=console, transient=not console.is_terminal) as bar:
         res = run_experiment(args, _Bar(bar, label))
     out = Console(width=max(Console().width, 160))
     c = res["config"].get("phase1", res["config"])
-    title = (f"{res['experiment']}, scale {args.scale} ({c['gngs']} GNGs x {c['agents']} agents x "
-             f"{c['episodes']} episodes), seed {args.seed}")  # fmt: skip
+    title = (
+        f"{res['experiment']}, scale {args.scale} ({c['gngs']} GNGs x {c['agents']} agents x "
+        f"{c['episodes']} episodes), seed {args.seed}"
+    )
     table = Table(title=title)
-    cols = ["route", "condition", "agents", "episodes", "final_mean_steps", "final_sem_steps",
-            "success_rate_last_100", "abstract_actions_per_success", "transition_entropy_bits",
-            "visited_states"]  # fmt: skip
+    cols = [
+        "route",
+        "condition",
+        "agents",
+        "episodes",
+        "final_mean_steps",
+        "final_sem_steps",
+        "success_rate_last_100",
+        "abstract_actions_per_success",
+        "transition_entropy_bits",
+        "visited_states",
+    ]
     cols += [k for k in ("a1_actions_per_success", "episodes_to_90") if k in res["summary"][0]]
     for c in cols:
         table.add_column(c, justify="left" if c in ("route", "condition") else "right")
@@ -275,8 +349,10 @@ def cmd_navigation(args: argparse.Namespace) -> int:
         table.add_row(*(_fmt(row.get(c)) for c in cols))
     out.print(table)
     out.print(f"must-show: {json.dumps(res['must_show'])}")
-    out.print(f"{res['wall_s']:.0f} s; wrote {args.out}/results.json, episodes.csv and "
-              f"{', '.join(res['figures'])}")  # fmt: skip
+    out.print(
+        f"{res['wall_s']:.0f} s; wrote {args.out}/results.json, episodes.csv and "
+        f"{', '.join(res['figures'])}"
+    )
     return 0
 
 
@@ -432,12 +508,23 @@ def add_bench_agent_parser(bench_subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--map", default="tmaze")
     p.add_argument("--steps", type=positive_int, default=100_000)
     p.add_argument("--seed", type=non_negative_int, default=0)
-    p.add_argument("--units", type=positive_int, default=None,
-                   help="a feature map of N units built for the benchmark (default: grow a GNG)")  # fmt: skip
-    p.add_argument("--agents", type=positive_int, default=1,
-                   help="K agents; A0 agents run in lockstep in one compiled call")  # fmt: skip
-    p.add_argument("--reference", action="store_true",
-                   help="A0: the readable Python loop instead of the compiled kernel")  # fmt: skip
+    p.add_argument(
+        "--units",
+        type=positive_int,
+        default=None,
+        help="a feature map of N units built for the benchmark (default: grow a GNG)",
+    )
+    p.add_argument(
+        "--agents",
+        type=positive_int,
+        default=1,
+        help="K agents; A0 agents run in lockstep in one compiled call",
+    )
+    p.add_argument(
+        "--reference",
+        action="store_true",
+        help="A0: the readable Python loop instead of the compiled kernel",
+    )
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench_agent)
     return p
@@ -445,15 +532,22 @@ def add_bench_agent_parser(bench_subparsers: Any) -> argparse.ArgumentParser:
 
 def cmd_bench_agent(args: argparse.Namespace) -> int:
     r = bench_agent(
-        args.kind, args.map, args.steps, args.seed, reference=args.reference,
-        units=args.units, agents=args.agents,
-    )  # fmt: skip
+        args.kind,
+        args.map,
+        args.steps,
+        args.seed,
+        reference=args.reference,
+        units=args.units,
+        agents=args.agents,
+    )
     if args.json:
         print(json.dumps(r))
     else:
-        print(f"{r['agents']} {r['kind']} agent(s) on {r['map']} ({r['path']}, {r['units']} units, "
-              f"{r['gng']}): {r['steps_per_s']:,.0f} steps/s ({r['us_per_step']:.1f} us/step); "
-              f"simulator alone {r['sim_steps_per_s']:,.0f} steps/s; ratio {r['ratio_to_sim']:.2f}")  # fmt: skip
+        print(
+            f"{r['agents']} {r['kind']} agent(s) on {r['map']} ({r['path']}, {r['units']} units, "
+            f"{r['gng']}): {r['steps_per_s']:,.0f} steps/s ({r['us_per_step']:.1f} us/step); "
+            f"simulator alone {r['sim_steps_per_s']:,.0f} steps/s; ratio {r['ratio_to_sim']:.2f}"
+        )
     return 0
 
 

@@ -120,8 +120,13 @@ class ExploreConfig:
             return ValueError(f"ExploreConfig.{name} = {getattr(self, name)!r}: {why}")
 
         for name in (
-            "steps", "chunk", "history_every", "pose_every", "error_stride", "coverage_samples",
-        ):  # fmt: skip
+            "steps",
+            "chunk",
+            "history_every",
+            "pose_every",
+            "error_stride",
+            "coverage_samples",
+        ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
                 raise bad(name, "must be a positive integer")
@@ -279,7 +284,12 @@ class Explorer:
         t0 = time.perf_counter()
         while self.steps - t_start < n and not self.done():
             t = self.steps
-            k = min(n - (t - t_start), cfg.chunk, cfg.steps - t, cfg.history_every - t % cfg.history_every)  # fmt: skip
+            k = min(
+                n - (t - t_start),
+                cfg.chunk,
+                cfg.steps - t,
+                cfg.history_every - t % cfg.history_every,
+            )
             if cfg.stop_after is not None:
                 # Never run past the earliest step at which the no-growth clock could expire.
                 last = self.gng.last_growth_step if self.gng is not None else 0
@@ -345,7 +355,9 @@ class Explorer:
             if len(buf) < 2:  # the first two scans start the network
                 self.pending = buf
                 return
-            self.gng = HomeostaticGNG(buf.shape[1], self.config.gng, seed=self.config.seed, init_weights=buf[:2])  # fmt: skip
+            self.gng = HomeostaticGNG(
+                buf.shape[1], self.config.gng, seed=self.config.seed, init_weights=buf[:2]
+            )
             self.pending = buf[:0]
             scans = buf
         self.gng.train(scans)
@@ -378,10 +390,15 @@ class Explorer:
         if progress is not None:
             progress(
                 ExploreProgress(
-                    self.steps, self.config.steps, gng.n_units, gng.n_edges, q,
-                    h["growth_statistic"][-1], self.wall_s,
+                    self.steps,
+                    self.config.steps,
+                    gng.n_units,
+                    gng.n_edges,
+                    q,
+                    h["growth_statistic"][-1],
+                    self.wall_s,
                 )
-            )  # fmt: skip
+            )
 
     # -- checkpoints (plumbing) ---------------------------------------------------------
 
@@ -443,9 +460,15 @@ class Explorer:
 
 
 HISTORY_KEYS = (
-    "step", "units", "edges", "units_added", "units_deleted", "quantisation_error",
-    "growth_statistic", "wall_s",
-)  # fmt: skip
+    "step",
+    "units",
+    "edges",
+    "units_added",
+    "units_deleted",
+    "quantisation_error",
+    "growth_statistic",
+    "wall_s",
+)
 """The columns of ``ExploreResult.history`` (one entry per record)."""
 
 

@@ -262,10 +262,12 @@ class HillClimbing:
         """Run the option to its end (``steps`` driven through; same arguments)."""
         return drive(
             self.steps(
-                world, learn=learn, record_poses=record_poses,
+                world,
+                learn=learn,
+                record_poses=record_poses,
                 require_initiation=require_initiation,
             )
-        )  # fmt: skip
+        )
 
     def steps(
         self,
@@ -299,9 +301,19 @@ class HillClimbing:
         poses = [start_pose] if record_poses else None
         if require_initiation and state[0] != i:
             return _result(
-                KIND_HC, i, CAUSE_NOT_INITIATED, start_pose, world, trace, winners, rewards,
-                acts, stalls, poses, False,
-            )  # fmt: skip
+                KIND_HC,
+                i,
+                CAUSE_NOT_INITIATED,
+                start_pose,
+                world,
+                trace,
+                winners,
+                rewards,
+                acts,
+                stalls,
+                poses,
+                False,
+            )
         sarsa.start_episode()
         a = sarsa.select(state, greedy=True, advance_clock=learn)
         window: deque[float] = deque(maxlen=c_w)
@@ -339,9 +351,19 @@ class HillClimbing:
         if learn:
             self.episodes += 1
         return _result(
-            KIND_HC, i, cause, start_pose, world, trace, winners, rewards, acts, stalls,
-            poses, learn,
-        )  # fmt: skip
+            KIND_HC,
+            i,
+            cause,
+            start_pose,
+            world,
+            trace,
+            winners,
+            rewards,
+            acts,
+            stalls,
+            poses,
+            learn,
+        )
 
 
 class HCOptions:
@@ -488,9 +510,19 @@ def sampling_hc_steps(
         cached, cached_g = int(rev[w]), -(f_new - f)
         f = f_new
     res = _result(
-        KIND_HC_SAMPLING, i, cause, start_pose, world, trace, winners, [], acts, stalls,
-        poses, False,
-    )  # fmt: skip
+        KIND_HC_SAMPLING,
+        i,
+        cause,
+        start_pose,
+        world,
+        trace,
+        winners,
+        [],
+        acts,
+        stalls,
+        poses,
+        False,
+    )
     res.rewards = hc_rewards(res.trace, cause == CAUSE_NO_IMPROVEMENT, p)
     res.sampling_steps = sampling
     return res
@@ -717,9 +749,19 @@ def model_hc_steps(
             cause = CAUSE_K_MARKOV
             break
     out = _result(
-        KIND_HC_MODEL, i, cause, start_pose, world, trace, winners, [], acts, stalls, poses,
+        KIND_HC_MODEL,
+        i,
+        cause,
+        start_pose,
+        world,
+        trace,
+        winners,
+        [],
+        acts,
+        stalls,
+        poses,
         False,
-    )  # fmt: skip
+    )
     out.rewards = hc_rewards(out.trace, cause == CAUSE_K_MARKOV, p)
     out.info["mean_abs_prediction_error_m"] = err / max(1, len(acts))
     return out

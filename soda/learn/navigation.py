@@ -497,9 +497,23 @@ def _a0_step(ag, t, code, a):
     n_codes = q.shape[0]
     qf = q.reshape(-1)
     step_batch(
-        poses, steps, robot_ids, seed, vel[a], motor_noise, laser_noise, robot, laser,
-        cells, res, gx0, gy0, geo, ranges, stall,
-    )  # fmt: skip
+        poses,
+        steps,
+        robot_ids,
+        seed,
+        vel[a],
+        motor_noise,
+        laser_noise,
+        robot,
+        laser,
+        cells,
+        res,
+        gx0,
+        gy0,
+        geo,
+        ranges,
+        stall,
+    )
     reached = math.hypot(poses[0, 0] - gx, poses[0, 1] - gy) <= radius
     st = stall[0]
     r = r_goal if reached else (r_stall if st else r_step)
@@ -693,9 +707,13 @@ class NavigationAgent:
         self.actions: HighLevelActions | None = None
         if condition != CONDITION_A0:
             self.actions = HighLevelActions(
-                self.percept, HC_METHOD_OF[condition], tf_params, hc_params,
-                seeds["tf"], seeds["hc"],
-            )  # fmt: skip
+                self.percept,
+                HC_METHOD_OF[condition],
+                tf_params,
+                hc_params,
+                seeds["tf"],
+                seeds["hc"],
+            )
         self.stats = ActionStats()
         self.current: ActionProgress | None = None
         """The A1/TF action in progress, or the last one (its option, TF result, HC start)."""
@@ -794,8 +812,9 @@ class NavigationAgent:
         greedy at the agent's primitive-step clock, or greedy. Does not advance the clock."""
         sarsa = self.navigation_learner
         sarsa.steps = self.clock
-        return sarsa.select(self.state() if state is None else state, greedy=greedy,
-                            advance_clock=False)  # fmt: skip
+        return sarsa.select(
+            self.state() if state is None else state, greedy=greedy, advance_clock=False
+        )
 
     def greedy_episode(self, record: bool = True) -> Episode:
         """One episode of the learned policy with nothing learned: from the start pose, the
@@ -841,7 +860,9 @@ class NavigationAgent:
             yield watch.step(self._vel[a])
         else:
             prog = self.current = ActionProgress()
-            outcome = yield from cut_off(self.actions.steps(watch, a, learn=learn, progress=prog), watch)  # fmt: skip
+            outcome = yield from cut_off(
+                self.actions.steps(watch, a, learn=learn, progress=prog), watch
+            )
         s2 = self.state()
         if outcome is not None and learn:
             tf = outcome.tf
@@ -906,17 +927,55 @@ class NavigationAgent:
         d.sc[0] = 1.0
         r = t.rewards
         return (
-            w.poses, w.steps, w.robot_ids, w.seed, self._vel, w.motor_noise, w.laser_noise,
-            w._robot_args, w._laser_args, *w._grid_args, w._geo, w.ranges, w.stall,
-            (float(t.goal[0]), float(t.goal[1]), float(t.goal_radius), float(t.max_steps),
-             float(r.goal), float(r.step), float(r.stall)),
-            self._units, self.percept.ids, self._coding, d.q, d.seen, d.order, d.n_order,
-            self.learner._rng, np.array([self.clock], np.int64),
-            (p.alpha, p.gamma, p.lambda_, p.epsilon0, p.epsilon_inf, float(p.half_life),
-             p.trace_threshold),
-            d.tk, d.tu, d.hm, d.sc, d.trans,
-            np.zeros((n, 3)), np.full(n, -1, np.int64), np.full(n, -1, np.int64),
-        )  # fmt: skip
+            w.poses,
+            w.steps,
+            w.robot_ids,
+            w.seed,
+            self._vel,
+            w.motor_noise,
+            w.laser_noise,
+            w._robot_args,
+            w._laser_args,
+            *w._grid_args,
+            w._geo,
+            w.ranges,
+            w.stall,
+            (
+                float(t.goal[0]),
+                float(t.goal[1]),
+                float(t.goal_radius),
+                float(t.max_steps),
+                float(r.goal),
+                float(r.step),
+                float(r.stall),
+            ),
+            self._units,
+            self.percept.ids,
+            self._coding,
+            d.q,
+            d.seen,
+            d.order,
+            d.n_order,
+            self.learner._rng,
+            np.array([self.clock], np.int64),
+            (
+                p.alpha,
+                p.gamma,
+                p.lambda_,
+                p.epsilon0,
+                p.epsilon_inf,
+                float(p.half_life),
+                p.trace_threshold,
+            ),
+            d.tk,
+            d.tu,
+            d.hm,
+            d.sc,
+            d.trans,
+            np.zeros((n, 3)),
+            np.full(n, -1, np.int64),
+            np.full(n, -1, np.int64),
+        )
 
     def _a0_result(
         self, ag: tuple, steps: int, total: float, success: bool, stalls: int
@@ -1073,8 +1132,10 @@ def a0_episode_steps(agent: NavigationAgent, record: bool = False) -> Generator[
     total, stalls, success, t = 0.0, 0, False, 0
     for t in range(1, task.max_steps + 1):
         yield world.step(agent._vel[a])
-        reached = bool(math.hypot(world.poses[0, 0] - task.goal[0],
-                                  world.poses[0, 1] - task.goal[1]) <= task.goal_radius)  # fmt: skip
+        reached = bool(
+            math.hypot(world.poses[0, 0] - task.goal[0], world.poses[0, 1] - task.goal[1])
+            <= task.goal_radius
+        )
         stall = bool(world.stall[0])
         r = step_reward(reached, stall, task)
         total += r

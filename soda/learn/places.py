@@ -320,11 +320,27 @@ class Abstraction:
         out = []
         for k, r in enumerate(self.runs):
             first, last = self.instances[r.instances[0]], self.instances[r.instances[-1]]
-            out.append({"winner": r.start, "role": "begin", "action": r.action,
-                        "pose": first.start_pose, "other_pose": last.end_pose, "run": k})  # fmt: skip
+            out.append(
+                {
+                    "winner": r.start,
+                    "role": "begin",
+                    "action": r.action,
+                    "pose": first.start_pose,
+                    "other_pose": last.end_pose,
+                    "run": k,
+                }
+            )
             if r.end != END:
-                out.append({"winner": r.end, "role": "end", "action": r.action,
-                            "pose": last.end_pose, "other_pose": first.start_pose, "run": k})  # fmt: skip
+                out.append(
+                    {
+                        "winner": r.end,
+                        "role": "end",
+                        "action": r.action,
+                        "pose": last.end_pose,
+                        "other_pose": first.start_pose,
+                        "run": k,
+                    }
+                )
         return out
 
     def assign_units(self, W: np.ndarray, ids: Sequence[int]) -> None:

@@ -131,14 +131,30 @@ def plot_prototypes(
             outlines.append(pts)
             (head_frames if c == 0 else frames).append(frame(x0, y0))
             guides.append(np.array([[cx - 0.04, y0], [cx, y0 + 0.1], [cx + 0.04, y0]]))  # robot
-            ax.text(x0, y0 + _PH + 0.03, str(uid), fontsize=6.5, va="bottom", ha="left",
-                    fontweight="bold" if c == 0 else "normal", color="#222")  # fmt: skip
+            ax.text(
+                x0,
+                y0 + _PH + 0.03,
+                str(uid),
+                fontsize=6.5,
+                va="bottom",
+                ha="left",
+                fontweight="bold" if c == 0 else "normal",
+                color="#222",
+            )
             # sensor-centric: range against beam index
             x1 = gx + (ncols + c) * _CW + 0.8 + (_CW - _PW) / 2
             curves.append(np.column_stack([x1 + beams * (_PW / (gng.dim - 1)), y0 + w]))
             (head_frames if c == 0 else frames).append(frame(x1, y0))
-            ax.text(x1, y0 + _PH + 0.03, str(uid), fontsize=6.5, va="bottom", ha="left",
-                    fontweight="bold" if c == 0 else "normal", color="#222")  # fmt: skip
+            ax.text(
+                x1,
+                y0 + _PH + 0.03,
+                str(uid),
+                fontsize=6.5,
+                va="bottom",
+                ha="left",
+                fontweight="bold" if c == 0 else "normal",
+                color="#222",
+            )
 
     ax.add_collection(PolyCollection(fills, facecolors="#cfe0f3", edgecolors="none"))
     ax.add_collection(LineCollection(outlines, colors="#1f4e8c", linewidths=0.7))
@@ -148,16 +164,34 @@ def plot_prototypes(
     ax.add_collection(PolyCollection(guides, facecolors="#333333", edgecolors="none"))
     for g in range(n_groups):
         gx = g * (group_w + 0.8)
-        ax.text(gx + 0.1, 0.2, "egocentric: robot at bottom centre, heading up; beam 0 right",
-                fontsize=8, va="bottom", ha="left")  # fmt: skip
-        ax.text(gx + ncols * _CW + 0.9, 0.2,
-                f"sensor-centric: range 0-{max_range:g} m vs beam 0-{gng.dim - 1}",
-                fontsize=8, va="bottom", ha="left")  # fmt: skip
+        ax.text(
+            gx + 0.1,
+            0.2,
+            "egocentric: robot at bottom centre, heading up; beam 0 right",
+            fontsize=8,
+            va="bottom",
+            ha="left",
+        )
+        ax.text(
+            gx + ncols * _CW + 0.9,
+            0.2,
+            f"sensor-centric: range 0-{max_range:g} m vs beam 0-{gng.dim - 1}",
+            fontsize=8,
+            va="bottom",
+            ha="left",
+        )
     if title is None:
         title = f"{gng.n_units} prototypes, {gng.n_edges} edges"
     ax.text(0.1, head - 0.12, title, fontsize=10, va="top", ha="left", fontweight="bold")
-    ax.text(0.1, head - 0.62, "each row: a unit (bold frame), then its GNG neighbours, nearest "
-            "first; labels are stable unit ids", fontsize=8, va="top", ha="left")  # fmt: skip
+    ax.text(
+        0.1,
+        head - 0.62,
+        "each row: a unit (bold frame), then its GNG neighbours, nearest "
+        "first; labels are stable unit ids",
+        fontsize=8,
+        va="top",
+        ha="left",
+    )
     out = Path(out_path)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=dpi)

@@ -233,9 +233,20 @@ class TrajectoryFollowing:
         info = {"epsilon_start": sarsa.epsilon() if not greedy else 0.0}
         if state[0] != j:
             return _result(
-                KIND_TF, self, CAUSE_NOT_INITIATED, start_pose, world, trace, winners,
-                rewards, acts, stalls, poses, False, info,
-            )  # fmt: skip
+                KIND_TF,
+                self,
+                CAUSE_NOT_INITIATED,
+                start_pose,
+                world,
+                trace,
+                winners,
+                rewards,
+                acts,
+                stalls,
+                poses,
+                False,
+                info,
+            )
         clock = learn
         sarsa.start_episode()
         a = sarsa.select(state, greedy=greedy, advance_clock=clock)
@@ -277,9 +288,20 @@ class TrajectoryFollowing:
         if learn:
             self.episodes += 1
         return _result(
-            KIND_TF, self, cause, start_pose, world, trace, winners, rewards, acts, stalls,
-            poses, learn, info,
-        )  # fmt: skip
+            KIND_TF,
+            self,
+            cause,
+            start_pose,
+            world,
+            trace,
+            winners,
+            rewards,
+            acts,
+            stalls,
+            poses,
+            learn,
+            info,
+        )
 
 
 class TFOptions:
@@ -392,9 +414,20 @@ def open_loop_tf_steps(
         break
     macro = _Key(int(i), j)
     return _result(
-        KIND_TF_MACRO, macro, cause, start_pose, world, trace, winners, rewards,
-        [0] * len(stalls), stalls, poses, False, {},
-    )  # fmt: skip
+        KIND_TF_MACRO,
+        macro,
+        cause,
+        start_pose,
+        world,
+        trace,
+        winners,
+        rewards,
+        [0] * len(stalls),
+        stalls,
+        poses,
+        False,
+        {},
+    )
 
 
 open_loop_tf = run_to_end(open_loop_tf_steps)

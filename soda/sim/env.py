@@ -785,9 +785,12 @@ class SodaNavVectorEnv(VectorEnv):
         self._restart(np.flatnonzero(finished))
         obs = _observe(self.world, self.task)
         info["final_obs"] = np.array(
-            [{k: v[i] for k, v in final_obs.items()} if finished[i] else None
-             for i in range(self.num_envs)], dtype=object,
-        )  # fmt: skip
+            [
+                {k: v[i] for k, v in final_obs.items()} if finished[i] else None
+                for i in range(self.num_envs)
+            ],
+            dtype=object,
+        )
         info["final_info"] = {k: v for k, v in info.items() if k != "final_obs"}
         info["_final_obs"] = finished.copy()
         info["_final_info"] = finished.copy()
@@ -803,9 +806,16 @@ class SodaNavVectorEnv(VectorEnv):
         poses = self._starts[idx].copy()
         ranges = np.empty((idx.size, w.ranges.shape[1]))
         scan_batch(
-            poses, w.steps[idx].copy(), w.robot_ids[idx].copy(), w.seed, w.laser_noise,
-            w._laser_args, *w._grid_args, w._geo, ranges,
-        )  # fmt: skip
+            poses,
+            w.steps[idx].copy(),
+            w.robot_ids[idx].copy(),
+            w.seed,
+            w.laser_noise,
+            w._laser_args,
+            *w._grid_args,
+            w._geo,
+            ranges,
+        )
         w.poses[idx] = poses
         w.ranges[idx] = ranges
         w.stall[idx] = False

@@ -273,7 +273,10 @@ def _check_start(grid: OccupancyGrid, name: str, value: Any, r: float) -> list[P
     out = _check_name("start", name)
     pose = _numbers(value, 3)
     if pose is None:
-        return [*out, Problem(loc, f"start {name!r} must be [x, y, theta_deg] numbers, got {value!r}")]  # fmt: skip
+        return [
+            *out,
+            Problem(loc, f"start {name!r} must be [x, y, theta_deg] numbers, got {value!r}"),
+        ]
     x, y, _ = pose
     at = f"start {name!r} at ({x:.2f}, {y:.2f})"
     where = _where(grid, x, y)
@@ -282,7 +285,9 @@ def _check_start(grid: OccupancyGrid, name: str, value: Any, r: float) -> list[P
     elif where == "wall":
         out.append(Problem(loc, f"{at} is inside a wall"))
     elif where == "unknown":
-        out.append(Problem(loc, f"{at} is on unknown space: the robot may only stand on free space"))  # fmt: skip
+        out.append(
+            Problem(loc, f"{at} is on unknown space: the robot may only stand on free space")
+        )
     elif not disc_fits(grid, x, y, r):
         d = wall_distance(grid, x, y, r)
         out.append(
@@ -347,17 +352,33 @@ def _check_tasks(
     out: list[Problem] = []
     labels = None
     for i, task in enumerate(tasks):
-        if not (isinstance(task, list | tuple) and len(task) == 2 and all(isinstance(t, str) for t in task)):  # fmt: skip
-            out.append(Problem(("tasks", i), f"task {i + 1} must be [start, target] names, got {task!r}"))  # fmt: skip
+        if not (
+            isinstance(task, list | tuple)
+            and len(task) == 2
+            and all(isinstance(t, str) for t in task)
+        ):
+            out.append(
+                Problem(("tasks", i), f"task {i + 1} must be [start, target] names, got {task!r}")
+            )
             continue
         s, t = task
         if s not in starts:
             names = ", ".join(sorted(starts)) or "none"
-            out.append(Problem(("tasks", i), f"task {i + 1} starts at {s!r}, which is not a start (the starts: {names})"))  # fmt: skip
+            out.append(
+                Problem(
+                    ("tasks", i),
+                    f"task {i + 1} starts at {s!r}, which is not a start (the starts: {names})",
+                )
+            )
             continue
         if t not in targets and t not in starts:
             names = ", ".join(sorted(targets)) or "none"
-            out.append(Problem(("tasks", i), f"task {i + 1} goes to {t!r}, which is not a target (the targets: {names})"))  # fmt: skip
+            out.append(
+                Problem(
+                    ("tasks", i),
+                    f"task {i + 1} goes to {t!r}, which is not a target (the targets: {names})",
+                )
+            )
             continue
         a = _numbers(starts[s], 3)
         b = _numbers(targets.get(t, starts.get(t)), 2) or (_numbers(starts.get(t), 3) or [])[:2]

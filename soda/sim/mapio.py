@@ -286,7 +286,9 @@ def load_ros(yaml_path: str | Path) -> OccupancyGrid:
     where = f"map YAML {yaml_path}"
     with contextlib.suppress(OSError):  # (a missing file is reported by _read_text)
         if yaml_path.stat().st_size > MAX_YAML_BYTES:  # refused before a byte is read
-            raise MapError(f"{where} is too large for a map YAML: {yaml_path.stat().st_size:,} bytes (at most {MAX_YAML_BYTES:,})")  # fmt: skip
+            raise MapError(
+                f"{where} is too large for a map YAML: {yaml_path.stat().st_size:,} bytes (at most {MAX_YAML_BYTES:,})"
+            )
     doc = load_yaml(_read_text(yaml_path), where)
     if not isinstance(doc, dict):
         raise MapError(f"{where} must be a mapping with 'image' and 'resolution' keys")
@@ -379,7 +381,9 @@ def load_yaml(text: str | bytes, where: str) -> Any:
     Raises MapError naming ``where`` and the problem."""
     size = len(text.encode("utf-8") if isinstance(text, str) else text)
     if size > MAX_YAML_BYTES:
-        raise MapError(f"{where} is too large for a map YAML: {size:,} bytes (at most {MAX_YAML_BYTES:,})")  # fmt: skip
+        raise MapError(
+            f"{where} is too large for a map YAML: {size:,} bytes (at most {MAX_YAML_BYTES:,})"
+        )
     if isinstance(text, bytes):
         try:
             text = text.decode("utf-8")

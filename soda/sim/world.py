@@ -44,9 +44,23 @@ def sense(pose, step, robot_id, seed, laser_noise, laser, cells, res, gx0, gy0, 
 
 @njit(cache=True)
 def step_batch(
-    poses, steps, robot_ids, seed, commands, motor_noise, laser_noise,
-    robot, laser, cells, res, gx0, gy0, geo, ranges_out, stall_out,
-):  # fmt: skip
+    poses,
+    steps,
+    robot_ids,
+    seed,
+    commands,
+    motor_noise,
+    laser_noise,
+    robot,
+    laser,
+    cells,
+    res,
+    gx0,
+    gy0,
+    geo,
+    ranges_out,
+    stall_out,
+):
     """One primitive step of every robot, in place. See the module docstring.
 
     poses (K, 3) [x, y, theta]; steps (K,) int64 per-robot step counters (incremented);
@@ -225,9 +239,16 @@ class BatchWorld:
             self.steps[:] = steps
         self.stall[:] = False
         scan_batch(
-            self.poses, self.steps, self.robot_ids, self.seed, self.laser_noise,
-            self._laser_args, *self._grid_args, self._geo, self.ranges,
-        )  # fmt: skip
+            self.poses,
+            self.steps,
+            self.robot_ids,
+            self.seed,
+            self.laser_noise,
+            self._laser_args,
+            *self._grid_args,
+            self._geo,
+            self.ranges,
+        )
         self.steps += 1
         return StepResult(self.ranges, self.stall, self.poses)
 
@@ -235,10 +256,20 @@ class BatchWorld:
         """One step with physical commands (K, 2) [v m/s, w rad/s]."""
         commands = np.ascontiguousarray(commands, dtype=np.float64).reshape(self.n_robots, 2)
         step_batch(
-            self.poses, self.steps, self.robot_ids, self.seed, commands, self.motor_noise,
-            self.laser_noise, self._robot_args, self._laser_args, *self._grid_args, self._geo,
-            self.ranges, self.stall,
-        )  # fmt: skip
+            self.poses,
+            self.steps,
+            self.robot_ids,
+            self.seed,
+            commands,
+            self.motor_noise,
+            self.laser_noise,
+            self._robot_args,
+            self._laser_args,
+            *self._grid_args,
+            self._geo,
+            self.ranges,
+            self.stall,
+        )
         return StepResult(self.ranges, self.stall, self.poses)
 
     def rollout(self, velocities: np.ndarray, record: bool = False) -> np.ndarray | None:
@@ -257,10 +288,21 @@ class BatchWorld:
             (n, self.n_robots, self.laser.n_beams) if record else (0, 0, 0), dtype=np.float32
         )
         rollout_batch(
-            self.poses, self.steps, self.robot_ids, self.seed, velocities, self.motor_noise,
-            self.laser_noise, self._robot_args, self._laser_args, *self._grid_args, self._geo,
-            self.ranges, self.stall, out,
-        )  # fmt: skip
+            self.poses,
+            self.steps,
+            self.robot_ids,
+            self.seed,
+            velocities,
+            self.motor_noise,
+            self.laser_noise,
+            self._robot_args,
+            self._laser_args,
+            *self._grid_args,
+            self._geo,
+            self.ranges,
+            self.stall,
+            out,
+        )
         return out if record else None
 
     def step_motor(self, u: np.ndarray) -> StepResult:
@@ -283,17 +325,39 @@ class BatchWorld:
         p = np.array([pose], dtype=np.float64)
         out = np.zeros((1, self.laser.n_beams))
         scan_batch(
-            p, np.array([step], dtype=np.int64), self.robot_ids[:1], self.seed, noise,
-            self._laser_args, *self._grid_args, self._geo, out,
-        )  # fmt: skip
+            p,
+            np.array([step], dtype=np.int64),
+            self.robot_ids[:1],
+            self.seed,
+            noise,
+            self._laser_args,
+            *self._grid_args,
+            self._geo,
+            out,
+        )
         return out[0]
 
 
 @njit(cache=True)
 def rollout_batch(
-    poses, steps, robot_ids, seed, velocities, motor_noise, laser_noise,
-    robot, laser, cells, res, gx0, gy0, geo, ranges_out, stall_out, record,
-):  # fmt: skip
+    poses,
+    steps,
+    robot_ids,
+    seed,
+    velocities,
+    motor_noise,
+    laser_noise,
+    robot,
+    laser,
+    cells,
+    res,
+    gx0,
+    gy0,
+    geo,
+    ranges_out,
+    stall_out,
+    record,
+):
     """``T = velocities.shape[0]`` steps in one call; velocities (T, K, 2) [v, w].
 
     When ``record`` has shape (T, K, n_beams) every step's scan is copied into it (for
@@ -302,9 +366,23 @@ def rollout_batch(
     keep = record.shape[0] == velocities.shape[0]
     for t in range(velocities.shape[0]):
         step_batch(
-            poses, steps, robot_ids, seed, velocities[t], motor_noise, laser_noise,
-            robot, laser, cells, res, gx0, gy0, geo, ranges_out, stall_out,
-        )  # fmt: skip
+            poses,
+            steps,
+            robot_ids,
+            seed,
+            velocities[t],
+            motor_noise,
+            laser_noise,
+            robot,
+            laser,
+            cells,
+            res,
+            gx0,
+            gy0,
+            geo,
+            ranges_out,
+            stall_out,
+        )
         if keep:
             _copy_scans(record, t, ranges_out)
 

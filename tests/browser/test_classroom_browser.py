@@ -24,7 +24,7 @@ pytestmark = [
 sync_api = pytest.importorskip("playwright.sync_api", reason="the playwright package is missing")
 httpx = pytest.importorskip("httpx")
 
-READY = "id => window.demoState && demoState.ready && demoState.runId === id && demoState.activation && !demoState.animating"  # fmt: skip
+READY = "id => window.demoState && demoState.ready && demoState.runId === id && demoState.activation && !demoState.animating"
 
 
 def _finish(url: str, body: dict) -> str:
@@ -43,8 +43,23 @@ def _finish(url: str, body: dict) -> str:
 
 @pytest.fixture(scope="module")
 def runs(lab_url: str) -> dict[str, str]:
-    explore = _finish(lab_url, {"kind": "explore", "seed": 2, "params": {"steps": 30_000, "figures": False}})  # fmt: skip
-    nav = _finish(lab_url, {"kind": "navigate", "seed": 2, "params": {"gng_run": explore, "condition": "A1", "episodes": 2, "max_steps": 600, "figures": False}})  # fmt: skip
+    explore = _finish(
+        lab_url, {"kind": "explore", "seed": 2, "params": {"steps": 30_000, "figures": False}}
+    )
+    nav = _finish(
+        lab_url,
+        {
+            "kind": "navigate",
+            "seed": 2,
+            "params": {
+                "gng_run": explore,
+                "condition": "A1",
+                "episodes": 2,
+                "max_steps": 600,
+                "figures": False,
+            },
+        },
+    )
     return {"explore": explore, "navigate": nav}
 
 
@@ -67,13 +82,27 @@ def test_presentation_mode_fits_1280x720(browser: object, lab_url: str, runs: di
         )
         assert sizes[0] <= 720 and sizes[1] <= 1280, sizes
         # The map, the controls and the activation trace are all on the screen.
-        for sel in ("#map", "#hc-sampling", "#tf-go", "#policy-step", "#policy-run", "#pl-play", "#pl-scrub", "#trace"):  # fmt: skip
+        for sel in (
+            "#map",
+            "#hc-sampling",
+            "#tf-go",
+            "#policy-step",
+            "#policy-run",
+            "#pl-play",
+            "#pl-scrub",
+            "#trace",
+        ):
             box = page.locator(sel).bounding_box()
             assert box is not None and box["width"] > 0, sel
             assert box["x"] >= 0 and box["y"] >= 0, (sel, box)
-            assert box["x"] + box["width"] <= 1280 + 1 and box["y"] + box["height"] <= 720 + 1, (sel, box)  # fmt: skip
+            assert box["x"] + box["width"] <= 1280 + 1 and box["y"] + box["height"] <= 720 + 1, (
+                sel,
+                box,
+            )
         # Large text: the buttons are bigger than the page's usual 14 px.
-        size = page.evaluate("() => parseFloat(getComputedStyle(document.querySelector('#tf-go')).fontSize)")  # fmt: skip
+        size = page.evaluate(
+            "() => parseFloat(getComputedStyle(document.querySelector('#tf-go')).fontSize)"
+        )
         assert size >= 16
         # Leaving it brings the full page back (which needs scrolling at this size).
         page.click("#present-toggle")
@@ -84,12 +113,15 @@ def test_presentation_mode_fits_1280x720(browser: object, lab_url: str, runs: di
         page.close()
 
 
-def test_animation_player_pause_step_scrub_speed(browser: object, lab_url: str, runs: dict) -> None:  # fmt: skip
+def test_animation_player_pause_step_scrub_speed(browser: object, lab_url: str, runs: dict) -> None:
     page = _open(browser, lab_url, runs["explore"])
     try:
         winner = page.evaluate("() => demoState.scan.winner")
         page.click(f".tile[data-unit='{winner}']")
-        page.wait_for_function("u => demoState.unit === u && demoState.activation && demoState.activation.unit === u", arg=winner)  # fmt: skip
+        page.wait_for_function(
+            "u => demoState.unit === u && demoState.activation && demoState.activation.unit === u",
+            arg=winner,
+        )
         page.click("#pl-play")  # pause first: the climb waits at its first frame
         assert page.text_content("#pl-play").strip().endswith("Play")
         page.click("#tf-go")
@@ -102,29 +134,41 @@ def test_animation_player_pause_step_scrub_speed(browser: object, lab_url: str, 
         assert page.evaluate("() => sodaClassroom.player.k") == 2
         assert page.text_content("#pl-pos").startswith("step 2 of")
         if n > 4:  # scrub to the middle
-            page.evaluate("m => { const s = document.querySelector('#pl-scrub'); s.value = String(m); s.dispatchEvent(new Event('input')); }", n // 2)  # fmt: skip
+            page.evaluate(
+                "m => { const s = document.querySelector('#pl-scrub'); s.value = String(m); s.dispatchEvent(new Event('input')); }",
+                n // 2,
+            )
             assert page.evaluate("() => sodaClassroom.player.k") == n // 2
-        page.evaluate("() => { const s = document.querySelector('#pl-speed'); s.value = '4'; s.dispatchEvent(new Event('input')); }")  # fmt: skip
+        page.evaluate(
+            "() => { const s = document.querySelector('#pl-speed'); s.value = '4'; s.dispatchEvent(new Event('input')); }"
+        )
         assert page.text_content("#pl-speed-out") == "4×"
         assert page.evaluate("() => demoState.animating")  # still waiting for the teacher
         page.click("#pl-play")
         page.wait_for_function("() => demoState.lastOption.done && !demoState.animating")
         assert page.evaluate("() => sodaClassroom.player.k") == n - 1
         # After the end the frames can still be scrubbed through.
-        page.evaluate("() => { const s = document.querySelector('#pl-scrub'); s.value = '1'; s.dispatchEvent(new Event('input')); }")  # fmt: skip
+        page.evaluate(
+            "() => { const s = document.querySelector('#pl-scrub'); s.value = '1'; s.dispatchEvent(new Event('input')); }"
+        )
         assert page.evaluate("() => sodaClassroom.player.k") == 1
         shot(page, "classroom-player.png")
     finally:
         page.close()
 
 
-def test_policy_runs_to_the_goal_or_the_time_out(browser: object, lab_url: str, runs: dict) -> None:  # fmt: skip
+def test_policy_runs_to_the_goal_or_the_time_out(browser: object, lab_url: str, runs: dict) -> None:
     page = _open(browser, lab_url, runs["navigate"])
     try:
-        page.evaluate("() => { const s = document.querySelector('#pl-speed'); s.value = '4'; s.dispatchEvent(new Event('input')); }")  # fmt: skip
+        page.evaluate(
+            "() => { const s = document.querySelector('#pl-speed'); s.value = '4'; s.dispatchEvent(new Event('input')); }"
+        )
         assert page.is_enabled("#policy-run")  # no reset needed: it resets first
         page.click("#policy-run")
-        page.wait_for_function("() => demoState.policy.done && !demoState.policy.running && !demoState.animating", timeout=240_000)  # fmt: skip
+        page.wait_for_function(
+            "() => demoState.policy.done && !demoState.policy.running && !demoState.animating",
+            timeout=240_000,
+        )
         rows = page.evaluate("() => demoState.policy.rows")
         assert rows and (rows[-1]["reached"] or rows[-1]["timeout"]), rows[-1]
         assert sum(r["steps"] for r in rows) <= 600  # the run's time-out
@@ -138,7 +182,9 @@ def test_policy_runs_to_the_goal_or_the_time_out(browser: object, lab_url: str, 
 def test_tour_show_me_does_each_step(browser: object, lab_url: str, runs: dict) -> None:
     page = _open(browser, lab_url, runs["explore"])
     try:
-        page.evaluate("() => { const s = document.querySelector('#pl-speed'); s.value = '4'; s.dispatchEvent(new Event('input')); }")  # fmt: skip
+        page.evaluate(
+            "() => { const s = document.querySelector('#pl-speed'); s.value = '4'; s.dispatchEvent(new Event('input')); }"
+        )
         page.click("#tour-open")
         # Step 1: the robot goes to the map's start.
         page.click("#tour-show")
@@ -175,7 +221,9 @@ def test_tour_show_me_does_each_step(browser: object, lab_url: str, runs: dict) 
         page.close()
 
 
-def test_climbing_a_unit_with_no_activation_gets_a_hint(browser: object, lab_url: str, runs: dict) -> None:  # fmt: skip
+def test_climbing_a_unit_with_no_activation_gets_a_hint(
+    browser: object, lab_url: str, runs: dict
+) -> None:
     page = _open(browser, lab_url, runs["explore"])
     try:
         flat = page.evaluate(

@@ -99,11 +99,36 @@ def test_demo_page(browser: object, lab_url: str) -> None:
         assert page.get_attribute("nav.pages a[aria-current=page]", "href") == "demo.html"
 
         # -- runs through the REST API ------------------------------------------------------
-        r = _post(url, "/api/runs", {"kind": "explore", "map": "tmaze", "seed": 2, "speed": "max", "params": {"steps": 30_000, "figures": False}})  # fmt: skip
+        r = _post(
+            url,
+            "/api/runs",
+            {
+                "kind": "explore",
+                "map": "tmaze",
+                "seed": 2,
+                "speed": "max",
+                "params": {"steps": 30_000, "figures": False},
+            },
+        )
         assert r.status_code == 201, r.text
         explore = r.json()["id"]
         _finish(url, explore)
-        r = _post(url, "/api/runs", {"kind": "navigate", "map": "tmaze", "seed": 2, "params": {"gng_run": explore, "condition": "A1", "episodes": 2, "max_steps": 600, "figures": False}})  # fmt: skip
+        r = _post(
+            url,
+            "/api/runs",
+            {
+                "kind": "navigate",
+                "map": "tmaze",
+                "seed": 2,
+                "params": {
+                    "gng_run": explore,
+                    "condition": "A1",
+                    "episodes": 2,
+                    "max_steps": 600,
+                    "figures": False,
+                },
+            },
+        )
         assert r.status_code == 201, r.text
         navigate = r.json()["id"]
         _finish(url, navigate)

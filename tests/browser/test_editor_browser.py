@@ -81,7 +81,10 @@ def test_editor_draw_save_reload_refuse_and_run(browser: object, lab_url: str) -
         page.click("#new-btn")
         page.wait_for_function("n => window.editorState.S.name === n", arg=NAME)
         _ready(page)
-        assert page.evaluate("() => [window.editorState.S.cols, window.editorState.S.rows]") == [160, 120]  # fmt: skip
+        assert page.evaluate("() => [window.editorState.S.cols, window.editorState.S.rows]") == [
+            160,
+            120,
+        ]
         shot(page, "editor-01-new.png")
 
         # A wall with the line tool, by mouse.
@@ -105,7 +108,9 @@ def test_editor_draw_save_reload_refuse_and_run(browser: object, lab_url: str) -
         # The probe: the robot's disc and the server's laser fan beside the wall.
         page.click("#tools [data-tool=probe]")
         _drag(page, (3.0, 2.5), (3.6, 2.5))
-        page.wait_for_function("() => /fits here/.test(document.querySelector('#probe-info').textContent)")  # fmt: skip
+        page.wait_for_function(
+            "() => /fits here/.test(document.querySelector('#probe-info').textContent)"
+        )
         ranges = page.evaluate("() => window.editorState.S.probe.ranges")
         assert len(ranges) == 180
         ahead = ranges[90]  # from x = 3 m facing the wall's face at x = 4 m
@@ -115,7 +120,9 @@ def test_editor_draw_save_reload_refuse_and_run(browser: object, lab_url: str) -
         # Save: a new user map.
         assert page.input_value("#f-name") == NAME
         page.click("#save-btn")
-        page.wait_for_function("() => /Saved as/.test(document.querySelector('#save-msg').textContent)")  # fmt: skip
+        page.wait_for_function(
+            "() => /Saved as/.test(document.querySelector('#save-msg').textContent)"
+        )
         page.wait_for_function(  # the link is enabled just after the message lands
             "() => document.querySelector('#run-link').getAttribute('aria-disabled') === 'false'"
         )
@@ -164,7 +171,9 @@ def test_editor_draw_save_reload_refuse_and_run(browser: object, lab_url: str) -
 
         page.on("dialog", accept)
         page.click("#save-btn")
-        page.wait_for_function("() => /version 1/.test(document.querySelector('#save-msg').textContent)")  # fmt: skip
+        page.wait_for_function(
+            "() => /version 1/.test(document.querySelector('#save-msg').textContent)"
+        )
         assert asked and "exists already" in asked[0]
         versions = _api(lab_url, f"/api/maps/{NAME}/versions")["versions"]
         assert [v["version"] for v in versions] == [1]
@@ -190,7 +199,10 @@ def test_editor_draw_save_reload_refuse_and_run(browser: object, lab_url: str) -
         run = _api(lab_url, f"/api/runs/{run_id}")
         assert run["map"] == NAME and run["kind"] == "explore"
         deadline = time.monotonic() + 20
-        while time.monotonic() < deadline and _api(lab_url, f"/api/runs/{run_id}")["progress"]["steps"] < 10:  # fmt: skip
+        while (
+            time.monotonic() < deadline
+            and _api(lab_url, f"/api/runs/{run_id}")["progress"]["steps"] < 10
+        ):
             time.sleep(0.2)
         assert _api(lab_url, f"/api/runs/{run_id}")["progress"]["steps"] >= 10
         shot(lab, "editor-06-run-on-new-map.png")
@@ -235,7 +247,10 @@ def test_editor_opens_a_builtin_as_a_copy_and_imports_an_image(
         page.fill("#i-res", "0.1")
         page.click("#import-btn")
         page.wait_for_function("() => window.editorState.S.name === 'floor'")
-        assert page.evaluate("() => [window.editorState.S.cols, window.editorState.S.rows]") == [100, 60]  # fmt: skip
+        assert page.evaluate("() => [window.editorState.S.cols, window.editorState.S.rows]") == [
+            100,
+            60,
+        ]
         assert page.evaluate("() => window.editorState.cellAt(5.05, 3.0)") == 1
         assert "floor" not in [m["name"] for m in _api(lab_url, "/api/maps")["maps"]]
         shot(page, "editor-08-imported.png")

@@ -107,7 +107,9 @@ def test_name_tag_filter_and_edit(browser: object, lab_url: str, runs: dict[str,
         page.fill("#f-name", "my first walk")
         page.fill("#f-tags", "demo, week 1")
         page.click("#start-btn")
-        page.wait_for_function("() => [...document.querySelectorAll('#runs li .title')].some(t => t.textContent === 'my first walk')")  # fmt: skip
+        page.wait_for_function(
+            "() => [...document.querySelectorAll('#runs li .title')].some(t => t.textContent === 'my first walk')"
+        )
         walk = page.evaluate("() => window.sodaLab.state.selected")
         row = _call(lab_url, "GET", f"/api/runs/{walk}").json()
         assert row["name"] == "my first walk" and row["tags"] == ["demo", "week 1"]
@@ -154,13 +156,17 @@ def test_link_restores_the_selection(browser: object, lab_url: str, runs: dict[s
         page.wait_for_function(f"() => location.search.includes('run={runs['a1_s1']}')")
         # An explore run says how much of the floor its walk reached.
         _row(page, runs["gng"]).locator(".title").click()
-        page.wait_for_function("() => /coverage: the walk has reached \\d+ % of the floor/.test(document.querySelector('#sel-desc').textContent)")  # fmt: skip
+        page.wait_for_function(
+            "() => /coverage: the walk has reached \\d+ % of the floor/.test(document.querySelector('#sel-desc').textContent)"
+        )
     finally:
         page.close()
 
 
 def test_delete_with_confirm_and_409_for_a_live_run(browser: object, lab_url: str) -> None:
-    live = _create(lab_url, kind="walk", seed=5, speed="max", name="to delete", params={"steps": 10_000_000})  # fmt: skip
+    live = _create(
+        lab_url, kind="walk", seed=5, speed="max", name="to delete", params={"steps": 10_000_000}
+    )
     deadline = time.monotonic() + 120
     while _call(lab_url, "GET", f"/api/runs/{live}").json()["progress"].get("steps", 0) <= 600:
         assert time.monotonic() < deadline, "the walk never passed 600 steps"
@@ -178,7 +184,9 @@ def test_delete_with_confirm_and_409_for_a_live_run(browser: object, lab_url: st
     try:
         page.wait_for_function(f"() => window.sodaLab.state.selected === '{live}'")
         assert page.is_disabled("#rec-delete")  # a running run cannot be deleted
-        status = page.evaluate(f"() => fetch('/api/runs/{live}', {{method: 'DELETE'}}).then(r => r.status)")  # fmt: skip
+        status = page.evaluate(
+            f"() => fetch('/api/runs/{live}', {{method: 'DELETE'}}).then(r => r.status)"
+        )
         assert status == 409
         assert _call(lab_url, "GET", f"/api/runs/{live}").status_code == 200
         # Stopping a long run asks first: declined, it goes on; accepted, it stops.
@@ -188,7 +196,9 @@ def test_delete_with_confirm_and_409_for_a_live_run(browser: object, lab_url: st
         assert _call(lab_url, "GET", f"/api/runs/{live}").json()["status"] == "running"
         page.once("dialog", answer(True))
         page.click('#control-card [data-cmd="stop"]')
-        page.wait_for_function("() => document.querySelector('#sel-status').textContent === 'stopped'")  # fmt: skip
+        page.wait_for_function(
+            "() => document.querySelector('#sel-status').textContent === 'stopped'"
+        )
         assert any("for good" in m for m in dialogs), dialogs
         # Deleting asks too: declined, the run stays; accepted, it is gone with its folder.
         page.once("dialog", answer(False))
@@ -214,7 +224,9 @@ def test_compare_three_runs(browser: object, lab_url: str, runs: dict[str, str])
         assert "3 runs chosen" in page.text_content("#cmp-count")
         page.fill("#cmp-smooth", "2")
         page.click("#cmp-go")
-        page.wait_for_function("() => !/^(Loading|$)/.test(document.querySelector('#cmp-msg').textContent)")  # fmt: skip
+        page.wait_for_function(
+            "() => !/^(Loading|$)/.test(document.querySelector('#cmp-msg').textContent)"
+        )
         msg = page.text_content("#cmp-msg")
         assert page.locator('#cmp-charts figure[data-key="episode_steps"]').count() == 1, msg
         steps = page.locator('#cmp-charts figure[data-key="episode_steps"]')
@@ -241,7 +253,9 @@ def test_a1_beside_a0(browser: object, lab_url: str, runs: dict[str, str]) -> No
         _row(page, runs["a0"]).locator("input.pick").check()
         assert page.is_enabled("#cmp-a1a0")
         page.click("#cmp-a1a0")
-        page.wait_for_selector("#a1a0-body figure.episode-map[data-condition='A0']", timeout=180_000)  # fmt: skip
+        page.wait_for_selector(
+            "#a1a0-body figure.episode-map[data-condition='A0']", timeout=180_000
+        )
         maps = page.eval_on_selector_all(
             "#a1a0-body figure.episode-map",
             "els => els.map(e => [e.dataset.condition, +e.dataset.decisions, +e.dataset.steps])",
@@ -250,7 +264,9 @@ def test_a1_beside_a0(browser: object, lab_url: str, runs: dict[str, str]) -> No
         assert set(by) == {"A1", "A0"}
         assert by["A0"][0] == by["A0"][1]  # A0: one decision per primitive step
         assert by["A1"][0] < by["A1"][1]  # A1: an action covers many primitive steps
-        charts = page.eval_on_selector_all("#a1a0-body figure.chart[data-key]", "els => els.map(e => e.dataset.key)")  # fmt: skip
+        charts = page.eval_on_selector_all(
+            "#a1a0-body figure.chart[data-key]", "els => els.map(e => e.dataset.key)"
+        )
         assert charts == ["episode_steps", "a1_actions"]
         assert "High-level actions shrink the task" in page.text_content(".a1a0-summary")
         page.locator("#a1a0-card").scroll_into_view_if_needed()
@@ -266,15 +282,19 @@ def test_editor_says_the_name_rule_and_refuses_a_case_clash(browser: object, lab
         page.wait_for_function("() => window.editorState && window.editorState.ready")
         page.fill("#f-name", "../evil")
         page.click("#save-btn")
-        page.wait_for_function("() => /not allowed/.test(document.querySelector('#save-msg').textContent)")  # fmt: skip
+        page.wait_for_function(
+            "() => /not allowed/.test(document.querySelector('#save-msg').textContent)"
+        )
         msg = page.text_content("#save-msg")
         assert "letters, digits, '_' or '-'" in msg and "Method Not Allowed" not in msg, msg
         page.fill("#f-name", "TMaze")
         page.click("#save-btn")
-        page.wait_for_function("() => /letter case/.test(document.querySelector('#save-msg').textContent)")  # fmt: skip
+        page.wait_for_function(
+            "() => /letter case/.test(document.querySelector('#save-msg').textContent)"
+        )
         assert "'tmaze'" in page.text_content("#save-msg")
         # A message over the canvas never moves it (a click would land off where it aimed).
-        top_js = "() => document.querySelector('#map-canvas').getBoundingClientRect().top + window.scrollY"  # fmt: skip
+        top_js = "() => document.querySelector('#map-canvas').getBoundingClientRect().top + window.scrollY"
         page.click('#tools [data-tool="start"]')
         top = page.evaluate(top_js)
         wall = page.evaluate("() => window.editorState.toClient(0.0, 4.0)")  # the left wall
@@ -286,7 +306,9 @@ def test_editor_says_the_name_rule_and_refuses_a_case_clash(browser: object, lab
         page.close()
 
 
-def test_lab_presentation_mode_fits_1280x720(browser: object, lab_url: str, runs: dict[str, str]) -> None:  # fmt: skip
+def test_lab_presentation_mode_fits_1280x720(
+    browser: object, lab_url: str, runs: dict[str, str]
+) -> None:
     page = browser.new_page(viewport={"width": 1280, "height": 720})  # type: ignore[attr-defined]
     try:
         page.goto(lab_url.rstrip("/") + f"/?run={runs['a1_s1']}&present=1")
@@ -299,15 +321,27 @@ def test_lab_presentation_mode_fits_1280x720(browser: object, lab_url: str, runs
         page.wait_for_timeout(2000)  # the scene fades in
         shot(page, "records-lab-presentation-1280x720.png")
         assert sizes[0] <= 720 and sizes[1] <= 1280, sizes
-        for sel in ("#runs", '#control-card [data-cmd="pause"]', '#control-card [data-cmd="stop"]', "#sel-speeds", "#scene"):  # fmt: skip
+        for sel in (
+            "#runs",
+            '#control-card [data-cmd="pause"]',
+            '#control-card [data-cmd="stop"]',
+            "#sel-speeds",
+            "#scene",
+        ):
             box = page.locator(sel).bounding_box()
             assert box is not None and box["y"] + box["height"] <= 721, (sel, box)
         # The camera is locked: the scene takes no pointer input, and says so.
-        assert page.evaluate("() => getComputedStyle(document.querySelector('#scene')).pointerEvents") == "none"  # fmt: skip
+        assert (
+            page.evaluate("() => getComputedStyle(document.querySelector('#scene')).pointerEvents")
+            == "none"
+        )
         assert page.is_visible("#scene-lock")
         assert float(page.evaluate("() => getComputedStyle(document.body).fontSize")[:-2]) >= 16
         page.click("#present-toggle")
-        assert page.evaluate("() => getComputedStyle(document.querySelector('#scene')).pointerEvents") == "auto"  # fmt: skip
+        assert (
+            page.evaluate("() => getComputedStyle(document.querySelector('#scene')).pointerEvents")
+            == "auto"
+        )
         assert "present" not in page.evaluate("() => location.search")
     finally:
         page.close()
@@ -337,6 +371,8 @@ def test_a_preparing_run_says_so(browser: object, lab_url: str, runs: dict[str, 
         assert "preparing (compiling, first run only)" in sub, sub
         # Selected without opening its event stream (which would tell the real status).
         page.evaluate(f"() => {{ window.sodaLab.state.selected = '{target}'; }}")
-        page.wait_for_function("() => document.querySelector('#sel-steps').textContent === 'preparing…'")  # fmt: skip
+        page.wait_for_function(
+            "() => document.querySelector('#sel-steps').textContent === 'preparing…'"
+        )
     finally:
         page.close()

@@ -27,10 +27,25 @@ pytest.importorskip("playwright.sync_api", reason="the playwright package is mis
 TOKEN = "t0ken-for-the-browser-test"
 
 
-def test_token_leaves_the_address_bar_and_no_url_carries_it(browser: object, tmp_path: Path) -> None:  # fmt: skip
-    cmd = [sys.executable, "-m", "soda.cli", "serve", "--port", "0", "--data", str(tmp_path),
-           "--token", TOKEN, "--no-scene"]  # fmt: skip
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
+def test_token_leaves_the_address_bar_and_no_url_carries_it(
+    browser: object, tmp_path: Path
+) -> None:
+    cmd = [
+        sys.executable,
+        "-m",
+        "soda.cli",
+        "serve",
+        "--port",
+        "0",
+        "--data",
+        str(tmp_path),
+        "--token",
+        TOKEN,
+        "--no-scene",
+    ]
+    proc = subprocess.Popen(
+        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
     try:
         url = None
         deadline = time.monotonic() + 60
@@ -45,14 +60,18 @@ def test_token_leaves_the_address_bar_and_no_url_carries_it(browser: object, tmp
         seen: list[str] = []
         page.on("request", lambda req: seen.append(req.url))
         page.goto(url + "?token=" + TOKEN)
-        page.wait_for_function("() => document.querySelector('#health').textContent.startsWith('server ok')")  # fmt: skip
+        page.wait_for_function(
+            "() => document.querySelector('#health').textContent.startsWith('server ok')"
+        )
         page.wait_for_function("() => document.querySelector('#f-map').options.length > 0")
         assert "token" not in page.url  # stripped from the address bar (and the history)
         later = [u for u in seen[1:] if "token=" in u]
         assert later == [], later  # REST calls carried it in the header or cookie, not the URL
         # A reload of the bare address still works: the cookie carries the token.
         page.goto(url)
-        page.wait_for_function("() => document.querySelector('#health').textContent.startsWith('server ok')")  # fmt: skip
+        page.wait_for_function(
+            "() => document.querySelector('#health').textContent.startsWith('server ok')"
+        )
         assert all("token=" not in u for u in seen[1:])
         page.close()
         # And a browser without the cookie or the token is refused.
