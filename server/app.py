@@ -72,6 +72,7 @@ from soda_lab.api import records as records_api
 from soda_lab.api import runs as runs_api
 from soda_lab.api import scene as scene_api
 from soda_lab.api.maps import MAX_UPLOAD_BYTES
+from soda_lab.demo.runs import DemoLab
 from soda_lab.errors import ApiError, error_body, validation_body
 from soda_lab.runs.kinds import KINDS
 from soda_lab.runs.manager import RunManager
@@ -289,6 +290,7 @@ def create_app(
     app.state.store = store
     app.state.maps = maps
     app.state.manager = manager
+    app.state.demo = DemoLab(store, maps, manager)
     app.state.scene = lab_scene
     app.state.feeder = feeder
     app.state.access_token = token
@@ -322,11 +324,16 @@ def create_app(
     async def on_api_error(_: Request, exc: ApiError) -> JSONResponse:
         return exc.response()
 
-    routers = (lab_api.router, maps_api.router, runs_api.router, records_api.router)
+    routers = (
+        lab_api.router,
+        maps_api.router,
+        runs_api.router,
+        records_api.router,
+        api_demo.router,
+    )
     for router in (*routers, scene_api.router):
         app.include_router(router)
     app.include_router(api_editor.build_router(store, maps, manager))
-    app.include_router(api_demo.build_router(store, maps, manager))
 
     if lab_scene is not None and scene is True:
         try:

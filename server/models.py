@@ -17,6 +17,7 @@ This module imports only pydantic: the spawned workers import it too.
 from __future__ import annotations
 
 import importlib
+import math
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints, model_validator
@@ -45,6 +46,40 @@ MAP_NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$"
 """User map names: letters, digits, ``_`` and ``-``, at most 64, no dots or slashes."""
 
 RUN_ID_PATTERN = r"^[0-9a-f]{12}$"
+
+
+class Pose(BaseModel):
+    """A robot pose, the one shape of this API: ``x``, ``y`` in metres (map frame) and
+    ``theta_deg``, the heading in degrees counter-clockwise from +x.
+
+    A single pose travels as this object, in requests and answers alike. A list of poses (a
+    trajectory, a map's starts) travels as rows ``[x, y, theta_deg]`` in the same units
+    (``Pose.row``), so that thousands of them stay small. The library works in radians;
+    ``Pose.of`` and ``Pose.radians`` convert at the API's edge, nowhere else."""
+
+    x: float = Field(description="Robot centre x, metres (map frame).")
+    y: float = Field(description="Robot centre y, metres (map frame).")
+    theta_deg: float = Field(0.0, description="Heading, degrees counter-clockwise from +x.")
+
+    @staticmethod
+    def of(p: Any) -> dict[str, float]:
+        """The answer's pose from a library pose ``(x, y, theta rad)``."""
+        return {
+            "x": round(float(p[0]), 4),
+            "y": round(float(p[1]), 4),
+            "theta_deg": round(math.degrees(float(p[2])), 3),
+        }
+
+    @staticmethod
+    def row(p: Any) -> list[float]:
+        """One row ``[x, y, theta_deg]`` of a list of poses, from ``(x, y, theta rad)``."""
+        return [round(float(p[0]), 4), round(float(p[1]), 4), round(math.degrees(float(p[2])), 3)]
+
+    def radians(self) -> tuple[float, float, float]:
+        """``(x, y, theta)`` for the library: theta in radians, wrapped to (-pi, pi]."""
+        th = math.radians(self.theta_deg)
+        return (self.x, self.y, math.atan2(math.sin(th), math.cos(th)))
+
 
 RUN_NAME_MAX = 200
 """A run's ``name``: free text, at most this many characters."""
@@ -634,14 +669,15 @@ class GreedyEpisode(BaseModel):
     success: bool
     reward: float
     poses: list[list[float]] = Field(
-        description="[x m, y m, theta rad]: the start, then after each step."
+        description="Pose rows [x m, y m, theta_deg] (``Pose.row``): the start, then after "
+        "each step."
     )
     decision_steps: list[int] = Field(description="Index into poses where each decision began.")
     hc_steps: list[int] = Field(
         description="Index into poses where each A1 action's HC climb began (-1: none)."
     )
-    start: list[float]
-    goal: list[float]
+    start: Pose
+    goal: list[float] = Field(description="The goal point [x m, y m].")
     goal_radius: float
 
 

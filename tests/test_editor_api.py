@@ -295,6 +295,22 @@ def test_scan_matches_the_simulators_laser(lab):
     assert r.json()["clearance_m"] == pytest.approx(0.65)  # to the border wall's top (y = 0.05)
 
 
+def test_scan_takes_the_apis_one_pose_and_answers_it(lab):
+    """``pose`` is the API's Pose object (a row [x, y, theta_deg] is the same pose), and the
+    answer's ``pose`` is that object, as every other single pose of the API."""
+    as_object = lab.post(
+        "/api/maps/scan", json={"map": "tmaze", "pose": {"x": 5.0, "y": 5.0, "theta_deg": 270.0}}
+    )
+    as_row = lab.post("/api/maps/scan", json={"map": "tmaze", "pose": [5.0, 5.0, 270.0]})
+    assert as_object.status_code == as_row.status_code == 200
+    assert as_object.json() == as_row.json()
+    assert as_object.json()["pose"] == {"x": 5.0, "y": 5.0, "theta_deg": 270.0}
+    bad = lab.post("/api/maps/scan", json={"map": "tmaze", "pose": {"x": 5.0}})
+    assert bad.status_code == 422 and "pose" in bad.json()["detail"][0]["loc"]
+    schema = lab.get("/openapi.json").json()["components"]["schemas"]
+    assert set(schema["Pose"]["properties"]) == {"x", "y", "theta_deg"}
+
+
 def test_scan_on_a_saved_map_and_where_the_robot_does_not_fit(lab):
     r = lab.post("/api/maps/scan", json={"map": "tmaze", "pose": [5.0, 5.0, 270.0]})
     assert r.status_code == 200 and r.json()["fits"]

@@ -9,9 +9,6 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 SERVER = ROOT / "server"
 MAX_LINES = 800
-TOO_LONG_FOR_NOW = {"soda_lab.api.demo"}
-"""Modules still over the limit: the teaching demo's router, which the option engine's
-rewrite (issue 8) is changing at the same time; split it once that has landed."""
 
 
 def _modules() -> dict[str, Path]:
@@ -87,7 +84,7 @@ def test_no_server_module_is_much_over_800_lines() -> None:
         for name, path in _modules().items()
         if len(path.read_text().splitlines()) > MAX_LINES
     }
-    assert set(long) <= TOO_LONG_FOR_NOW, long
+    assert not long, long
 
 
 def test_every_server_import_names_a_module_of_this_tree() -> None:

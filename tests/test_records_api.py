@@ -253,7 +253,10 @@ def test_greedy_episode_of_a1_and_a0(lab, nav_runs):
     for ep in (a1, a0):
         assert len(ep["poses"]) == ep["steps"] + 1 and ep["steps"] <= 300
         assert len(ep["decision_steps"]) == ep["decisions"]
-        assert ep["poses"][0][:2] == pytest.approx(ep["start"][:2], abs=1e-3)
+        start = ep["start"]  # one Pose; rows in the same units (degrees)
+        assert ep["poses"][0] == pytest.approx(
+            [start["x"], start["y"], start["theta_deg"]], abs=1e-3
+        )
     assert a0["decisions"] == a0["steps"]  # one decision per primitive step
     assert a1["decisions"] < a1["steps"]  # an A1 action spans many primitive steps
     assert any(h >= 0 for h in a1["hc_steps"])

@@ -34,7 +34,7 @@ import { drawLaserFan, drawRobot as drawRobotDisc, gridImage } from "./mapview.j
     activationLoading: false,
     lastOption: null, // the last hill-climb / TF answer, plus done: true once animated
     animating: false,
-    path: null, // poses being drawn, [[x, y, theta], ...]
+    path: null, // poses being drawn, rows [[x, y, theta_deg], ...]
     policy: { session: null, rows: [], done: false, start: null },
     tourStep: null,
     ready: false,
@@ -265,7 +265,7 @@ import { drawLaserFan, drawRobot as drawRobotDisc, gridImage } from "./mapview.j
     let pose = S.robot;
     if (uptoPose !== undefined && S.path) {
       const p = S.path[uptoPose];
-      pose = { x: p[0], y: p[1], theta_deg: (p[2] * 180) / Math.PI };
+      pose = { x: p[0], y: p[1], theta_deg: p[2] }; // pose rows are [x, y, theta_deg]
     }
     if (pose) drawRobot(g, pose, uptoPose === undefined && S.scan ? S.scan.ranges : null);
     // The path over the robot: a climb often moves only a few centimetres.

@@ -935,9 +935,10 @@ import { drawLaserFan, gridImage } from "./mapview.js";
     const info = $("#probe-info");
     try {
       const res = await api("POST", "/api/maps/scan", {
-        grid: encodeRle(), resolution: S.res, origin: S.origin, pose, robot_radius_m: S.robotRadius,
+        grid: encodeRle(), resolution: S.res, origin: S.origin, robot_radius_m: S.robotRadius,
+        pose: { x: pose[0], y: pose[1], theta_deg: pose[2] }, // the API's Pose
       });
-      S.probe = res;
+      S.probe = { ...res, pose }; // the editor draws poses as rows [x, y, theta_deg]
       info.className = "probe-info " + (res.fits ? "fits" : "nofit");
       const hit = res.ranges.filter((r) => r < res.max_range);
       const nearest = hit.length ? Math.min(...hit) : null;

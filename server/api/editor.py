@@ -12,7 +12,7 @@ Endpoints (bodies and answers in ``/openapi.json``)::
                                           tasks, ...} -> {"ok", "problems": [{loc, msg, severity}]}
     PUT    /api/maps/{name}               the same draft plus "overwrite" -> 201 new / 200 replaced
                                           (403 built-in, 409 exists without overwrite, 422 bad)
-    POST   /api/maps/scan                 {pose [x, y, theta_deg], map | grid + resolution + origin}
+    POST   /api/maps/scan                 {pose {x, y, theta_deg} or [x, y, theta_deg], map | grid + resolution + origin}
                                           -> the exact 180-beam scan, whether the disc fits there
     GET    /api/maps/{name}/versions      the kept versions of a user map (oldest first)
     GET    /api/maps/{name}/download      a zip of NAME.yaml + NAME.pgm (?version=N: a kept one)
@@ -54,6 +54,7 @@ from fastapi import APIRouter, Body, File, Form, Query, UploadFile
 from fastapi.responses import JSONResponse, Response
 from pydantic import BaseModel, ConfigDict, Field
 from soda_lab.errors import error_response, unprocessable_many
+from soda_lab.models import Pose
 from soda_lab.store import MapConflict, MapFieldError, grid_rle
 
 from soda.sim import map_checks
@@ -94,8 +95,9 @@ class GridCells(BaseModel):
     data: str | None = Field(None, description="base64, one byte per cell (encoding base64)")
 
 
-Pose = Annotated[
-    list[float], Field(min_length=3, max_length=3, description="[x m, y m, theta deg]")
+PoseRow = Annotated[
+    list[float],
+    Field(min_length=3, max_length=3, description="[x m, y m, theta_deg] (a Pose as a row)"),
 ]
 Point = Annotated[list[float], Field(min_length=2, max_length=2, description="[x m, y m]")]
 Task = Annotated[list[str], Field(min_length=2, max_length=2, description="[start, target]")]
@@ -110,7 +112,7 @@ class MapDraft(_Strict):
         default_factory=lambda: [0.0, 0.0],
         description="world xy of cell (0, 0)'s lower-left corner, m",
     )
-    starts: dict[str, Pose] = Field(default_factory=dict, max_length=1000)
+    starts: dict[str, PoseRow] = Field(default_factory=dict, max_length=1000)
     targets: dict[str, Point] = Field(default_factory=dict, max_length=1000)
     tasks: list[Task] = Field(default_factory=list, max_length=1000)
     description: str = Field("", max_length=4000)
@@ -133,7 +135,9 @@ class MapValidate(MapDraft):
 class ScanRequest(_Strict):
     """A robot pose on a saved map (``map``) or on a draft (``grid`` + ``resolution``)."""
 
-    pose: Pose
+    pose: Pose | PoseRow = Field(
+        description="The robot's pose: a Pose object, or the same as a row [x, y, theta_deg]."
+    )
     map: str | None = Field(None, max_length=200)
     grid: GridCells | None = None
     resolution: float | None = None
@@ -291,11 +295,11 @@ class _Geometries:
         return geo
 
 
-def scan(grid: OccupancyGrid, pose: list[float], radius: float, geometry: Any) -> dict[str, Any]:
+def scan(grid: OccupancyGrid, pose: Pose, radius: float, geometry: Any) -> dict[str, Any]:
     """The noise-free 180-beam scan at ``pose`` (the simulator's caster) and the disc's fit."""
     from soda.sim.world import BatchWorld
 
-    x, y, theta_deg = (float(v) for v in pose)
+    x, y, theta_deg = pose.x, pose.y, pose.theta_deg
     theta = math.radians(theta_deg)
     world = BatchWorld(grid, laser_noise=False, motor_noise=False, geometry=geometry)
     ranges = world.scan_at((x, y, theta))
@@ -318,7 +322,7 @@ def scan(grid: OccupancyGrid, pose: list[float], radius: float, geometry: Any) -
             f"The robot does not fit here: its disc (radius {radius:g} m) overlaps a wall ({near})."
         )
     return {
-        "pose": [x, y, theta_deg],
+        "pose": pose.model_dump(),
         "ranges": [round(float(r), 6) for r in ranges],
         "angles": [round(float(a), 6) for a in angles],
         "max_range": reach,
@@ -548,7 +552,12 @@ def build_router(store: Any, maps: Any, manager: Any) -> APIRouter:
                 grid = draft_grid(draft)
             except Unprocessable as exc:
                 return unprocessable_many(exc.errors)
-        x, y = body.pose[0], body.pose[1]
+        pose = (
+            body.pose
+            if isinstance(body.pose, Pose)
+            else Pose(x=body.pose[0], y=body.pose[1], theta_deg=body.pose[2])
+        )
+        x, y = pose.x, pose.y
         if not grid.contains(x, y):
             xmin, xmax, ymin, ymax = grid.extent
             return unprocessable_many(
@@ -560,7 +569,7 @@ def build_router(store: Any, maps: Any, manager: Any) -> APIRouter:
                 ]
             )
         radius = body.robot_radius_m or map_checks.robot_radius(grid.meta)
-        return scan(grid, body.pose, radius, geometries.get(grid))
+        return scan(grid, pose, radius, geometries.get(grid))
 
     @api.get("/maps/{name}/versions", tags=["editor"], responses={404: {}})
     def map_versions(name: str) -> Any:

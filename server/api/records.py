@@ -231,10 +231,10 @@ def greedy_episode(row: dict[str, Any], run_dir: Any, grid: Any) -> dict[str, An
         "decisions": int(ep.decisions),
         "success": bool(ep.success),
         "reward": float(ep.reward),
-        "poses": np.round(t.poses, 4).tolist(),
+        "poses": [m.Pose.row(p) for p in t.poses],
         "decision_steps": t.decision_steps.tolist(),
         "hc_steps": t.hc_steps.tolist(),
-        "start": [float(v) for v in task.start],
+        "start": m.Pose.of(task.start),
         "goal": [float(v) for v in task.goal],
         "goal_radius": float(task.goal_radius),
     }

@@ -1,0 +1,176 @@
+"""Stepping a navigate run's learned policy, one high-level action at a time (no learning).
+
+A session is the run's saved ``NavigationAgent`` at its task's start. Each step is one greedy
+decision (``NavigationAgent.decide`` / ``act``: TF_ij, then, for A1, HC on the new winner),
+labelled with which options ran, whether they were ever trained, and how many primitive
+steps each took.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+import numpy as np
+from soda_lab.demo.runs import DemoError, RunDemo
+from soda_lab.demo.words import (
+    ACTION_WORDS,
+    CAUSE_WORDS,
+    HC_STOP_WORDS,
+    TF_STOP_WORDS,
+    rounded,
+    steps_text,
+    thin,
+)
+from soda_lab.models import Pose
+
+from soda.learn.navigation import NavigationAgent
+from soda.learn.options import CAUSE_WINNER_CHANGED
+from soda.sim.motor import A0_NAMES
+
+
+def new_session(d: RunDemo) -> dict[str, Any]:
+    """A session at the task's start; 409 for a run without a steppable learned policy."""
+    if d.kind != "navigate":
+        raise DemoError(
+            409,
+            f"run {d.run_id} is an {d.kind} run: only a Navigate run has a learned policy to step",
+        )
+    cond = d.config.get("condition", "A1")
+    if cond == "A0":
+        raise DemoError(
+            409,
+            f"run {d.run_id} learned over primitive actions (A0): there are no high-level actions to step",
+        )
+    if d.agent_dir is None:
+        raise DemoError(
+            409,
+            f"run {d.run_id} has not saved its agent yet (at the end, or at a checkpoint after an episode)",
+        )
+    try:
+        task = d.task()
+        agent = NavigationAgent(d.grid, task, d.percept, cond, d.seed)
+        agent.restore(d.agent_dir)
+    except (ValueError, OSError, KeyError) as exc:
+        raise DemoError(409, f"run {d.run_id}: its saved agent cannot be loaded: {exc}") from None
+    agent.world.reset(np.array([task.start]))
+    return {
+        "run_id": d.run_id,
+        "agent": agent,
+        "task": task,
+        "steps": 0,
+        "reward": 0.0,
+        "decisions": 0,
+        "done": False,
+        "lock": threading.Lock(),
+        "learned_tf": set(agent.tf) if agent.tf is not None else set(),
+        "learned_hc": set(agent.hc) if agent.hc is not None else set(),
+    }
+
+
+def session_start(sid: str, sess: dict[str, Any]) -> dict[str, Any]:
+    """``policy/reset``'s answer: the session and where its agent stands."""
+    agent = sess["agent"]
+    return {
+        "session": sid,
+        "run_id": sess["run_id"],
+        "condition": agent.condition,
+        "pose": Pose.of(agent.world.poses[0]),
+        "state": list(agent.state()),
+        "winner": int(agent.state()[-1]),
+        "goal": list(sess["task"].goal),
+        "goal_radius": sess["task"].goal_radius,
+        "max_steps": sess["task"].max_steps,
+        "episodes_learned": agent.episodes,
+    }
+
+
+def step(sess: dict[str, Any]) -> dict[str, Any]:
+    """One greedy decision of the session's agent, labelled; 409 once the episode is over."""
+    with sess["lock"]:
+        if sess["done"]:
+            raise DemoError(
+                409, "this episode is over (goal reached or time-out): press Reset to start again"
+            )
+        return _decision(sess)
+
+
+def _decision(sess: dict[str, Any]) -> dict[str, Any]:
+    agent = sess["agent"]
+    task = sess["task"]
+    s = agent.state()
+    j = int(s[-1])
+    q = agent.learner.q(s)
+    a = agent.decide(s, greedy=True)
+    d, watch = agent.act(a, budget=task.max_steps - sess["steps"], record=True)
+    prog = d.progress
+    tf_res = prog.tf if prog is not None else None
+    hc_res = d.outcome.hc if d.outcome is not None else None
+    tf_learned = (a, j) in sess["learned_tf"]
+    hc_unit: int | None = None
+    hc_learned = False
+    tf_steps = d.steps if tf_res is None else tf_res.steps
+    if agent.hc is not None and prog is not None and prog.hc_start >= 0:
+        hc_unit = int(prog.option[1])
+        hc_learned = hc_unit in sess["learned_hc"]
+    steps = d.steps
+    reward = float(sum(d.rewards))
+    sess["steps"] += steps
+    sess["reward"] += reward
+    sess["decisions"] += 1
+    timeout = sess["steps"] >= task.max_steps
+    sess["done"] = watch.reached or timeout
+    end_winner = int(agent.percept.winner(agent.world.ranges[0]))
+    label = f"TF_{a},{j} ({ACTION_WORDS[a]} in unit {j}'s region{'' if tf_learned else ', never trained'})"
+    if tf_res is not None:
+        label += f": {steps_text(tf_steps)}, " + (
+            f"winner changed to {tf_res.final_winner}"
+            if tf_res.cause == CAUSE_WINNER_CHANGED
+            else TF_STOP_WORDS.get(tf_res.cause, tf_res.cause)
+        )
+    else:
+        label += f": cut after {steps_text(tf_steps)} ({'goal reached' if watch.reached else 'time-out'})"
+    if hc_unit is not None:
+        label += f"; then HC_{hc_unit}{'' if hc_learned else ' (never trained)'}: {steps_text(steps - tf_steps)}"
+        if hc_res is not None:
+            label += f" ({HC_STOP_WORDS.get(hc_res.cause, hc_res.cause)})"
+        if hc_res is None:
+            label += " (cut: " + ("goal reached)" if watch.reached else "time-out)")
+    poses = np.array(watch.trail)
+    idx = thin(len(poses))
+    return {
+        "decision": sess["decisions"],
+        "state": list(s),
+        "q": [rounded(v, 3) for v in q],
+        "action": a,
+        "action_name": A0_NAMES[a],
+        "tf": {
+            "i": a,
+            "j": j,
+            "learned": tf_learned,
+            "steps": tf_steps,
+            "cause": None if tf_res is None else CAUSE_WORDS.get(tf_res.cause, tf_res.cause),
+        },
+        "hc": None
+        if hc_unit is None
+        else {
+            "unit": hc_unit,
+            "learned": hc_learned,
+            "steps": steps - tf_steps,
+            "cause": None if hc_res is None else CAUSE_WORDS.get(hc_res.cause, hc_res.cause),
+        },
+        "steps": steps,
+        "stalls": watch.n_stalls,
+        "reward": reward,
+        "end_winner": end_winner,
+        "end_pose": Pose.of(agent.world.poses[0]),
+        "label": label,
+        "poses": [Pose.row(p) for p in poses[idx]],
+        "hc_from": None if hc_unit is None else int(np.searchsorted(idx, tf_steps)),
+        "reached": watch.reached,
+        "timeout": timeout and not watch.reached,
+        "done": sess["done"],
+        "total_steps": sess["steps"],
+        "total_reward": sess["reward"],
+        "decisions": sess["decisions"],
+    }
