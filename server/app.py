@@ -324,16 +324,16 @@ def create_app(
     async def on_api_error(_: Request, exc: ApiError) -> JSONResponse:
         return exc.response()
 
-    routers = (
+    for router in (
         lab_api.router,
         maps_api.router,
         runs_api.router,
         records_api.router,
+        scene_api.router,
+        api_editor.router,
         api_demo.router,
-    )
-    for router in (*routers, scene_api.router):
+    ):
         app.include_router(router)
-    app.include_router(api_editor.build_router(store, maps, manager))
 
     if lab_scene is not None and scene is True:
         try:

@@ -1,7 +1,7 @@
 """The map editor's endpoints (issue 7): save a drawn map, validate it, preview the laser.
 
-``build_router(store, maps, manager)`` returns an ``APIRouter`` (prefix ``/api``) that
-``soda_lab.app.create_app`` includes. The page is ``web_assets/editor.html``.
+``router`` (prefix ``/api``) is what ``soda_lab.app.create_app`` includes; its routes ask
+for the map store and the run store (``soda_lab.api.deps``). The page is ``web_assets/editor.html``.
 
 Endpoints (bodies and answers in ``/openapi.json``)::
 
@@ -53,6 +53,7 @@ import yaml
 from fastapi import APIRouter, Body, File, Form, Query, UploadFile
 from fastapi.responses import JSONResponse, Response
 from pydantic import BaseModel, ConfigDict, Field
+from soda_lab.api.deps import MapsDep, StoreDep
 from soda_lab.errors import error_response, unprocessable_many
 from soda_lab.models import Pose
 from soda_lab.store import MapConflict, MapFieldError, grid_rle
@@ -354,265 +355,267 @@ def map_zip(yaml_path: Path, image_path: Path, stem: str) -> bytes:
 # -- the routes ------------------------------------------------------------------------------
 
 
-def build_router(store: Any, maps: Any, manager: Any) -> APIRouter:
-    """The editor's routes over the lab's store, map store and run manager."""
-    api = APIRouter(prefix="/api")
-    geometries = _Geometries(GEOMETRY_CACHE)
+router = APIRouter(prefix="/api")
+_geometries = _Geometries(GEOMETRY_CACHE)
+"""Wall geometry of recent drafts (keyed on their cells, so one cache serves every app)."""
 
-    @api.post(
-        "/maps/parse",
-        tags=["editor"],
-        max_body_size=MAX_BODY_BYTES,
-        responses={413: {}, 422: {}},
-    )
-    async def parse_map(
-        image: Annotated[
-            UploadFile,
-            File(
-                description="The map image (PGM, PNG, ...): a ROS map's, a Stage floorplan bitmap or a plain image."
-            ),
-        ],
-        yaml: Annotated[
-            UploadFile | None,
-            File(description="A ROS map_server YAML (its 'image' is the uploaded image)."),
-        ] = None,
-        world: Annotated[
-            UploadFile | None,
-            File(description="A Stage .world file (its floorplan bitmap is the uploaded image)."),
-        ] = None,
-        resolution: Annotated[
-            float | None,
-            Form(
-                description="Metres per pixel: needed for a plain image; for a Stage world it replaces the scale from 'size'."
-            ),
-        ] = None,
-        name: Annotated[
-            str | None,
-            Form(max_length=200, description="Suggested map name; default: the file's stem."),
-        ] = None,
-    ) -> Any:
-        """Read an uploaded map for editing, without saving it (at most 20 MB in all)."""
-        source = (yaml or world or image).filename or "imported"
-        draft_name = name or Path(source).stem
-        if not maps.valid_name(draft_name):
-            draft_name = "imported"
-        image_bytes = await image.read()
-        yaml_bytes = await yaml.read() if yaml is not None else None
-        world_bytes = await world.read() if world is not None else None
-        try:
-            grid = await asyncio.to_thread(
-                maps.parse_upload,
-                draft_name,
-                image_bytes,
-                image.filename or "",
-                yaml_bytes,
-                (yaml.filename if yaml is not None else None) or "map.yaml",
-                resolution,
-                world_bytes,
-                (world.filename if world is not None else None) or "map.world",
-            )
-        except MapFieldError as exc:
-            return unprocessable_many([(["body", exc.field], str(exc))])
-        except MapError as exc:
-            field = "yaml" if yaml is not None else "world" if world is not None else "image"
-            return unprocessable_many([(["body", field], str(exc))])
-        notes = [str(n) for n in grid.meta.get("import_notes", [])]
-        return {
-            "name": draft_name,
-            "resolution": grid.resolution,
-            "origin": [grid.origin[0], grid.origin[1]],
-            "cells": [grid.cols, grid.rows],
-            "grid": grid_rle(grid),
-            "meta": _plain_meta(grid.meta),
-            "notes": notes,
-            "problems": [_problem_out(p) for p in _problems(grid)],
-        }
 
-    @api.post("/maps/validate", tags=["editor"], max_body_size=MAX_BODY_BYTES, responses={422: {}})
-    def validate_map(body: Annotated[MapValidate, Body()]) -> Any:
-        """Every problem (errors block a save) and warning of a draft; saves nothing."""
-        try:
-            grid = draft_grid(body, body.name or "draft")
-        except Unprocessable as exc:
-            problems = [{"loc": loc, "msg": msg, "severity": "error"} for loc, msg in exc.errors]
-        else:
-            problems = [_problem_out(p) for p in _problems(grid)]
-        if body.name is not None:
-            problems[:0] = _name_problems(body.name)
-        errors = [p for p in problems if p["severity"] == "error"]
-        message = "; ".join(f"{'.'.join(map(str, p['loc'][1:]))}: {p['msg']}" for p in errors)
-        return {"ok": not errors, "problems": problems, "message": message}
+@router.post(
+    "/maps/parse",
+    tags=["editor"],
+    max_body_size=MAX_BODY_BYTES,
+    responses={413: {}, 422: {}},
+)
+async def parse_map(
+    maps: MapsDep,
+    image: Annotated[
+        UploadFile,
+        File(
+            description="The map image (PGM, PNG, ...): a ROS map's, a Stage floorplan bitmap or a plain image."
+        ),
+    ],
+    yaml: Annotated[
+        UploadFile | None,
+        File(description="A ROS map_server YAML (its 'image' is the uploaded image)."),
+    ] = None,
+    world: Annotated[
+        UploadFile | None,
+        File(description="A Stage .world file (its floorplan bitmap is the uploaded image)."),
+    ] = None,
+    resolution: Annotated[
+        float | None,
+        Form(
+            description="Metres per pixel: needed for a plain image; for a Stage world it replaces the scale from 'size'."
+        ),
+    ] = None,
+    name: Annotated[
+        str | None,
+        Form(max_length=200, description="Suggested map name; default: the file's stem."),
+    ] = None,
+) -> Any:
+    """Read an uploaded map for editing, without saving it (at most 20 MB in all)."""
+    source = (yaml or world or image).filename or "imported"
+    draft_name = name or Path(source).stem
+    if not maps.valid_name(draft_name):
+        draft_name = "imported"
+    image_bytes = await image.read()
+    yaml_bytes = await yaml.read() if yaml is not None else None
+    world_bytes = await world.read() if world is not None else None
+    try:
+        grid = await asyncio.to_thread(
+            maps.parse_upload,
+            draft_name,
+            image_bytes,
+            image.filename or "",
+            yaml_bytes,
+            (yaml.filename if yaml is not None else None) or "map.yaml",
+            resolution,
+            world_bytes,
+            (world.filename if world is not None else None) or "map.world",
+        )
+    except MapFieldError as exc:
+        return unprocessable_many([(["body", exc.field], str(exc))])
+    except MapError as exc:
+        field = "yaml" if yaml is not None else "world" if world is not None else "image"
+        return unprocessable_many([(["body", field], str(exc))])
+    notes = [str(n) for n in grid.meta.get("import_notes", [])]
+    return {
+        "name": draft_name,
+        "resolution": grid.resolution,
+        "origin": [grid.origin[0], grid.origin[1]],
+        "cells": [grid.cols, grid.rows],
+        "grid": grid_rle(grid),
+        "meta": _plain_meta(grid.meta),
+        "notes": notes,
+        "problems": [_problem_out(p) for p in _problems(grid)],
+    }
 
-    def _name_problems(name: str) -> list[dict[str, Any]]:
-        if not maps.valid_name(name):
-            msg = (
-                f"map name {name!r} is not allowed: use 1-64 letters, digits, '_' or '-', "
-                "starting with a letter or digit (no dots, slashes or spaces)"
-            )
-            return [{"loc": ["body", "name"], "msg": msg, "severity": "error"}]
-        if name in maps.builtin_names():
-            msg = f"'{name}' is a built-in map: save your copy under another name"
-            return [{"loc": ["body", "name"], "msg": msg, "severity": "error"}]
-        other = maps.case_clash(name)
-        if other is not None:
-            msg = f"map name '{name}' differs from the existing map '{other}' only in letter case: choose another name"
-            return [{"loc": ["body", "name"], "msg": msg, "severity": "error"}]
-        if name in maps.user_names():
-            msg = f"a user map '{name}' exists: saving replaces it (after you confirm) and keeps the old one as a version"
-            return [{"loc": ["body", "name"], "msg": msg, "severity": "warning"}]
-        return []
 
-    @api.put(
-        "/maps/{name}",
-        tags=["editor"],
-        status_code=201,
-        max_body_size=MAX_BODY_BYTES,
-        responses={
-            200: {"description": "replaced (the old map kept as a version)"},
-            403: {},
-            409: {},
-            422: {},
-        },
-    )
-    def save_map(name: str, body: Annotated[MapSave, Body()]) -> Any:
-        """Save a drawn map as a user map (ROS map_server YAML + PGM), usable at once by every
-        run kind and ``soda`` command. Built-in maps are never replaced (403); an existing
-        user map only with ``overwrite`` (else 409), and its old version is kept."""
-        if not maps.valid_name(name):
-            return unprocessable_many([(["path", "name"], _name_problems(name)[0]["msg"])])
-        if name in maps.builtin_names():
-            return error_response(
-                403,
-                f"'{name}' is a built-in map: it cannot be replaced; save your copy under another name",
-            )
-        # The content first: a map that cannot be saved should not ask to replace another.
-        try:
-            grid = draft_grid(body, name)
-        except Unprocessable as exc:
-            return unprocessable_many(exc.errors)
-        problems = _problems(grid)
-        bad = map_checks.errors(problems)
-        if bad:
-            return unprocessable_many([(_body_loc(p.loc), p.msg) for p in bad])
-        exists = name in maps.user_names()
-        if exists and not body.overwrite:
+@router.post("/maps/validate", tags=["editor"], max_body_size=MAX_BODY_BYTES, responses={422: {}})
+def validate_map(body: Annotated[MapValidate, Body()], maps: MapsDep) -> Any:
+    """Every problem (errors block a save) and warning of a draft; saves nothing."""
+    try:
+        grid = draft_grid(body, body.name or "draft")
+    except Unprocessable as exc:
+        problems = [{"loc": loc, "msg": msg, "severity": "error"} for loc, msg in exc.errors]
+    else:
+        problems = [_problem_out(p) for p in _problems(grid)]
+    if body.name is not None:
+        problems[:0] = _name_problems(maps, body.name)
+    errors = [p for p in problems if p["severity"] == "error"]
+    message = "; ".join(f"{'.'.join(map(str, p['loc'][1:]))}: {p['msg']}" for p in errors)
+    return {"ok": not errors, "problems": problems, "message": message}
+
+
+def _name_problems(maps: Any, name: str) -> list[dict[str, Any]]:
+    if not maps.valid_name(name):
+        msg = (
+            f"map name {name!r} is not allowed: use 1-64 letters, digits, '_' or '-', "
+            "starting with a letter or digit (no dots, slashes or spaces)"
+        )
+        return [{"loc": ["body", "name"], "msg": msg, "severity": "error"}]
+    if name in maps.builtin_names():
+        msg = f"'{name}' is a built-in map: save your copy under another name"
+        return [{"loc": ["body", "name"], "msg": msg, "severity": "error"}]
+    other = maps.case_clash(name)
+    if other is not None:
+        msg = f"map name '{name}' differs from the existing map '{other}' only in letter case: choose another name"
+        return [{"loc": ["body", "name"], "msg": msg, "severity": "error"}]
+    if name in maps.user_names():
+        msg = f"a user map '{name}' exists: saving replaces it (after you confirm) and keeps the old one as a version"
+        return [{"loc": ["body", "name"], "msg": msg, "severity": "warning"}]
+    return []
+
+
+@router.put(
+    "/maps/{name}",
+    tags=["editor"],
+    status_code=201,
+    max_body_size=MAX_BODY_BYTES,
+    responses={
+        200: {"description": "replaced (the old map kept as a version)"},
+        403: {},
+        409: {},
+        422: {},
+    },
+)
+def save_map(name: str, body: Annotated[MapSave, Body()], maps: MapsDep, store: StoreDep) -> Any:
+    """Save a drawn map as a user map (ROS map_server YAML + PGM), usable at once by every
+    run kind and ``soda`` command. Built-in maps are never replaced (403); an existing
+    user map only with ``overwrite`` (else 409), and its old version is kept."""
+    if not maps.valid_name(name):
+        return unprocessable_many([(["path", "name"], _name_problems(maps, name)[0]["msg"])])
+    if name in maps.builtin_names():
+        return error_response(
+            403,
+            f"'{name}' is a built-in map: it cannot be replaced; save your copy under another name",
+        )
+    # The content first: a map that cannot be saved should not ask to replace another.
+    try:
+        grid = draft_grid(body, name)
+    except Unprocessable as exc:
+        return unprocessable_many(exc.errors)
+    problems = _problems(grid)
+    bad = map_checks.errors(problems)
+    if bad:
+        return unprocessable_many([(_body_loc(p.loc), p.msg) for p in bad])
+    exists = name in maps.user_names()
+    if exists and not body.overwrite:
+        return error_response(
+            409,
+            f"a user map '{name}' exists already: confirm to overwrite it (send overwrite: true); the old one is kept as a version",
+        )
+    if exists:
+        busy = store.runs_using_map(name, ("queued", "running", "paused"))
+        if busy:
             return error_response(
                 409,
-                f"a user map '{name}' exists already: confirm to overwrite it (send overwrite: true); the old one is kept as a version",
+                f"map {name!r} is in use by run(s) {', '.join(busy)}: stop them first, or save under another name",
             )
-        if exists:
-            busy = store.runs_using_map(name, ("queued", "running", "paused"))
-            if busy:
-                return error_response(
-                    409,
-                    f"map {name!r} is in use by run(s) {', '.join(busy)}: stop them first, or save under another name",
+    try:
+        info = maps.save_grid(name, grid, overwrite=body.overwrite)
+    except MapFieldError as exc:
+        return unprocessable_many([(["path", exc.field], str(exc))])
+    except MapConflict as exc:
+        return error_response(exc.status, str(exc))
+    except MapError as exc:
+        return unprocessable_many([(["body"], str(exc))])
+    info["warnings"] = [_problem_out(p) for p in problems if p.severity == "warning"]
+    return JSONResponse(info, status_code=200 if info["previous_version"] else 201)
+
+
+@router.post(
+    "/maps/scan", tags=["editor"], max_body_size=MAX_BODY_BYTES, responses={404: {}, 422: {}}
+)
+def scan_map(body: Annotated[ScanRequest, Body()], maps: MapsDep) -> Any:
+    """What the robot's laser reads at a pose (noise off: the exact caster of every run)
+    and whether its disc fits there; ``angles`` are world angles in radians."""
+    if (body.map is None) == (body.grid is None):
+        return unprocessable_many(
+            [
+                (
+                    ["body", "map"],
+                    "give either a saved map's name ('map') or a draft ('grid' + 'resolution')",
                 )
+            ]
+        )
+    if body.map is not None:
         try:
-            info = maps.save_grid(name, grid, overwrite=body.overwrite)
-        except MapFieldError as exc:
-            return unprocessable_many([(["path", exc.field], str(exc))])
-        except MapConflict as exc:
-            return error_response(exc.status, str(exc))
+            grid = maps.load(body.map)
+        except KeyError:
+            return error_response(404, f"no map named {body.map!r} (GET /api/maps lists them)")
         except MapError as exc:
-            return unprocessable_many([(["body"], str(exc))])
-        info["warnings"] = [_problem_out(p) for p in problems if p.severity == "warning"]
-        return JSONResponse(info, status_code=200 if info["previous_version"] else 201)
-
-    @api.post(
-        "/maps/scan", tags=["editor"], max_body_size=MAX_BODY_BYTES, responses={404: {}, 422: {}}
-    )
-    def scan_map(body: Annotated[ScanRequest, Body()]) -> Any:
-        """What the robot's laser reads at a pose (noise off: the exact caster of every run)
-        and whether its disc fits there; ``angles`` are world angles in radians."""
-        if (body.map is None) == (body.grid is None):
             return unprocessable_many(
-                [
-                    (
-                        ["body", "map"],
-                        "give either a saved map's name ('map') or a draft ('grid' + 'resolution')",
-                    )
-                ]
+                [(["body", "map"], f"map {body.map!r} cannot be read: {exc}")]
             )
-        if body.map is not None:
-            try:
-                grid = maps.load(body.map)
-            except KeyError:
-                return error_response(404, f"no map named {body.map!r} (GET /api/maps lists them)")
-            except MapError as exc:
-                return unprocessable_many(
-                    [(["body", "map"], f"map {body.map!r} cannot be read: {exc}")]
-                )
-        else:
-            if body.resolution is None:
-                return unprocessable_many(
-                    [(["body", "resolution"], "field required with a 'grid'")]
-                )
-            draft = MapDraft(grid=body.grid, resolution=body.resolution, origin=body.origin)  # type: ignore[arg-type]
-            try:
-                grid = draft_grid(draft)
-            except Unprocessable as exc:
-                return unprocessable_many(exc.errors)
-        pose = (
-            body.pose
-            if isinstance(body.pose, Pose)
-            else Pose(x=body.pose[0], y=body.pose[1], theta_deg=body.pose[2])
-        )
-        x, y = pose.x, pose.y
-        if not grid.contains(x, y):
-            xmin, xmax, ymin, ymax = grid.extent
-            return unprocessable_many(
-                [
-                    (
-                        ["body", "pose"],
-                        f"({x:g}, {y:g}) is outside the map (x in [{xmin:g}, {xmax:g}), y in [{ymin:g}, {ymax:g}))",
-                    )
-                ]
-            )
-        radius = body.robot_radius_m or map_checks.robot_radius(grid.meta)
-        return scan(grid, pose, radius, geometries.get(grid))
-
-    @api.get("/maps/{name}/versions", tags=["editor"], responses={404: {}})
-    def map_versions(name: str) -> Any:
-        """The kept versions of a user map, oldest first (each overwrite keeps one)."""
-        kept = maps.versions(name)
-        if not kept and maps.resolve(name) is None:
-            return error_response(404, f"no map named {name!r} (GET /api/maps lists them)")
-        return {
-            "name": name,
-            "versions": [
-                {
-                    "version": v["version"],
-                    "saved": _iso(v["saved"]),
-                    "download": f"/api/maps/{name}/download?version={v['version']}",
-                }
-                for v in kept
-            ],
-        }
-
-    @api.get(
-        "/maps/{name}/download",
-        tags=["editor"],
-        response_class=Response,
-        responses={200: {"content": {"application/zip": {}}}, 404: {}},
+    else:
+        if body.resolution is None:
+            return unprocessable_many([(["body", "resolution"], "field required with a 'grid'")])
+        draft = MapDraft(grid=body.grid, resolution=body.resolution, origin=body.origin)  # type: ignore[arg-type]
+        try:
+            grid = draft_grid(draft)
+        except Unprocessable as exc:
+            return unprocessable_many(exc.errors)
+    pose = (
+        body.pose
+        if isinstance(body.pose, Pose)
+        else Pose(x=body.pose[0], y=body.pose[1], theta_deg=body.pose[2])
     )
-    def download_map(
-        name: str,
-        version: Annotated[int | None, Query(ge=1, le=10**9, description="a kept version")] = None,
-    ) -> Response:
-        """The map in ROS map_server form, zipped: NAME.yaml + NAME.pgm (``map_server`` and
-        ``soda --map NAME.yaml`` read it as is)."""
-        files = maps.files(name, version)
-        if files is None:
-            what = f"version {version} of map {name!r}" if version else f"map {name!r}"
-            return error_response(
-                404, f"no {what} (GET /api/maps/{name}/versions lists the kept ones)"
-            )
-        stem = name if version is None else f"{name}-v{version}"
-        data = map_zip(*files, stem)
-        return Response(
-            data,
-            media_type="application/zip",
-            headers={"Content-Disposition": f'attachment; filename="{stem}.zip"'},
+    x, y = pose.x, pose.y
+    if not grid.contains(x, y):
+        xmin, xmax, ymin, ymax = grid.extent
+        return unprocessable_many(
+            [
+                (
+                    ["body", "pose"],
+                    f"({x:g}, {y:g}) is outside the map (x in [{xmin:g}, {xmax:g}), y in [{ymin:g}, {ymax:g}))",
+                )
+            ]
         )
+    radius = body.robot_radius_m or map_checks.robot_radius(grid.meta)
+    return scan(grid, pose, radius, _geometries.get(grid))
 
-    return api
+
+@router.get("/maps/{name}/versions", tags=["editor"], responses={404: {}})
+def map_versions(name: str, maps: MapsDep) -> Any:
+    """The kept versions of a user map, oldest first (each overwrite keeps one)."""
+    kept = maps.versions(name)
+    if not kept and maps.resolve(name) is None:
+        return error_response(404, f"no map named {name!r} (GET /api/maps lists them)")
+    return {
+        "name": name,
+        "versions": [
+            {
+                "version": v["version"],
+                "saved": _iso(v["saved"]),
+                "download": f"/api/maps/{name}/download?version={v['version']}",
+            }
+            for v in kept
+        ],
+    }
+
+
+@router.get(
+    "/maps/{name}/download",
+    tags=["editor"],
+    response_class=Response,
+    responses={200: {"content": {"application/zip": {}}}, 404: {}},
+)
+def download_map(
+    name: str,
+    maps: MapsDep,
+    version: Annotated[int | None, Query(ge=1, le=10**9, description="a kept version")] = None,
+) -> Response:
+    """The map in ROS map_server form, zipped: NAME.yaml + NAME.pgm (``map_server`` and
+    ``soda --map NAME.yaml`` read it as is)."""
+    files = maps.files(name, version)
+    if files is None:
+        what = f"version {version} of map {name!r}" if version else f"map {name!r}"
+        return error_response(404, f"no {what} (GET /api/maps/{name}/versions lists the kept ones)")
+    stem = name if version is None else f"{name}-v{version}"
+    data = map_zip(*files, stem)
+    return Response(
+        data,
+        media_type="application/zip",
+        headers={"Content-Disposition": f'attachment; filename="{stem}.zip"'},
+    )
