@@ -608,6 +608,12 @@ class KindInfo(BaseModel):
     pausable: bool = Field(description="Takes pause (and so starts paused on request).")
     steppable: bool = Field(description="Takes single primitive steps while paused.")
     speed_control: bool = Field(description="Takes speed changes.")
+    chooses_map: bool = Field(description="The new-run form offers a map (else the kind's own).")
+    gng_source: bool = Field(description="Its finished runs can be a later run's gng_run.")
+    headline: str = Field(
+        description="What a run does, in a few words: a template over its config's keys, "
+        "e.g. '{which} ({scale})'."
+    )
     params_schema: dict[str, Any]
     defaults: dict[str, Any]
 

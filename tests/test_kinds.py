@@ -85,3 +85,31 @@ def test_an_experiment_refuses_pause_through_the_api(client) -> None:
     assert r.status_code == 422
     assert r.json()["detail"][0]["loc"] == ["body", "paused"]
     assert "cannot start paused" in r.json()["message"]
+
+
+def test_the_lab_page_names_no_kind_and_shows_what_the_registry_says() -> None:
+    """The new-run form's parts are tied to params (``data-param``) and capabilities
+    (``data-needs``), never to kind names; every one of them names something a kind has,
+    and every headline template names keys of its kind's config."""
+    import re
+    from pathlib import Path
+
+    web = Path(__file__).resolve().parents[1] / "web_assets"
+    html = (web / "index.html").read_text()
+    js = (web / "lab.js").read_text()
+    assert "data-kinds" not in html
+    for kind in KINDS:  # no comparison of a kind against a literal name
+        assert not re.search(rf"""kind(Of\(\))?\s*[!=]==\s*["']{kind}["']""", js), kind
+    all_params = {f for s in KINDS.values() for f in s.params_model.model_fields}
+    used = set(re.findall(r'data-param="(\w+)"', html))
+    assert used and used <= all_params, used - all_params
+    needs = set(re.findall(r'data-needs="(\w+)"', html))
+    assert needs and all(
+        isinstance(getattr(KindSpec, n, None), bool) or n in KindSpec.__dataclass_fields__
+        for n in needs
+    ), needs
+    for spec in KINDS.values():
+        keys = set(re.findall(r"\{(\w+)", spec.headline))
+        assert keys <= set(spec.params_model.model_fields), (spec.kind, keys)
+        if spec.headline:  # it renders from the defaults
+            spec.headline.format(**spec.params_model().model_dump())

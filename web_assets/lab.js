@@ -72,13 +72,50 @@ import { records } from "./records.js"; // names, tags, filters, delete, compare
 
   const kindOf = () => $("#f-kind").value;
 
-  // Shows the parts of the form that belong to the chosen kind (data-kinds="a b").
+  // What a run does in a few words: its kind's headline template filled from its config.
+  function headlineOf(run) {
+    const t = (KINDS[run.kind] || {}).headline;
+    if (!t || !run.config) return "";
+    return " " + t.replace(/\{(\w+)\}/g, (_, key) => String(run.config[key] ?? "?"));
+  }
+
+  // Shows the parts of the form the chosen kind takes, as GET /api/kinds describes it: a part
+  // marked data-param="p" when the kind's params have p, data-needs="c" when it has
+  // capability c (chooses_map, speed_control). The page names no kind.
   function showKindFields() {
-    const kind = kindOf();
-    for (const el of document.querySelectorAll("#run-form [data-kinds]")) {
-      el.hidden = !el.dataset.kinds.split(" ").includes(kind);
-    }
+    const k = KINDS[kindOf()];
+    if (!k) return; // the kinds are not loaded yet
+    for (const el of document.querySelectorAll("#run-form [data-param]")) el.hidden = !(el.dataset.param in k.props);
+    for (const el of document.querySelectorAll("#run-form [data-needs]")) el.hidden = !k[el.dataset.needs];
     $("#gng-steps-row").hidden = !!$("#f-gng-run").value;
+  }
+
+  // The JSON-schema types of a param ("integer", "string", "null", ...) and its minimum.
+  const typesOf = (spec) => (spec.anyOf ? spec.anyOf.map((t) => t.type) : [spec.type]);
+  const minimumOf = (spec) => {
+    const t = spec.anyOf ? spec.anyOf.find((x) => x.type === "integer") || {} : spec;
+    return t.minimum !== undefined ? t.minimum : t.exclusiveMinimum !== undefined ? t.exclusiveMinimum + 1 : 0;
+  };
+
+  // The run's params from the form's visible controls whose name is one of the kind's params
+  // (typed by its schema: an integer is checked, an empty optional value is null); null when
+  // a field is wrong (its message is shown beside it).
+  function paramsOf(k) {
+    const params = {};
+    let ok = true;
+    for (const el of document.querySelectorAll("#run-form [name]")) {
+      const spec = k.props[el.name];
+      if (!spec || el.closest("[hidden]")) continue; // not this kind's, or not in use
+      const types = typesOf(spec);
+      const raw = el.value.trim();
+      if (raw === "" && types.includes("null")) params[el.name] = null;
+      else if (types.includes("integer")) {
+        const v = checkInt(el.name, minimumOf(spec), el);
+        if (v === null) ok = false;
+        params[el.name] = v;
+      } else params[el.name] = raw;
+    }
+    return ok ? params : null;
   }
 
   function applyKindDefaults() {
@@ -151,7 +188,7 @@ import { records } from "./records.js"; // names, tags, filters, delete, compare
     add(gsel, "", "train a new GNG first (exploration inside this run)");
     for (const id of state.order) {
       const r = state.runs.get(id);
-      if (!r || r.kind !== "explore" || r.map !== $("#f-map").value) continue;
+      if (!r || !(KINDS[r.kind] || {}).gng_source || r.map !== $("#f-map").value) continue;
       if (r.status !== "finished" && r.status !== "stopped") continue;
       const units = (r.progress || {}).units;
       add(gsel, id, `explore run ${id}: ${fmt((r.progress || {}).steps)} steps${units ? ", " + units + " units" : ""}`);
@@ -170,6 +207,10 @@ import { records } from "./records.js"; // names, tags, filters, delete, compare
         const d = info.defaults || {};
         const props = (info.params_schema && info.params_schema.properties) || {};
         const k = (KINDS[info.kind] = {
+          props,
+          chooses_map: info.chooses_map !== false,
+          gng_source: !!info.gng_source,
+          headline: info.headline || "",
           label: info.label,
           hint: info.hint,
           speed: info.default_speed,
@@ -244,8 +285,9 @@ import { records } from "./records.js"; // names, tags, filters, delete, compare
     "steps", "seed", "map", "speed", "kind", "paused", "episodes", "gng_run", "gng_steps",
     "option", "start", "action", "which", "scale", "workers", "condition", "goal", "max_steps",
   ];
+  // The form's control for a field: the one in use where several share a name (start).
   const inputOf = (field) =>
-    (kindOf() === "navigate" && (field === "start" || field === "goal") && $("#f-nav-" + field)) ||
+    [...document.querySelectorAll(`#run-form [name="${field}"]`)].find((el) => !el.closest("[hidden]")) ||
     document.querySelector("#f-" + field.replace(/_/g, "-"));
 
   function clearErrors() {
@@ -283,8 +325,8 @@ import { records } from "./records.js"; // names, tags, filters, delete, compare
     showFieldError(field || "form", text);
   }
 
-  function checkInt(field, min) {
-    const raw = inputOf(field).value.trim();
+  function checkInt(field, min, input = inputOf(field)) {
+    const raw = input.value.trim();
     const v = Number(raw);
     if (raw === "" || !Number.isInteger(v) || v < min) {
       showFieldError(field, `${field} must be a whole number ≥ ${min}`);
@@ -298,49 +340,14 @@ import { records } from "./records.js"; // names, tags, filters, delete, compare
     clearErrors();
     const kind = kindOf();
     const seed = checkInt("seed", 0);
-    let params;
-    if (kind === "options") {
-      const episodes = checkInt("episodes", 1);
-      const gngRun = $("#f-gng-run").value;
-      const gngSteps = gngRun ? 0 : checkInt("gng_steps", 2);
-      if (episodes === null || gngSteps === null) return;
-      params = {
-        option: $("#f-option").value,
-        episodes,
-        start: $("#f-start").value,
-        action: Number($("#f-action").value),
-        gng_run: gngRun || null,
-      };
-      if (!gngRun) params.gng_steps = gngSteps;
-    } else if (kind === "navigate") {
-      const episodes = checkInt("episodes", 1);
-      const gngRun = $("#f-gng-run").value;
-      const gngSteps = gngRun ? 0 : checkInt("gng_steps", 2);
-      const rawMax = $("#f-max-steps").value.trim();
-      const maxSteps = rawMax === "" ? null : checkInt("max_steps", 1);
-      if (episodes === null || gngSteps === null || (rawMax !== "" && maxSteps === null)) return;
-      params = {
-        condition: $("#f-condition").value,
-        episodes,
-        start: $("#f-nav-start").value || null,
-        goal: $("#f-nav-goal").value || null,
-        max_steps: maxSteps,
-        gng_run: gngRun || null,
-      };
-      if (!gngRun) params.gng_steps = gngSteps;
-    } else if (kind === "experiment") {
-      const workers = checkInt("workers", 1);
-      if (workers === null) return;
-      params = { which: $("#f-which").value, scale: $("#f-scale").value, workers };
-    } else {
-      const steps = checkInt("steps", 1);
-      if (steps === null) return;
-      params = { steps };
-    }
+    const k = KINDS[kind];
+    if (!k) return showFieldError("kind", "the kinds of run are not loaded yet: reload the page");
+    const params = paramsOf(k);
+    if (params === null) return;
     if (seed === null) return;
     const body = { kind, seed, params };
     if (!$("#map-row").hidden) body.map = $("#f-map").value; // an experiment has its own map
-    if (state.formSpeed && KINDS[kind] && KINDS[kind].speed_control) body.speed = state.formSpeed;
+    if (state.formSpeed && k.speed_control) body.speed = state.formSpeed;
     Object.assign(body, records.formLabels());
     const btn = $("#start-btn");
     btn.disabled = true;
@@ -367,7 +374,7 @@ import { records } from "./records.js"; // names, tags, filters, delete, compare
       state.runs = new Map(runs.map((r) => [r.id, r]));
       renderRuns();
       renderSelected();
-      const learns = kindOf() === "options" || kindOf() === "navigate";
+      const learns = "gng_run" in ((KINDS[kindOf()] || {}).props || {});
       if (learns && document.activeElement !== $("#f-gng-run")) fillStartsAndGngs();
     } catch (_) {
       // The health pill says what is wrong; keep the last list on screen.
@@ -411,7 +418,7 @@ import { records } from "./records.js"; // names, tags, filters, delete, compare
       pill.textContent = run.status;
       const sub = document.createElement("span");
       sub.className = "sub";
-      const what = run.kind === "experiment" && run.config ? ` ${run.config.which} (${run.config.scale})` : run.kind === "options" && run.config ? ` ${String(run.config.option).toUpperCase()}` : run.kind === "navigate" && run.config ? ` ${run.config.condition}` : "";
+      const what = headlineOf(run);
       title.textContent = `${run.kind}${what} · ${run.map}`;
       sub.textContent = `${id} · seed ${run.seed} · ${p.label}`;
       const mini = document.createElement("div");

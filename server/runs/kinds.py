@@ -42,6 +42,13 @@ class KindSpec:
     speed_control: bool = True
     why_not: str = ""
     """Why the missing capabilities are missing (the 409's reason)."""
+    chooses_map: bool = True
+    """Whether the new-run form offers a map (an experiment has its own)."""
+    gng_source: bool = False
+    """Whether its finished runs offer their GNG to a later run's ``gng_run``."""
+    headline: str = ""
+    """What the run does in a few words, from its config: a ``str.format`` template over the
+    config's keys (the page's run list shows it beside the kind)."""
     create_model: type[BaseModel] | None = None
     """The ``POST /api/runs`` body; None: ``{"kind": kind, "params": params_model, ...}``."""
 
@@ -75,6 +82,9 @@ class KindSpec:
             "pausable": self.pausable,
             "steppable": self.steppable,
             "speed_control": self.speed_control,
+            "chooses_map": self.chooses_map,
+            "gng_source": self.gng_source,
+            "headline": self.headline,
             "params_schema": self.params_model.model_json_schema(),
             "defaults": self.params_model().model_dump(),
         }
@@ -107,6 +117,7 @@ KINDS: dict[str, KindSpec] = {
             "slowly: in the T-Maze 20,000 steps reached 14-21 % of the floor, 100,000 steps "
             "29-50 %, 500,000 steps 36-82 % (seeds 0-2). For a look at the whole map try 200,000 "
             "steps (under a minute at max) and watch the coverage figure.",
+            gng_source=True,
             create_model=m.ExploreCreate,
         ),
         KindSpec(
@@ -129,6 +140,7 @@ KINDS: dict[str, KindSpec] = {
             "episode starts at the same place and runs one option. Thesis default: 2000 "
             "episodes per start (Sec. 5.1). Try 200 episodes on a GNG of 20,000 steps for a "
             "quick look.",
+            headline="{option}",
             create_model=m.OptionsCreate,
         ),
         KindSpec(
@@ -140,6 +152,7 @@ KINDS: dict[str, KindSpec] = {
             hint="On a frozen feature map (GNG), one agent learns with Sarsa(λ) to go from the "
             "start to the goal; the options learn along. Thesis default: 1000 episodes (Sec. "
             "6.1). Try 50 episodes on a GNG of 20,000 steps for a quick look.",
+            headline="{condition}",
             create_model=m.NavigateCreate,
         ),
         KindSpec(
@@ -155,6 +168,8 @@ KINDS: dict[str, KindSpec] = {
             steppable=False,
             speed_control=False,
             why_not=_EXPERIMENT_WHY,
+            chooses_map=False,
+            headline="{which} ({scale})",
             create_model=m.ExperimentCreate,
         ),
     )
