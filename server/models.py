@@ -687,6 +687,12 @@ class GreedyEpisode(BaseModel):
     goal_radius: float
 
 
+class SceneView(_Strict):
+    top_down: bool = Field(
+        True, description="Every viewer's camera straight down, fitted to the map, and kept so."
+    )
+
+
 class SceneWatch(BaseModel):
     run_id: str | None = Field(
         description="The run whose state the scene shows now (null: none yet). Every viewer "

@@ -416,3 +416,21 @@ def test_relay_echoes_the_version_subprotocol_and_relays_bytes(
     assert asyncio.run(refused(url, [proto])) in ("closed 1008", "status 403")  # no token
     # A client of another viser version is turned away by viser itself (1002).
     assert asyncio.run(refused(f"{url}?token=s3cret", ["viser-v0.0.1"])).startswith("closed")
+
+
+def test_presentation_locks_the_top_down_view(scene: LabScene, tmp_path: Path) -> None:
+    """``POST /api/scene/view`` (the lab's presentation mode) ticks the scene's top-down box
+    again after a user unticked it; without a live scene it is a 409, false a 422."""
+    from fastapi.testclient import TestClient
+    from soda_lab.app import create_app
+
+    scene._panel.top_down.value = False  # a viewer chose the free orbit
+    app = create_app(tmp_path / "lab", scene=scene)
+    with TestClient(app) as client:
+        r = client.post("/api/scene/view", json={"top_down": True})
+        assert r.status_code == 200 and r.json() == {"top_down": True}
+        assert scene._panel.top_down.value is True
+        bad = client.post("/api/scene/view", json={"top_down": False})
+        assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["body", "top_down"]
+    with TestClient(create_app(tmp_path / "bare", scene=False)) as bare:
+        assert bare.post("/api/scene/view", json={}).status_code == 409

@@ -355,6 +355,7 @@ import { records } from "./records.js"; // names, tags, filters, delete, compare
     try {
       const created = await api("POST", "/api/runs", body);
       $("#f-name").value = ""; // a name is for one run; the tags often go on to the next
+      saveForm();
       await refreshRuns();
       if (created && created.id) selectRun(created.id);
     } catch (e) {
@@ -675,6 +676,49 @@ import { records } from "./records.js"; // names, tags, filters, delete, compare
     $("#scene").src = src;
   }
 
+  // -- the new-run form survives a reload (sessionStorage: this tab, this session) -----------
+  const FORM_KEY = "soda-lab.new-run-form";
+
+  function saveForm() {
+    const values = { "@speed": state.formSpeedTouched ? state.formSpeed : null };
+    for (const el of document.querySelectorAll("#run-form input[id], #run-form select[id]")) values[el.id] = el.value;
+    try {
+      sessionStorage.setItem(FORM_KEY, JSON.stringify(values));
+    } catch (_) {
+      // Storage off (private mode): the form just starts fresh after a reload.
+    }
+  }
+
+  function restoreForm() {
+    let values = null;
+    try {
+      values = JSON.parse(sessionStorage.getItem(FORM_KEY) || "null");
+    } catch (_) {
+      values = null;
+    }
+    if (!values || typeof values !== "object") return;
+    const set = (id) => {
+      const el = document.getElementById(id);
+      if (!el || typeof values[id] !== "string") return;
+      if (el.tagName === "SELECT" && ![...el.options].some((o) => o.value === values[id])) return;
+      el.value = values[id];
+    };
+    set("f-kind");
+    applyKindDefaults();
+    if (!new URLSearchParams(location.search).get("map")) set("f-map"); // a ?map= link wins
+    showMapHint();
+    fillStartsAndGngs();
+    for (const id of Object.keys(values)) if (id !== "f-kind" && id !== "f-map" && id[0] !== "@") set(id);
+    if (values["@speed"]) {
+      state.formSpeedTouched = true;
+      setFormSpeed(values["@speed"]);
+    }
+    showKindFields();
+    showOptionHint();
+    showWhichHint();
+    showConditionHint();
+  }
+
   // -- wiring ----------------------------------------------------------------------------------
   function init() {
     $("#f-kind").addEventListener("change", () => {
@@ -690,10 +734,13 @@ import { records } from "./records.js"; // names, tags, filters, delete, compare
     $("#f-which").addEventListener("change", showWhichHint);
     $("#f-gng-run").addEventListener("change", showKindFields);
     $("#run-form").addEventListener("submit", submitRun);
+    $("#run-form").addEventListener("input", saveForm);
+    $("#run-form").addEventListener("change", saveForm);
     for (const b of document.querySelectorAll("#f-speed button")) {
       b.addEventListener("click", () => {
         state.formSpeedTouched = true;
         setFormSpeed(b.dataset.speed);
+        saveForm();
       });
     }
     for (const b of document.querySelectorAll("#control-card [data-cmd]")) {
@@ -706,9 +753,10 @@ import { records } from "./records.js"; // names, tags, filters, delete, compare
     applyKindDefaults();
     loadScene();
     pollHealth();
-    loadKinds();
-    loadMaps();
-    refreshRuns().then(() => {
+    const kindsAndMaps = Promise.all([loadKinds(), loadMaps()]);
+    const listed = refreshRuns();
+    Promise.all([kindsAndMaps, listed]).then(restoreForm); // what the form held before a reload
+    listed.then(() => {
       // A link to one run (/?run=ID) selects it, running or not; else the newest live run.
       const linked = records.linkedRun();
       if (linked && state.runs.has(linked)) return selectRun(linked);

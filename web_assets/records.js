@@ -478,6 +478,9 @@ function setPresent(on) {
   b.setAttribute("aria-pressed", on ? "true" : "false");
   b.textContent = on ? "Leave presentation" : "Presentation mode";
   const url = new URL(location.href);
+  // The scene's camera: straight down, fitted to the map, and kept so (the scene itself
+  // takes no pointer input in this mode). A lab without a live scene answers 409: nothing to lock.
+  if (on) api("POST", "/api/scene/view", { top_down: true }).catch(() => {});
   if (on) url.searchParams.set("present", "1");
   else url.searchParams.delete("present");
   history.replaceState(null, "", url);

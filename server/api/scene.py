@@ -54,3 +54,21 @@ def scene_watch(
         time.sleep(0.02)
         answer = scene_answer(feeder, scene)
     return answer
+
+
+@router.post("/scene/view", response_model=m.SceneView, responses={409: {}})
+def scene_view(body: m.SceneView, scene: SceneDep) -> Any:
+    """Lock every viewer's camera in the top-down 2-D view, fitted to the map (the lab's
+    presentation mode asks for it); ``top_down: false`` is refused: untick the scene's
+    "Top-down 2-D view" box for a free orbit."""
+    lock = getattr(scene, "lock_top_down", None)
+    if lock is None:
+        return error_response(409, "this server has no live scene")
+    if not body.top_down:
+        return error_response(
+            422,
+            "top_down must be true: a free orbit is the scene's own 'Top-down 2-D view' box",
+            ["body", "top_down"],
+        )
+    lock()
+    return {"top_down": True}

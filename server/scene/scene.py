@@ -415,6 +415,12 @@ class LabScene:
                 self._pending_clients[cid] = (client, action)
             self._wake.set()
 
+    def lock_top_down(self) -> None:
+        """Every browser's camera straight down and fitted to the map, and kept so (the panel's
+        "Top-down 2-D view" ticked): a presentation's locked view."""
+        self._panel.top_down.value = True
+        self._refit_all()
+
     def _refit_all(self, _event: Any = None) -> None:
         for client in self._server.get_clients().values():
             self._ask_camera(client, "fit")

@@ -148,9 +148,22 @@ def test_link_restores_the_selection(browser: object, lab_url: str, runs: dict[s
         page.wait_for_function(f"() => window.sodaLab.state.selected === '{runs['a1_s2']}'")
         assert page.text_content("#sel-status") == "finished"
         assert page.input_value("#rec-name") == "A1 seed 2"
+        # The half-filled new-run form comes back after the reload, as the selection does.
+        page.wait_for_function("() => document.querySelector('#f-kind').options.length > 1")
+        page.select_option("#f-kind", "navigate")
+        page.select_option("#f-condition", "A0")
+        page.fill("#f-episodes", "37")
+        page.fill("#f-max-steps", "1234")
+        page.fill("#f-tags", "kept, form")
         page.reload()
         page.wait_for_function(f"() => window.sodaLab.state.selected === '{runs['a1_s2']}'")
         assert f"?run={runs['a1_s2']}" in page.text_content("#rec-link")
+        page.wait_for_function("() => document.querySelector('#f-kind').value === 'navigate'")
+        page.wait_for_function("() => document.querySelector('#f-episodes').value === '37'")
+        assert page.input_value("#f-condition") == "A0"
+        assert page.input_value("#f-max-steps") == "1234"
+        assert page.input_value("#f-tags") == "kept, form"
+        assert page.is_visible("#f-condition") and not page.is_visible("#f-steps")
         # Selecting another run puts it in the address bar.
         _row(page, runs["a1_s1"]).locator(".title").click()
         page.wait_for_function(f"() => location.search.includes('run={runs['a1_s1']}')")
