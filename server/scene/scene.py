@@ -304,6 +304,11 @@ class LabScene:
     def _build_static(self) -> None:
         server = self._server
         server.scene.set_up_direction("+z")
+        # No environment map: a flat 2-D scene gains nothing from one, and viser's client keeps
+        # its canvas at 5 % opacity until the map's HDR image has loaded and been filtered on
+        # the GPU, which in a software-rendered browser took longer than a run (the scene
+        # looked washed out, the robot and laser barely visible). Default lights stay.
+        server.scene.configure_environment_map(hdri=None)
         self._panel = ScenePanel(
             server, self._on_command_click, self._on_speed_click, self._refit_all
         )

@@ -48,6 +48,15 @@ STEP_M = 0.025  # one A0 step: 0.25 m/s x 0.1 s (T-Maze motor, Tables 4.1-4.2)
 STEP_RAD = math.radians(2.0)  # 20 deg/s x 0.1 s
 
 
+SCENE_CANVAS_OPACITY_JS = """() => {
+  const all = [...document.querySelectorAll('canvas')];
+  const gl = all.find((c) => c.dataset.engine) ||
+    all.sort((a, b) => b.width * b.height - a.width * a.height)[0];
+  return getComputedStyle(gl).opacity;
+}"""
+"""The opacity of the viser client's three.js canvas (not the panel's uPlot charts)."""
+
+
 def _viser_frame(page: object, timeout: float = 30.0) -> object:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -274,6 +283,11 @@ def test_lab_start_pause_resume_step_stop(browser: object, lab_url: str) -> None
         close_software_rendering_notice(frame)
         time.sleep(2.0)  # let the trail, the curves and the gallery fill in
         assert _moved(moving, _wait_pose(frame)) > 1e-4
+        # The scene is drawn at full strength: viser's client holds its canvas at 5 % opacity
+        # until an environment map has loaded, which in the lab's iframe never happened (a
+        # washed-out scene, the robot barely visible); the lab's scene configures none.
+        opacity = frame.evaluate(SCENE_CANVAS_OPACITY_JS)
+        assert float(opacity) == 1.0, f"the scene's canvas is at opacity {opacity}"
         shot(page, "lab-03-running.png")
 
         # Pause: the pose stops changing.
