@@ -119,3 +119,25 @@ def test_the_formatter_is_left_to_do_its_job() -> None:
         if "# fmt: " + "skip" in line or "# fmt: " + "off" in line
     ]
     assert not marked, f"formatter markers at {marked}"
+
+
+def test_every_document_the_code_cites_exists() -> None:
+    """A docstring or comment that names a Markdown file of the repository (``docs/``, or
+    beside it under ``../shared/``) names a file that is there (issue 9 found five that were
+    not)."""
+    import re
+
+    cited: dict[str, str] = {}
+    for top in ("soda", "server", "benchmarks", "tests", "web_assets"):
+        for p in sorted((ROOT / top).rglob("*")):
+            if p.suffix not in (".py", ".js", ".html") or ".venv" in p.parts:
+                continue
+            for ref in re.findall(r"(?<![\w./-])((?:\.\./)?[\w./-]+\.md)\b", p.read_text()):
+                cited.setdefault(ref, str(p.relative_to(ROOT)))
+    assert cited, "no citation found: the pattern is broken"
+    missing = {
+        ref: where
+        for ref, where in cited.items()
+        if not (ROOT / ref).is_file() and not ref.startswith("../shared/")  # beside the repo
+    }
+    assert not missing, missing

@@ -196,7 +196,7 @@ function showChosen() {
 
 function a1Pair() {
   const runs = [...rec.chosen].map((id) => window.sodaLab.state.runs.get(id)).filter(Boolean);
-  const nav = runs.filter((r) => r.kind === "navigate" && ENDED.has(r.status));
+  const nav = runs.filter((r) => (r.config || {}).condition && ENDED.has(r.status)); // runs of a navigation learner
   const a1 = nav.find((r) => (r.config || {}).condition === "A1");
   const other = nav.find((r) => r !== a1 && a1 && r.map === a1.map && (r.config || {}).condition !== "A1");
   return a1 && other ? [a1, other] : null;
