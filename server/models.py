@@ -184,6 +184,12 @@ class ExploreParams(_Strict):
         _EXPLORE.start,
         description="'map': the map's first start pose; 'random': a free pose drawn from the seed.",
     )
+    walk: Literal["a0", "tf"] = Field(
+        _EXPLORE.walk,
+        description="'a0': a random primitive action every step (Sec. 4.2, the T-Maze); 'tf': "
+        "a random walk over open-loop TF macros, each repeating one action until the winner "
+        "changes (Sec. 4.3, ACES).",
+    )
     chunk: int = Field(
         _EXPLORE.chunk,
         ge=1,

@@ -5,7 +5,7 @@
     soda maps scan MAP --pose X,Y,THETA_DEG [--noise on|off] [--seed S] [--resolution R] --json
     soda bench sim [--map MAP] [--batch K] [--steps N] [--peer irsim] --json
     soda demo [--map MAP] [--steps N] [--out FILE.png]
-    soda explore --map MAP --steps N --seed S --out DIR [--stop-after N] [--runs R] [--workers W]
+    soda explore --map MAP --steps N --seed S --out DIR [--walk a0|tf] [--stop-after N] [--runs R] [--workers W]
 
 MAP is a built-in map name (``soda maps list``) or a path: a ROS YAML, a bare PGM/PNG
 (with ``--resolution``; its origin is the lower-left corner as in ROS), a Stage ``.world``
@@ -201,6 +201,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
         gng=GNGParams(error_threshold=args.error_threshold),
         stop_after=args.stop_after,
         start=args.start,
+        walk=args.walk,
     )
     load_options = {
         "resolution": args.resolution,
@@ -397,7 +398,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "explore",
-        help="feature learning: a random A0 walk training a Homeostatic-GNG (thesis Sec. 4.2)",
+        help="feature learning: a random walk (A0 or TF macros) training a Homeostatic-GNG "
+        "(thesis Sec. 4.2-4.3)",
     )
     p.add_argument("--map", default="tmaze")
     p.add_argument(
@@ -427,6 +429,13 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("map", "random"),
         default="map",
         help="start at the map's first start pose, or at a free pose drawn from the seed",
+    )
+    p.add_argument(
+        "--walk",
+        choices=("a0", "tf"),
+        default="a0",
+        help="a0: a random primitive action every step (T-Maze, Sec. 4.2); tf: a random walk "
+        "over open-loop TF macros (ACES, Sec. 4.3: use with --steps 5000000)",
     )
     p.add_argument(
         "--error-threshold",

@@ -16,12 +16,14 @@ from soda.learn.explore import (
     STOP_NO_GROWTH,
     STOP_STEPS,
     ExploreConfig,
+    Explorer,
     explore,
     random_actions,
     visited_fraction,
 )
 from soda.learn.gng import GNGParams, HomeostaticGNG
 from soda.learn.prototypes import plot_prototypes, prototype_rows
+from soda.learn.trajectory_following import TFParams
 from soda.sim.mapio import load_map
 
 SODA = Path(sys.executable).parent / "soda"
@@ -109,6 +111,61 @@ def test_same_seed_same_gng_and_chunking_does_not_matter(tmaze):
     assert not np.array_equal(other.trail, r1.trail)
 
 
+# -- the walk over TF macros (Sec. 4.3) ---------------------------------------------------------
+
+
+def test_a_tf_macro_repeats_one_action_until_the_winner_changes(tmaze):
+    """Each macro holds one primitive action; it ends exactly when the winner (before the
+    network trains on the scan) differs from the one where it began, or at the stall limit."""
+    e = Explorer(tmaze, small(steps=3000, walk="tf"))
+    seen: list[int | None] = []
+    real = e._winner
+    e._winner = lambda y: seen.append(real(y)) or seen[-1]  # record every winner asked
+    taken: list[int] = []
+    step = e.world.step
+    e.world.step = lambda v: (
+        taken.append(int(np.flatnonzero((e.action_vel == v[0]).all(1))[0])) or step(v)
+    )
+    macros: list[list[int]] = [[]]
+    stalls = 0
+    unit: int | None = None  # the winner where the macro in progress began
+    while not e.done():
+        fresh, k = e.macro.action < 0, len(seen)
+        e.advance(1)
+        unit = seen[k] if fresh else unit
+        j = seen[-1]
+        stalls = stalls + 1 if e.world.stall[0] else 0
+        macros[-1].append(taken[-1])
+        ended = e.macro.action < 0
+        changed = unit is not None and j is not None and j != unit
+        assert ended == (changed or stalls >= TFParams().stall_limit), (len(taken), unit, j)
+        if ended:
+            macros.append([])
+            stalls = 0
+    assert all(len(set(m)) == 1 for m in macros if m)  # one action per macro
+    lengths = [len(m) for m in macros if m]
+    assert len(lengths) > 5 and max(lengths) > 10  # long straight runs, unlike A0
+    assert len({m[0] for m in macros if m}) == 4  # every action starts some macro
+
+
+def test_the_tf_walk_is_the_same_however_it_is_cut_and_resumed(tmaze):
+    cfg = small(steps=2500, walk="tf")
+    whole = Explorer(tmaze, cfg).run()
+    cut = Explorer(tmaze, cfg)
+    for n in (1, 1, 37, 500, 3, 700):
+        cut.advance(n)
+    arrays, doc = cut.state()
+    resumed = Explorer(tmaze, cfg)
+    resumed.restore(arrays, json.loads(json.dumps(doc)), cut.gng.copy())
+    assert resumed.macro == cut.macro
+    r = resumed.run()
+    assert np.array_equal(r.gng.weights_of_alive, whole.gng.weights_of_alive)
+    assert np.array_equal(r.trail, whole.trail)
+    assert r.summary()["walk"] == "tf"
+    a0 = explore(tmaze, small(steps=2500))
+    assert not np.array_equal(a0.trail, whole.trail)
+
+
 def test_history_trail_and_summary(tmaze):
     r = explore(tmaze, small())
     assert set(r.history) == HISTORY_KEYS
@@ -166,6 +223,7 @@ def test_config_refuses_bad_values():
         ({"stop_after": 0}, "stop_after"),
         ({"start": "middle"}, "start"),
         ({"chunk": 0}, "chunk"),
+        ({"walk": "levy"}, "walk"),
     ]:
         with pytest.raises(ValueError, match=word):
             ExploreConfig(**kw)

@@ -283,7 +283,7 @@ import { records } from "./records.js"; // names, tags, filters, delete, compare
 
   const FIELDS = [
     "steps", "seed", "map", "speed", "kind", "paused", "episodes", "gng_run", "gng_steps",
-    "option", "start", "action", "which", "scale", "workers", "condition", "goal", "max_steps",
+    "option", "start", "action", "which", "scale", "workers", "condition", "goal", "max_steps", "walk",
   ];
   // The form's control for a field: the one in use where several share a name (start).
   const inputOf = (field) =>

@@ -25,6 +25,20 @@ Decisions (the thesis is silent on them):
   not before step 2. The chunking makes the stop exact: no chunk runs past the earliest step
   at which the clock could expire.
 
+**The walk over TF macros** (``walk="tf"``, ACES, Sec. 4.3: "a random walk over
+trajectory-following options ... The GNG was trained on each primitive step while the TF
+macros were running"). The robot repeats one primitive action ``a_i``, drawn uniformly when
+the macro begins, until the winner changes (the TF termination, eq. 3.5) or it has stalled
+``TFParams.stall_limit`` steps in a row or run ``TFParams.max_steps`` steps (Sec. 3.3's
+caps); then it draws the next. **Decisions:** the macros are the open-loop TF macro of
+Table 3.1, not learned TF policies (the thesis learned and then discarded TF policies during
+this walk; its text calls what ran "the TF macros", and learning options on a network that
+grows under them is left out); ``a_i`` is ``floor(4 u)`` with ``u`` keyed on the macro's
+first step, as above; the winner of step ``t`` is the unit nearest ``y_t`` in the network
+before it trains on ``y_t`` (while the network has fewer than two units there is no winner
+and the macro goes on). The walk is stepped one primitive step at a time (the next action
+depends on the network the last scan trained), so it costs a Python call per step.
+
 Logged quantities (one formula each; ``explore.json`` repeats them under ``definitions``):
 
 - ``quantisation_error``: mean over the scans ``y`` since the previous record (at most the
@@ -58,12 +72,15 @@ from numba import njit
 from scipy import ndimage
 
 from soda.learn.gng import GNGParams, HomeostaticGNG
+from soda.learn.trajectory_following import TFParams
 from soda.sim.grid import OccupancyGrid
 from soda.sim.motor import A0
 from soda.sim.poses import clearance_m, default_start, sample_free_poses
 from soda.sim.rng import STREAM_USER, stream_key, uniform
 from soda.sim.world import BatchWorld
 
+WALKS = ("a0", "tf")
+"""``ExploreConfig.walk``: over primitive actions, or over open-loop TF macros."""
 STOP_STEPS = "steps"
 """Stop reason: the requested number of steps was walked."""
 STOP_NO_GROWTH = "no_growth"
@@ -114,6 +131,9 @@ class ExploreConfig:
     measuring all of them cost more than training on them)."""
     coverage_samples: int = 10_000
     """At most this many scans, evenly spaced along the walk, kept for ``coverage_error``."""
+    walk: str = "a0"
+    """"a0": a uniformly random primitive action every step (Sec. 4.2, the T-Maze); "tf": a
+    random walk over open-loop TF macros (Sec. 4.3, ACES; the module docstring)."""
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> ValueError:
@@ -144,11 +164,26 @@ class ExploreConfig:
             raise bad("stop_after", "must be a positive integer or None")
         if self.start not in ("map", "random"):
             raise bad("start", "must be 'map' or 'random'")
+        if self.walk not in WALKS:
+            raise bad("walk", f"must be one of {', '.join(map(repr, WALKS))}")
         if not isinstance(self.gng, GNGParams):
             raise bad("gng", "must be a GNGParams")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+@dataclass
+class TFMacro:
+    """The TF macro in progress of a walk over macros (``action`` -1: none yet)."""
+
+    action: int = -1
+    unit: int | None = None
+    """The winner where it began (None: no network yet)."""
+    stalls: int = 0
+    """Consecutive stalled steps."""
+    length: int = 0
+    """Primitive steps so far."""
 
 
 @dataclass(frozen=True)
@@ -200,6 +235,7 @@ class ExploreResult:
             "stopped_early": self.stopped_early,
             "reason": self.reason,
             "stop_after": self.config.stop_after,
+            "walk": self.config.walk,
             "units": g.n_units,
             "edges": g.n_edges,
             "units_added": g.units_added,
@@ -273,6 +309,7 @@ class Explorer:
         self.reason = STOP_STEPS
         self.stopped_early = False
         self.sim_s = self.gng_s = self.wall_s = 0.0
+        self.macro = TFMacro()  # walk "tf": the macro in progress
 
     def done(self) -> bool:
         return self.steps >= self.config.steps or self.stopped_early
@@ -294,13 +331,17 @@ class Explorer:
                 # Never run past the earliest step at which the no-growth clock could expire.
                 last = self.gng.last_growth_step if self.gng is not None else 0
                 k = max(1, min(k, last + cfg.stop_after - t))
-            t1 = time.perf_counter()
-            scans = _walk(self.world, self.action_vel, cfg.seed, t, k, cfg.pose_every, self.trail)
-            t2 = time.perf_counter()
-            self._train(scans)
-            t3 = time.perf_counter()
-            self.sim_s += t2 - t1
-            self.gng_s += t3 - t2
+            if cfg.walk == "tf":
+                scans = self._walk_macros(t, k)
+            else:
+                t1 = time.perf_counter()
+                scans = _walk(
+                    self.world, self.action_vel, cfg.seed, t, k, cfg.pose_every, self.trail
+                )
+                t2 = time.perf_counter()
+                self._train(scans)
+                self.sim_s += t2 - t1
+                self.gng_s += time.perf_counter() - t2
             self.steps = t + k
             self._keep(scans, t)
             expired = (
@@ -348,6 +389,41 @@ class Explorer:
         m = min(self.window_n, self._cap)
         end = self.window_n % self._cap
         return self._window[np.arange(end - m, end) % self._cap]
+
+    def _walk_macros(self, first: int, n: int) -> np.ndarray:
+        """Steps ``first + 1 .. first + n`` of the walk over TF macros, each scan trained on
+        as it comes (the module docstring): (n, beams) scans."""
+        cfg, w, m = self.config, self.world, self.macro
+        tf = TFParams()
+        out = np.empty((n, w.laser.n_beams), np.float64)
+        for k in range(n):
+            t = first + k
+            if m.action < 0:  # a new macro: its action, and the winner where it begins
+                m.action = int(random_actions(cfg.seed, 0, t, 1, len(self.action_vel))[0])
+                m.unit = self._winner(w.ranges[0])
+                m.stalls = m.length = 0
+            t1 = time.perf_counter()
+            w.step(self.action_vel[m.action][None, :])
+            t2 = time.perf_counter()
+            y = w.ranges[0].copy()
+            out[k] = y
+            j = self._winner(y)
+            self._train(y[None, :])
+            self.sim_s += t2 - t1
+            self.gng_s += time.perf_counter() - t2
+            m.length += 1
+            m.stalls = m.stalls + 1 if w.stall[0] else 0
+            changed = j is not None and m.unit is not None and j != m.unit
+            stalled = tf.stall_limit is not None and m.stalls >= tf.stall_limit
+            if changed or stalled or m.length >= tf.max_steps:
+                m.action = -1
+            if (t + 1) % cfg.pose_every == 0:
+                self.trail.append(w.poses[0].copy())
+        return out
+
+    def _winner(self, y: np.ndarray) -> int | None:
+        """The unit nearest ``y`` in the network as it stands (None before it exists)."""
+        return None if self.gng is None else self.gng.winner(y)
 
     def _train(self, scans: np.ndarray) -> None:
         if self.gng is None:
@@ -429,6 +505,7 @@ class Explorer:
             "sim_s": self.sim_s,
             "gng_s": self.gng_s,
             "wall_s": self.wall_s,
+            "macro": asdict(self.macro),
         }
         return arrays, doc
 
@@ -454,6 +531,7 @@ class Explorer:
         self.stopped_early = bool(doc["stopped_early"])
         self.reason = doc["reason"]
         self.sim_s, self.gng_s, self.wall_s = doc["sim_s"], doc["gng_s"], doc["wall_s"]
+        self.macro = TFMacro(**doc.get("macro", {}))
         self.gng = gng
         if gng is not None and gng.steps != self.steps:
             raise ValueError(f"the network has {gng.steps} steps, the exploration {self.steps}")

@@ -411,6 +411,23 @@ def _nearest_kernel(Y: np.ndarray, W: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return idx, d2
 
 
+@njit(cache=True)
+def _winner_kernel(
+    y: np.ndarray, W: np.ndarray, alive: np.ndarray, ids: np.ndarray, hwm: int
+) -> int:
+    """Stable id of the alive slot nearest ``y``, ties to the smaller id; -1 if none."""
+    best = np.inf
+    bi = -1
+    for i in range(hwm):
+        if not alive[i]:
+            continue
+        d = sqdist(W[i], y)
+        if bi < 0 or d < best or (d == best and ids[i] < ids[bi]):
+            best = d
+            bi = i
+    return -1 if bi < 0 else ids[bi]
+
+
 # --------------------------------------------------------------------------------------------
 # The stateful shell
 # --------------------------------------------------------------------------------------------
@@ -612,6 +629,14 @@ class HomeostaticGNG:
             return float("nan")
         w = self._W[s]
         return float(np.mean(np.linalg.norm(w[i] - w[j], axis=1)))
+
+    def winner(self, y: np.ndarray) -> int:
+        """Stable id of the unit nearest ``y`` (dim,) as the network stands: the winner of
+        eq. 3.1 (largest activation = smallest distance), ties to the smaller id as in
+        ``FeatureMap.winner``; no snapshot is made (a walk asks this every step)."""
+        y = np.ascontiguousarray(y, dtype=np.float64)
+        hwm = int(self._counters[_HWM])
+        return int(_winner_kernel(y, self._W, self._alive, self._ids, hwm))
 
     def quantisation_error(self, Y: np.ndarray, relative: bool = False) -> float:
         """Mean over rows of ``||y - w_s1(y)||`` (unit of y), or of ``||y - w_s1|| / ||y||``."""
