@@ -128,6 +128,7 @@ soda:
   goal_radius_m: 0.5
   xy_bin_m: 10.0
   timeout_steps: 30000
+  explore_walk: tf
   path_estimates:
     start->goal:
       length_m: 52.07

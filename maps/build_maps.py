@@ -251,6 +251,7 @@ def build_aces4() -> OccupancyGrid:
         "goal_radius_m": GOAL_RADIUS,
         "xy_bin_m": 10.0,
         "timeout_steps": 30_000,  # Sec. 6.3: an episode's time-out on the ACES floor
+        "explore_walk": "tf",  # Sec. 4.3: ACES was explored with a random walk over TF macros
     }
     return to_grid(free, meta)
 

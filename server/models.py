@@ -184,11 +184,11 @@ class ExploreParams(_Strict):
         _EXPLORE.start,
         description="'map': the map's first start pose; 'random': a free pose drawn from the seed.",
     )
-    walk: Literal["a0", "tf"] = Field(
-        _EXPLORE.walk,
-        description="'a0': a random primitive action every step (Sec. 4.2, the T-Maze); 'tf': "
-        "a random walk over open-loop TF macros, each repeating one action until the winner "
-        "changes (Sec. 4.3, ACES).",
+    walk: Literal["a0", "tf"] | None = Field(
+        None,
+        description="'a0': a random primitive action every step (Sec. 4.2); 'tf': a random "
+        "walk over open-loop TF macros, each repeating one action until the winner changes "
+        "(Sec. 4.3); null: the map's (aces4: 'tf', else 'a0').",
     )
     chunk: int = Field(
         _EXPLORE.chunk,
@@ -215,9 +215,11 @@ class ExploreParams(_Strict):
         True, description="Draw trail.png (map, trail, final pose) when the run ends."
     )
 
-    def to_config(self, seed: int) -> ExploreConfig:
-        d = self.model_dump(exclude={"gng", "figures"})
-        return ExploreConfig(seed=seed, gng=self.gng.to_params(), **d)
+    def to_config(self, seed: int, map_walk: str = "a0") -> ExploreConfig:
+        """The library's config; ``map_walk`` is the map's walk, used when ``walk`` is null."""
+        d = self.model_dump(exclude={"gng", "figures", "walk"})
+        walk = self.walk if self.walk is not None else map_walk
+        return ExploreConfig(seed=seed, gng=self.gng.to_params(), walk=walk, **d)
 
 
 class WalkParams(_Strict):

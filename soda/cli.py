@@ -191,7 +191,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
     )
 
     from soda.experiments.e4_features import run_explore, run_many
-    from soda.learn.explore import ExploreConfig
+    from soda.learn.explore import ExploreConfig, map_walk
     from soda.learn.gng import GNGCapacityError, GNGParams
 
     grid = _load(args.map, args)  # fails early, with one line, on a bad map
@@ -201,7 +201,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
         gng=GNGParams(error_threshold=args.error_threshold),
         stop_after=args.stop_after,
         start=args.start,
-        walk=args.walk,
+        walk=args.walk if args.walk is not None else map_walk(grid),
     )
     load_options = {
         "resolution": args.resolution,
@@ -433,9 +433,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--walk",
         choices=("a0", "tf"),
-        default="a0",
-        help="a0: a random primitive action every step (T-Maze, Sec. 4.2); tf: a random walk "
-        "over open-loop TF macros (ACES, Sec. 4.3: use with --steps 5000000)",
+        default=None,
+        help="a0: a random primitive action every step (Sec. 4.2); tf: a random walk over "
+        "open-loop TF macros (Sec. 4.3); default: the map's (aces4: tf, else a0)",
     )
     p.add_argument(
         "--error-threshold",

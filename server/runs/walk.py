@@ -22,7 +22,7 @@ from soda_lab.runs.base import (
 )
 
 from soda.learn.explore import DEFINITIONS as EXPLORE_DEFINITIONS
-from soda.learn.explore import ExploreConfig, Explorer, random_actions
+from soda.learn.explore import ExploreConfig, Explorer, map_walk, random_actions
 from soda.learn.features import top_n_indices
 from soda.learn.gng import HomeostaticGNG
 from soda.sim.grid import FREE
@@ -280,7 +280,7 @@ class ExploreRun(_RandomWalk):
 
     def __init__(self, run_id, grid, seed, params, run_dir):
         super().__init__(run_id, grid, seed, params, run_dir)
-        self.config: ExploreConfig = params.to_config(self.seed)  # validates
+        self.config: ExploreConfig = params.to_config(self.seed, map_walk(grid))  # validates
         self.explorer = Explorer(grid, self.config)
         self.world = self.explorer.world
         self.trail = self.explorer.trail

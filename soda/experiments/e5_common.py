@@ -160,6 +160,7 @@ def provide_gng(
     gng_path: str | Path | None = None,
     progress: Callable[[int, int], None] | None = None,
     params: Any = None,
+    walk: str = "a0",
 ) -> tuple[Path, dict[str, Any]]:
     """The GNG an experiment runs on: (path of its ``.npz``, provenance for ``results.json``).
 
@@ -168,7 +169,8 @@ def provide_gng(
     else a fresh exploration (``soda.learn.explore``, thesis defaults, ``steps`` steps, this
     seed) saved there (``"source": "trained"``). ``progress(step, total)`` follows training.
     ``params`` (a ``GNGParams``) replaces the thesis's GNG parameters (e.g. another growth
-    threshold); the cache key includes them.
+    threshold); ``walk`` is ``ExploreConfig.walk`` ("tf": the ACES walk over TF macros,
+    Sec. 4.3); the cache key includes both.
     """
     from soda.learn.explore import ExploreConfig, explore
     from soda.learn.gng import GNGParams, HomeostaticGNG
@@ -191,18 +193,25 @@ def provide_gng(
     base = out_dir / "gng"
     npz, js = base.with_name("gng.npz"), base.with_name("gng.json")
     params = params if params is not None else GNGParams()
-    want = {"map": map_name, "steps": int(steps), "seed": int(seed), "params": asdict(params)}
+    want = {
+        "map": map_name,
+        "steps": int(steps),
+        "seed": int(seed),
+        "params": asdict(params),
+        "walk": walk,
+    }
     if npz.is_file() and js.is_file():
         try:
             saved = json.loads(js.read_text()).get("provenance", {})
-            if {k: saved.get(k) for k in want} == want:
+            # A network saved before walks had a name came from the A0 walk.
+            if {k: saved.get(k, "a0" if k == "walk" else None) for k in want} == want:
                 gng = HomeostaticGNG.load(base)
                 prov = {"source": "cached", "path": str(npz.resolve()), **saved}
                 return npz, {**prov, **_gng_facts(gng, npz)}
         except (OSError, ValueError):
             pass  # unreadable cache: train again
     grid = load_map(map_name)
-    config = ExploreConfig(steps=int(steps), seed=int(seed), gng=params)
+    config = ExploreConfig(steps=int(steps), seed=int(seed), gng=params, walk=walk)
 
     def report(p: Any) -> None:
         if progress is not None:
@@ -213,8 +222,12 @@ def provide_gng(
     summary = res.summary()
     saved = {
         **want,
-        "exploration": "uniformly random A0 walk from the map's first start pose, GNG trained "
-        "on every scan (Sec. 4.2; soda.learn.explore)",
+        "exploration": (
+            "random walk over open-loop TF macros (Sec. 4.3)"
+            if walk == "tf"
+            else "uniformly random A0 walk (Sec. 4.2)"
+        )
+        + " from the map's first start pose, GNG trained on every scan (soda.learn.explore)",
         "explore_summary": {
             k: summary[k]
             for k in (

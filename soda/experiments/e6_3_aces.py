@@ -6,13 +6,13 @@ from the centre-right intersection to the lower-left corner (Fig. 6.8; the map's
 y-bin, winner>`` with 10 m bins (Sec. 6.3), everything else as E6.1; thesis: 10 GNGs x 5
 agents x 3000 episodes per condition.
 
-**Decision (exploration):** the thesis trained the ACES GNGs on 5,000,000 steps of a random
-walk over TF options (Sec. 4.3). This experiment trains them with the project's primitive
-random walk over A0 (``soda.learn.explore``, thesis GNG parameters), for ``gng_steps``
-steps (full: 5,000,000; quick: 500,000), from the task's start pose; a TF-option walk is
-not implemented. A primitive walk covers less of the floor (the E4 runs: 11-15 % of the
-1 m bins after 500,000 steps, 20-39 % after 2,000,000), so the feature set may lack views of
-the far corridors: ``results.json`` records each GNG's exploration summary.
+**Exploration** as the thesis's (Sec. 4.3): the GNGs are trained on a random walk over TF
+macros (``soda.learn.explore``; the map's ``explore_walk: tf``, thesis GNG parameters) for ``gng_steps``
+steps (full: 5,000,000; quick: 500,000) from the map's first start pose. **Decision:** the
+macros are open-loop (Table 3.1), not TF policies learned during the walk (the thesis
+learned and discarded those). Until 2026-12-16 this experiment used the primitive A0 walk,
+which reached 11-15 % of the floor's 1 m bins in 500,000 steps; ``results.json`` records
+each GNG's exploration summary and its walk.
 
 Figures: ``fig6_9_learning_curves.png`` (primitive steps per episode, mean +- sem),
 ``fig6_9b_visited_states.png`` (states in each agent's Q-table; thesis 4000-5000).
@@ -138,8 +138,12 @@ def run_aces_experiment(
             backend=backend,
             scale=scale,
         ),
-        "exploration": "primitive random walk over A0 (soda.learn.explore), not the thesis's "
-        f"TF-option walk; {cfg.gng_steps} steps per GNG",
+        "exploration": (
+            "random walk over open-loop TF macros (Sec. 4.3)"
+            if cfg.explore_walk() == "tf"
+            else "primitive random walk over A0 (not the thesis's TF walk)"
+        )
+        + f"; {cfg.gng_steps} steps per GNG (soda.learn.explore)",
         "must_show": ms,
         "must_show_rules": {
             "learned": "success_rate_last_100 >= 0.9 and final_mean_steps <= 0.25 x time-out"

@@ -115,6 +115,9 @@ class NavExperimentConfig:
     """Episodes per agent (Sec. 6.1: 1000; 6.2: 5000; 6.3: 3000)."""
     gng_steps: int = 500_000
     """Exploration steps per GNG (Sec. 4.2: 500,000 in the T-Maze)."""
+    walk: str | None = None
+    """The exploration's walk (``ExploreConfig.walk``); None: the map's (``map_walk``: TF
+    macros on aces4, Sec. 4.3; A0 elsewhere, Sec. 4.2)."""
     max_steps: int | None = None
     """Time-out in primitive steps; None: the map's ``timeout_steps`` (ACES 30,000, Sec. 6.3),
     else the thesis's 10,000 (Sec. 6.1), as ``soda.sim.env.resolve_task`` reads them."""
@@ -138,9 +141,16 @@ class NavExperimentConfig:
 
         return resolve_task(load_map(self.map_name), max_steps=self.max_steps).max_steps
 
+    def explore_walk(self) -> str:
+        from soda.learn.explore import map_walk
+        from soda.sim.mapio import load_map
+
+        return self.walk if self.walk is not None else map_walk(load_map(self.map_name))
+
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["timeout"] = self.timeout()
+        d["walk"] = self.explore_walk()
         return d
 
 
@@ -165,7 +175,11 @@ def gng_seed(seed: int, k: int) -> int:
 def gng_task(task: dict[str, Any], report: Callable[[int], None]) -> dict[str, Any]:
     """Train (or read back from the cache) one GNG; runs in a worker."""
     path, prov = provide_gng(
-        Path(task["dir"]), steps=task["steps"], seed=task["seed"], map_name=task["map"]
+        Path(task["dir"]),
+        steps=task["steps"],
+        seed=task["seed"],
+        map_name=task["map"],
+        walk=task.get("walk", "a0"),
     )
     report(1)
     return {"path": str(path), **prov}
@@ -186,6 +200,7 @@ def provide_gngs(
             "steps": cfg.gng_steps,
             "seed": gng_seed(seed, k),
             "map": cfg.map_name,
+            "walk": cfg.explore_walk(),
         }
         for k in range(cfg.gngs)
     ]

@@ -81,6 +81,19 @@ from soda.sim.world import BatchWorld
 
 WALKS = ("a0", "tf")
 """``ExploreConfig.walk``: over primitive actions, or over open-loop TF macros."""
+
+
+def map_walk(grid: OccupancyGrid) -> str:
+    """The walk the thesis explored this map with: its metadata's ``explore_walk`` (aces4:
+    "tf", Sec. 4.3), else "a0" (Sec. 4.2). A map fact, kept with the map."""
+    walk = grid.meta.get("explore_walk", "a0")
+    if walk not in WALKS:
+        raise ValueError(
+            f"map {grid.name!r}: explore_walk {walk!r} must be one of {', '.join(WALKS)}"
+        )
+    return str(walk)
+
+
 STOP_STEPS = "steps"
 """Stop reason: the requested number of steps was walked."""
 STOP_NO_GROWTH = "no_growth"
