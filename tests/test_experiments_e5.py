@@ -153,6 +153,21 @@ def tiny_gng(tmp_path_factory) -> Path:
     return npz
 
 
+def test_the_gng_cache_tells_the_walks_apart(tmp_path) -> None:
+    """A network explored over TF macros is not reused for an A0 walk, nor the reverse; an
+    E6 experiment on aces4 explores over TF macros (the map's ``explore_walk``)."""
+    from soda.experiments.e6_3_aces import SCALES as E63
+
+    _, prov = provide_gng(tmp_path, steps=3000, seed=0, walk="tf")
+    assert prov["source"] == "trained" and prov["walk"] == "tf"
+    assert "TF macros" in prov["exploration"]
+    _, again = provide_gng(tmp_path, steps=3000, seed=0, walk="tf")
+    assert again["source"] == "cached"
+    _, a0 = provide_gng(tmp_path, steps=3000, seed=0)
+    assert a0["source"] == "trained" and a0["walk"] == "a0" and a0["sha1"] != prov["sha1"]
+    assert E63["quick"].explore_walk() == "tf" and E63["quick"].to_dict()["walk"] == "tf"
+
+
 def _check_results(out: Path, row_keys: set[str], figures: list[str]) -> dict:
     doc = json.loads((out / "results.json").read_text())
     assert RESULT_KEYS <= set(doc)
