@@ -132,7 +132,8 @@ def run_explore(
             out / "walk.png",
             trail=result.trail,
             poses=[result.trail[-1]],
-            title=f"{grid.name}: random walk, {result.steps:,} steps, seed {config.seed} "
+            title=f"{grid.name}: random walk over "
+            f"{'TF macros' if config.walk == 'tf' else 'A0'}, {result.steps:,} steps, seed {config.seed} "
             f"(pose every {config.pose_every} steps)",
         )
     return summary
