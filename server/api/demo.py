@@ -26,7 +26,8 @@ counter-clockwise from +x; lists of poses are rows ``[x, y, theta_deg]``)::
                                             the task's start -> {"session", ...}
     POST /api/runs/{id}/demo/policy/step    {session}: ONE greedy high-level action, labelled
 
-Errors: unknown run 404; a run without a GNG (or one the demo cannot use) 409; bad fields
+Errors (a ``DemoError`` raised anywhere below, answered by the app's ``ApiError`` handler):
+unknown run 404; a run without a GNG (or one the demo cannot use) 409; bad fields
 422 shaped like the app's validation errors (``detail[].loc`` names the field, ``message``
 says the problem): an unknown unit, a pose off the map or in a wall, a method the run
 cannot do (learned options only exist in options and navigate runs), an unknown session.
@@ -153,10 +154,7 @@ def demo_runs(demo: DemoDep) -> dict[str, Any]:
 @router.get("/runs/{run_id}/demo")
 def demo_info(run_id: str, demo: DemoDep) -> Any:
     """What this run's demo can show."""
-    try:
-        d = demo.run(run_id)
-    except DemoError as exc:
-        return exc.response()
+    d = demo.run(run_id)
     g = d.grid
     w = BatchWorld(g, 1, geometry=d.geometry)
     lp = w.laser
@@ -246,10 +244,7 @@ def demo_info(run_id: str, demo: DemoDep) -> Any:
 @router.get("/runs/{run_id}/demo/units")
 def demo_units(run_id: str, demo: DemoDep) -> Any:
     """Prototypes (metres, beam 0 = the robot's right), edges, neighbours, sigma."""
-    try:
-        d = demo.run(run_id)
-    except DemoError as exc:
-        return exc.response()
+    d = demo.run(run_id)
     ids = d.features.ids.tolist()
     nb: dict[str, list[int]] = {str(i): [] for i in ids}
     for a, b in d.gng_edges.tolist():
@@ -285,30 +280,27 @@ def demo_activation(
     (``soda.learn.activation_map``): flat row-major arrays from the bottom row, null /
     -1 where the robot does not fit."""
     t0 = time.monotonic()
-    try:
-        d = demo.run(run_id)
-        u = probes.unit_of(d, unit, ["query", "unit"])
-        if not (math.isfinite(step) and 0.05 <= step <= 2.0):
+    d = demo.run(run_id)
+    u = probes.unit_of(d, unit, ["query", "unit"])
+    if not (math.isfinite(step) and 0.05 <= step <= 2.0):
+        raise DemoError(
+            422, f"step must be between 0.05 and 2 metres, got {step}", ["query", "step"]
+        )
+    if heading == "max":
+        th = tuple(float(v) for v in 2 * np.pi * np.arange(headings) / headings)
+    else:
+        try:
+            deg = float(heading)
+        except ValueError:
+            deg = math.nan
+        if not math.isfinite(deg):
             raise DemoError(
-                422, f"step must be between 0.05 and 2 metres, got {step}", ["query", "step"]
+                422,
+                f"heading must be a number of degrees or 'max', got {heading!r}",
+                ["query", "heading"],
             )
-        if heading == "max":
-            th = tuple(float(v) for v in 2 * np.pi * np.arange(headings) / headings)
-        else:
-            try:
-                deg = float(heading)
-            except ValueError:
-                deg = math.nan
-            if not math.isfinite(deg):
-                raise DemoError(
-                    422,
-                    f"heading must be a number of degrees or 'max', got {heading!r}",
-                    ["query", "heading"],
-                )
-            th = (round(math.radians(deg % 360.0), 4),)  # ~0.006 degrees: a cache key
-        f = demo.field(d, step, th)
-    except DemoError as exc:
-        return exc.response()
+        th = (round(math.radians(deg % 360.0), 4),)  # ~0.006 degrees: a cache key
+    f = demo.field(d, step, th)
     m = f.for_unit(u)
     la = m.lattice
     act = m.activation.ravel()
@@ -351,30 +343,21 @@ def demo_activation(
 @router.post("/runs/{run_id}/demo/scan")
 def demo_scan(run_id: str, body: Pose, demo: DemoDep) -> Any:
     """The noise-free scan at a pose and what the GNG makes of it."""
-    try:
-        return probes.scan(demo.run(run_id), body)
-    except DemoError as exc:
-        return exc.response()
+    return probes.scan(demo.run(run_id), body)
 
 
 @router.post("/runs/{run_id}/demo/hill-climb")
 def demo_hill_climb(run_id: str, body: HillClimbBody, demo: DemoDep) -> Any:
     """One climb of f_i from the pose (Sec. 3.4): learned HC_i, sampling or the model."""
-    try:
-        d = demo.run(run_id)
-        return probes.hill_climb(d, body, body.unit, body.method, body.noise, body.seed)
-    except DemoError as exc:
-        return exc.response()
+    d = demo.run(run_id)
+    return probes.hill_climb(d, body, body.unit, body.method, body.noise, body.seed)
 
 
 @router.post("/runs/{run_id}/demo/tf")
 def demo_tf(run_id: str, body: TFBody, demo: DemoDep) -> Any:
     """One run of TF_ij from the pose, j = the winner there (Sec. 3.3)."""
-    try:
-        d = demo.run(run_id)
-        return probes.trajectory(d, body, body.action, body.method, body.noise, body.seed)
-    except DemoError as exc:
-        return exc.response()
+    d = demo.run(run_id)
+    return probes.trajectory(d, body, body.action, body.method, body.noise, body.seed)
 
 
 # -- A1 policy stepping --------------------------------------------------------------------
@@ -383,17 +366,11 @@ def demo_tf(run_id: str, body: TFBody, demo: DemoDep) -> Any:
 @router.post("/runs/{run_id}/demo/policy/reset")
 def policy_reset(run_id: str, demo: DemoDep, body: PolicyResetBody | None = None) -> Any:
     """A new demo session: the navigate run's saved agent at its task's start."""
-    try:
-        sess = policy.new_session(demo.run(run_id))
-    except DemoError as exc:
-        return exc.response()
+    sess = policy.new_session(demo.run(run_id))
     return policy.session_start(demo.keep_session(sess), sess)
 
 
 @router.post("/runs/{run_id}/demo/policy/step")
 def policy_step(run_id: str, body: PolicyStepBody, demo: DemoDep) -> Any:
     """ONE greedy high-level action of the saved agent (no learning), labelled."""
-    try:
-        return policy.step(demo.session(body.session, run_id))
-    except DemoError as exc:
-        return exc.response()
+    return policy.step(demo.session(body.session, run_id))

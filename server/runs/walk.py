@@ -22,7 +22,7 @@ from soda_lab.runs.base import (
 )
 
 from soda.learn.explore import DEFINITIONS as EXPLORE_DEFINITIONS
-from soda.learn.explore import ExploreConfig, Explorer, map_walk, random_actions
+from soda.learn.explore import HISTORY_KEYS, ExploreConfig, Explorer, map_walk, random_actions
 from soda.learn.features import top_n_indices
 from soda.learn.gng import HomeostaticGNG
 from soda.sim.grid import FREE
@@ -307,15 +307,7 @@ class ExploreRun(_RandomWalk):
         self.steps = self.explorer.steps
         h = self.explorer.history
         for k in range(self._records_sent, len(h["step"])):
-            for key in (
-                "units",
-                "edges",
-                "units_added",
-                "units_deleted",
-                "quantisation_error",
-                "growth_statistic",
-                "wall_s",
-            ):
+            for key in HISTORY_KEYS[1:]:  # every column but the step
                 self._metrics.append(
                     {"step": int(h["step"][k]), "episode": 0, "key": key, "value": h[key][k]}
                 )
