@@ -15,6 +15,7 @@ from soda.learn.features import (
     perceptual_neighbourhood,
     top_n,
     top_n_indices,
+    top_n_near,
     top_n_of,
     winner,
     winner_index,
@@ -189,3 +190,30 @@ def test_bounded_distance_is_sqdist_or_a_partial_sum_above_the_bound(seed, dim):
     for bound in (0.0, d / 3, d * 0.999):
         partial = sqdist_below(w, y, bound)
         assert bound < partial <= d
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    n_units=st.integers(1, 100),
+    dim=st.sampled_from([1, 3, 4, 7, 180]),
+    n=st.integers(1, 8),
+)
+def test_pruned_top_n_is_the_full_scan_from_any_guess(seed, n_units, dim, n):
+    """``top_n_near`` (triangle-inequality pruning against the n-th best) is
+    ``top_n_indices`` from any guess, exact ties and duplicate prototypes included."""
+    rng = np.random.default_rng(seed)
+    W = rng.integers(0, 4, (n_units, dim)).astype(np.float64) * 0.5  # many exact ties
+    W[: n_units // 3] = rng.random((n_units // 3, dim)) * 8.0
+    ids = rng.permutation(10 * n_units)[:n_units].astype(np.int64)
+    fm = FeatureMap(W, ids, 1.0)
+    out = np.empty(min(n, n_units), np.int64)
+    for trial in range(10):
+        y = W[rng.integers(n_units)] + (trial % 3) * rng.normal(0.0, 0.3, dim)
+        if trial % 4 == 3:
+            y = rng.integers(0, 4, dim).astype(np.float64) * 0.5
+        want = top_n_indices(fm.weights, fm.ids, y, n).tolist()
+        for guess in {0, n_units - 1, int(rng.integers(n_units)), want[0]}:
+            out[:] = -1
+            top_n_near(fm.weights, fm.ids, fm.unit_distances, fm.unit_order, y, n, guess, out)
+            assert out.tolist() == want

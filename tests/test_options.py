@@ -96,13 +96,29 @@ def test_percept_matches_feature_map(percept, tmaze):
     for k, pose in enumerate(sample_free_poses(tmaze, 40, 0.3, seed=3)):
         y = world.scan_at(tuple(pose), noise=True, step=k)
         j = int(fm.ids[k % fm.n_units])
-        for n in (1, 3, 5):
+        for n in (1, 3, 5, 3, 1):  # the last two from the memo of the same scan
             top, f = percept(y, n, percept.row(j))
             assert top == fm.top_n(y, n)
             assert f == pytest.approx(fm.activations(y)[percept.row(j)], rel=1e-12, abs=1e-300)
         assert percept.winner(y) == fm.winner(y)
     with pytest.raises(KeyError, match="no unit with id"):
         percept.row(10**9)
+
+
+def test_percept_memo_answers_only_the_same_scan(percept, tmaze):
+    """A scan that differs from the last one in any component (the last here) is scanned
+    anew: the memo never answers for another scan."""
+    fm = percept.features
+    y = BatchWorld(tmaze, seed=1).scan_at((2.0, 2.0, 0.3))
+    far = fm.weights[(percept.row(percept.winner(y)) + 1) % fm.n_units]
+    changed = 0
+    for b in (0, 90, y.size - 1):
+        y2 = y.copy()
+        y2[b:] = far[b:]  # components from b on replaced
+        assert percept(y, 4, 0)[0] == fm.top_n(y, 4)
+        assert percept(y2, 4, 0)[0] == fm.top_n(y2, 4)
+        changed += fm.top_n(y2, 4) != fm.top_n(y, 4)
+    assert changed  # a memo that answered y2 with y's Top-4 would fail
 
 
 # -- trajectory following ----------------------------------------------------------------------

@@ -28,6 +28,7 @@ can be called from other numba kernels (TF and HC options run one per primitive 
 Speed (plumbing): ``winner_near`` finds the same winner as ``winner_index`` while computing
 the distances of only the units the triangle inequality cannot rule out, starting from a
 guess (the previous step's winner); the compiled A0 episode uses it every primitive step.
+``top_n_near`` does the same for Top-n (the options' percept, ``options.Percept``).
 """
 
 from __future__ import annotations
@@ -136,6 +137,67 @@ def winner_near(W: np.ndarray, ids: np.ndarray, D: np.ndarray, y: np.ndarray, gu
 
 
 @njit(cache=True)
+def top_n_near(
+    W: np.ndarray,
+    ids: np.ndarray,
+    D: np.ndarray,
+    order: np.ndarray,
+    y: np.ndarray,
+    n: int,
+    guess: int,
+    out: np.ndarray,
+) -> None:
+    """``top_n_indices(W, ids, y, n)``, exactly, into ``out`` (min(n, len(W)),), skipping
+    units that cannot be among the n nearest.
+
+    ``D`` (n, n) holds the prototypes' distances (``FeatureMap.unit_distances``), ``order``
+    each row of ``D`` in increasing order (``FeatureMap.unit_order``); ``guess`` is a likely
+    winner (the previous step's), ``g``. The units are visited nearest to ``w_g`` first.
+    Once ``n`` are known, with ``d_n`` the n-th best distance so far, the triangle inequality
+    ``||y - w_i|| >= ||w_i - w_g|| - ||y - w_g||`` rules out every unit with ``||w_i - w_g||
+    > ||y - w_g|| + d_n``: it is strictly farther than the n-th best (which only gets
+    nearer), and so is every unit after it in ``order[g]``, so the scan stops there. The test
+    has ``winner_near``'s margin (``PRUNE_MARGIN``), far above rounding, so no unit that
+    could be in Top-n or tie with its last one is skipped. Of the units visited, most stop
+    part-way (``gng.sqdist_below`` against ``d_n^2``). Ties go to the smaller id, as in
+    ``top_n_of``: (distance, id) is a total order, so the order of the visits does not
+    matter.
+    """
+    m = W.shape[0]
+    n = min(n, m)
+    bd = np.empty(n, np.float64)
+    bi = out
+    d_g = sqdist(W[guess], y)
+    bd[0] = d_g
+    bi[0] = guess
+    cnt = 1
+    r_g = math.sqrt(d_g)
+    row = order[guess]
+    for k in range(m):
+        i = row[k]
+        if i == guess:
+            continue
+        if cnt == n:
+            reach = (r_g + math.sqrt(bd[n - 1])) * (1.0 + PRUNE_MARGIN) + 1e-12
+            if D[guess, i] > reach:
+                break  # order[g] is increasing: every later unit is ruled out too
+            di = sqdist_below(W[i], y, bd[n - 1])
+            if not _ranks_before(di, i, bd[n - 1], bi[n - 1], ids):
+                continue
+            j = n - 1
+        else:
+            di = sqdist(W[i], y)
+            j = cnt
+            cnt += 1
+        while j > 0 and _ranks_before(di, i, bd[j - 1], bi[j - 1], ids):
+            bd[j] = bd[j - 1]
+            bi[j] = bi[j - 1]
+            j -= 1
+        bd[j] = di
+        bi[j] = i
+
+
+@njit(cache=True)
 def _sqdists(W: np.ndarray, Y: np.ndarray) -> np.ndarray:
     """(N, n) squared distances between rows of Y (N, dim) and W (n, dim)."""
     out = np.empty((Y.shape[0], W.shape[0]), np.float64)
@@ -197,6 +259,14 @@ class FeatureMap:
         d = np.sqrt(_sqdists(self.weights, self.weights))
         d.setflags(write=False)
         return d
+
+    @cached_property
+    def unit_order(self) -> np.ndarray:
+        """(n_units, n_units) int64: row ``g`` lists the units by increasing ``||w_i - w_g||``
+        (ties by row; ``top_n_near``'s ``order``)."""
+        order = np.argsort(self.unit_distances, axis=1, kind="stable").astype(np.int64)
+        order.setflags(write=False)
+        return order
 
     @property
     def n_units(self) -> int:

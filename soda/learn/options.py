@@ -9,10 +9,12 @@ every step ``t`` they need, from the scan ``y_t`` alone,
     Top^n(y_t)       = <i_1, ..., i_n>                     the option's tabular state (Sec. 3.2)
     f_j(y_t)         = exp(-||w_j - y_t||^2 / sigma^2)     its pseudo-reward / k-Markov test (3.1)
 
-``Percept`` answers all three with one compiled scan over the prototypes of a frozen
+``Percept`` answers all three with one compiled call over the prototypes of a frozen
 ``FeatureMap`` (the GNG does not learn while options train, Sec. 5.1-5.2): Top-n by squared
-distance (same order and tie-break as ``features.top_n``), the winner as its first entry, and
-``f_j`` of the option's own feature only. Computing every ``f_k`` is never needed; the far
+distance (same order and tie-break as ``features.top_n``; ``features.top_n_near`` visits
+only the units the triangle inequality cannot rule out, and a scan equal to the last one
+is answered from a memo), the winner as its first entry, and ``f_j`` of the option's own
+feature only. Computing every ``f_k`` is never needed; the far
 units' ``exp`` would underflow to 0 in 180-D anyway, but ``f_j`` is evaluated exactly.
 
 ``OptionResult`` is what one run of an option did (steps, poses, the feature trace,
@@ -45,7 +47,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from soda.learn.features import FeatureMap, top_n_indices
+from soda.learn.features import FeatureMap, top_n_near
 from soda.learn.gng import HomeostaticGNG, sqdist
 from soda.sim.world import BatchWorld
 
@@ -203,19 +205,38 @@ def run_to_end(stepper: Callable[..., OptionSteps]) -> Callable[..., OptionResul
 def observe(
     W: np.ndarray,
     ids: np.ndarray,
+    D: np.ndarray,
+    order: np.ndarray,
     y: np.ndarray,
-    n: int,
     jrow: int,
     inv_sigma2: float,
     top_ids: np.ndarray,
+    memo_y: np.ndarray,
+    memo_rows: np.ndarray,
+    memo: np.ndarray,
 ) -> float:
-    """Top-n ids of ``y`` into ``top_ids`` (min(n, units),) and ``f`` of row ``jrow``.
+    """Top-n ids of ``y`` into ``top_ids`` (n = its length) and ``f`` of row ``jrow``.
 
-    ``top_ids[0]`` is the winner. One scan over ``W`` (n_units, dim) plus one distance.
+    ``top_ids[0]`` is the winner. Top-n is ``features.top_n_near``'s (exactly
+    ``top_n_indices``'), guessing the last winner; the memo (``memo_y`` the last scan,
+    ``memo_rows`` its Top-``memo[0]`` rows, ``memo[1]`` its winner's row) answers a scan equal
+    to the last one, component for component, without a scan (an option's start reads the
+    scan the decision before it read).
     """
-    rows = top_n_indices(W, ids, y, n)
-    for k in range(rows.shape[0]):
-        top_ids[k] = ids[rows[k]]
+    n = top_ids.shape[0]
+    hit = memo[0] >= n
+    if hit:
+        for b in range(y.shape[0]):
+            if y[b] != memo_y[b]:
+                hit = False
+                break
+    if not hit:
+        top_n_near(W, ids, D, order, y, n, memo[1], memo_rows[:n])
+        memo[0] = n
+        memo[1] = memo_rows[0]
+        memo_y[:] = y
+    for k in range(n):
+        top_ids[k] = ids[memo_rows[k]]
     return math.exp(-sqdist(W[jrow], y) * inv_sigma2)
 
 
@@ -244,6 +265,10 @@ class Percept:
         self.inv_sigma2 = 1.0 / (fm.sigma * fm.sigma)
         self._row = {int(u): k for k, u in enumerate(fm.ids.tolist())}
         self._bufs: dict[int, np.ndarray] = {}
+        self._near = (fm.unit_distances, fm.unit_order)
+        self._memo_y = np.full(fm.dim, np.nan)  # NaN equals nothing: the first scan misses
+        self._memo_rows = np.zeros(fm.n_units, np.int64)
+        self._memo = np.zeros(2, np.int64)
 
     def row(self, unit_id: int) -> int:
         """Row of a unit id in the weights (KeyError naming the id if absent)."""
@@ -263,7 +288,20 @@ class Percept:
     def __call__(self, y: np.ndarray, n: int, jrow: int) -> tuple[tuple[int, ...], float]:
         """(Top^n(y) as a tuple of ids, f of row ``jrow``). The winner is the first id."""
         buf = self.buffer(n)
-        f = observe(self.W, self.ids, y, n, jrow, self.inv_sigma2, buf)
+        D, order = self._near
+        f = observe(
+            self.W,
+            self.ids,
+            D,
+            order,
+            y,
+            jrow,
+            self.inv_sigma2,
+            buf,
+            self._memo_y,
+            self._memo_rows,
+            self._memo,
+        )
         return tuple(buf.tolist()), f
 
     def winner(self, y: np.ndarray) -> int:
