@@ -16,6 +16,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from soda.learn import sarsa as sarsa_mod
 from soda.learn.sarsa import (
     FORMAT_NAME,
     SarsaFormatError,
@@ -218,6 +219,21 @@ def test_sparse_traces_match_dense_sarsa_lambda(seed, lam, replacing, smdp):
         ag.update(s, a, r, s2, a2, discount=None if disc is None else disc[i])
     ref = dense_reference(trans, 6, 3, p, disc)
     np.testing.assert_allclose(as_dense(ag, 6), ref, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("replacing", [True, False])
+def test_more_live_traces_than_the_first_arrays_hold(replacing):
+    """Pruning off, 200 states x 3 actions: the live traces outgrow their first arrays
+    (``_INITIAL_TRACES``), which grow; Q is still Fig. 7.11's."""
+    p = SarsaParams(alpha=0.3, gamma=1.0, lambda_=1.0, replacing=replacing, trace_threshold=0.0)
+    trans = random_transitions(11, n=900, n_states=200, n_actions=3, p_end=0.0)
+    ag = SarsaLambda(3, p)
+    most = 0
+    for t in trans:
+        ag.update(*t)
+        most = max(most, ag.n_traces())
+    assert most > 2 * sarsa_mod._INITIAL_TRACES
+    np.testing.assert_allclose(as_dense(ag, 200), dense_reference(trans, 200, 3, p), rtol=1e-9)
 
 
 def test_long_decay_renormalises_exactly():

@@ -95,7 +95,7 @@ from soda.learn.high_level import (
 )
 from soda.learn.hill_climbing import HCOptions, HCParams
 from soda.learn.options import Percept, as_percept, drive, learner_seed
-from soda.learn.sarsa import SarsaLambda, SarsaParams, smdp_return
+from soda.learn.sarsa import SarsaLambda, SarsaParams, backup, smdp_return
 from soda.learn.trajectory_following import TFOptions, TFParams
 from soda.sim.env import NavTask
 from soda.sim.grid import OccupancyGrid
@@ -390,60 +390,6 @@ def _select(q, row, rng, eps):
 
 
 @njit(cache=True)
-def _backup(qf, k, target, terminal, d, alpha, thr, tk, tu, hm, sc):
-    """``SarsaLambda.update`` (replacing traces) on the flat table ``qf``; returns delta.
-
-    The traces live in ``tk`` (flat keys) and ``tu`` (e / scale) at positions
-    ``hm[0] .. hm[0] + hm[1] - 1`` in order of last visit, the scale in ``sc[0]``: the same
-    lazily-scaled ordered dict as ``SarsaLambda``, so every float is computed the same way.
-    """
-    delta = target - qf[k]
-    h = hm[0]
-    m = hm[1]
-    s = sc[0]
-    cap = tk.shape[0]
-    for p in range(h + m - 1, h - 1, -1):  # replacing: drop k, re-append at the end
-        if tk[p] == k:
-            for p2 in range(p, h + m - 1):
-                tk[p2] = tk[p2 + 1]
-                tu[p2] = tu[p2 + 1]
-            m -= 1
-            break
-    if h + m == cap:
-        for p in range(m):
-            tk[p] = tk[h + p]
-            tu[p] = tu[h + p]
-        h = 0
-    tk[h + m] = k
-    tu[h + m] = 1.0 / s
-    m += 1
-    coef = alpha * delta * s
-    for p in range(h, h + m):
-        qf[tk[p]] += coef * tu[p]
-    if terminal or d == 0.0:
-        h = 0
-        m = 0
-        s = 1.0
-    else:
-        s *= d
-        lim = thr / s
-        while m > 0 and tu[h] < lim:
-            h += 1
-            m -= 1
-        if m == 0:
-            s = 1.0
-            h = 0
-        elif s < 1e-150:
-            for p in range(h, h + m):
-                tu[p] *= s
-            s = 1.0
-    hm[0] = h
-    hm[1] = m
-    sc[0] = s
-    return delta
-
-
-@njit(cache=True)
 def _mark(seen, order, n_order, code):
     if not seen[code]:
         seen[code] = True
@@ -525,17 +471,19 @@ def _a0_step(ag, t, code, a):
             rec_poses[t, j] = poses[0, j]
     k = code * n_a + a
     if reached:
-        _backup(qf, k, r, True, 0.0, alpha, thr, tk, tu, hm, sc)
+        backup(qf, k, r, True, 0.0, alpha, thr, True, tk, tu, hm, sc)
         return code2, a, r, st, True, True
     _mark(seen, order, n_order, code2)
     if t == int(max_steps_f):  # truncation: bootstrap from the greedy action, clock untouched
         a2 = _select(q, code2, rng, 0.0)
-        _backup(qf, k, r + gamma * q[code2, a2], False, gamma * lam, alpha, thr, tk, tu, hm, sc)
+        backup(
+            qf, k, r + gamma * q[code2, a2], False, gamma * lam, alpha, thr, True, tk, tu, hm, sc
+        )
         return code2, a2, r, st, True, False
     eps = eps_inf + (eps0 - eps_inf) * 2.0 ** (-clock[0] / half_life)
     clock[0] += 1
     a2 = _select(q, code2, rng, eps)
-    _backup(qf, k, r + gamma * q[code2, a2], False, gamma * lam, alpha, thr, tk, tu, hm, sc)
+    backup(qf, k, r + gamma * q[code2, a2], False, gamma * lam, alpha, thr, True, tk, tu, hm, sc)
     if rec_poses.shape[0] > 0:
         rec_winners[t] = ids[wrow2]
         rec_actions[t] = a2

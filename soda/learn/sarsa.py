@@ -48,13 +48,15 @@ Implementation (plumbing, skippable):
 - ``Q`` is one ``(capacity, n_actions)`` float64 array that doubles when full; a dict maps a
   state to its row. A pair ``(row, action)`` is addressed by its flat index
   ``row * n_actions + action``, which survives the growth.
-- Traces are sparse: a dict from flat index to value, pruned below ``trace_threshold`` after
-  every decay, so a step costs O(live traces), about ``log(threshold) / log(gamma lambda)``
-  (88 for 0.9 and 1e-4), never O(states). To make the decay O(1) the dict stores
-  ``u = e / scale`` and the decay multiplies the one float ``scale``; the sweep of eq. 2.8 is
-  ``Q.flat[keys] += (alpha delta scale) * u``, vectorised. With replacing traces the dict is
-  kept in order of last visit, which is also increasing order of ``e`` (every trace decays
-  by the same factor), so pruning pops from the front only.
+- Traces are sparse: the flat indices ``tk`` and values ``tu`` of the live traces, in
+  order of last visit, pruned below ``trace_threshold`` after every decay, so a step costs
+  O(live traces), about ``log(threshold) / log(gamma lambda)`` (88 for 0.9 and 1e-4), never
+  O(states). To make the decay O(1) they store ``u = e / scale`` and the decay multiplies
+  the one float ``scale``; the sweep of eq. 2.8 is ``Q[k] += (alpha delta scale) * u`` for
+  every live ``k``. With replacing traces the order of last visit is also increasing order
+  of ``e`` (every trace decays by the same factor), so pruning drops from the front only.
+  One compiled function, ``backup``, does the whole update; the compiled A0 navigation
+  episode calls it too.
 - A terminal backup (``a_next=None``) ends the episode and clears the traces, so a missing
   ``start_episode`` cannot leak credit into the next episode. Traces are not saved.
 """
@@ -71,6 +73,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 import soda
 
@@ -78,6 +81,7 @@ FORMAT_NAME = "soda-sarsa"
 FORMAT_VERSION = 1
 
 _INITIAL_ROWS = 64
+_INITIAL_TRACES = 128
 # Renormalise the lazily-decayed traces before ``1 / scale`` can overflow (plumbing).
 _MIN_SCALE = 1e-150
 
@@ -167,6 +171,78 @@ def smdp_return(rewards: Sequence[float], gamma: float) -> tuple[float, float]:
     return rho, g_i
 
 
+@njit(cache=True)
+def backup(qf, k, target, terminal, d, alpha, thr, replacing, tk, tu, hm, sc):
+    """One backup (eq. 2.5-2.8) of the pair with flat index ``k`` on the flat table ``qf``
+    towards ``target``; returns delta = target - Q.
+
+    The live traces are ``tk`` (flat indices) and ``tu`` (e / scale) at positions ``hm[0]
+    .. hm[0] + hm[1] - 1``, in order of last visit; the scale is ``sc[0]``; the arrays need
+    room for one more trace (``hm[1] < len(tk)``). ``terminal`` or ``d = discount * lambda
+    = 0`` clears the traces afterwards; else they decay by ``d`` and those below ``thr``
+    are dropped. ``replacing``: ``e(k) = 1`` (moved to the end), else ``e(k) += 1``.
+    """
+    delta = target - qf[k]
+    h = hm[0]
+    m = hm[1]
+    s = sc[0]
+    cap = tk.shape[0]
+    found = -1
+    for p in range(h + m - 1, h - 1, -1):
+        if tk[p] == k:
+            found = p
+            break
+    if found >= 0 and not replacing:
+        tu[found] += 1.0 / s
+    else:
+        if found >= 0:  # replacing: drop k, re-append it at the end
+            for p2 in range(found, h + m - 1):
+                tk[p2] = tk[p2 + 1]
+                tu[p2] = tu[p2 + 1]
+            m -= 1
+        if h + m == cap:
+            for p in range(m):
+                tk[p] = tk[h + p]
+                tu[p] = tu[h + p]
+            h = 0
+        tk[h + m] = k
+        tu[h + m] = 1.0 / s
+        m += 1
+    coef = alpha * delta * s
+    for p in range(h, h + m):
+        qf[tk[p]] += coef * tu[p]
+    if terminal or d == 0.0:
+        h = 0
+        m = 0
+        s = 1.0
+    else:
+        s *= d
+        lim = thr / s
+        if replacing:  # oldest first is smallest first: drop from the front
+            while m > 0 and tu[h] < lim:
+                h += 1
+                m -= 1
+        else:
+            kept = 0
+            for p in range(h, h + m):
+                if tu[p] >= lim:
+                    tk[h + kept] = tk[p]
+                    tu[h + kept] = tu[p]
+                    kept += 1
+            m = kept
+        if m == 0:
+            s = 1.0
+            h = 0
+        elif s < _MIN_SCALE:
+            for p in range(h, h + m):
+                tu[p] *= s
+            s = 1.0
+    hm[0] = h
+    hm[1] = m
+    sc[0] = s
+    return delta
+
+
 class SarsaLambda:
     """Tabular Sarsa(lambda) over hashed states (see the module docstring for the rules).
 
@@ -197,8 +273,10 @@ class SarsaLambda:
         self._states: list[Hashable] = []
         self._q = np.empty((_INITIAL_ROWS, self.n_actions), np.float64)
         self._qf = self._q.reshape(-1)  # flat view, refreshed when _q grows
-        self._tr: dict[int, float] = {}  # flat index -> e / scale
-        self._scale = 1.0
+        self._tk = np.zeros(_INITIAL_TRACES, np.int64)  # live traces (``backup``)
+        self._tu = np.zeros(_INITIAL_TRACES, np.float64)
+        self._hm = np.zeros(2, np.int64)  # first position, count
+        self._sc = np.ones(1)  # scale
         # Hot-path copies of the parameters (plumbing: avoids attribute chains per step).
         p = self.params
         self._alpha = float(p.alpha)
@@ -250,17 +328,19 @@ class SarsaLambda:
 
     def start_episode(self) -> None:
         """Clear the eligibility traces (the table and the epsilon clock are kept)."""
-        self._tr.clear()
-        self._scale = 1.0
+        self._hm[:] = 0
+        self._sc[0] = 1.0
 
     def n_traces(self) -> int:
         """Number of live (non-zero, above-threshold) eligibility traces."""
-        return len(self._tr)
+        return int(self._hm[1])
 
     def traces(self) -> dict[tuple[Hashable, int], float]:
         """``{(state, action): e(state, action)}`` for every live trace (for inspection)."""
-        n, sc = self.n_actions, self._scale
-        return {(self._states[k // n], k % n): u * sc for k, u in self._tr.items()}
+        n, sc = self.n_actions, float(self._sc[0])
+        h, m = self._hm.tolist()
+        keys, us = self._tk[h : h + m].tolist(), self._tu[h : h + m].tolist()
+        return {(self._states[k // n], k % n): u * sc for k, u in zip(keys, us, strict=True)}
 
     # -- acting -------------------------------------------------------------------------
 
@@ -341,53 +421,31 @@ class SarsaLambda:
             if row2 is None:
                 row2 = self._add_row(s_next)
             target = r + g * self._qf.item(row2 * n + a_next)
-        qf = self._qf  # after any growth above
-        k = row * n + a
-        delta = target - qf.item(k)
+        m = int(self._hm[1])
+        if m + 1 >= self._tk.shape[0]:  # room for one more trace
+            self._grow_traces()
+        return backup(
+            self._qf,  # after any growth above
+            row * n + a,
+            target,
+            a_next is None,
+            g * self._lambda,
+            self._alpha,
+            self._thr,
+            self._replacing,
+            self._tk,
+            self._tu,
+            self._hm,
+            self._sc,
+        )
 
-        tr, sc = self._tr, self._scale
-        if self._replacing:
-            if k in tr:
-                del tr[k]  # re-insert at the end: dict order stays the order of last visit
-            tr[k] = 1.0 / sc
-        else:
-            tr[k] = tr.get(k, 0.0) + 1.0 / sc
-        coef = self._alpha * delta * sc
-        if len(tr) == 1:
-            qf[k] += coef * tr[k]
-        else:
-            m = len(tr)
-            keys = np.fromiter(tr.keys(), np.intp, m)
-            qf[keys] += coef * np.fromiter(tr.values(), np.float64, m)
-
-        if a_next is None:
-            tr.clear()
-            self._scale = 1.0
-            return delta
-        d = g * self._lambda
-        if d == 0.0:
-            tr.clear()
-            self._scale = 1.0
-            return delta
-        sc *= d
-        lim = self._thr / sc
-        if self._replacing:
-            # Oldest first is smallest first: pop from the front until one survives.
-            while tr:
-                k0 = next(iter(tr))
-                if tr[k0] >= lim:
-                    break
-                del tr[k0]
-        elif any(u < lim for u in tr.values()):
-            self._tr = tr = {kk: u for kk, u in tr.items() if u >= lim}
-        if not tr:
-            sc = 1.0
-        elif sc < _MIN_SCALE:
-            for kk in tr:
-                tr[kk] *= sc
-            sc = 1.0
-        self._scale = sc
-        return delta
+    def _grow_traces(self) -> None:
+        h, m = self._hm.tolist()
+        size = 2 * self._tk.shape[0]
+        tk, tu = np.zeros(size, np.int64), np.zeros(size, np.float64)
+        tk[:m], tu[:m] = self._tk[h : h + m], self._tu[h : h + m]
+        self._tk, self._tu = tk, tu
+        self._hm[0] = 0
 
     # -- persistence (plumbing) ---------------------------------------------------------
 
