@@ -91,6 +91,7 @@ from soda.learn.options import (
     KIND_HC,
     KIND_HC_MODEL,
     KIND_HC_SAMPLING,
+    MotorCommands,
     OptionResult,
     OptionSteps,
     Percept,
@@ -238,6 +239,7 @@ class HillClimbing:
         self.feature = int(feature)
         self._irow = self.percept.row(self.feature)
         self.actions = np.asarray(a0, dtype=np.float64)
+        self._commands = MotorCommands(self.actions)
         self.learner = SarsaLambda(len(self.actions), self.params.sarsa_params(), seed=seed)
         self.episodes = 0
 
@@ -288,7 +290,7 @@ class HillClimbing:
         p = self.params
         percept, n, irow, i = self.percept, p.top_n, self._irow, self.feature
         sarsa = self.learner
-        vel = world.motor.velocities(self.actions)[:, None, :]  # (4, 1, 2)
+        vel = self._commands(world.motor)  # (4, 1, 2)
         c_w, c_stop, c_r1, c_r2 = p.c_w, p.c_stop, p.c_r1, p.c_r2
         signed, end_on_exit = p.stop == "signed", p.end_on_exit
         stall_ok = p.stop_when_stalled

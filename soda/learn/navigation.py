@@ -544,11 +544,14 @@ class GoalWatch:
         res = self._world.step(commands)
         self.n_steps += 1
         p = res.poses
-        reached = math.hypot(p[0, 0] - self._gx, p[0, 1] - self._gy) <= self._radius
-        stall = bool(res.stall[0])
-        self.n_stalls += stall
+        x, y = p[0, :2].tolist()
+        reached = math.hypot(x - self._gx, y - self._gy) <= self._radius
         r_goal, r_step, r_stall = self._r
-        self.rewards.append(r_goal if reached else (r_stall if stall else r_step))
+        if res.stall[0]:
+            self.n_stalls += 1
+            self.rewards.append(r_goal if reached else r_stall)
+        else:
+            self.rewards.append(r_goal if reached else r_step)
         if self.trail is not None:
             self.trail.append(p[0].copy())
         if reached:
@@ -779,7 +782,7 @@ class NavigationAgent:
             s = self.state()
             a = self.decide(s, greedy=True)
             start = watch.n_steps
-            d = drive(self.act_steps(a, watch, learn=False))
+            d = drive(self.act_steps(a, watch, learn=False, state=s))
             total += sum(d.rewards)
             log.add(start, s[-1], a, -1 if d.progress is None else d.progress.hc_start)
             if watch.reached or watch.n_steps >= task.max_steps:
@@ -798,10 +801,16 @@ class NavigationAgent:
         return drive(self.act_steps(a, watch, learn=learn)), watch
 
     def act_steps(
-        self, a: int, watch: GoalWatch, *, learn: bool = True
+        self,
+        a: int,
+        watch: GoalWatch,
+        *,
+        learn: bool = True,
+        state: tuple[int, ...] | None = None,
     ) -> Generator[Any, None, Decision]:
-        """``act`` as a stepper over a given watch (its ``rewards`` are reset first)."""
-        s = self.state()
+        """``act`` as a stepper over a given watch (its ``rewards`` are reset first);
+        ``state``: the current state when the caller already has it."""
+        s = self.state() if state is None else state
         watch.rewards = []
         outcome = prog = None
         if self.actions is None:
@@ -835,7 +844,7 @@ class NavigationAgent:
         self.stats.end_episode()
         while True:
             start = watch.n_steps
-            d = yield from self.act_steps(a, watch, learn=True)
+            d = yield from self.act_steps(a, watch, learn=True, state=s)
             log.add(start, s[-1], a, -1 if d.progress is None else d.progress.hc_start)
             decisions += 1
             total += sum(d.rewards)

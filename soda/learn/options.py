@@ -309,6 +309,22 @@ class Percept:
         return self(y, 1, 0)[0][0]
 
 
+class MotorCommands:
+    """An option's motor vectors (n, 2) as commands (n, 1, 2) of (v m/s, w rad/s) for a
+    world's motor basis, computed once per basis (plumbing: an option runs many times)."""
+
+    def __init__(self, actions: np.ndarray) -> None:
+        self.actions = actions
+        self._motor: Any = None
+        self._vel = np.empty((0, 1, 2))
+
+    def __call__(self, motor: Any) -> np.ndarray:
+        if motor is not self._motor:
+            self._vel = motor.velocities(self.actions)[:, None, :]
+            self._motor = motor
+        return self._vel
+
+
 def as_percept(features: Percept | FeatureMap | HomeostaticGNG) -> Percept:
     """``features`` itself if already a ``Percept``, else a new one over it."""
     return features if isinstance(features, Percept) else Percept(features)

@@ -54,6 +54,7 @@ from soda.learn.options import (
     CAUSE_WINNER_CHANGED,
     KIND_TF,
     KIND_TF_MACRO,
+    MotorCommands,
     OptionResult,
     OptionSteps,
     Percept,
@@ -176,6 +177,7 @@ class TrajectoryFollowing:
         self.feature = int(feature)
         self._jrow = self.percept.row(self.feature)
         self.actions = tf_actions(self.action, self.params.c_tf, a0)
+        self._commands = MotorCommands(self.actions)
         self.learner = SarsaLambda(len(self.actions), self.params.sarsa_params(), seed=seed)
         self.episodes = 0
 
@@ -222,7 +224,7 @@ class TrajectoryFollowing:
         p = self.params
         percept, n, jrow, j = self.percept, p.top_n, self._jrow, self.feature
         sarsa = self.learner
-        vel = world.motor.velocities(self.actions)[:, None, :]  # (3, 1, 2) v m/s, w rad/s
+        vel = self._commands(world.motor)  # (3, 1, 2) v m/s, w rad/s
         start_pose = world.poses[0].copy()
         state, f = percept(world.ranges[0], n, jrow)
         trace, winners = [f], [state[0]]
