@@ -135,7 +135,7 @@ class HighLevelActions:
         j = self.percept.winner(world.ranges[0])
         prog.phase, prog.option = "TF", ("tf", int(i), int(j))
         tf_res = yield from _counted(
-            self.tf.option(i, j).steps(world, learn=learn, record_poses=record_poses), prog
+            self.tf.steps(world, i, learn=learn, record_poses=record_poses), prog
         )
         prog.tf = tf_res
         if self.hc_method is HC_NONE:
@@ -144,7 +144,7 @@ class HighLevelActions:
         prog.phase, prog.hc_start = "HC", prog.steps
         if self.hc is not None:
             prog.option = ("hc", k)
-            hc_steps = self.hc.option(k).steps(world, learn=learn, record_poses=record_poses)
+            hc_steps = self.hc.steps(world, learn=learn, record_poses=record_poses)
         else:
             prog.option = ("hc_sampling", k)
             hc_steps = sampling_hc_steps(
