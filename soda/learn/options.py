@@ -265,7 +265,7 @@ class Percept:
         self.inv_sigma2 = 1.0 / (fm.sigma * fm.sigma)
         self._row = {int(u): k for k, u in enumerate(fm.ids.tolist())}
         self._bufs: dict[int, np.ndarray] = {}
-        self._near = (fm.unit_distances, fm.unit_order)
+        self._D, self._order = fm.unit_distances, fm.unit_order  # ``top_n_near``'s
         self._memo_y = np.full(fm.dim, np.nan)  # NaN equals nothing: the first scan misses
         self._memo_rows = np.zeros(fm.n_units, np.int64)
         self._memo = np.zeros(2, np.int64)
@@ -287,13 +287,14 @@ class Percept:
 
     def __call__(self, y: np.ndarray, n: int, jrow: int) -> tuple[tuple[int, ...], float]:
         """(Top^n(y) as a tuple of ids, f of row ``jrow``). The winner is the first id."""
-        buf = self.buffer(n)
-        D, order = self._near
+        buf = self._bufs.get(n)
+        if buf is None:
+            buf = self.buffer(n)
         f = observe(
             self.W,
             self.ids,
-            D,
-            order,
+            self._D,
+            self._order,
             y,
             jrow,
             self.inv_sigma2,
