@@ -261,6 +261,26 @@ def test_rollout_equals_step_by_step():
     assert np.array_equal(scans.astype(np.float32), record)
 
 
+def test_step_reads_the_seed_and_the_noise_switches_of_the_moment():
+    """``step`` passes the world's seed and noise switches on every call (a checkpoint
+    restores the seed by assignment): a world given a new seed steps like one built with it."""
+    grid = random_rooms(2)
+    rng = np.random.default_rng(1)
+    start = free_poses(BatchWorld(grid), rng, 1)
+    a = BatchWorld(grid, seed=4)
+    a.reset(start)
+    a.step(a.motor.velocities(A0[[0]]))
+    a.seed, a.laser_noise = 7, False
+    b = BatchWorld(grid, seed=7, laser_noise=False)
+    b.reset(a.poses.copy())
+    b.steps[:] = a.steps
+    for act in rng.integers(0, 4, 30):
+        ra = a.step(a.motor.velocities(A0[[act]]))
+        rb = b.step(b.motor.velocities(A0[[act]]))
+        assert np.array_equal(ra.poses, rb.poses) and np.array_equal(ra.ranges, rb.ranges)
+    assert np.array_equal(a.ranges[0], a.scan_at(tuple(a.poses[0])))  # no range noise now
+
+
 def test_compiled_step_matches_numpy_reference():
     grid = random_rooms(9)
     world = BatchWorld(grid, seed=21)

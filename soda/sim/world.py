@@ -20,7 +20,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.experimental import structref
 
 from soda.sim.geometry import WallGeometry, default_scan_kernel, wall_geometry
 from soda.sim.grid import OccupancyGrid
@@ -100,6 +101,47 @@ def step_batch(
             ranges_out[k],
         )
         steps[k] += 1
+
+
+@structref.register
+class _KernelArgsType(types.StructRef):
+    """numba's type of ``_KernelArgs``."""
+
+    def preprocess_fields(self, fields):
+        return tuple((name, types.unliteral(t)) for name, t in fields)
+
+
+class _KernelArgs(structref.StructRefProxy):
+    """A world's arrays and layouts that ``step_batch`` reads and writes, as one object
+    (plumbing: numba's dispatcher then unboxes one argument per call from Python instead of
+    some 25 arrays in nested tuples, which cost about as much as the step itself)."""
+
+
+structref.define_proxy(_KernelArgs, _KernelArgsType, ["args"])
+
+
+@njit(cache=True)
+def _step_packed(packed, seed, commands, motor_noise, laser_noise):
+    """``step_batch`` on the arrays of ``packed`` (a ``_KernelArgs``)."""
+    a = packed.args
+    step_batch(
+        a[0],
+        a[1],
+        a[2],
+        seed,
+        commands,
+        motor_noise,
+        laser_noise,
+        a[3],
+        a[4],
+        a[5],
+        a[6],
+        a[7],
+        a[8],
+        a[9],
+        a[10],
+        a[11],
+    )
 
 
 @njit(cache=True)
@@ -207,10 +249,12 @@ class BatchWorld:
         if ids.shape != (n_robots,):
             raise ValueError(f"robot_ids must have shape ({n_robots},), got {ids.shape}")
         self.robot_ids = ids.astype(np.int64)
+        # The state arrays are updated in place by the kernels, never rebound.
         self.poses = np.zeros((n_robots, 3))
         self.steps = np.zeros(n_robots, dtype=np.int64)
         self.ranges = np.zeros((n_robots, self.laser.n_beams))
         self.stall = np.zeros(n_robots, dtype=np.bool_)
+        self._packed: _KernelArgs | None = None  # ``step``'s, built on its first call
 
     # -- state -------------------------------------------------------------------------
     def overlaps(self, xy: np.ndarray) -> np.ndarray:
@@ -255,21 +299,22 @@ class BatchWorld:
     def step(self, commands: np.ndarray) -> StepResult:
         """One step with physical commands (K, 2) [v m/s, w rad/s]."""
         commands = np.ascontiguousarray(commands, dtype=np.float64).reshape(self.n_robots, 2)
-        step_batch(
-            self.poses,
-            self.steps,
-            self.robot_ids,
-            self.seed,
-            commands,
-            self.motor_noise,
-            self.laser_noise,
-            self._robot_args,
-            self._laser_args,
-            *self._grid_args,
-            self._geo,
-            self.ranges,
-            self.stall,
-        )
+        packed = self._packed
+        if packed is None:
+            packed = self._packed = _KernelArgs(
+                (
+                    self.poses,
+                    self.steps,
+                    self.robot_ids,
+                    self._robot_args,
+                    self._laser_args,
+                    *self._grid_args,
+                    self._geo,
+                    self.ranges,
+                    self.stall,
+                )
+            )
+        _step_packed(packed, self.seed, commands, self.motor_noise, self.laser_noise)
         return StepResult(self.ranges, self.stall, self.poses)
 
     def rollout(self, velocities: np.ndarray, record: bool = False) -> np.ndarray | None:
