@@ -254,7 +254,9 @@ class BatchWorld:
         self.steps = np.zeros(n_robots, dtype=np.int64)
         self.ranges = np.zeros((n_robots, self.laser.n_beams))
         self.stall = np.zeros(n_robots, dtype=np.bool_)
-        self._packed: _KernelArgs | None = None  # ``step``'s, built on its first call
+        # ``step``'s arguments, built on its first call (numba compiles the constructor
+        # once per process: about 0.5 s, docs/benchmarks.md).
+        self._packed: _KernelArgs | None = None
 
     # -- state -------------------------------------------------------------------------
     def overlaps(self, xy: np.ndarray) -> np.ndarray:
