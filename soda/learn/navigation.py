@@ -95,7 +95,7 @@ from soda.learn.high_level import (
 )
 from soda.learn.hill_climbing import HCOptions, HCParams
 from soda.learn.options import Percept, as_percept, drive, learner_seed
-from soda.learn.sarsa import SarsaLambda, SarsaParams, smdp_return
+from soda.learn.sarsa import SarsaLambda, SarsaParams, backup, smdp_return
 from soda.learn.trajectory_following import TFOptions, TFParams
 from soda.sim.env import NavTask
 from soda.sim.grid import OccupancyGrid
@@ -390,60 +390,6 @@ def _select(q, row, rng, eps):
 
 
 @njit(cache=True)
-def _backup(qf, k, target, terminal, d, alpha, thr, tk, tu, hm, sc):
-    """``SarsaLambda.update`` (replacing traces) on the flat table ``qf``; returns delta.
-
-    The traces live in ``tk`` (flat keys) and ``tu`` (e / scale) at positions
-    ``hm[0] .. hm[0] + hm[1] - 1`` in order of last visit, the scale in ``sc[0]``: the same
-    lazily-scaled ordered dict as ``SarsaLambda``, so every float is computed the same way.
-    """
-    delta = target - qf[k]
-    h = hm[0]
-    m = hm[1]
-    s = sc[0]
-    cap = tk.shape[0]
-    for p in range(h + m - 1, h - 1, -1):  # replacing: drop k, re-append at the end
-        if tk[p] == k:
-            for p2 in range(p, h + m - 1):
-                tk[p2] = tk[p2 + 1]
-                tu[p2] = tu[p2 + 1]
-            m -= 1
-            break
-    if h + m == cap:
-        for p in range(m):
-            tk[p] = tk[h + p]
-            tu[p] = tu[h + p]
-        h = 0
-    tk[h + m] = k
-    tu[h + m] = 1.0 / s
-    m += 1
-    coef = alpha * delta * s
-    for p in range(h, h + m):
-        qf[tk[p]] += coef * tu[p]
-    if terminal or d == 0.0:
-        h = 0
-        m = 0
-        s = 1.0
-    else:
-        s *= d
-        lim = thr / s
-        while m > 0 and tu[h] < lim:
-            h += 1
-            m -= 1
-        if m == 0:
-            s = 1.0
-            h = 0
-        elif s < 1e-150:
-            for p in range(h, h + m):
-                tu[p] *= s
-            s = 1.0
-    hm[0] = h
-    hm[1] = m
-    sc[0] = s
-    return delta
-
-
-@njit(cache=True)
 def _mark(seen, order, n_order, code):
     if not seen[code]:
         seen[code] = True
@@ -525,17 +471,19 @@ def _a0_step(ag, t, code, a):
             rec_poses[t, j] = poses[0, j]
     k = code * n_a + a
     if reached:
-        _backup(qf, k, r, True, 0.0, alpha, thr, tk, tu, hm, sc)
+        backup(qf, k, r, True, 0.0, alpha, thr, True, tk, tu, hm, sc)
         return code2, a, r, st, True, True
     _mark(seen, order, n_order, code2)
     if t == int(max_steps_f):  # truncation: bootstrap from the greedy action, clock untouched
         a2 = _select(q, code2, rng, 0.0)
-        _backup(qf, k, r + gamma * q[code2, a2], False, gamma * lam, alpha, thr, tk, tu, hm, sc)
+        backup(
+            qf, k, r + gamma * q[code2, a2], False, gamma * lam, alpha, thr, True, tk, tu, hm, sc
+        )
         return code2, a2, r, st, True, False
     eps = eps_inf + (eps0 - eps_inf) * 2.0 ** (-clock[0] / half_life)
     clock[0] += 1
     a2 = _select(q, code2, rng, eps)
-    _backup(qf, k, r + gamma * q[code2, a2], False, gamma * lam, alpha, thr, tk, tu, hm, sc)
+    backup(qf, k, r + gamma * q[code2, a2], False, gamma * lam, alpha, thr, True, tk, tu, hm, sc)
     if rec_poses.shape[0] > 0:
         rec_winners[t] = ids[wrow2]
         rec_actions[t] = a2
@@ -596,11 +544,14 @@ class GoalWatch:
         res = self._world.step(commands)
         self.n_steps += 1
         p = res.poses
-        reached = math.hypot(p[0, 0] - self._gx, p[0, 1] - self._gy) <= self._radius
-        stall = bool(res.stall[0])
-        self.n_stalls += stall
+        x, y = p[0, :2].tolist()
+        reached = math.hypot(x - self._gx, y - self._gy) <= self._radius
         r_goal, r_step, r_stall = self._r
-        self.rewards.append(r_goal if reached else (r_stall if stall else r_step))
+        if res.stall[0]:
+            self.n_stalls += 1
+            self.rewards.append(r_goal if reached else r_stall)
+        else:
+            self.rewards.append(r_goal if reached else r_step)
         if self.trail is not None:
             self.trail.append(p[0].copy())
         if reached:
@@ -831,7 +782,7 @@ class NavigationAgent:
             s = self.state()
             a = self.decide(s, greedy=True)
             start = watch.n_steps
-            d = drive(self.act_steps(a, watch, learn=False))
+            d = drive(self.act_steps(a, watch, learn=False, state=s))
             total += sum(d.rewards)
             log.add(start, s[-1], a, -1 if d.progress is None else d.progress.hc_start)
             if watch.reached or watch.n_steps >= task.max_steps:
@@ -850,10 +801,16 @@ class NavigationAgent:
         return drive(self.act_steps(a, watch, learn=learn)), watch
 
     def act_steps(
-        self, a: int, watch: GoalWatch, *, learn: bool = True
+        self,
+        a: int,
+        watch: GoalWatch,
+        *,
+        learn: bool = True,
+        state: tuple[int, ...] | None = None,
     ) -> Generator[Any, None, Decision]:
-        """``act`` as a stepper over a given watch (its ``rewards`` are reset first)."""
-        s = self.state()
+        """``act`` as a stepper over a given watch (its ``rewards`` are reset first);
+        ``state``: the current state when the caller already has it."""
+        s = self.state() if state is None else state
         watch.rewards = []
         outcome = prog = None
         if self.actions is None:
@@ -887,7 +844,7 @@ class NavigationAgent:
         self.stats.end_episode()
         while True:
             start = watch.n_steps
-            d = yield from self.act_steps(a, watch, learn=True)
+            d = yield from self.act_steps(a, watch, learn=True, state=s)
             log.add(start, s[-1], a, -1 if d.progress is None else d.progress.hc_start)
             decisions += 1
             total += sum(d.rewards)
