@@ -356,6 +356,36 @@ def test_policy_steps_one_high_level_action_at_a_time(client, runs):
     assert first.json()["poses"] == rows[0]["poses"]
 
 
+def test_places_paths_and_gateways_of_an_a1_policy(client, runs):
+    """The A2 overlay (Sec. 7.2.2): gateways begin or end runs of long actions, every segment
+    joins a gateway to a gateway (or the goal), every gateway belongs to one place, and the
+    poses are the API's; a run without A1 actions is a 409 that says why."""
+    rid = runs["navigate"]
+    r = client.get(f"/api/runs/{rid}/demo/places")
+    assert r.status_code == 200, r.text
+    doc = r.json()
+    assert doc["episodes"] == 5 and 0 <= doc["successes"] <= 5
+    split = doc["split"]
+    assert split["short_centre_steps"] <= split["long_centre_steps"]
+    gates = {g["winner"]: g for g in doc["gateways"]}
+    assert gates, "a policy of many A1 actions has gateways"
+    info = client.get(f"/api/runs/{rid}/demo").json()
+    xmin, xmax, ymin, ymax = info["map"]["extent"]
+    for g in gates.values():
+        assert g["begins"] + g["ends"] >= 1
+        assert set(g["pose"]) == {"x", "y", "theta_deg"}
+        assert xmin <= g["pose"]["x"] <= xmax and ymin <= g["pose"]["y"] <= ymax
+    for p in doc["paths"]:
+        assert p["start"] in gates and (p["end"] == "goal" or p["end"] in gates)
+        assert p["traversals"] >= 1 and all(len(row) == 3 for row in p["poses"])
+    for w in gates:  # each gateway belongs to exactly one place
+        assert sum(w in q["states"] for q in doc["places"]) == 1, w
+    assert client.get(f"/api/runs/{rid}/demo/places").json() == doc  # kept, not rebuilt
+    for other in ("explore", "options"):
+        bad = client.get(f"/api/runs/{runs[other]}/demo/places")
+        assert bad.status_code == 409 and "A1 Navigate run" in bad.json()["message"]
+
+
 # -- bad input --------------------------------------------------------------------------------
 
 

@@ -5,6 +5,7 @@
 import { api } from "./api.js";
 import { classroom } from "./classroom.js"; // the player, run to goal, show me, presentation mode
 import { drawLaserFan, drawRobot as drawRobotDisc, gridImage } from "./mapview.js";
+import { places } from "./places.js"; // the A2 overlay: places, paths and gateways
 
 (() => {
 
@@ -115,6 +116,7 @@ import { drawLaserFan, drawRobot as drawRobotDisc, gridImage } from "./mapview.j
     S.lastOption = null;
     S.path = null;
     S.policy = { session: null, rows: [], done: false, start: null };
+    places.forRun(id, () => draw());
     renderPolicy();
     $("#option-result").hidden = true;
     clearTrace();
@@ -261,6 +263,7 @@ import { drawLaserFan, drawRobot as drawRobotDisc, gridImage } from "./mapview.j
       g.stroke();
     }
     drawTargets(g);
+    places.draw(g, toPx);
     drawPolicyPaths(g);
     let pose = S.robot;
     if (uptoPose !== undefined && S.path) {
@@ -1101,6 +1104,7 @@ import { drawLaserFan, drawRobot as drawRobotDisc, gridImage } from "./mapview.j
   S.tour = TOUR;
 
   $("#run-select").addEventListener("change", (e) => selectRun(e.target.value));
+  places.wire();
   // What classroom.js's tour "show me", run-to-goal and presentation mode drive.
   window.demoActions = { selectRun, selectUnit, placeRobot, runOption, policyReset, policyStep, showTour, draw, setOverlay: (mode) => $(`#overlay-mode button[data-overlay="${mode}"]`).click() };
   policyButtons();

@@ -22,6 +22,8 @@ counter-clockwise from +x; lists of poses are rows ``[x, y, theta_deg]``)::
                                             stopped, and a noise-free local-maximum check
     POST /api/runs/{id}/demo/tf             {x, y, theta_deg, action, method: learned|open_loop,
                                             noise, seed}: one TF_ij run (j = the winner there)
+    GET  /api/runs/{id}/demo/places         A1 navigate runs: A2 places, path segments and
+                                            gateways (Sec. 7.2.2) of the learned policy
     POST /api/runs/{id}/demo/policy/reset   navigate runs (A1 or TF agents): a demo session at
                                             the task's start -> {"session", ...}
     POST /api/runs/{id}/demo/policy/step    {session}: ONE greedy high-level action, labelled
@@ -48,7 +50,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from fastapi import APIRouter, Depends, Query, Request
 from pydantic import BaseModel, Field
-from soda_lab.demo import policy, probes
+from soda_lab.demo import places, policy, probes
 from soda_lab.demo.runs import (
     DEMO_KINDS,
     DEMO_STATUSES,
@@ -358,6 +360,15 @@ def demo_tf(run_id: str, body: TFBody, demo: DemoDep) -> Any:
     """One run of TF_ij from the pose, j = the winner there (Sec. 3.3)."""
     d = demo.run(run_id)
     return probes.trajectory(d, body, body.action, body.method, body.noise, body.seed)
+
+
+@router.get("/runs/{run_id}/demo/places")
+def demo_places(run_id: str, demo: DemoDep) -> Any:
+    """A2 places, path segments and gateways (Sec. 7.2.2) of an A1 navigate run's learned
+    policy, for the map (``soda_lab.demo.places``)."""
+    d = demo.run(run_id)
+    stamp = (d.agent_dir / "agent.json").stat().st_mtime if d.agent_dir else None
+    return demo.answer(("places", run_id, d.stamp, stamp), lambda: places.places_of(d))
 
 
 # -- A1 policy stepping --------------------------------------------------------------------

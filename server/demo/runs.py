@@ -173,6 +173,7 @@ class DemoLab:
         self._runs: OrderedDict[str, RunDemo] = OrderedDict()
         self._fields: OrderedDict[tuple[Any, ...], ActivationField] = OrderedDict()
         self._sessions: OrderedDict[str, dict[str, Any]] = OrderedDict()
+        self._answers: OrderedDict[tuple[Any, ...], dict[str, Any]] = OrderedDict()
         self._lock = threading.Lock()
         self._field_lock = threading.Lock()  # one field cast at a time (2 cores: no point in more)
 
@@ -267,6 +268,20 @@ class DemoLab:
                 _, old = self._fields.popitem(last=False)
                 total -= old.nbytes
         return f
+
+    def answer(self, key: tuple[Any, ...], make: Any) -> dict[str, Any]:
+        """``make()``, kept under ``key`` (the newest ``MAX_RUNS``): an answer that only
+        depends on a run's saved files, e.g. its places (key: run, GNG file stamp, ...)."""
+        with self._lock:
+            hit = self._answers.get(key)
+        if hit is not None:
+            return hit
+        out = make()
+        with self._lock:
+            self._answers[key] = out
+            while len(self._answers) > MAX_RUNS:
+                self._answers.popitem(last=False)
+        return out
 
     def keep_session(self, sess: dict[str, Any]) -> str:
         """Store a new policy session; its id. The oldest beyond ``MAX_SESSIONS`` go."""

@@ -278,6 +278,27 @@ def test_demo_page(browser: object, lab_url: str) -> None:
         assert page.locator("#policy-table tbody tr").count() == len(rows)
         shot(page, "demo-05-policy.png")
 
+        # -- the A2 overlay: places, paths and gateways of this policy (Sec. 7.2.2) -------------
+        page.check("#places-show")
+        page.wait_for_function("() => window.demoPlaces.doc !== null")
+        doc = page.evaluate("() => window.demoPlaces.doc")
+        assert doc["gateways"] and doc == _get(lab_url, f"/api/runs/{navigate}/demo/places")
+        assert "gateway" in page.text_content("#places-caption")
+        # The gateways' squares are drawn where the API puts them: the pixel at a gateway's
+        # pose is its yellow (unless the robot, drawn last, stands on it).
+        colours = page.evaluate(
+            """(gs) => { const c = document.querySelector('#map');
+              const [x0, x1, , y1] = demoState.info.map.extent; const s = c.width / (x1 - x0);
+              return gs.map((p) => Array.from(c.getContext('2d').getImageData(
+                Math.round((p.x - x0) * s), Math.round((y1 - p.y) * s), 1, 1).data)); }""",
+            [g["pose"] for g in doc["gateways"] if g["pose"]],
+        )
+        shot(page, "demo-05b-places.png")
+        yellow = [c for c in colours if c[0] > 200 and c[1] > 170 and c[2] < 120]
+        assert len(yellow) >= max(1, len(colours) - 1), colours
+        page.uncheck("#places-show")
+        assert page.text_content("#places-caption") == ""
+
         # -- the guided tour --------------------------------------------------------------------
         page.click("#tour-open")
         n = page.evaluate("() => demoState.tour.length")

@@ -1,0 +1,102 @@
+"""A navigate run's A2 places, path segments and gateways (Sec. 7.2.2), for the demo's map.
+
+The abstraction is ``soda.learn.places.build_abstraction`` over ``GREEDY_EPISODES`` greedy
+episodes of the run's saved A1 agent (``NavigationAgent.greedy_episode``: nothing learned,
+only the world's noise moves on, so the episodes differ as the robot's noise makes them):
+its A1 actions split into long and short by k-means on their length, the gateways where a
+run of long actions with one progress vector begins or ends, the path segments between
+them, the places joined by short actions. **Decision (which traces):** the run's own
+learning episodes are not kept with the run, so the overlay shows what its policy does now;
+the ``soda experiment a2`` command builds its abstraction from the agents' recorded
+learning episodes instead (``docs/a2.md``).
+
+Poses in the answer are the API's (``Pose`` objects for gateways, ``[x, y, theta_deg]``
+rows for the states of a segment or place): the mean pose of the decisions begun in that
+state (``Abstraction.mean_pose``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from soda_lab.demo.runs import DemoError, RunDemo
+from soda_lab.models import Pose
+
+from soda.learn.navigation import NavigationAgent
+from soda.learn.places import END, build_abstraction
+
+GREEDY_EPISODES = 5
+"""Greedy episodes of the learned policy the abstraction is built from."""
+
+
+def places_of(d: RunDemo, episodes: int = GREEDY_EPISODES) -> dict[str, Any]:
+    """The abstraction of run ``d``'s learned A1 policy; 409 for a run without one."""
+    cond = d.config.get("condition", "A1")
+    if d.kind != "navigate" or cond != "A1":
+        what = f"a {cond} navigate run" if d.kind == "navigate" else f"an {d.kind} run"
+        raise DemoError(
+            409,
+            f"run {d.run_id} is {what}: places, paths and gateways are built from A1 "
+            "actions (TF then HC), so only an A1 Navigate run has them",
+        )
+    if d.agent_dir is None:
+        raise DemoError(409, f"run {d.run_id} has not saved its agent yet (it saves at the end)")
+    try:
+        task = d.task()
+        agent = NavigationAgent(d.grid, task, d.percept, cond, d.seed)
+        agent.restore(d.agent_dir)
+    except (ValueError, OSError, KeyError) as exc:
+        raise DemoError(409, f"run {d.run_id}: its saved agent cannot be loaded: {exc}") from None
+    eps = [agent.greedy_episode(record=True) for _ in range(episodes)]
+    traces = [e.trace for e in eps]
+    ok = [bool(e.success) for e in eps]
+    try:
+        ab = build_abstraction(traces, ok)
+    except ValueError as exc:  # too few A1 actions to split
+        raise DemoError(409, f"run {d.run_id}: no places from its policy yet: {exc}") from None
+    summary = ab.summary()
+
+    def rows(states: Any) -> list[list[float]]:
+        poses = (ab.mean_pose(w) for w in states)
+        return [Pose.row(p) for p in poses if p is not None]
+
+    gateways = []
+    for g in summary["gateways"]:
+        p = g["mean_pose"]
+        gateways.append(
+            {
+                "winner": g["winner"],
+                "pose": None if p is None else Pose.of(p),
+                "begins": g["begins"],
+                "ends": g["ends"],
+            }
+        )
+    return {
+        "run_id": d.run_id,
+        "episodes": episodes,
+        "successes": int(sum(ok)),
+        "mean_decisions": float(np.mean([e.decisions for e in eps])),
+        "split": summary["split"],
+        "gateways": gateways,
+        "paths": [
+            {
+                "id": p["id"],
+                "start": p["start"],
+                "end": "goal" if p["end"] == END else p["end"],
+                "action": p["action"],
+                "poses": rows(p["states"] + ([] if p["end"] == END else [p["end"]])),
+                "traversals": p["traversals"],
+            }
+            for p in summary["paths"]
+        ],
+        "places": [
+            {"id": q["id"], "states": q["states"], "poses": rows(q["states"]), "exits": q["exits"]}
+            for q in summary["places"]
+        ],
+        "definition": f"built from {episodes} greedy episodes of the run's learned A1 policy "
+        "(soda.learn.places, Sec. 7.2.2): A1 actions split long/short by k-means on their "
+        "primitive-step length; a gateway begins or ends a run of long actions with one "
+        "progress vector; a path segment joins two gateways; a place is the states joined by "
+        "short actions. Poses: the mean pose of the decisions begun in each state.",
+    }
