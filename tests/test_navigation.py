@@ -369,7 +369,41 @@ def test_tiny_experiment_command_writes_results(tmp_path, which, capsys):
         assert parts["winner"]["plugin"] <= parts["full"]["plugin"] + 1e-12
         assert parts["full"]["miller_madow"] >= parts["full"]["plugin"]
     if which == "ablation":
-        assert "a1_end_spread_below_tf" in res["must_show"]
+        ms = res["must_show"]
+        shared = ms["end_spread_shared_weights_m"]  # like with like (same groups, weights)
+        assert ms["a1_end_spread_below_tf"] == (shared is not None and shared["A1"] < shared["TF"])
+        if shared is not None:
+            assert shared["groups"] >= 1 and min(shared["A1"], shared["TF"]) >= 0.0
+
+
+# Quick scale: the guards of Chapter 6's claims at the defaults (issue 11). E6.1's quick run
+# takes about 5 minutes on two quiet cores (10 under load) and E6.2's about 2, too long for
+# CI's default run (`.ci/run` runs the slow-marked tests too), so they run only when asked:
+#     SODA_LONG_TESTS=1 pytest tests/test_navigation.py -k quick_scale
+long_test = pytest.mark.skipif(
+    not os.environ.get("SODA_LONG_TESTS"),
+    reason="several minutes: set SODA_LONG_TESTS=1 to run the quick-scale E6 guards",
+)
+
+
+@pytest.mark.slow
+@long_test
+def test_quick_scale_tmaze_shows_a1_beating_a0(tmp_path):
+    rc = nav_commands.main(["tmaze", "--scale", "quick", "--out", str(tmp_path), "--workers", "2"])
+    assert rc == 0
+    ms = json.loads((tmp_path / "results.json").read_text())["must_show"]["top_left->bottom"]
+    assert ms["a1_beats_a0"], ms  # A1's last-50 steps below A0's, Welch p < 0.05
+
+
+@pytest.mark.slow
+@long_test
+def test_quick_scale_ablation_shows_a1_ends_less_spread_than_tf(tmp_path):
+    rc = nav_commands.main(
+        ["ablation", "--scale", "quick", "--out", str(tmp_path), "--workers", "2"]
+    )
+    assert rc == 0
+    ms = json.loads((tmp_path / "results.json").read_text())["must_show"]
+    assert ms["a1_end_spread_below_tf"], ms["end_spread_shared_weights_m"]
 
 
 def test_oracle_condition_runs_and_is_labelled(tmp_path):

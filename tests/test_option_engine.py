@@ -21,7 +21,7 @@ from soda_lab.models import NavigateParams
 from soda_lab.runs.navigate import NavigateRun, navigation_task
 
 from soda.experiments import e5_1_trajectory_following as e51
-from soda.learn.action_stats import ActionStats
+from soda.learn.action_stats import ActionStats, pool_group_spreads, shared_weight_spreads
 from soda.learn.explore import ExploreConfig, explore
 from soda.learn.gng import HomeostaticGNG
 from soda.learn.high_level import HC_SAMPLING, ActionProgress, HighLevelActions
@@ -224,6 +224,43 @@ def test_action_stats_by_hand():
     assert s["hc_winner_change_rate"] == pytest.approx(1 / 3)
     again = ActionStats.from_json(json.loads(json.dumps(st.to_json())))
     assert again.summary() == s
+
+
+def _ends(st, key, xs, tf_xs=None):
+    """Actions of group ``key`` ending at (x, 0) for x in ``xs`` (TF parts at ``tf_xs``)."""
+    for x, t in zip(xs, tf_xs or xs, strict=True):
+        st.add(key[0], key[1], key[2], 9, (x, 0.0), (t, 0.0))
+
+
+def test_shared_weight_spreads_compare_like_with_like_by_hand():
+    # Condition A repeats its wide group (1,0,0) and rarely takes its tight one (2,0,0);
+    # B the other way round. Group by group A is tighter (1.0 < 1.2, 0.2 < 0.3), yet each
+    # condition's own-weighted end_spread_m says the opposite (0.84 > 0.40).
+    a = ActionStats()
+    _ends(a, (1, 0, 0), [-1.0] * 4 + [1.0] * 4, [0.0] * 8)  # rms 1.0; TF parts 0
+    _ends(a, (2, 0, 0), [-0.2, 0.2], [-0.5, 0.5])  # rms 0.2; TF parts 0.5
+    b1, b2 = ActionStats(), ActionStats()  # B is two agents
+    _ends(b1, (1, 0, 0), [-1.2, 1.2])  # rms 1.2
+    _ends(b1, (2, 0, 0), [-0.3] * 2 + [0.3] * 2)  # rms 0.3 (n 4)
+    _ends(b2, (2, 0, 0), [-0.3] * 2 + [0.3] * 2)  # rms 0.3 (n 4)
+    _ends(b2, (3, 0, 0), [0.0, 0.0])  # rms 0, in B only
+    _ends(b2, (4, 0, 0), [5.0])  # a single action: no spread
+    assert a.summary()["end_spread_m"] == pytest.approx((8 * 1.0 + 2 * 0.2) / 10)
+    assert b1.summary()["end_spread_m"] == pytest.approx((2 * 1.2 + 4 * 0.3) / 6)
+    assert b2.summary()["end_spread_m"] == pytest.approx((4 * 0.3 + 2 * 0.0) / 6)
+    pa = pool_group_spreads([a.group_spreads()])
+    pb = pool_group_spreads([b1.group_spreads(), b2.group_spreads()])
+    assert pa == {(1, 0, 0): (8, pytest.approx(1.0), 0.0), (2, 0, 0): (2, 0.2, 0.5)}
+    assert set(pb) == {(1, 0, 0), (2, 0, 0), (3, 0, 0)}
+    assert pb[(2, 0, 0)] == (8, pytest.approx(0.3), pytest.approx(0.3))
+    s = shared_weight_spreads(pa, pb)
+    # Common groups (1,0,0) and (2,0,0), weights 8 + 2 = 10 and 2 + 8 = 10.
+    assert s["groups"] == 2
+    assert s["a"] == pytest.approx((10 * 1.0 + 10 * 0.2) / 20)  # 0.60
+    assert s["b"] == pytest.approx((10 * 1.2 + 10 * 0.3) / 20)  # 0.75
+    assert s["a_tf"] == pytest.approx((10 * 0.0 + 10 * 0.5) / 20)
+    assert s["b_tf"] == pytest.approx(s["b"])
+    assert shared_weight_spreads(pa, {(7, 0, 0): (3, 1.0, 1.0)}) is None
 
 
 def test_entropy_decomposition_and_miller_madow_by_hand():

@@ -232,8 +232,8 @@ SCALES: dict[str, dict[str, A2ExperimentConfig]] = {
 }
 """Per map: ``full`` the thesis's E6.1 / E6.3 sizes for phase 1; ``quick`` the smallest run
 that records successful A1 episodes here (T-Maze: a 500,000-step GNG and 250 A1 episodes;
-with E6.1's quick 100,000-step GNG and 150 episodes no recorded episode reached the goal);
-``tiny`` the smoke tests'."""
+with E6.1's former quick 100,000-step GNG and 150 episodes no recorded episode reached the
+goal); ``tiny`` the smoke tests'."""
 
 
 # --------------------------------------------------------------------------------------------

@@ -69,11 +69,11 @@ SCALES: dict[str, NavExperimentConfig] = {
         routes=(TRACE_ROUTE,),
         conditions=("A0", "A1"),
         gngs=1,
-        agents=2,
-        episodes=150,
-        gng_steps=100_000,
-        smooth=10,
-        checkpoint_every=20,
+        agents=5,
+        episodes=400,
+        gng_steps=500_000,
+        smooth=20,
+        checkpoint_every=50,
     ),
     "tiny": NavExperimentConfig(
         experiment="E6.1",
@@ -89,8 +89,11 @@ SCALES: dict[str, NavExperimentConfig] = {
         record_last=1,
     ),
 }
-"""``full``: the thesis's size (Sec. 6.1); ``quick``: a few minutes on two cores (CI),
-top-left -> bottom only; ``tiny``: the smoke tests' (time-out 300)."""
+"""``full``: the thesis's size (Sec. 6.1); ``quick``: about five minutes on two cores,
+top-left -> bottom only, one thesis-sized GNG (500,000 steps) and 5 agents x 400 episodes
+per condition at the thesis's time-out: A1 learns this route after 1.5-2.5 M primitive
+steps (episodes 250-350), so fewer episodes or a shorter time-out cannot show
+``a1_beats_a0`` (docs/reproduction.md, issue 11); ``tiny``: the smoke tests' (time-out 300)."""
 
 MUST_SHOW_RULES = {
     "converged": "success_rate_last_100 >= 0.9 and final_mean_steps <= 0.25 x time-out",

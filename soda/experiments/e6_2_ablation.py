@@ -14,8 +14,11 @@ Figures:
 
 ``must_show``: TF learns as fast as A1 (the first-1000-episode mean steps, ratio TF / A1),
 TF uses more abstract actions per successful episode, HC lowers the transition entropy
-(mean paired difference over GNGs, TF - A1, in bits); thesis: 23 vs 67 actions, 0.4 bits,
-last-50 steps about 600 (A1) vs 400 (TF).
+(mean paired difference over GNGs, TF - A1, in bits), and A1's actions end less spread than
+TF's (``a1_end_spread_below_tf``: like with like, over the (start winner, action, compass)
+groups of both conditions with the same weights, ``end_spread_shared_weights``; each
+condition's own-weighted ``end_spread_m`` stands beside it); thesis: 23 vs 67 actions, 0.4
+bits, last-50 steps about 600 (A1) vs 400 (TF).
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ from soda.experiments.e6_common import (
     route_name,
     run_navigation_experiment,
 )
+from soda.learn.action_stats import pool_group_spreads, shared_weight_spreads
 from soda.learn.navigation import ENTROPY_PARTS
 
 RESULTS_FORMAT = "soda-e6.2-ablation"
@@ -140,6 +144,11 @@ def run_ablation_experiment(
             "min(1000, episodes) episodes (learning speed)",
             "entropy_difference_bits": "mean over GNGs of (TF-only mean entropy - A1 mean "
             "entropy); paired t over GNGs",
+            "end_spread_shared_weights_m": "per GNG, over the (start winner, action, compass) "
+            "groups with >= 2 finished actions in both A1 and TF, each condition's within-agent "
+            "RMS end spread weighted by the groups' A1 + TF action counts (the same weights for "
+            "both); A1_tf_part: A1's TF-part ends; then the mean over GNGs "
+            "(soda.learn.action_stats.shared_weight_spreads)",
         },
         "agents": [_agent_row(a) for a in run["agents"]],
         "figures": [],
@@ -214,13 +223,44 @@ def must_show(
         fa1 = [np.mean(a["log"]["steps"][-50:]) for a in groups[(route, "A1")]]
         ftf = [np.mean(a["log"]["steps"][-50:]) for a in groups[(route, "TF")]]
         out["p_final_steps_a1_vs_tf"] = welch(fa1, ftf)[1]
-        s1, s2 = a1.get("end_spread_m"), tf.get("end_spread_m")
-        out["end_spread_m"] = {"A1": s1, "TF": s2}
-        out["a1_end_spread_below_tf"] = s1 is not None and s2 is not None and s1 < s2
+        out["end_spread_m"] = {"A1": a1.get("end_spread_m"), "TF": tf.get("end_spread_m")}
+        shared = end_spread_shared_weights(run["agents"], cfg.gngs, route)
+        out["end_spread_shared_weights_m"] = shared
+        out["a1_end_spread_below_tf"] = shared is not None and shared["A1"] < shared["TF"]
         out["entropy_decomposition"] = {
             c: rows[c]["entropy_decomposition"] for c in ("A1", "TF", "A0") if c in rows
         }
     return out
+
+
+def end_spread_shared_weights(
+    agents: list[dict[str, Any]], n_gngs: int, route: str
+) -> dict[str, float | int] | None:
+    """A1's and TF's end spreads like with like (``soda.learn.action_stats.
+    shared_weight_spreads``): per GNG (its winners name the groups) over the groups both
+    conditions finished twice or more, with the same weights, then the mean over GNGs.
+    ``A1_tf_part`` is A1's TF-part ends under those weights (what HC started from)."""
+    per_gng = []
+    for g in range(n_gngs):
+        rows = {}
+        for cond in ("A1", "TF"):
+            mine = [a for a in agents if a["gng"] == g and a["route"] == route]
+            mine = [a.get("action_spread_groups") for a in mine if a["condition"] == cond]
+            if not mine or any(r is None for r in mine):  # an agent run before the field
+                return None
+            rows[cond] = pool_group_spreads(mine)
+        s = shared_weight_spreads(rows["A1"], rows["TF"])
+        if s is not None:
+            per_gng.append(s)
+    if not per_gng:
+        return None
+    return {
+        "A1": float(np.mean([s["a"] for s in per_gng])),
+        "A1_tf_part": float(np.mean([s["a_tf"] for s in per_gng])),
+        "TF": float(np.mean([s["b"] for s in per_gng])),
+        "groups": int(sum(s["groups"] for s in per_gng)),
+        "gngs": len(per_gng),
+    }
 
 
 def make_figures(

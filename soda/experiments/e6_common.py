@@ -321,6 +321,7 @@ def run_agent_task(task: dict[str, Any], report: Callable[[int], None]) -> dict[
         "transition_entropy_winner_bits": transition_entropy(counts, ENTROPY_PARTS["winner"]),
         "entropy_decomposition": entropy_decomposition(counts),
         "action_stats": agent.stats.summary(),
+        "action_spread_groups": agent.stats.group_spreads(),
         "transition_pairs": len({(s, a) for s, a, _ in counts}),
         "primitive_steps": agent.clock,
         "options": 0 if agent.tf is None else len(agent.tf) + (len(agent.hc) if agent.hc else 0),

@@ -18,12 +18,21 @@ it does. With ``w0`` the winner when the action began, ``w1`` the winner when it
 the spread of where "the same action from the same distinctive state" leaves the robot.)
 Everything is kept as sums, so an agent's checkpoint holds a few numbers per group and a
 resumed run counts exactly as an unbroken one.
+
+Comparing two conditions (A1 against TF-only, Sec. 6.2): each one's ``end_spread_m`` weights
+the groups by its *own* action counts, so it mixes how tight each group's ends are with how
+often the policy takes each action. A learned A1 agent repeats long corridor actions, whose
+ends spread widely, a TF agent takes short ones: the two numbers can order the conditions
+the other way from every group's spread. ``shared_weight_spreads`` compares like with like:
+
+    over the groups g with n_g >= 2 in both conditions A and B, w_g = n_g(A) + n_g(B),
+    spread(C) = sum_g w_g rms_g(C) / sum_g w_g     (C = A, B; the same weights for both)
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -101,6 +110,11 @@ class ActionStats:
             self.hc_runs += 1
             self.hc_winner_changes += int(hc[0] != hc[1])
 
+    def group_spreads(self) -> list[list[float]]:
+        """``[w0, action, compass, n, rms of the ends, rms of the TF-part ends]`` of every
+        group with ``n >= 2`` (what ``shared_weight_spreads`` reads)."""
+        return [[*k, s.n, s.rms(), self.tf_end[k].rms()] for k, s in self.end.items() if s.n >= 2]
+
     def end_episode(self) -> None:
         """Consecutive pairs do not span episodes (nor an action cut off in between)."""
         self._last = None
@@ -158,3 +172,44 @@ def _weighted_spread(groups: Mapping[Any, _Spread]) -> float | None:
 
 def _rate(k: int, n: int) -> float | None:
     return k / n if n else None
+
+
+def pool_group_spreads(
+    agents: Iterable[Sequence[Sequence[float]]],
+) -> dict[tuple[int, int, int], tuple[int, float, float]]:
+    """Several agents' ``ActionStats.group_spreads`` rows of one condition, per group: the
+    actions over the agents and the count-weighted mean of their within-agent RMS (end, TF
+    part). The spread stays within an agent, as in ``end_spread_m``."""
+    acc: dict[tuple[int, int, int], list[float]] = {}
+    for rows in agents:
+        for w0, a, c, n, end, tf in rows:
+            t = acc.setdefault((int(w0), int(a), int(c)), [0, 0.0, 0.0])
+            t[0] += int(n)
+            t[1] += n * end
+            t[2] += n * tf
+    return {k: (int(n), e / n, t / n) for k, (n, e, t) in acc.items()}
+
+
+def shared_weight_spreads(
+    a: Mapping[tuple[int, int, int], tuple[int, float, float]],
+    b: Mapping[tuple[int, int, int], tuple[int, float, float]],
+) -> dict[str, float | int] | None:
+    """Condition ``a``'s and ``b``'s end spreads over their common groups with the same
+    weights (module docstring), from ``pool_group_spreads``: ``a``/``b`` (ends), ``a_tf``/
+    ``b_tf`` (TF-part ends), ``groups``; None without a common group."""
+    common = [k for k in a if k in b]
+    w = {k: a[k][0] + b[k][0] for k in common}
+    total = sum(w.values())
+    if not total:
+        return None
+
+    def mean(d: Mapping[tuple[int, int, int], tuple[int, float, float]], i: int) -> float:
+        return sum(w[k] * d[k][i] for k in common) / total
+
+    return {
+        "a": mean(a, 1),
+        "a_tf": mean(a, 2),
+        "b": mean(b, 1),
+        "b_tf": mean(b, 2),
+        "groups": len(common),
+    }
