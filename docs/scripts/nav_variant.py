@@ -1,11 +1,12 @@
 """E6.1 with overridden settings (docs/reproduction.md, issue 11).
 
-    python docs/scripts/nav_variant.py OUT [scale=quick] [FIELD=VALUE ...] [hc.FIELD=VALUE ...]
+    python docs/scripts/nav_variant.py OUT [scale=quick] [seed=0] [FIELD=VALUE ...] [hc.FIELD=VALUE ...]
 
 ``FIELD`` is a ``NavExperimentConfig`` field (``gng_steps=500000 agents=3 episodes=400
-conditions=A0,A1``), ``hc.FIELD`` an ``HCParams`` field (``hc.stop_when_stalled=1``,
-``hc.end_on_exit=1``, ``hc.stop=abs``). Runs the experiment with the E6 runner (resuming, as
-``soda experiment tmaze`` does) and prints each condition's summary row and the tests.
+conditions=A0,A1 max_steps=5000``, ``routes=top_left-top_right,bottom-top_left``),
+``hc.FIELD`` an ``HCParams`` field (``hc.stop_when_stalled=1``, ``hc.end_on_exit=1``,
+``hc.stop=abs``). Runs the experiment with the E6 runner (resuming, as ``soda experiment
+tmaze`` does) and prints each condition's summary row and the tests.
 """
 
 from __future__ import annotations
@@ -49,6 +50,10 @@ def main(argv: list[str]) -> None:
     out = Path(argv[0])
     kw = dict(a.split("=", 1) for a in argv[1:])
     cfg = e61.SCALES[kw.pop("scale", "quick")]
+    seed = int(kw.pop("seed", "0"))
+    if "routes" in kw:
+        routes = tuple(tuple(r.split("-", 1)) for r in kw.pop("routes").split(","))
+        cfg = replace(cfg, routes=routes)
     hc_fields = {f.name: f for f in fields(HCParams)}
     hc = {}
     for key in [k for k in kw if k.startswith("hc.")]:
@@ -61,7 +66,7 @@ def main(argv: list[str]) -> None:
     for key, text in kw.items():
         cfg = replace(cfg, **{key: _value(getattr(cfg, key), text)})
     t0 = time.time()
-    run = run_navigation_experiment(cfg, out, seed=0, workers=2)
+    run = run_navigation_experiment(cfg, out, seed=seed, workers=2)
     print(f"wall {time.time() - t0:.0f} s")
     for row in run["summary"]:
         print(row["condition"], {k: row.get(k) for k in COLUMNS})
