@@ -91,10 +91,10 @@ SCALES: dict[str, NavExperimentConfig] = {
 }
 """``full``: the thesis's size (Sec. 6.1); ``quick``: top-left -> bottom only, one
 thesis-sized GNG (500,000 steps) and 5 agents x 400 episodes per condition at the thesis's
-time-out, about 4 minutes on two quiet cores: A1 learns this route after 0.7-4.9 M of its
+time-out, about 5 minutes on two quiet cores: A1 learns this route after 0.7-4.9 M of its
 primitive steps (episodes 130-630, mostly set by the GNG), so fewer episodes or a shorter
-time-out cannot show ``a1_beats_a0``; it holds at seeds 0 and 2, not 1 (docs/reproduction.md,
-issue 11); ``tiny``: the smoke tests' (time-out 300)."""
+time-out cannot show ``a1_beats_a0``; it holds at seeds 0, 2 and (p = 0.0500) 3, not at 1
+(docs/reproduction.md, issue 11); ``tiny``: the smoke tests' (time-out 300)."""
 
 MUST_SHOW_RULES = {
     "converged": "success_rate_last_100 >= 0.9 and final_mean_steps <= 0.25 x time-out",
