@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import importlib
 import math
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints, model_validator
 
@@ -413,6 +413,42 @@ class ExperimentParams(_Strict):
 
 
 # -- run requests ----------------------------------------------------------------------------
+
+
+class A2RunParams(_Strict):
+    """A2 navigation (``soda.learn.a2.A2Agent``, Sec. 7.2.2): on a finished A1 navigate run
+    (``a1_run``), its places, paths and gateways are built from greedy episodes of its learned
+    policy (``soda.learn.places``) and an agent learns the same task over A2 options (drive to
+    a gateway, follow a path segment), its A1 options going on learning under them."""
+
+    a1_run: str | None = Field(
+        None,
+        pattern=RUN_ID_PATTERN,
+        description="Id of a finished A1 navigate run of this lab: its GNG, task and learned agent are the A2 agent's start (required).",
+    )
+    episodes: int = Field(
+        100, ge=1, le=100_000, description="A2 navigation episodes (the A1 run's task)."
+    )
+    greedy_episodes: int = Field(
+        5,
+        ge=1,
+        le=100,
+        description="Greedy episodes of the A1 policy the places, paths and gateways are built from.",
+    )
+    chunk: int = Field(
+        10_000,
+        ge=1,
+        le=100_000,
+        description="At most this many primitive steps between two looks at the controls (plumbing).",
+    )
+    figures: bool = Field(True, description="Draw a2.png (learning curve) when the run ends.")
+
+    @property
+    def gng_run(self) -> str | None:
+        """The GNG comes from the A1 run (``GNGPhaseRun``'s copy)."""
+        return self.a1_run
+
+    gng_steps: ClassVar[int] = 0
 
 
 class RunCreateBase(_Strict):

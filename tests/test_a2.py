@@ -100,6 +100,30 @@ def test_episode_counts_and_trace(setup):
     assert agent.learner.n_states() >= 1
 
 
+def test_a_saved_a2_agent_goes_on_exactly(setup, tmp_path):
+    """``save`` then ``restore`` into a fresh agent: the next episode is the one the first
+    agent runs (steps, rewards, decisions, the A2 learner's values); a foreign one refuses."""
+    a, _ = fresh(setup, seed=4)
+    a.run_episode()
+    a.save(tmp_path / "ck")
+    b, _ = fresh(setup, seed=4)
+    b.restore(tmp_path / "ck")
+    assert (b.clock, b.episodes) == (a.clock, a.episodes)
+    ea, eb = a.run_episode(record=True), b.run_episode(record=True)
+    assert (ea.steps, ea.decisions, ea.reward, ea.a1_decisions) == (
+        eb.steps,
+        eb.decisions,
+        eb.reward,
+        eb.a1_decisions,
+    )
+    assert np.array_equal(ea.trace.poses, eb.trace.poses)
+    s = a.nav.state()
+    assert np.array_equal(a.learner.q(s), b.learner.q(s))
+    other, _ = fresh(setup, seed=5)
+    with pytest.raises(ValueError, match="not a checkpoint"):
+        other.restore(tmp_path / "ck")
+
+
 def test_act_one_option_without_learning(setup):
     agent, _u = fresh(setup, seed=2, max_a1=2)
     agent.nav.world.reset(np.array([agent.nav.task.start]))

@@ -129,7 +129,7 @@ import { places } from "./places.js"; // the A2 overlay: places, paths and gatew
       return;
     }
     const i = S.info;
-    const kindWords = { explore: "an exploration run: its robot wandered at random and learned the feature map", options: "an options run: it also learned hill-climbing / trajectory-following options", navigate: "a navigation run: it also learned a policy over high-level actions" };
+    const kindWords = { explore: "an exploration run: its robot wandered at random and learned the feature map", options: "an options run: it also learned hill-climbing / trajectory-following options", navigate: "a navigation run: it also learned a policy over high-level actions", a2: "an A2 run: on an A1 run's feature map, it learned a policy over places, paths and gateways (Sec. 7.2.2)" };
     $("#run-hint").textContent = `This is ${kindWords[i.kind] || i.kind}. Its GNG has ${i.units} units; σ (the mean length of a GNG edge, eq. 3.2) is ${i.sigma.toFixed(2)} m.`;
     await loadMapImage();
     buildGallery();
@@ -1014,7 +1014,7 @@ import { places } from "./places.js"; // the A2 overlay: places, paths and gatew
       const sw = el("span", { class: "swatch" });
       sw.style.background = unitColour(r.tf.j);
       what.append(sw, r.label);
-      const steps = r.hc ? `${r.steps} (TF ${r.tf.steps} + HC ${r.hc.steps})` : String(r.steps);
+      const steps = r.a2 ? `${r.steps} (${r.a2.a1_actions} A1)` : r.hc ? `${r.steps} (TF ${r.tf.steps} + HC ${r.hc.steps})` : String(r.steps);
       const win = el("td");
       const sw2 = el("span", { class: "swatch" });
       sw2.style.background = unitColour(r.end_winner);

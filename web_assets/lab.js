@@ -194,6 +194,18 @@ import { records } from "./records.js"; // names, tags, filters, delete, compare
       add(gsel, id, `explore run ${id}: ${fmt((r.progress || {}).steps)} steps${units ? ", " + units + " units" : ""}`);
     }
     gsel.value = [...gsel.options].some((o) => o.value === gkeep) ? gkeep : "";
+    // A2 runs build on a finished A1 navigation run of this map.
+    const asel = $("#f-a1-run");
+    const akeep = asel.value;
+    asel.textContent = "";
+    add(asel, "", "pick a finished A1 Navigate run");
+    for (const id of state.order) {
+      const r = state.runs.get(id);
+      if (!r || r.map !== $("#f-map").value || r.status !== "finished") continue;
+      if ((r.config || {}).condition !== "A1") continue;
+      add(asel, id, `${r.name || "A1 run"} ${id}: ${fmt((r.progress || {}).episodes)} episodes`);
+    }
+    asel.value = [...asel.options].some((o) => o.value === akeep) ? akeep : "";
     showKindFields();
   }
 
@@ -283,7 +295,7 @@ import { records } from "./records.js"; // names, tags, filters, delete, compare
 
   const FIELDS = [
     "steps", "seed", "map", "speed", "kind", "paused", "episodes", "gng_run", "gng_steps",
-    "option", "start", "action", "which", "scale", "workers", "condition", "goal", "max_steps", "walk",
+    "option", "start", "action", "which", "scale", "workers", "condition", "goal", "max_steps", "walk", "a1_run",
   ];
   // The form's control for a field: the one in use where several share a name (start).
   const inputOf = (field) =>
@@ -375,7 +387,8 @@ import { records } from "./records.js"; // names, tags, filters, delete, compare
       state.runs = new Map(runs.map((r) => [r.id, r]));
       renderRuns();
       renderSelected();
-      const learns = "gng_run" in ((KINDS[kindOf()] || {}).props || {});
+      const props = (KINDS[kindOf()] || {}).props || {};
+      const learns = "gng_run" in props || "a1_run" in props;
       if (learns && document.activeElement !== $("#f-gng-run")) fillStartsAndGngs();
     } catch (_) {
       // The health pill says what is wrong; keep the last list on screen.

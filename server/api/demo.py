@@ -141,7 +141,11 @@ def demo_runs(demo: DemoDep) -> dict[str, Any]:
                 "learned_hc": len(hc),
                 "learned_tf": len(tf),
                 "policy": agent is not None and cfg.get("condition", "A1") in ("A1", "TF"),
-                "condition": cfg.get("condition") if row["kind"] == "navigate" else None,
+                "condition": "A2"
+                if row["kind"] == "a2"
+                else cfg.get("condition")
+                if row["kind"] == "navigate"
+                else None,
             }
         )
     hint = (
@@ -167,8 +171,8 @@ def demo_info(run_id: str, demo: DemoDep) -> Any:
         "available": False,
         "why": "only a navigate run has a learned policy",
     }
-    if d.kind == "navigate":
-        cond = d.config.get("condition", "A1")
+    if d.kind in ("navigate", "a2"):
+        cond = d.config.get("condition", "A1") if d.kind == "navigate" else "A2"
         if cond == "A0":
             policy = {
                 "available": False,
@@ -177,7 +181,7 @@ def demo_info(run_id: str, demo: DemoDep) -> Any:
         elif d.agent_dir is None:
             policy = {
                 "available": False,
-                "why": "this navigate run has not saved its agent yet (it saves at the end and at checkpoints after the first episode)",
+                "why": f"this {d.kind} run has not saved its agent yet (it saves at the end)",
             }
         else:
             try:
@@ -367,7 +371,7 @@ def demo_places(run_id: str, demo: DemoDep) -> Any:
     """A2 places, path segments and gateways (Sec. 7.2.2) of an A1 navigate run's learned
     policy, for the map (``soda_lab.demo.places``)."""
     d = demo.run(run_id)
-    stamp = (d.agent_dir / "agent.json").stat().st_mtime if d.agent_dir else None
+    stamp = d.agent_dir.stat().st_mtime if d.agent_dir else None  # saves replace the folder
     return demo.answer(("places", run_id, d.stamp, stamp), lambda: places.places_of(d))
 
 

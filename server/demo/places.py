@@ -17,14 +17,15 @@ state (``Abstraction.mean_pose``).
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
 import numpy as np
 from soda_lab.demo.runs import DemoError, RunDemo
 from soda_lab.models import Pose
 
-from soda.learn.navigation import NavigationAgent
-from soda.learn.places import END, build_abstraction
+from soda.learn.navigation import EpisodeTrace, NavigationAgent
+from soda.learn.places import END, build_abstraction, policy_traces
 
 GREEDY_EPISODES = 5
 """Greedy episodes of the learned policy the abstraction is built from."""
@@ -32,13 +33,17 @@ GREEDY_EPISODES = 5
 
 def places_of(d: RunDemo, episodes: int = GREEDY_EPISODES) -> dict[str, Any]:
     """The abstraction of run ``d``'s learned A1 policy; 409 for a run without one."""
+    if d.kind == "a2":  # the abstraction the a2 run learned over (its kept traces)
+        doc = json.loads((d.run_dir / "a2_traces.json").read_text())
+        traces = [EpisodeTrace.from_json(t) for t in doc["traces"]]
+        return _answer(d, traces, [bool(v) for v in doc["success"]])
     cond = d.config.get("condition", "A1")
     if d.kind != "navigate" or cond != "A1":
         what = f"a {cond} navigate run" if d.kind == "navigate" else f"an {d.kind} run"
         raise DemoError(
             409,
             f"run {d.run_id} is {what}: places, paths and gateways are built from A1 "
-            "actions (TF then HC), so only an A1 Navigate run has them",
+            "actions (TF then HC), so only an A1 Navigate run (or an A2 run on one) has them",
         )
     if d.agent_dir is None:
         raise DemoError(409, f"run {d.run_id} has not saved its agent yet (it saves at the end)")
@@ -48,9 +53,12 @@ def places_of(d: RunDemo, episodes: int = GREEDY_EPISODES) -> dict[str, Any]:
         agent.restore(d.agent_dir)
     except (ValueError, OSError, KeyError) as exc:
         raise DemoError(409, f"run {d.run_id}: its saved agent cannot be loaded: {exc}") from None
-    eps = [agent.greedy_episode(record=True) for _ in range(episodes)]
-    traces = [e.trace for e in eps]
-    ok = [bool(e.success) for e in eps]
+    traces, ok = policy_traces(agent, episodes)
+    return _answer(d, traces, ok)
+
+
+def _answer(d: RunDemo, traces: list[EpisodeTrace], ok: list[bool]) -> dict[str, Any]:
+    episodes = len(traces)
     try:
         ab = build_abstraction(traces, ok)
     except ValueError as exc:  # too few A1 actions to split
@@ -76,7 +84,7 @@ def places_of(d: RunDemo, episodes: int = GREEDY_EPISODES) -> dict[str, Any]:
         "run_id": d.run_id,
         "episodes": episodes,
         "successes": int(sum(ok)),
-        "mean_decisions": float(np.mean([e.decisions for e in eps])),
+        "mean_decisions": float(np.mean([len(t.decision_steps) for t in traces])),
         "split": summary["split"],
         "gateways": gateways,
         "paths": [
@@ -94,7 +102,7 @@ def places_of(d: RunDemo, episodes: int = GREEDY_EPISODES) -> dict[str, Any]:
             {"id": q["id"], "states": q["states"], "poses": rows(q["states"]), "exits": q["exits"]}
             for q in summary["places"]
         ],
-        "definition": f"built from {episodes} greedy episodes of the run's learned A1 policy "
+        "definition": f"built from {episodes} greedy episodes of the A1 policy "
         "(soda.learn.places, Sec. 7.2.2): A1 actions split long/short by k-means on their "
         "primitive-step length; a gateway begins or ends a run of long actions with one "
         "progress vector; a path segment joins two gateways; a place is the states joined by "

@@ -8,6 +8,7 @@ steps each took.
 
 from __future__ import annotations
 
+import json
 import threading
 from typing import Any
 
@@ -23,14 +24,19 @@ from soda_lab.demo.words import (
     thin,
 )
 from soda_lab.models import Pose
+from soda_lab.runs.a2 import a1_task
 
-from soda.learn.navigation import NavigationAgent
+from soda.learn.a2 import A2Agent
+from soda.learn.navigation import EpisodeTrace, NavigationAgent
 from soda.learn.options import CAUSE_WINNER_CHANGED
+from soda.learn.places import END, build_abstraction
 from soda.sim.motor import A0_NAMES
 
 
 def new_session(d: RunDemo) -> dict[str, Any]:
     """A session at the task's start; 409 for a run without a steppable learned policy."""
+    if d.kind == "a2":
+        return _a2_session(d)
     if d.kind != "navigate":
         raise DemoError(
             409,
@@ -68,20 +74,52 @@ def new_session(d: RunDemo) -> dict[str, Any]:
     }
 
 
+def _a2_session(d: RunDemo) -> dict[str, Any]:
+    """An a2 run's learned A2 agent on its abstraction, at the task's start."""
+    if d.agent_dir is None:
+        raise DemoError(409, f"run {d.run_id} has not saved its A2 agent yet (it saves at the end)")
+    try:
+        task = d.task()
+        a1_dir = d.run_dir.parent / str(d.config["a1_run"])
+        _, a1_seed = a1_task(d.grid, a1_dir)
+        nav = NavigationAgent(d.grid, task, d.percept, "A1", a1_seed)
+        doc = json.loads((d.run_dir / "a2_traces.json").read_text())
+        traces = [EpisodeTrace.from_json(t) for t in doc["traces"]]
+        a2 = A2Agent(nav, build_abstraction(traces, doc["success"]), d.seed)
+        a2.restore(d.agent_dir)
+    except (ValueError, OSError, KeyError) as exc:
+        raise DemoError(
+            409, f"run {d.run_id}: its saved A2 agent cannot be loaded: {exc}"
+        ) from None
+    nav.world.reset(np.array([task.start]))
+    return {
+        "run_id": d.run_id,
+        "agent": nav,
+        "a2": a2,
+        "task": task,
+        "steps": 0,
+        "reward": 0.0,
+        "decisions": 0,
+        "done": False,
+        "lock": threading.Lock(),
+    }
+
+
 def session_start(sid: str, sess: dict[str, Any]) -> dict[str, Any]:
     """``policy/reset``'s answer: the session and where its agent stands."""
     agent = sess["agent"]
+    a2 = sess.get("a2")
     return {
         "session": sid,
         "run_id": sess["run_id"],
-        "condition": agent.condition,
+        "condition": "A2" if a2 is not None else agent.condition,
         "pose": Pose.of(agent.world.poses[0]),
         "state": list(agent.state()),
         "winner": int(agent.state()[-1]),
         "goal": list(sess["task"].goal),
         "goal_radius": sess["task"].goal_radius,
         "max_steps": sess["task"].max_steps,
-        "episodes_learned": agent.episodes,
+        "episodes_learned": a2.episodes if a2 is not None else agent.episodes,
     }
 
 
@@ -92,7 +130,58 @@ def step(sess: dict[str, Any]) -> dict[str, Any]:
             raise DemoError(
                 409, "this episode is over (goal reached or time-out): press Reset to start again"
             )
-        return _decision(sess)
+        return _a2_decision(sess) if "a2" in sess else _decision(sess)
+
+
+def _a2_decision(sess: dict[str, Any]) -> dict[str, Any]:
+    """One greedy A2 option (``A2Agent.decide`` / ``act``), no learning: which gateway it
+    drove to and how many A1 and primitive steps that took."""
+    a2, nav, task = sess["a2"], sess["agent"], sess["task"]
+    s = nav.state()
+    start_winner = int(s[-1])
+    o = a2.decide(greedy=True)
+    out, watch = a2.act(o, budget=task.max_steps - sess["steps"], record=True)
+    steps = out.steps
+    reward = float(sum(out.rewards))
+    sess["steps"] += steps
+    sess["reward"] += reward
+    sess["decisions"] += 1
+    timeout = sess["steps"] >= task.max_steps
+    sess["done"] = watch.reached or timeout
+    end_winner = int(nav.percept.winner(nav.world.ranges[0]))
+    label = (
+        f"{o.name}: {out.a1_actions} A1 action{'' if out.a1_actions == 1 else 's'}, "
+        f"{steps_text(steps)} ({out.status})"
+    )
+    poses = np.array(watch.trail)
+    idx = thin(len(poses))
+    return {
+        "decision": sess["decisions"],
+        "state": list(s),
+        "option": o.name,
+        "a2": {
+            "kind": o.kind,
+            "target": "goal" if o.target == END else o.target,
+            "a1_actions": out.a1_actions,
+            "status": out.status,
+        },
+        "tf": {"j": start_winner, "steps": steps},
+        "hc": None,
+        "steps": steps,
+        "stalls": watch.n_stalls,
+        "reward": reward,
+        "end_winner": end_winner,
+        "end_pose": Pose.of(nav.world.poses[0]),
+        "label": label,
+        "poses": [Pose.row(p) for p in poses[idx]],
+        "hc_from": None,
+        "reached": watch.reached,
+        "timeout": timeout and not watch.reached,
+        "done": sess["done"],
+        "total_steps": sess["steps"],
+        "total_reward": sess["reward"],
+        "decisions": sess["decisions"],
+    }
 
 
 def _decision(sess: dict[str, Any]) -> dict[str, Any]:

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from soda_lab.errors import ApiError
 from soda_lab.models import NavigateParams
+from soda_lab.runs.a2 import a1_task
 from soda_lab.runs.base import latest_checkpoint
 from soda_lab.runs.navigate import navigation_task
 
@@ -37,7 +38,7 @@ from soda.sim.env import NavTask
 from soda.sim.geometry import WallGeometry, wall_geometry
 from soda.sim.grid import OccupancyGrid
 
-DEMO_KINDS = ("explore", "options", "navigate")
+DEMO_KINDS = ("explore", "options", "navigate", "a2")
 DEMO_STATUSES = ("finished", "stopped", "paused", "interrupted", "crashed")
 MAX_SCANS = 120_000
 """Most noise-free scans one activation field may cast (free points x headings); about
@@ -71,9 +72,12 @@ class RunDemo:
     config: dict[str, Any]
     seed: int
     geometry: WallGeometry
+    run_dir: Path
 
     def task(self) -> NavTask:
-        """The navigate run's task, as the run built it (``soda_lab.runs.navigate``)."""
+        """The navigate (or a2) run's task, as the run built it (``soda_lab.runs``)."""
+        if self.kind == "a2":
+            return a1_task(self.grid, self.run_dir.parent / str(self.config["a1_run"]))[0]
         return navigation_task(self.grid, NavigateParams(**self.config))
 
     def hc_params(self) -> HCParams:
@@ -139,6 +143,9 @@ def learned_files(
                     continue
             if hc or tf:
                 break
+    elif kind == "a2":  # the learned A2 agent, saved at the end (``A2Agent.save``)
+        if (run_dir / "agent" / "a2.json").is_file():
+            agent = run_dir / "agent"
     elif kind == "navigate":
         for folder in (run_dir / "agent", ck / "agent" if ck else None):
             if folder is not None and (folder / "agent.json").is_file():
@@ -233,6 +240,7 @@ class DemoLab:
             config=dict(row.get("config") or {}),
             seed=int(row["seed"]),
             geometry=wall_geometry(grid),
+            run_dir=run_dir,
         )
         with self._lock:
             self._runs[run_id] = d

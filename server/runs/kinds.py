@@ -18,6 +18,7 @@ from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, Field, create_model
 from soda_lab import models as m
+from soda_lab.runs.a2 import A2Run
 from soda_lab.runs.base import LabRun
 from soda_lab.runs.experiment import ExperimentRun
 from soda_lab.runs.navigate import NavigateRun
@@ -154,6 +155,18 @@ KINDS: dict[str, KindSpec] = {
             "6.1). Try 50 episodes on a GNG of 20,000 steps for a quick look.",
             headline="{condition}",
             create_model=m.NavigateCreate,
+        ),
+        KindSpec(
+            "a2",
+            m.A2RunParams,
+            A2Run,
+            "max",
+            label="A2: learn the task over places, paths and gateways (on an A1 run)",
+            hint="Beyond the thesis (Sec. 7.2.2): from a finished A1 Navigate run, the robot's "
+            "distinctive states are grouped into places joined by path segments through "
+            "gateways, and a new agent learns the same task over options that drive to a "
+            "gateway or along a path. Pick the A1 run; try 30 episodes.",
+            headline="on {a1_run}",
         ),
         KindSpec(
             "experiment",

@@ -52,8 +52,11 @@ same value), so no action is ever invalid.
 
 from __future__ import annotations
 
+import json
+import shutil
 from collections.abc import Generator
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -315,6 +318,51 @@ class A2Agent:
         self.episodes += 1
         trace = log.trace(watch)
         return A2Episode(watch.n_steps, decisions, total, watch.reached, watch.n_stalls, trace, a1)
+
+    # -- checkpoints ------------------------------------------------------------------
+
+    def save(self, folder: str | Path) -> Path:
+        """Write the A2 agent so that ``restore`` into a fresh one (same abstraction, seed
+        and A1 agent's arguments) goes on exactly: the A1 agent (``NavigationAgent.save``:
+        its options go on learning under A2), the A2 navigation learner, every option's
+        learner, the clock. Written to ``FOLDER.tmp`` first, then moved into place."""
+        folder = Path(folder)
+        tmp = folder.with_name(folder.name + ".tmp")
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        tmp.mkdir(parents=True)
+        self.nav.save(tmp / "a1")
+        self.learner.save(tmp / "a2_navigation")
+        (tmp / "a2_options").mkdir()
+        for o, learner in self.option_learners.items():
+            learner.save(tmp / "a2_options" / f"o{self.index[o]}")
+        doc = {
+            "format": "soda-a2-agent",
+            "format_version": 1,
+            "seed": self.seed,
+            "clock": self.clock,
+            "episodes": self.episodes,
+            "options": [o.name for o in self.options],
+        }
+        (tmp / "a2.json").write_text(json.dumps(doc) + "\n")
+        if folder.exists():
+            shutil.rmtree(folder)
+        tmp.rename(folder)
+        return folder
+
+    def restore(self, folder: str | Path) -> None:
+        """Load what ``save`` wrote; ValueError when it is another agent's."""
+        folder = Path(folder)
+        doc = json.loads((folder / "a2.json").read_text())
+        if doc.get("format") != "soda-a2-agent" or doc["seed"] != self.seed:
+            raise ValueError(f"{folder}: not a checkpoint of this A2 agent (seed {self.seed})")
+        if doc["options"] != [o.name for o in self.options]:
+            raise ValueError(f"{folder}: its A2 options differ from this abstraction's")
+        self.nav.restore(folder / "a1")
+        self.learner = SarsaLambda.load(folder / "a2_navigation")
+        for o in self.option_learners:
+            self.option_learners[o] = SarsaLambda.load(folder / "a2_options" / f"o{self.index[o]}")
+        self.clock, self.episodes = int(doc["clock"]), int(doc["episodes"])
 
     # -- one action at a time (the lab) -----------------------------------------------
 

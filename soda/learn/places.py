@@ -411,6 +411,14 @@ def traces_of(
     return out, ok
 
 
+def policy_traces(agent: Any, episodes: int) -> tuple[list[EpisodeTrace], list[bool]]:
+    """``episodes`` greedy episodes of a learned A1 agent (``NavigationAgent.greedy_episode``:
+    nothing learned, only the world's noise moves on) and their success flags: traces for
+    ``build_abstraction`` when an agent's learning episodes were not recorded (the lab)."""
+    eps = [agent.greedy_episode(record=True) for _ in range(int(episodes))]
+    return [e.trace for e in eps], [bool(e.success) for e in eps]
+
+
 def build_abstraction(
     traces: Sequence[EpisodeTrace],
     successful: Sequence[bool] | None = None,

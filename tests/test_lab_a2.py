@@ -1,0 +1,155 @@
+"""The lab's ``a2`` run kind (Sec. 7.2.2 over a finished A1 navigate run): API with real
+spawned workers, its refusals, and, in process, bit-identical resume and agreement with the
+library's ``A2Agent``. Tiny sizes: a 3000-step GNG, 3 A1 episodes, 3 A2 episodes of 300 steps.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from soda_lab.models import A2RunParams
+from soda_lab.runs.a2 import A2Run, a1_task
+from soda_lab.runs.worker import latest_checkpoint, write_checkpoint
+from test_lab_kinds import _artifacts, create, ended, live_lab, wait_for
+
+from soda.learn.a2 import A2Agent
+from soda.learn.gng import HomeostaticGNG
+from soda.learn.navigation import NavigationAgent
+from soda.learn.options import Percept
+from soda.learn.places import build_abstraction, policy_traces
+from soda.sim.mapio import load_map
+
+TINY_NAV = {"episodes": 3, "max_steps": 300, "figures": False}
+
+
+@pytest.fixture(scope="module")
+def lab(tmp_path_factory):
+    yield from live_lab(tmp_path_factory, "lab-a2")
+
+
+@pytest.fixture(scope="module")
+def a1_run(lab) -> str:
+    gng = create(lab, kind="explore", map="tmaze", seed=1, params={"steps": 3000, "figures": False})
+    wait_for(lab, gng, ended)
+    rid = create(
+        lab,
+        kind="navigate",
+        map="tmaze",
+        seed=2,
+        params={"gng_run": gng, "condition": "A1", **TINY_NAV},
+    )
+    assert wait_for(lab, rid, ended, timeout=120)["status"] == "finished"
+    lab.gng_run = gng  # type: ignore[attr-defined]
+    return rid
+
+
+def test_an_a2_run_learns_over_places_of_an_a1_run(lab, a1_run):
+    rid = create(lab, kind="a2", map="tmaze", seed=3, params={"a1_run": a1_run, "episodes": 3})
+    row = wait_for(lab, rid, ended, timeout=180)
+    assert row["status"] == "finished", row
+    p = row["progress"]
+    assert p["episodes"] == 3 and p["phase"] == "a2" and p["gateways"] >= 1
+    assert {"a2.json", "places.json", "episodes.csv"} <= _artifacts(lab, rid)
+    doc = json.loads((lab.data / "runs" / rid / "a2.json").read_text())
+    assert doc["a1_run"] == a1_run and doc["episodes"] == 3 and doc["gateways"]
+    keys = set(lab.get(f"/api/runs/{rid}/metrics").json()["series"])
+    assert {"episode_steps", "a2_actions", "a1_actions", "success"} <= keys
+
+
+def test_the_demo_steps_a_learned_a2_policy_one_option_at_a_time(lab, a1_run):
+    rid = create(lab, kind="a2", map="tmaze", seed=4, params={"a1_run": a1_run, "episodes": 2})
+    assert wait_for(lab, rid, ended, timeout=180)["status"] == "finished"
+    listed = {r["id"]: r for r in lab.get("/api/demo/runs").json()["runs"]}
+    assert listed[rid]["condition"] == "A2"
+    info = lab.get(f"/api/runs/{rid}/demo").json()
+    assert info["policy"]["available"] and info["policy"]["condition"] == "A2"
+    s = lab.post(f"/api/runs/{rid}/demo/policy/reset", json={}).json()
+    assert s["condition"] == "A2" and s["episodes_learned"] == 2
+    rows = []
+    for _ in range(60):
+        r = lab.post(f"/api/runs/{rid}/demo/policy/step", json={"session": s["session"]})
+        assert r.status_code == 200, r.text
+        row = r.json()
+        rows.append(row)
+        # each step says which gateway (or path end, or A1 action) and what it took
+        assert row["label"].startswith(row["option"]) and "A1 action" in row["label"]
+        assert row["a2"]["status"] in ("reached", "left", "cap", "goal", "budget", "done")
+        assert row["steps"] >= row["a2"]["a1_actions"] >= 0
+        if row["done"]:
+            break
+    assert rows[-1]["done"] and rows[-1]["total_steps"] == sum(r["steps"] for r in rows)
+    places = lab.get(f"/api/runs/{rid}/demo/places").json()  # the run's own abstraction
+    gates = {g["winner"] for g in places["gateways"]}
+    assert gates == set(json.loads((lab.data / "runs" / rid / "a2.json").read_text())["gateways"])
+
+
+@pytest.mark.parametrize(
+    ("params", "words"),
+    [
+        ({}, "needs a1_run"),
+        ({"a1_run": "0123456789ab"}, "no run with id"),
+        ({"a1_run": "GNG"}, "A2 options run over A1 actions"),
+    ],
+)
+def test_an_a2_run_refuses_what_is_not_a_finished_a1_run(lab, a1_run, params, words):
+    if params.get("a1_run") == "GNG":
+        params = {"a1_run": lab.gng_run}
+    r = lab.post("/api/runs", json={"kind": "a2", "map": "tmaze", "params": params})
+    assert r.status_code == 422, r.text
+    d = r.json()["detail"][0]
+    assert d["loc"] == ["body", "params", "a1_run"] and words in d["msg"], d
+
+
+def test_an_a2_run_resumes_bit_identically_and_is_the_librarys_agent(lab, a1_run, tmp_path):
+    grid = load_map("tmaze")
+    runs = lab.data / "runs"
+    params = A2RunParams(a1_run=a1_run, episodes=3, figures=False)
+
+    def make(name: str) -> A2Run:
+        return A2Run(name * 12, grid, 5, params, runs / (name * 12))
+
+    a = make("c")
+    while not a.done():
+        a.step_chunk(400)
+    a.finish("finished")
+
+    b = make("d")
+    b.step_chunk(350)
+    for _ in range(3):
+        s0 = b.steps
+        b.step_chunk(1)
+        assert b.steps == s0 + 1
+    write_checkpoint(b)
+    b.close()
+    folder, step = latest_checkpoint(runs / ("d" * 12))
+    c = A2Run("d" * 12, grid, 5, params, runs / ("d" * 12))
+    c.restore(folder)
+    assert c.steps == step <= b.steps
+    while not c.done():
+        c.step_chunk(333)
+    c.finish("finished")
+
+    def key(run: A2Run) -> list[tuple]:
+        return [(r["steps"], r["a2_actions"], r["reward"], r["success"]) for r in run._records]
+
+    assert key(a) == key(c) and a.steps == c.steps
+
+    # The library alone does the same: the A1 run's agent, its greedy episodes (the same
+    # traces the run kept), the abstraction, then the A2 agent's episodes.
+    d = runs / ("c" * 12)
+    task, a1_seed = a1_task(grid, runs / a1_run)
+    nav = NavigationAgent(grid, task, Percept(HomeostaticGNG.load(d / "gng")), "A1", a1_seed)
+    nav.restore(runs / a1_run / "agent")
+    traces, ok = policy_traces(nav, params.greedy_episodes)
+    kept = json.loads((d / "a2_traces.json").read_text())
+    assert [t.to_json() for t in traces] == kept["traces"] and ok == kept["success"]
+    agent = A2Agent(nav, build_abstraction(traces, ok), 5)
+    eps = [agent.run_episode() for _ in range(3)]
+    assert [(e.steps, e.decisions, e.reward) for e in eps] == [
+        (r["steps"], r["a2_actions"], r["reward"]) for r in a._records
+    ]
+    # and the saved agent reads back
+    again = A2Agent(nav, build_abstraction(traces, ok), 5)
+    again.restore(d / "agent")
+    assert again.episodes == 3
