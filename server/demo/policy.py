@@ -133,6 +133,35 @@ def step(sess: dict[str, Any]) -> dict[str, Any]:
         return _a2_decision(sess) if "a2" in sess else _decision(sess)
 
 
+def _account(sess: dict[str, Any], steps: int, reward: float, watch: Any) -> dict[str, Any]:
+    """Add one decision's steps and reward to the session (done at the goal or the time-out)
+    and answer what every step's answer shares: where it ended and the totals."""
+    agent, task = sess["agent"], sess["task"]
+    sess["steps"] += steps
+    sess["reward"] += reward
+    sess["decisions"] += 1
+    timeout = sess["steps"] >= task.max_steps
+    sess["done"] = watch.reached or timeout
+    poses = np.array(watch.trail)
+    idx = thin(len(poses))
+    return {
+        "decision": sess["decisions"],
+        "steps": steps,
+        "stalls": watch.n_stalls,
+        "reward": reward,
+        "end_winner": int(agent.percept.winner(agent.world.ranges[0])),
+        "end_pose": Pose.of(agent.world.poses[0]),
+        "poses": [Pose.row(p) for p in poses[idx]],
+        "index": idx,
+        "reached": watch.reached,
+        "timeout": timeout and not watch.reached,
+        "done": sess["done"],
+        "total_steps": sess["steps"],
+        "total_reward": sess["reward"],
+        "decisions": sess["decisions"],
+    }
+
+
 def _a2_decision(sess: dict[str, Any]) -> dict[str, Any]:
     """One greedy A2 option (``A2Agent.decide`` / ``act``), no learning: which gateway it
     drove to and how many A1 and primitive steps that took."""
@@ -141,22 +170,14 @@ def _a2_decision(sess: dict[str, Any]) -> dict[str, Any]:
     start_winner = int(s[-1])
     o = a2.decide(greedy=True)
     out, watch = a2.act(o, budget=task.max_steps - sess["steps"], record=True)
-    steps = out.steps
-    reward = float(sum(out.rewards))
-    sess["steps"] += steps
-    sess["reward"] += reward
-    sess["decisions"] += 1
-    timeout = sess["steps"] >= task.max_steps
-    sess["done"] = watch.reached or timeout
-    end_winner = int(nav.percept.winner(nav.world.ranges[0]))
+    common = _account(sess, out.steps, float(sum(out.rewards)), watch)
+    del common["index"]
     label = (
         f"{o.name}: {out.a1_actions} A1 action{'' if out.a1_actions == 1 else 's'}, "
-        f"{steps_text(steps)} ({out.status})"
+        f"{steps_text(out.steps)} ({out.status})"
     )
-    poses = np.array(watch.trail)
-    idx = thin(len(poses))
     return {
-        "decision": sess["decisions"],
+        **common,
         "state": list(s),
         "option": o.name,
         "a2": {
@@ -165,22 +186,10 @@ def _a2_decision(sess: dict[str, Any]) -> dict[str, Any]:
             "a1_actions": out.a1_actions,
             "status": out.status,
         },
-        "tf": {"j": start_winner, "steps": steps},
+        "tf": {"j": start_winner, "steps": out.steps},
         "hc": None,
-        "steps": steps,
-        "stalls": watch.n_stalls,
-        "reward": reward,
-        "end_winner": end_winner,
-        "end_pose": Pose.of(nav.world.poses[0]),
         "label": label,
-        "poses": [Pose.row(p) for p in poses[idx]],
         "hc_from": None,
-        "reached": watch.reached,
-        "timeout": timeout and not watch.reached,
-        "done": sess["done"],
-        "total_steps": sess["steps"],
-        "total_reward": sess["reward"],
-        "decisions": sess["decisions"],
     }
 
 
@@ -203,13 +212,8 @@ def _decision(sess: dict[str, Any]) -> dict[str, Any]:
         hc_unit = int(prog.option[1])
         hc_learned = hc_unit in sess["learned_hc"]
     steps = d.steps
-    reward = float(sum(d.rewards))
-    sess["steps"] += steps
-    sess["reward"] += reward
-    sess["decisions"] += 1
-    timeout = sess["steps"] >= task.max_steps
-    sess["done"] = watch.reached or timeout
-    end_winner = int(agent.percept.winner(agent.world.ranges[0]))
+    common = _account(sess, steps, float(sum(d.rewards)), watch)
+    idx = common.pop("index")
     label = f"TF_{a},{j} ({ACTION_WORDS[a]} in unit {j}'s region{'' if tf_learned else ', never trained'})"
     if tf_res is not None:
         label += f": {steps_text(tf_steps)}, " + (
@@ -225,10 +229,8 @@ def _decision(sess: dict[str, Any]) -> dict[str, Any]:
             label += f" ({HC_STOP_WORDS.get(hc_res.cause, hc_res.cause)})"
         if hc_res is None:
             label += " (cut: " + ("goal reached)" if watch.reached else "time-out)")
-    poses = np.array(watch.trail)
-    idx = thin(len(poses))
     return {
-        "decision": sess["decisions"],
+        **common,
         "state": list(s),
         "q": [rounded(v, 3) for v in q],
         "action": a,
@@ -248,18 +250,6 @@ def _decision(sess: dict[str, Any]) -> dict[str, Any]:
             "steps": steps - tf_steps,
             "cause": None if hc_res is None else CAUSE_WORDS.get(hc_res.cause, hc_res.cause),
         },
-        "steps": steps,
-        "stalls": watch.n_stalls,
-        "reward": reward,
-        "end_winner": end_winner,
-        "end_pose": Pose.of(agent.world.poses[0]),
         "label": label,
-        "poses": [Pose.row(p) for p in poses[idx]],
         "hc_from": None if hc_unit is None else int(np.searchsorted(idx, tf_steps)),
-        "reached": watch.reached,
-        "timeout": timeout and not watch.reached,
-        "done": sess["done"],
-        "total_steps": sess["steps"],
-        "total_reward": sess["reward"],
-        "decisions": sess["decisions"],
     }
