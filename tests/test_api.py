@@ -151,7 +151,7 @@ def test_health(lab):
 
 def test_kinds_give_the_thesis_defaults(lab):
     kinds = {k["kind"]: k for k in lab.get("/api/kinds").json()["kinds"]}
-    assert set(kinds) == {"explore", "walk", "options", "navigate", "experiment"}
+    assert set(kinds) == {"explore", "walk", "options", "navigate", "a2", "experiment"}
     d = kinds["explore"]["defaults"]
     assert d["steps"] == 500_000 and d["gng"]["lambda_"] == 2000 and d["gng"]["a_max"] == 100
     assert kinds["explore"]["params_schema"]["properties"]["steps"]["maximum"] == 100_000_000
@@ -282,7 +282,7 @@ def test_map_upload_bad_input(lab):
         (
             {"kind": "teleport"},
             ["body", "kind"],
-            "the kinds are experiment, explore, navigate, options, walk",
+            "the kinds are a2, experiment, explore, navigate, options, walk",
         ),
         ({"map": "tmaze"}, ["body", "kind"], "experiment, explore, navigate, options, walk"),
         (
