@@ -737,6 +737,26 @@ class SceneView(_Strict):
     )
 
 
+class ScenePlacesRequest(_Strict):
+    run_id: str = Field(pattern=RUN_ID_PATTERN)
+    show: bool = Field(
+        True,
+        description="true: watch the run and overlay its A2 places, path segments and "
+        "gateways; false: remove the overlay.",
+    )
+
+
+class ScenePlaces(BaseModel):
+    places_run: str | None = Field(
+        description="The run whose overlay the scene holds (drawn while the scene shows "
+        "that run); null: none."
+    )
+    places: int = Field(0, description="Places drawn (dots, one colour each).")
+    paths: int = Field(0, description="Path segments drawn (cyan lines).")
+    gateways: int = Field(0, description="Gateways drawn (yellow squares).")
+    definition: str | None = Field(None, description="How the abstraction was built.")
+
+
 class SceneWatch(BaseModel):
     run_id: str | None = Field(
         description="The run whose state the scene shows now (null: none yet). Every viewer "
@@ -754,3 +774,8 @@ class SceneWatch(BaseModel):
     )
     scene: bool = Field(description="Whether this server has a live scene at all.")
     snapshots_fed: int = Field(0, description="Snapshots handed to the scene so far.")
+    places_run: str | None = Field(
+        None,
+        description="The run whose A2 overlay the scene holds (POST /api/scene/places), "
+        "drawn while that run is shown; null: none.",
+    )

@@ -32,6 +32,7 @@ Every refusal is JSON like the API's other errors: ``detail`` and a human ``mess
 client and the scene's websocket on a second port of its own with no access check, so
 while the scene is built every request to that port must carry ``RELAY_HEADER`` with a
 secret only this process knows (``soda_lab.scene.relay`` sends it); all others get 403.
+``viser_answers`` probes that port (the 403 counts: the guard answered).
 """
 
 from __future__ import annotations
@@ -352,3 +353,21 @@ def relay_only(secret: str) -> Iterator[None]:
         yield
     finally:
         ws_server.serve = original
+
+
+def viser_answers(host: str, port: int) -> bool:
+    """True when viser answers HTTP on (host, port): the port we report is the bound one.
+
+    A bare TCP connect would do, but viser logs a failed websocket handshake for it.
+    """
+    import http.client
+
+    target = "127.0.0.1" if host in ("0.0.0.0", "") else host
+    conn = http.client.HTTPConnection(target, port, timeout=3)
+    try:
+        conn.request("GET", "/soda-lab-probe")
+        return conn.getresponse().status in (200, 403, 404)  # 403: the relay-only guard
+    except OSError:
+        return False
+    finally:
+        conn.close()

@@ -84,6 +84,28 @@ def test_the_demo_steps_a_learned_a2_policy_one_option_at_a_time(lab, a1_run):
     assert gates == set(json.loads((lab.data / "runs" / rid / "a2.json").read_text())["gateways"])
 
 
+def test_the_live_scene_overlays_the_places_the_demo_draws(lab, a1_run):
+    """``POST /api/scene/places`` hands the scene the demo's own answer (one builder), shows
+    the run, and says what it drew; ``show: false`` removes it; a run without A1 actions
+    is a 409 that says why, an unknown one a 404."""
+    r = lab.post("/api/scene/places", json={"run_id": a1_run})
+    assert r.status_code == 200, r.text
+    demo = lab.get(f"/api/runs/{a1_run}/demo/places").json()
+    assert lab.scene.places[-1] == demo
+    body = r.json()
+    assert body["places_run"] == a1_run and body["gateways"] == len(demo["gateways"]) >= 1
+    assert (body["paths"], body["places"]) == (len(demo["paths"]), len(demo["places"]))
+    scene = lab.get("/api/scene").json()
+    assert scene["places_run"] == a1_run and scene["watched"] == a1_run
+    off = lab.post("/api/scene/places", json={"run_id": a1_run, "show": False})
+    assert off.status_code == 200 and off.json()["places_run"] is None
+    assert lab.scene.places[-1] is None
+    no = lab.post("/api/scene/places", json={"run_id": lab.gng_run})
+    assert no.status_code == 409 and "A1" in no.json()["detail"], no.text
+    assert lab.post("/api/scene/places", json={"run_id": "0123456789ab"}).status_code == 404
+    assert lab.post("/api/scene/places", json={"run_id": "../x"}).status_code == 422
+
+
 @pytest.mark.parametrize(
     ("params", "words"),
     [

@@ -43,6 +43,14 @@ class FakeScene:
     def set_prototypes(self, weights, ids, run_id=None) -> None:
         pass
 
+    places_run: str | None = None
+    places: list[dict | None]
+
+    def set_places(self, answer: dict | None) -> None:
+        with self._lock:
+            self.places = [*getattr(self, "places", []), answer]
+            self.places_run = None if answer is None else answer["run_id"]
+
 
 def _alive(pid: int) -> bool:
     try:

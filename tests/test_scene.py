@@ -181,6 +181,45 @@ def test_a_run_without_a_gng_hides_the_previous_runs_gallery(scene: LabScene) ->
     assert not scene._gallery_title.visible and scene.shown == ("walk-run", 5)
 
 
+def _places_answer(run_id: str) -> dict:
+    """A hand-made ``places_of`` answer: two places (3 + 1 states), one path of 3 poses,
+    two gateways (one without a pose: never begun in)."""
+    return {
+        "run_id": run_id,
+        "places": [
+            {"id": 0, "poses": [[1.0, 5.0, 0.0], [1.5, 5.0, 0.0], [2.0, 5.0, 90.0]]},
+            {"id": 1, "poses": [[5.0, 1.0, -90.0]]},
+        ],
+        "paths": [{"id": 0, "poses": [[2.0, 5.0, 0.0], [3.5, 5.0, 0.0], [5.0, 5.0, 0.0]]}],
+        "gateways": [{"winner": 3, "pose": {"x": 5.0, "y": 5.0, "theta_deg": 0.0}}, {"pose": None}],
+    }
+
+
+def test_the_places_overlay_is_drawn_only_while_its_run_is_shown(scene: LabScene) -> None:
+    scene.set_map(load_map("tmaze"))
+    scene.update(snapshot(10, run_id="a1-run"))
+    scene.set_places(_places_answer("a1-run"))
+    assert scene.wait_idle()
+    layer = scene._places
+    assert scene.places_run == "a1-run" and layer.shown
+    assert layer._states.points.shape == (4, 3) and layer._states.visible
+    assert layer._states.colors[0].tolist() != layer._states.colors[3].tolist()  # by place
+    assert layer._paths.points.shape == (2, 2, 3) and layer._paths.visible
+    assert layer._gateways.points.shape == (4, 2, 3)  # one square: the posed gateway
+    assert np.allclose(layer._gateways.points[..., :2].mean(axis=(0, 1)), (5.0, 5.0))
+    assert "2 places" in layer._title.text and "1 path" in layer._title.text
+    scene.update(snapshot(5, run_id="other-run"))  # another run's GNG: units mean nothing
+    assert scene.wait_idle()
+    assert not layer._states.visible and not layer._paths.visible and not layer._title.visible
+    assert scene.places_run == "a1-run"  # kept, for when its run is shown again
+    scene.update(snapshot(20, run_id="a1-run"))
+    assert scene.wait_idle()
+    assert layer._states.visible and layer._gateways.visible
+    scene.set_places(None)
+    assert scene.wait_idle()
+    assert scene.places_run is None and not layer._states.visible and not layer._title.visible
+
+
 def test_explore_curves_show_units_and_error_only(scene: LabScene) -> None:
     curves = {
         "x": [0, 1000, 2000],

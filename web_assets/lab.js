@@ -3,6 +3,7 @@
 // viser's own client in an iframe, connected through the app's websocket relay (/viser/ws).
 import { api, messageOf } from "./api.js";
 import { records } from "./records.js"; // names, tags, filters, delete, compare
+import { scenePlaces } from "./sceneplaces.js"; // the scene's A2 overlay button
 
 (() => {
   const $ = (sel) => document.querySelector(sel);
@@ -456,6 +457,7 @@ import { records } from "./records.js"; // names, tags, filters, delete, compare
       $("#control-msg").textContent = "";
       openEvents(id);
       records.onSelect(id);
+      scenePlaces.select(id);
     }
     renderRuns();
     renderSelected();
@@ -487,6 +489,7 @@ import { records } from "./records.js"; // names, tags, filters, delete, compare
       note.textContent = "The 3-D scene is not available on this server (see its log).";
       return;
     }
+    scenePlaces.sync(res);
     note.dataset.run = res.run_id || "";
     note.dataset.step = res.snapshot_step == null ? "" : String(res.snapshot_step);
     note.replaceChildren();
@@ -518,6 +521,7 @@ import { records } from "./records.js"; // names, tags, filters, delete, compare
     state.selected = null;
     closeEvents();
     records.onSelect(null);
+    scenePlaces.select(null);
     renderRuns();
     renderSelected();
   }
@@ -778,6 +782,7 @@ import { records } from "./records.js"; // names, tags, filters, delete, compare
       if (live && !state.selected) selectRun(live);
     });
     setInterval(refreshRuns, 1000);
+    scenePlaces.init();
     setInterval(pollScene, 1000);
     setInterval(pollHealth, 5000);
   }

@@ -48,31 +48,17 @@ import time
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from fastapi import APIRouter, Depends, Query, Request
+from fastapi import APIRouter, Query
 from pydantic import BaseModel, Field
+from soda_lab.api.deps import DemoDep
 from soda_lab.demo import places, policy, probes
-from soda_lab.demo.runs import (
-    DEMO_KINDS,
-    DEMO_STATUSES,
-    DemoError,
-    DemoLab,
-    gng_base,
-    learned_files,
-)
+from soda_lab.demo.runs import DEMO_KINDS, DEMO_STATUSES, DemoError, gng_base, learned_files
 from soda_lab.models import Pose
 
 from soda.learn.activation_map import DEFAULT_HEADINGS
 from soda.sim.world import BatchWorld
 
 router = APIRouter(prefix="/api", tags=["demo"])
-
-
-def get_demo(request: Request) -> DemoLab:
-    """The app's ``DemoLab`` (``soda_lab.app`` sets ``app.state.demo``)."""
-    return request.app.state.demo
-
-
-DemoDep = Annotated[DemoLab, Depends(get_demo)]
 
 # -- request bodies ----------------------------------------------------------------------------
 
@@ -370,9 +356,7 @@ def demo_tf(run_id: str, body: TFBody, demo: DemoDep) -> Any:
 def demo_places(run_id: str, demo: DemoDep) -> Any:
     """A2 places, path segments and gateways (Sec. 7.2.2) of an A1 navigate run's learned
     policy, for the map (``soda_lab.demo.places``)."""
-    d = demo.run(run_id)
-    stamp = d.agent_dir.stat().st_mtime if d.agent_dir else None  # saves replace the folder
-    return demo.answer(("places", run_id, d.stamp, stamp), lambda: places.places_of(d))
+    return places.cached(demo, run_id)
 
 
 # -- A1 policy stepping --------------------------------------------------------------------

@@ -21,7 +21,7 @@ import json
 from typing import Any
 
 import numpy as np
-from soda_lab.demo.runs import DemoError, RunDemo
+from soda_lab.demo.runs import DemoError, DemoLab, RunDemo
 from soda_lab.models import Pose
 
 from soda.learn.navigation import EpisodeTrace, NavigationAgent
@@ -29,6 +29,14 @@ from soda.learn.places import END, build_abstraction, policy_traces
 
 GREEDY_EPISODES = 5
 """Greedy episodes of the learned policy the abstraction is built from."""
+
+
+def cached(demo: DemoLab, run_id: str) -> dict[str, Any]:
+    """``places_of`` run ``run_id``, kept until the run's GNG or saved agent changes: the one
+    answer the demo's map and the live scene's overlay both draw."""
+    d = demo.run(run_id)
+    stamp = d.agent_dir.stat().st_mtime if d.agent_dir else None  # saves replace the folder
+    return demo.answer(("places", run_id, d.stamp, stamp), lambda: places_of(d))
 
 
 def places_of(d: RunDemo, episodes: int = GREEDY_EPISODES) -> dict[str, Any]:

@@ -156,6 +156,11 @@ def disc_mesh(radius: float, z0: float, z1: float, n: int = 32) -> tuple[np.ndar
     return verts, np.asarray(top + side, dtype=np.uint32)
 
 
+def segment_colours(rgb: tuple[int, int, int], n: int) -> np.ndarray:
+    """(n, 2, 3) uint8: one colour for every end of n line segments."""
+    return np.broadcast_to(np.array(rgb, np.uint8), (n, 2, 3)).copy()
+
+
 def square_outlines(centres: np.ndarray, half: float, z: float) -> np.ndarray:
     """(4k, 2, 3) float32 segments: a square of side 2*half around each centre (k, 2)."""
     c = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
@@ -235,6 +240,18 @@ class MapGeometry:
     targets: dict[str, tuple[float, float]]
     start_arrows: np.ndarray  # (k, 2, 3)
     robot_radius: float
+
+
+NO_MAP = MapGeometry(
+    "",
+    (0.0, 10.0, 0.0, 6.0),
+    (np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint32)),
+    None,
+    {},
+    np.zeros((0, 2, 3), np.float32),
+    0.2,
+)
+"""The extent galleries and overlays are laid out beside before a map is drawn."""
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,8 @@ What the browser shows (world frame: x east, y north, z up, metres; a top-down c
     /option           the current option's trajectory, blue for TF, orange for HC
     /dstates          the distinctive states reached so far, one point cloud
     /winner           the winner's prototype as a polar line plot beside the robot
+    /places/...       a run's A2 places, path segments and gateways (``soda_lab.scene.places``),
+                      when asked (``set_places``); drawn only while that run is shown
     /gallery/...      every GNG prototype as a small polar plot (below a wide map, right of a
                       tall one); yellow boxes mark the Top-n units, a red one the winner.
                       The gallery belongs to the run it came with: another run hides it
@@ -60,6 +62,7 @@ from typing import Any
 
 import numpy as np
 from soda_lab.scene.geometry import (
+    NO_MAP,
     Gallery,
     MapGeometry,
     disc_mesh,
@@ -70,12 +73,14 @@ from soda_lab.scene.geometry import (
     map_geometry,
     polar_polygon,
     scene_frame,
+    segment_colours,
     square_outlines,
     yaw_wxyz,
 )
 from soda_lab.scene.mapnodes import NO_SEG, draw_map
 from soda_lab.scene.panel import SPEEDS, ScenePanel
-from soda_lab.security import relay_only, relay_secret
+from soda_lab.scene.places import PlacesLayer, places_overlay
+from soda_lab.security import relay_only, relay_secret, viser_answers
 
 from soda.sim.grid import OccupancyGrid
 
@@ -148,7 +153,7 @@ class LabScene:
             self._server = viser.ViserServer(host=host, port=port, verbose=False, label="SODA Lab")
         self._host = host
         self._port = int(self._server.get_port())
-        if port not in (0, self._port) or not _accepts(host, self._port):
+        if port not in (0, self._port) or not viser_answers(host, self._port):
             bound = self._port
             self._server.stop()
             raise OSError(f"viser could not bind {host}:{port} (it took port {bound})")
@@ -160,6 +165,7 @@ class LabScene:
         self._busy = False  # the writer is applying what it took
         self._pending_map: MapGeometry | None = None
         self._pending_gallery: tuple[np.ndarray, tuple[int, ...], str | None] | None = None
+        self._pending_places: dict[str, Any] | None = None  # {"answer": ... | None}
         self._controls: queue.Queue[tuple[str, str, Any]] = queue.Queue(maxsize=64)
 
         self.frames_applied = 0
@@ -220,6 +226,11 @@ class LabScene:
         return self._run_id
 
     @property
+    def places_run(self) -> str | None:
+        """The run whose A2 overlay the scene holds (drawn while that run is shown)."""
+        return self._places.run_id
+
+    @property
     def shown(self) -> tuple[str, int] | None:
         """``(run_id, steps)`` of the snapshot the scene shows now (the last applied)."""
         return self._shown
@@ -244,6 +255,13 @@ class LabScene:
             raise ValueError(f"weights must be (n, d) with n = len(ids), got {w.shape}")
         with self._lock:
             self._pending_gallery = (w, tuple(int(i) for i in ids), run_id)
+            self._wake.set()
+
+    def set_places(self, answer: dict[str, Any] | None) -> None:
+        """Overlay a run's A2 abstraction (the answer of ``soda_lab.demo.places.places_of``:
+        its ``run_id``, places, paths and gateways); None removes the overlay."""
+        with self._lock:
+            self._pending_places = {"answer": answer}
             self._wake.set()
 
     def update(self, snapshot: dict[str, Any]) -> None:
@@ -275,6 +293,7 @@ class LabScene:
                     and self._pending is None
                     and self._pending_map is None
                     and self._pending_gallery is None
+                    and self._pending_places is None
                     and self._throttled is None
                     and not self._wake.is_set()
                 )
@@ -343,8 +362,8 @@ class LabScene:
         # from one uniform colour to per-segment colours (it then draws them grey).
         self._option = scene.add_line_segments(
             "/option",
-            _NO_SEG,
-            _segment_colours(OPTION_COLOURS["TF"], 1),
+            NO_SEG,
+            segment_colours(OPTION_COLOURS["TF"], 1),
             thickness=0.05,
             visible=False,
         )
@@ -361,7 +380,7 @@ class LabScene:
         self._winner = scene.add_frame("/winner", show_axes=False, visible=False)
         self._winner_plot = scene.add_line_segments(
             "/winner/plot",
-            _NO_SEG,
+            NO_SEG,
             WINNER,
             thickness=2.5,
             thickness_units="screen",
@@ -389,8 +408,8 @@ class LabScene:
         )
         self._gallery_marks = scene.add_line_segments(
             "/gallery/highlight",
-            _NO_SEG,
-            _segment_colours(TOP_N, 1),
+            NO_SEG,
+            segment_colours(TOP_N, 1),
             thickness=3.0,
             thickness_units="screen",
             visible=False,
@@ -398,6 +417,7 @@ class LabScene:
         self._gallery_title = scene.add_label(
             "/gallery/title", "", visible=False, anchor="bottom-left", font_screen_scale=0.9
         )
+        self._places = PlacesLayer(scene)
         self._panel.show_run(None)
 
     def _on_client_connect(self, client: Any) -> None:
@@ -478,6 +498,7 @@ class LabScene:
                 geo, self._pending_map = self._pending_map, None
                 gal, self._pending_gallery = self._pending_gallery, None
                 clients, self._pending_clients = self._pending_clients, {}
+                places, self._pending_places = self._pending_places, None
                 self._wake.clear()
                 self._busy = True
             try:
@@ -485,7 +506,9 @@ class LabScene:
                     if geo is not None:
                         self._apply_map(geo)
                     if gal is not None:
-                        self._apply_gallery(gallery(*gal, (self._map or _NO_MAP).extent))
+                        self._apply_gallery(gallery(*gal, (self._map or NO_MAP).extent))
+                    if places is not None:
+                        self._apply_places(places["answer"])
                     for client, action in clients.values():
                         if action == "fit":
                             self._frame_client(client)
@@ -568,11 +591,11 @@ class LabScene:
             cam.look_at = look
 
     def _apply_gallery(self, gal: Gallery) -> None:
-        extent = (self._map or _NO_MAP).extent
+        extent = (self._map or NO_MAP).extent
         if gal.extent != extent:  # the map changed since the caller laid it out
             gal = gallery(gal.weights, gal.ids, gal.run_id, extent)
         self._gallery = gal
-        self._gallery_plots.points = gal.plots if gal.plots.size else _NO_SEG
+        self._gallery_plots.points = gal.plots if gal.plots.size else NO_SEG
         self._gallery_plots.visible = bool(gal.plots.size)
         tx, ty = gal.layout.title_xy
         self._gallery_title.position = (tx, ty, 0.4)
@@ -580,6 +603,10 @@ class LabScene:
         self._gallery_title.visible = bool(gal.ids)
         self._sig.pop("highlight", None)
         self._sig.pop("winner", None)
+
+    def _apply_places(self, answer: dict[str, Any] | None) -> None:
+        overlay = None if answer is None else places_overlay(answer, (self._map or NO_MAP).extent)
+        self._places.set(overlay, self._run_id)
 
     def _clear_gallery(self) -> None:
         self._gallery = None
@@ -598,6 +625,7 @@ class LabScene:
             gal = self._gallery
             if gal is not None and gal.run_id is not None and gal.run_id != self._run_id:
                 self._clear_gallery()  # an earlier run's GNG (this one may have none)
+            self._places.follow(self._run_id)
 
         pose = snap.get("pose")
         if pose is not None and len(pose) >= 3:
@@ -760,38 +788,3 @@ class LabScene:
             self._winner.visible = False
             self._winner_label.visible = False
             self._sig["winner"] = None
-
-
-_NO_MAP = MapGeometry(
-    "",
-    (0.0, 10.0, 0.0, 6.0),
-    (np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint32)),
-    None,
-    {},
-    np.zeros((0, 2, 3), np.float32),
-    0.2,
-)
-_NO_SEG = NO_SEG
-
-
-def _segment_colours(rgb: tuple[int, int, int], n: int) -> np.ndarray:
-    """(n, 2, 3) uint8: one colour for every end of n line segments."""
-    return np.broadcast_to(np.array(rgb, np.uint8), (n, 2, 3)).copy()
-
-
-def _accepts(host: str, port: int) -> bool:
-    """True when viser answers HTTP on (host, port): the port we report is the bound one.
-
-    A bare TCP connect would do, but viser logs a failed websocket handshake for it.
-    """
-    import http.client
-
-    target = "127.0.0.1" if host in ("0.0.0.0", "") else host
-    conn = http.client.HTTPConnection(target, port, timeout=3)
-    try:
-        conn.request("GET", "/soda-lab-probe")
-        return conn.getresponse().status in (200, 403, 404)  # 403: the relay-only guard
-    except OSError:
-        return False
-    finally:
-        conn.close()

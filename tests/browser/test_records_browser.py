@@ -288,6 +288,51 @@ def test_a1_beside_a0(browser: object, lab_url: str, runs: dict[str, str]) -> No
         page.close()
 
 
+def test_the_scene_overlays_an_a1_runs_places(
+    browser: object, lab_url: str, runs: dict[str, str]
+) -> None:
+    """The scene card's button draws the selected A1 run's places, paths and gateways in the
+    live scene (POST /api/scene/places) and says what it drew; an A0 run is told why not."""
+    page = _page(browser, lab_url)
+    try:
+        _row(page, runs["a1_s1"]).click()
+        page.wait_for_function("() => !document.querySelector('#scene-places').disabled")
+        assert page.text_content("#scene-places").startswith("Overlay")
+        page.click("#scene-places")
+        page.wait_for_function(  # the answer, not the "Building ..." note
+            "() => document.querySelector('#scene-places-msg').textContent.startsWith('Run ')",
+            timeout=120_000,
+        )
+        msg = page.text_content("#scene-places-msg")
+        assert msg.startswith(f"Run {runs['a1_s1']}:") and "place" in msg, msg
+        assert page.get_attribute("#scene-places", "aria-pressed") == "true"
+        assert page.text_content("#scene-places").startswith("Hide")
+        held = _call(lab_url, "GET", "/api/scene").json()
+        assert held["places_run"] == runs["a1_s1"] and held["run_id"] == runs["a1_s1"]
+        page.locator(".scene-card").scroll_into_view_if_needed()
+        shot(page, "records-scene-places.png")
+        _row(page, runs["a0"]).click()  # another run: the button offers to overlay it
+        page.wait_for_function(
+            "() => document.querySelector('#scene-places').textContent.startsWith('Overlay')"
+        )
+        page.click("#scene-places")
+        page.wait_for_function(
+            "() => document.querySelector('#scene-places-msg').textContent.includes('only an A1')"
+        )
+        assert "A0 navigate run" in page.text_content("#scene-places-msg")
+        _row(page, runs["a1_s1"]).click()  # its own run again: the overlay is still held
+        page.wait_for_function(
+            "() => document.querySelector('#scene-places').textContent.startsWith('Hide')"
+        )
+        page.click("#scene-places")
+        page.wait_for_function(
+            "() => document.querySelector('#scene-places').textContent.startsWith('Overlay')"
+        )
+        assert _call(lab_url, "GET", "/api/scene").json()["places_run"] is None
+    finally:
+        page.close()
+
+
 def test_editor_says_the_name_rule_and_refuses_a_case_clash(browser: object, lab_url: str) -> None:
     page = browser.new_page(viewport={"width": 1440, "height": 1000})  # type: ignore[attr-defined]
     try:

@@ -158,3 +158,51 @@ def test_laser_ends_on_walls_in_a_dozen_frames(browser: object, lab_url: str) ->
         if run_id is not None:
             _post(lab_url, f"/api/runs/{run_id}/stop", {})
         page.close()
+
+
+# Whether the client holds a node and shows it (viser: a hidden node's object is invisible).
+NODE_SHOWN_JS = """(name) => {
+  const m = window.__viserMutable;
+  const n = m && m.nodeRefFromName && m.nodeRefFromName[name];
+  return !!(n && n.visible);
+}"""
+
+
+def test_places_overlay_reaches_the_scene(browser: object, lab_url: str) -> None:
+    """POST /api/scene/places on a finished A1 navigate run: the viser client shows the
+    overlay's nodes over that run (screenshot ``scene-places.png``), and removes them."""
+    page = browser.new_page(viewport={"width": 1440, "height": 1000})  # type: ignore[attr-defined]
+    try:
+        page.goto(lab_url)
+        page.wait_for_selector("#health.ok", timeout=30_000)
+        frame = _viser_frame(page)
+        nav = _post(
+            lab_url,
+            "/api/runs",
+            {
+                "kind": "navigate",
+                "seed": 3,
+                "speed": "max",
+                "params": {"gng_steps": 3000, "episodes": 3, "max_steps": 400, "condition": "A1"},
+            },
+        )["id"]
+        assert _wait_run(lab_url, nav, ("finished", "failed", "stopped"))["status"] == "finished"
+        drawn = _post(lab_url, "/api/scene/places", {"run_id": nav})
+        assert drawn["places_run"] == nav and drawn["gateways"] >= 1, drawn
+        _wait_panel_names(frame, nav)
+        for name in ("/places/gateways", "/places/states"):  # (labels are HTML, no node)
+            frame.wait_for_function(NODE_SHOWN_JS, arg=name, timeout=60_000)  # type: ignore[attr-defined]
+        close_software_rendering_notice(frame)
+        shot(page, "scene-places.png")
+        assert _post(lab_url, "/api/scene/places", {"run_id": nav, "show": False}) == {
+            "places_run": None,
+            "places": 0,
+            "paths": 0,
+            "gateways": 0,
+            "definition": None,
+        }
+        frame.wait_for_function(  # type: ignore[attr-defined]
+            f"() => !({NODE_SHOWN_JS})('/places/gateways')", timeout=60_000
+        )
+    finally:
+        page.close()
