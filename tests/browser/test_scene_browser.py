@@ -71,22 +71,25 @@ def _wait_panel_names(frame: object, run_id: str, timeout: float = 60) -> None:
     )
 
 
-def test_freeze_sequence_each_later_run_reaches_the_scene(browser: object, lab_url: str) -> None:
+def _lab_page(browser: object, lab_url: str) -> tuple[object, object]:
+    """The lab page, healthy, and its scene's frame."""
     page = browser.new_page(viewport={"width": 1440, "height": 1000})  # type: ignore[attr-defined]
+    page.goto(lab_url)
+    page.wait_for_selector("#health.ok", timeout=30_000)
+    return page, _viser_frame(page)
+
+
+def _a1_run(lab_url: str, seed: int) -> str:
+    """A tiny A1 navigate run at speed max (its own 3000-step GNG, 3 episodes)."""
+    params = {"gng_steps": 3000, "episodes": 3, "max_steps": 400, "condition": "A1"}
+    body = {"kind": "navigate", "seed": seed, "speed": "max", "params": params}
+    return _post(lab_url, "/api/runs", body)["id"]
+
+
+def test_freeze_sequence_each_later_run_reaches_the_scene(browser: object, lab_url: str) -> None:
+    page, frame = _lab_page(browser, lab_url)
     try:
-        page.goto(lab_url)
-        page.wait_for_selector("#health.ok", timeout=30_000)
-        frame = _viser_frame(page)
-        nav = _post(
-            lab_url,
-            "/api/runs",
-            {
-                "kind": "navigate",
-                "seed": 2,
-                "speed": "max",
-                "params": {"gng_steps": 3000, "episodes": 3, "max_steps": 400, "condition": "A1"},
-            },
-        )["id"]
+        nav = _a1_run(lab_url, seed=2)
         row = _wait_run(lab_url, nav, ("finished", "failed", "stopped"))
         assert row["status"] == "finished", row.get("error")
         shot(page, "scene-freeze-1-navigate-done.png")
@@ -171,21 +174,9 @@ NODE_SHOWN_JS = """(name) => {
 def test_places_overlay_reaches_the_scene(browser: object, lab_url: str) -> None:
     """POST /api/scene/places on a finished A1 navigate run: the viser client shows the
     overlay's nodes over that run (screenshot ``scene-places.png``), and removes them."""
-    page = browser.new_page(viewport={"width": 1440, "height": 1000})  # type: ignore[attr-defined]
+    page, frame = _lab_page(browser, lab_url)
     try:
-        page.goto(lab_url)
-        page.wait_for_selector("#health.ok", timeout=30_000)
-        frame = _viser_frame(page)
-        nav = _post(
-            lab_url,
-            "/api/runs",
-            {
-                "kind": "navigate",
-                "seed": 3,
-                "speed": "max",
-                "params": {"gng_steps": 3000, "episodes": 3, "max_steps": 400, "condition": "A1"},
-            },
-        )["id"]
+        nav = _a1_run(lab_url, seed=3)
         assert _wait_run(lab_url, nav, ("finished", "failed", "stopped"))["status"] == "finished"
         drawn = _post(lab_url, "/api/scene/places", {"run_id": nav})
         assert drawn["places_run"] == nav and drawn["gateways"] >= 1, drawn
