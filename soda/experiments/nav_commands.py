@@ -145,6 +145,14 @@ def _add_options(p: argparse.ArgumentParser) -> None:
         help="a2: split A1 actions into long and short by k-means on log length",
     )
     add(
+        "--phase1-episodes",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help="a2: A1 episodes before the abstraction is built instead of the scale's "
+        "(--episodes is then phase 2's)",
+    )
+    add(
         "--gng-steps",
         type=positive_int,
         default=None,
@@ -262,6 +270,23 @@ def run_experiment(args: argparse.Namespace, progress: Any = None) -> dict[str, 
 
 
 def _run_a2(args: argparse.Namespace, progress: Any) -> dict[str, Any]:
+    from soda.experiments import a2_places
+
+    return a2_places.run_a2_experiment(
+        a2_config(args),
+        args.out,
+        seed=args.seed,
+        workers=args.workers,
+        backend=args.backend,
+        address=args.address,
+        scale=args.scale,
+        progress=progress,
+    )
+
+
+def a2_config(args: argparse.Namespace) -> Any:
+    """The ``A2ExperimentConfig`` of ``soda experiment a2``'s arguments: the map's scale,
+    then each flag given over it."""
     from dataclasses import replace
 
     from soda.experiments import a2_places
@@ -275,23 +300,15 @@ def _run_a2(args: argparse.Namespace, progress: Any) -> dict[str, Any]:
         p1 = replace(p1, hc=replace(p1.hc, stop=args.hc_stop))
     if getattr(args, "routes", None):
         p1 = replace(p1, routes=tuple(args.routes[:1]))
+    if getattr(args, "phase1_episodes", None):
+        p1 = replace(p1, episodes=args.phase1_episodes)
     cfg = replace(cfg, phase1=p1)
     if getattr(args, "episodes", None):
         cfg = replace(cfg, episodes=args.episodes)
     conds = getattr(args, "conditions", None) or ()
     if conds and not set(conds) <= {"A0", "A1", "A2"}:
         raise ValueError(f"a2 runs A2 and A1 (and A0 if asked), not {', '.join(conds)}")
-    cfg = replace(cfg, a0="A0" in conds, log_lengths=bool(getattr(args, "log_lengths", False)))
-    return a2_places.run_a2_experiment(
-        cfg,
-        args.out,
-        seed=args.seed,
-        workers=args.workers,
-        backend=args.backend,
-        address=args.address,
-        scale=args.scale,
-        progress=progress,
-    )
+    return replace(cfg, a0="A0" in conds, log_lengths=bool(getattr(args, "log_lengths", False)))
 
 
 def cmd_navigation(args: argparse.Namespace) -> int:
