@@ -141,3 +141,21 @@ def test_kmeans_split_on_log_lengths_by_hand():
     assert kmeans_split([10, 10, 1000]).threshold == 505.0
     with pytest.raises(ValueError, match="lengths > 0"):
         kmeans_split([0, 5, 9], log=True)
+
+
+def test_moving_lengths_leave_out_stalled_steps_by_hand():
+    """A 600-step action of which 590 steps stall (the pose repeats: the simulator reverts a
+    blocked move whole) is long by tau and short by its 10 moving steps."""
+    tr = make_trace(WINNERS, ACTIONS, [100, 90, 5, 600, 110, 95])
+    s = int(tr.decision_steps[3])
+    tr.poses[s + 10 : s + 601] = tr.poses[s + 10]  # steps 10..599 of action 3 stalled
+    inst = action_instances([tr])
+    assert [a.moving for a in inst] == [100, 90, 5, 10, 110, 95]
+    by_tau = build_abstraction([tr])
+    assert by_tau.split.n_long == 1 and by_tau.lengths == "steps"  # only the stalled one
+    ab = build_abstraction([tr], moving_lengths=True)
+    # 5 and 10 short, 90-110 long: the corridor runs again, gateways where they begin/end
+    assert ab.lengths == "moving" and ab.summary()["split"]["lengths"] == "moving"
+    assert (ab.split.n_short, ab.split.n_long) == (2, 3)
+    assert [(r.start, r.end) for r in ab.runs] == [(10, 12), (21, END)]
+    assert ab.gateways == (10, 12, 21)

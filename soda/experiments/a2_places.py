@@ -113,6 +113,8 @@ class A2ExperimentConfig:
     """Recorded last phase-2 episodes per A2 agent."""
     log_lengths: bool = False
     """k-means on ln(tau) instead of tau (``places.kmeans_split``)."""
+    moving_lengths: bool = False
+    """k-means on the moving steps m instead of tau (``places.build_abstraction``)."""
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -246,7 +248,9 @@ def _abstraction_of(task: dict[str, Any]) -> Any:
 
     results = [json.loads(Path(p).read_text()) for p in task["trace_sources"]]
     return build_abstraction(
-        *traces_of(results, failed_if_none=True), log_lengths=task["log_lengths"]
+        *traces_of(results, failed_if_none=True),
+        log_lengths=task["log_lengths"],
+        moving_lengths=task["moving_lengths"],
     )
 
 
@@ -267,6 +271,7 @@ def _a2_signature(task: dict[str, Any]) -> dict[str, Any]:
         "record_last",
         "trace_sources",
         "log_lengths",
+        "moving_lengths",
     )
     return rounded({k: task[k] for k in keys})
 
@@ -394,7 +399,9 @@ def run_a2_experiment(
             "from_timeouts": bool(traces) and not any(ok),
         }
         if traces:
-            ab = build_abstraction(traces, ok, log_lengths=cfg.log_lengths)
+            ab = build_abstraction(
+                traces, ok, log_lengths=cfg.log_lengths, moving_lengths=cfg.moving_lengths
+            )
             abstractions[g] = ab
             traces_by_gng[g] = traces
             doc |= ab.summary()
@@ -434,6 +441,7 @@ def run_a2_experiment(
                     "record_last": min(cfg.record_last, n2),
                     "a2": asdict(cfg.a2),
                     "log_lengths": cfg.log_lengths,
+                    "moving_lengths": cfg.moving_lengths,
                     "units": n2,
                     "cost": float(n2),
                 }
@@ -693,7 +701,7 @@ def make_figures(
                 out / "fig7_1_places.png",
                 title=f"A2 (Fig. 7.1): places, paths and gateways on {p1.map_name}, GNG {g}, "
                 f"from {len(traces[g])} recorded A1 episodes ({ok[g]} successful); long = "
-                f"tau > {sp.threshold:.0f} steps (k-means centres {sp.short_centre:.0f} / "
+                f"{'m (moving steps)' if ab.lengths == 'moving' else 'tau'} > {sp.threshold:.0f} steps (k-means centres {sp.short_centre:.0f} / "
                 f"{sp.long_centre:.0f})",
             ).name
         )

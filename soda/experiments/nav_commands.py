@@ -145,6 +145,12 @@ def _add_options(p: argparse.ArgumentParser) -> None:
         help="a2: split A1 actions into long and short by k-means on log length",
     )
     add(
+        "--moving-lengths",
+        action="store_true",
+        help="a2: an A1 action's length is the steps in which the robot moved (its stall bit "
+        "off), not all its primitive steps",
+    )
+    add(
         "--phase1-episodes",
         type=positive_int,
         default=None,
@@ -308,7 +314,12 @@ def a2_config(args: argparse.Namespace) -> Any:
     conds = getattr(args, "conditions", None) or ()
     if conds and not set(conds) <= {"A0", "A1", "A2"}:
         raise ValueError(f"a2 runs A2 and A1 (and A0 if asked), not {', '.join(conds)}")
-    return replace(cfg, a0="A0" in conds, log_lengths=bool(getattr(args, "log_lengths", False)))
+    return replace(
+        cfg,
+        a0="A0" in conds,
+        log_lengths=bool(getattr(args, "log_lengths", False)),
+        moving_lengths=bool(getattr(args, "moving_lengths", False)),
+    )
 
 
 def cmd_navigation(args: argparse.Namespace) -> int:

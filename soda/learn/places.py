@@ -17,6 +17,9 @@ decision_actions[k]`` (the ``i`` of TF_ij), and ran
     tau_k = s_{k+1} - s_k                     primitive steps (the last: T - s_k)
 
 ending in ``w_{k+1}`` (the last action of an episode ends in the episode's end, ``END``).
+Of those, ``m_k`` moved the robot: a stalled step is reverted whole by the simulator (Stage's
+rule), so the robot's stall bit (part of its navigation state, Sec. 6.1) is on exactly at
+the steps whose pose equals the one before.
 
 **Long and short (the thesis: k-means, k = 2).** ``kmeans_split``: Lloyd's k-means on the
 one-dimensional lengths ``tau`` (not their logarithm: the thesis says "cluster ... into two
@@ -25,7 +28,11 @@ assignment is stable; an instance is *long* iff it is nearer the larger centre, 
 ``tau > theta = (c_short + c_long) / 2``. Our A1 lengths are heavy-tailed (an HC step that
 runs to its cap takes 1,000-2,000 steps), so on the linear scale the "long" cluster can be a
 handful of such outliers; ``log_lengths`` clusters ``ln tau`` instead (``theta`` = the
-geometric mean of the centres), an option, not the default. **Decision:** the cut-off last action of every
+geometric mean of the centres), an option, not the default. Those outliers are stalled: the
+1,000-2,000-step actions spend 97-99 % of their steps pushing against a wall (the stall bit
+on), travelling 0-2 m. ``moving_lengths`` clusters (and classifies) ``m_k``, the steps in
+which the robot moved, instead of ``tau_k``: a length the robot itself can count (its stall
+bit), and the HSSH's sense of a long *travel* action; an option (the text says only "length"). **Decision:** the cut-off last action of every
 episode (ended by the goal test, so its length is truncated) is classified by ``theta`` but
 does not enter the clustering.
 
@@ -88,6 +95,8 @@ class ActionInstance:
     """The next decision's winner, or ``END`` for the episode's last action."""
     length: int
     """tau: primitive steps, TF and HC together."""
+    moving: int
+    """m: those of its steps in which the robot moved (the stall bit off)."""
     start_pose: tuple[float, float, float]
     end_pose: tuple[float, float, float]
 
@@ -120,11 +129,19 @@ def action_instances(
                     start_winner=int(tr.decision_winners[k]),
                     end_winner=end_w,
                     length=stop - int(s),
+                    moving=_moving_steps(tr.poses, int(s), stop),
                     start_pose=tuple(float(v) for v in tr.poses[s]),  # type: ignore[arg-type]
                     end_pose=tuple(float(v) for v in tr.poses[stop]),  # type: ignore[arg-type]
                 )
             )
     return out
+
+
+def _moving_steps(poses: np.ndarray, start: int, stop: int) -> int:
+    """Steps ``start .. stop-1`` after which the pose changed (a stalled step leaves it as it
+    was: the simulator reverts a blocked move whole)."""
+    p = poses[start : stop + 1]
+    return int(np.any(p[1:] != p[:-1], axis=1).sum())
 
 
 @dataclass(frozen=True)
@@ -204,8 +221,11 @@ class Run:
     """The start states of its instances (the first is the start gateway)."""
 
 
-def find_runs(instances: Sequence[ActionInstance], split: LengthSplit) -> list[Run]:
-    """The runs of long actions (module docstring), episode by episode, in order."""
+def find_runs(
+    instances: Sequence[ActionInstance], split: LengthSplit, *, moving: bool = False
+) -> list[Run]:
+    """The runs of long actions (module docstring), episode by episode, in order; ``moving``:
+    an instance's length is ``m``, its moving steps."""
     runs: list[Run] = []
     cur: list[int] = []
 
@@ -229,7 +249,7 @@ def find_runs(instances: Sequence[ActionInstance], split: LengthSplit) -> list[R
         prev = instances[cur[-1]] if cur else None
         if prev is not None and (inst.episode != prev.episode or inst.action != prev.action):
             close()
-        if split.is_long(inst.length):
+        if split.is_long(inst.moving if moving else inst.length):
             cur.append(k)
         else:
             close()
@@ -284,6 +304,8 @@ class Abstraction:
     ``assign_units``, every unit)."""
     poses: dict[int, list[tuple[float, float, float]]] = field(default_factory=dict)
     """Winner -> the poses where a recorded decision began in it."""
+    lengths: str = "steps"
+    """What the split clustered: ``"steps"`` (tau) or ``"moving"`` (m, the moving steps)."""
 
     def place_of(self, winner: int) -> Place | None:
         kind, k = self.element_of.get(int(winner), (None, -1))
@@ -360,7 +382,7 @@ class Abstraction:
         """The abstraction as JSON: the split, gateways (mean pose, roles), segments, places."""
         roles = self.gateway_roles()
         return {
-            "split": self.split.to_json(),
+            "split": self.split.to_json() | {"lengths": self.lengths},
             "instances": len(self.instances),
             "runs": len(self.runs),
             "gateways": [
@@ -424,15 +446,24 @@ def build_abstraction(
     successful: Sequence[bool] | None = None,
     *,
     log_lengths: bool = False,
+    moving_lengths: bool = False,
 ) -> Abstraction:
     """Places, path segments and gateways from recorded A1 episodes (module docstring);
     ``successful`` (default: all) flags each trace (see ``action_instances``);
-    ``log_lengths``: the k-means on ``ln tau`` (``kmeans_split``)."""
+    ``log_lengths``: the k-means on ``ln tau`` (``kmeans_split``); ``moving_lengths``: on
+    the moving steps ``m`` instead of ``tau`` (with ``log_lengths``: on ``ln m``)."""
     if not traces:
         raise ValueError("no recorded episodes to build places, paths and gateways from")
     inst = action_instances(traces, successful)
-    split = kmeans_split([a.length for a in inst if not a.cut], log=log_lengths)
-    runs = find_runs(inst, split)
+
+    def length(a: ActionInstance) -> int:
+        return a.moving if moving_lengths else a.length
+
+    lengths = [length(a) for a in inst if not a.cut]
+    if log_lengths:
+        lengths = [n for n in lengths if n > 0]  # an action that never moved is short
+    split = kmeans_split(lengths, log=log_lengths)
+    runs = find_runs(inst, split, moving=moving_lengths)
     gateways = sorted({r.start for r in runs} | {r.end for r in runs if r.end != END})
     gate = set(gateways)
 
@@ -490,7 +521,7 @@ def build_abstraction(
         return w
 
     for a in inst:
-        if split.is_long(a.length) or a.end_winner == END:
+        if split.is_long(length(a)) or a.end_winner == END:
             continue
         u, v = a.start_winner, a.end_winner
         if u in parent and v in parent:
@@ -520,4 +551,14 @@ def build_abstraction(
     poses: dict[int, list[tuple[float, float, float]]] = {}
     for a in inst:
         poses.setdefault(a.start_winner, []).append(a.start_pose)
-    return Abstraction(split, inst, runs, tuple(gateways), paths, places, element, poses)
+    return Abstraction(
+        split,
+        inst,
+        runs,
+        tuple(gateways),
+        paths,
+        places,
+        element,
+        poses,
+        "moving" if moving_lengths else "steps",
+    )
