@@ -442,3 +442,21 @@ def test_hc_default_stop_is_net_progress(tmaze, percept):
     assert r.steps >= p.c_w
     if r.cause == "k_markov":
         assert np.diff(r.trace)[-p.c_w :].mean() < p.c_stop
+
+
+def test_ablation_compares_the_oracle_with_tf_when_it_ran(tmp_path):
+    """E6.2 with A1-oracle among its conditions: ``must_show["oracle"]`` holds the thesis's
+    HC claims for it against TF (the same keys as A1's, computed from its own agents)."""
+    out = tmp_path / "ablation"
+    argv = ["ablation", "--scale", "tiny", "--out", str(out), "--seed", "1"]
+    assert nav_commands.main([*argv, "--conditions", "A1,TF,A1-oracle"]) == 0
+    res = json.loads((out / "results.json").read_text())
+    ms, rows = res["must_show"], {r["condition"]: r for r in res["summary"]}
+    oracle = ms["oracle"]
+    assert oracle["abstract_actions_per_success"]["TF"] == ms["abstract_actions_per_success"]["TF"]
+    assert oracle["final_mean_steps"]["A1"] == rows["A1-oracle"]["final_mean_steps"]
+    assert oracle["end_spread_m"]["A1"] == rows["A1-oracle"]["end_spread_m"]
+    per_gng = res["entropy_per_gng"]
+    want = np.mean([g["TF"]["mean"] - g["A1-oracle"]["mean"] for g in per_gng])
+    assert oracle["entropy_difference_bits"] == pytest.approx(want, abs=1e-6)
+    assert "A1-oracle" in ms["entropy_decomposition"]

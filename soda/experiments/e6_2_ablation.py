@@ -18,7 +18,10 @@ TF uses more abstract actions per successful episode, HC lowers the transition e
 TF's (``a1_end_spread_below_tf``: like with like, over the (start winner, action, compass)
 groups of both conditions with the same weights, ``end_spread_shared_weights``; each
 condition's own-weighted ``end_spread_m`` stands beside it); thesis: 23 vs 67 actions, 0.4
-bits, last-50 steps about 600 (A1) vs 400 (TF).
+bits, last-50 steps about 600 (A1) vs 400 (TF). With ``A1-oracle`` among the conditions (A1
+whose HC step is the sampling climber, which ends at a local maximum of f_k: issue 11's
+settling experiment), ``must_show["oracle"]`` holds the same comparisons of it against TF,
+and the figures show it beside A1.
 """
 
 from __future__ import annotations
@@ -46,9 +49,10 @@ from soda.experiments.e6_common import (
     run_navigation_experiment,
 )
 from soda.learn.action_stats import pool_group_spreads, shared_weight_spreads
-from soda.learn.navigation import ENTROPY_PARTS
+from soda.learn.navigation import CONDITION_A1_ORACLE, ENTROPY_PARTS
 
 RESULTS_FORMAT = "soda-e6.2-ablation"
+ORACLE = CONDITION_A1_ORACLE
 ROUTE = ("top_left", "bottom")
 
 SCALES: dict[str, NavExperimentConfig] = {
@@ -149,6 +153,8 @@ def run_ablation_experiment(
             "RMS end spread weighted by the groups' A1 + TF action counts (the same weights for "
             "both); A1_tf_part: A1's TF-part ends; then the mean over GNGs "
             "(soda.learn.action_stats.shared_weight_spreads)",
+            "oracle": "the same comparisons for A1-oracle (the sampling climber as A1's HC "
+            "step) against TF, when it ran; its keys say A1 for the oracle",
         },
         "agents": [_agent_row(a) for a in run["agents"]],
         "figures": [],
@@ -161,13 +167,15 @@ def run_ablation_experiment(
 
 
 def entropy_per_gng(agents: list[dict[str, Any]], n_gngs: int) -> list[dict[str, Any]]:
-    """Per GNG and condition: mean, sem and 95 % half-width (t over agents) of the entropy."""
+    """Per GNG and condition: mean, sem and 95 % half-width (t over agents) of the entropy
+    (A1 and TF always; A1-oracle when it ran)."""
     from scipy import stats
 
+    oracle = any(a["condition"] == ORACLE for a in agents)
     rows = []
     for g in range(n_gngs):
         row: dict[str, Any] = {"gng": g}
-        for cond in ("A1", "TF"):
+        for cond in ("A1", "TF", ORACLE)[: 3 if oracle else 2]:
             h = [
                 a["transition_entropy_bits"]
                 for a in agents
@@ -194,62 +202,81 @@ def must_show(
         if agents:
             n = min(1000, cfg.episodes)
             early[cond] = float(np.mean([np.mean(a["log"]["steps"][:n]) for a in agents]))
-    diffs = [
-        r["TF"]["mean"] - r["A1"]["mean"]
-        for r in per_gng
-        if math.isfinite(r["TF"]["mean"]) and math.isfinite(r["A1"]["mean"])
-    ]
-    from scipy import stats
-
-    p_ent = float(stats.ttest_1samp(diffs, 0.0).pvalue) if len(diffs) > 1 else math.nan
-    a1, tf = rows.get("A1"), rows.get("TF")
     out: dict[str, Any] = {
         "early_mean_steps": early,
         "tf_learns_as_fast": bool(
             "TF" in early and "A1" in early and early["TF"] <= 1.1 * early["A1"]
         ),
-        "entropy_difference_bits": float(np.mean(diffs)) if diffs else None,
-        "entropy_p_paired": p_ent,
-        "hc_lowers_entropy": bool(diffs) and float(np.mean(diffs)) > 0,
+        **against_tf("A1", cfg, run, per_gng),
     }
-    if a1 and tf:
-        out["abstract_actions_per_success"] = {
-            "A1": a1["abstract_actions_per_success"],
-            "TF": tf["abstract_actions_per_success"],
-        }
-        n1, n2 = a1["abstract_actions_per_success"], tf["abstract_actions_per_success"]
-        out["tf_uses_more_abstract_actions"] = n1 is not None and n2 is not None and n2 > n1
-        out["final_mean_steps"] = {"A1": a1["final_mean_steps"], "TF": tf["final_mean_steps"]}
-        fa1 = [np.mean(a["log"]["steps"][-50:]) for a in groups[(route, "A1")]]
-        ftf = [np.mean(a["log"]["steps"][-50:]) for a in groups[(route, "TF")]]
-        out["p_final_steps_a1_vs_tf"] = welch(fa1, ftf)[1]
-        out["end_spread_m"] = {"A1": a1.get("end_spread_m"), "TF": tf.get("end_spread_m")}
-        shared = end_spread_shared_weights(run["agents"], cfg.gngs, route)
-        out["end_spread_shared_weights_m"] = shared
-        out["a1_end_spread_below_tf"] = shared is not None and shared["A1"] < shared["TF"]
+    if ORACLE in rows:
+        out["oracle"] = against_tf(ORACLE, cfg, run, per_gng)
+    if "A1" in rows and "TF" in rows:
         out["entropy_decomposition"] = {
-            c: rows[c]["entropy_decomposition"] for c in ("A1", "TF", "A0") if c in rows
+            c: rows[c]["entropy_decomposition"] for c in ("A1", "TF", "A0", ORACLE) if c in rows
         }
     return out
 
 
+def against_tf(
+    cond: str, cfg: NavExperimentConfig, run: dict[str, Any], per_gng: list[dict[str, Any]]
+) -> dict[str, Any]:
+    """The thesis's three HC claims for condition ``cond`` (A1, or A1-oracle) against TF
+    only; the keys name A1 for either (``must_show``'s top level is A1's)."""
+    from scipy import stats
+
+    groups = group(run["agents"])
+    route = route_name(ROUTE)
+    rows = {r["condition"]: r for r in run["summary"] if r["route"] == route}
+    diffs = [
+        r["TF"]["mean"] - r[cond]["mean"]
+        for r in per_gng
+        if cond in r and math.isfinite(r["TF"]["mean"]) and math.isfinite(r[cond]["mean"])
+    ]
+    p_ent = float(stats.ttest_1samp(diffs, 0.0).pvalue) if len(diffs) > 1 else math.nan
+    out: dict[str, Any] = {
+        "entropy_difference_bits": float(np.mean(diffs)) if diffs else None,
+        "entropy_p_paired": p_ent,
+        "hc_lowers_entropy": bool(diffs) and float(np.mean(diffs)) > 0,
+    }
+    a1, tf = rows.get(cond), rows.get("TF")
+    if not (a1 and tf):
+        return out
+    out["abstract_actions_per_success"] = {
+        "A1": a1["abstract_actions_per_success"],
+        "TF": tf["abstract_actions_per_success"],
+    }
+    n1, n2 = a1["abstract_actions_per_success"], tf["abstract_actions_per_success"]
+    out["tf_uses_more_abstract_actions"] = n1 is not None and n2 is not None and n2 > n1
+    out["final_mean_steps"] = {"A1": a1["final_mean_steps"], "TF": tf["final_mean_steps"]}
+    fa1 = [np.mean(a["log"]["steps"][-50:]) for a in groups[(route, cond)]]
+    ftf = [np.mean(a["log"]["steps"][-50:]) for a in groups[(route, "TF")]]
+    out["p_final_steps_a1_vs_tf"] = welch(fa1, ftf)[1]
+    out["end_spread_m"] = {"A1": a1.get("end_spread_m"), "TF": tf.get("end_spread_m")}
+    shared = end_spread_shared_weights(run["agents"], cfg.gngs, route, cond)
+    out["end_spread_shared_weights_m"] = shared
+    out["a1_end_spread_below_tf"] = shared is not None and shared["A1"] < shared["TF"]
+    return out
+
+
 def end_spread_shared_weights(
-    agents: list[dict[str, Any]], n_gngs: int, route: str
+    agents: list[dict[str, Any]], n_gngs: int, route: str, cond: str = "A1"
 ) -> dict[str, float | int] | None:
     """A1's and TF's end spreads like with like (``soda.learn.action_stats.
     shared_weight_spreads``): per GNG (its winners name the groups) over the groups both
     conditions finished twice or more, with the same weights, then the mean over GNGs.
-    ``A1_tf_part`` is A1's TF-part ends under those weights (what HC started from)."""
+    ``A1_tf_part`` is A1's TF-part ends under those weights (what HC started from).
+    ``cond``: the HC condition (``A1`` or ``A1-oracle``; the keys say A1 for either)."""
     per_gng = []
     for g in range(n_gngs):
         rows = {}
-        for cond in ("A1", "TF"):
+        for c in (cond, "TF"):
             mine = [a for a in agents if a["gng"] == g and a["route"] == route]
-            mine = [a.get("action_spread_groups") for a in mine if a["condition"] == cond]
+            mine = [a.get("action_spread_groups") for a in mine if a["condition"] == c]
             if not mine or any(r is None for r in mine):  # an agent run before the field
                 return None
-            rows[cond] = pool_group_spreads(mine)
-        s = shared_weight_spreads(rows["A1"], rows["TF"])
+            rows[c] = pool_group_spreads(mine)
+        s = shared_weight_spreads(rows[cond], rows["TF"])
         if s is not None:
             per_gng.append(s)
     if not per_gng:
@@ -280,24 +307,32 @@ def make_figures(
     fig = _figure(4.6, 4.4)
     ax = fig.add_subplot(1, 1, 1)
     xs, ys = [], []
-    for r in per_gng:
-        x, y = r["A1"]["mean"], r["TF"]["mean"]
-        if not (math.isfinite(x) and math.isfinite(y)):
-            continue
-        xs.append(x)
-        ys.append(y)
-        ax.errorbar(
-            x,
-            y,
-            xerr=r["A1"]["ci95"] if math.isfinite(r["A1"]["ci95"]) else None,
-            yerr=r["TF"]["ci95"] if math.isfinite(r["TF"]["ci95"]) else None,
-            fmt="o",
-            color="#444",
-            ms=4,
-            capsize=2,
-            lw=0.8,
-        )
-        ax.annotate(f"g{r['gng']}", (x, y), xytext=(3, 3), textcoords="offset points", fontsize=6)
+    for cond, colour in (("A1", "#444"), (ORACLE, CONDITION_COLOURS[ORACLE])):
+        shown = 0
+        for r in per_gng:
+            if cond not in r:
+                continue
+            x, y = r[cond]["mean"], r["TF"]["mean"]
+            if not (math.isfinite(x) and math.isfinite(y)):
+                continue
+            xs.append(x)
+            ys.append(y)
+            ax.errorbar(
+                x,
+                y,
+                xerr=r[cond]["ci95"] if math.isfinite(r[cond]["ci95"]) else None,
+                yerr=r["TF"]["ci95"] if math.isfinite(r["TF"]["ci95"]) else None,
+                fmt="o",
+                color=colour,
+                ms=4,
+                capsize=2,
+                lw=0.8,
+                label=None if shown else CONDITION_LABELS[cond],
+            )
+            shown += 1
+            ax.annotate(
+                f"g{r['gng']}", (x, y), xytext=(3, 3), textcoords="offset points", fontsize=6
+            )
     lim = [0.0, max([*xs, *ys, 0.5]) * 1.15]
     ax.plot(lim, lim, color="k", lw=0.8, label="y = x")
     ax.set_xlim(lim)
@@ -314,7 +349,8 @@ def make_figures(
     ax = fig.add_subplot(1, 1, 1)
     groups = group(run["agents"])
     route = route_name(ROUTE)
-    for k, cond in enumerate(("A1", "TF")):
+    bars = [c for c in ("A1", "TF", ORACLE) if (route, c) in groups]
+    for k, cond in enumerate(bars):
         per_agent = []
         for a in groups.get((route, cond), []):
             ok = np.asarray(a["log"]["success"][-100:], bool)
@@ -330,7 +366,8 @@ def make_figures(
             capsize=4,
             label=f"{CONDITION_LABELS[cond]}, {len(per_agent)} agents",
         )
-    ax.set_xticks([0, 1], ["A1 (TF + HC)", "TF only"])
+    names = {"A1": "A1 (TF + HC)", "TF": "TF only", ORACLE: "A1-oracle"}
+    ax.set_xticks(range(len(bars)), [names[c] for c in bars])
     ax.set_ylabel("abstract actions per successful episode")
     ax.set_title("E6.2 (Fig. 6.7): last 100 episodes, +- 1 s.e.", fontsize=9)
     ax.legend(fontsize=7)
