@@ -108,31 +108,37 @@ def bench_map(map_name: str, steps: int, profile: bool) -> list[dict]:
     return rows
 
 
-def bench_runner(episodes: int = 30, agents: int = 4) -> list[tuple[str, int, float, bool]]:
+def bench_runner(
+    episodes: int = 30, agents: int = 4, ray_address: str | None = None
+) -> list[tuple[str, int, float, bool]]:
     """Wall seconds of ``agents`` A0 agents x ``episodes`` through ``run_agents``: the local
     pool with 1 and 2 workers and, when Ray is importable, a local 2-CPU Ray instance
-    (started and stopped inside the timing, as ``--backend ray`` does). Returns (backend,
-    workers, seconds, same results as the 1-worker run) rows."""
+    (started and stopped inside the timing, as ``--backend ray`` does) and, with
+    ``ray_address``, the Ray cluster already running there (``ray start --head``: its start
+    is outside the timing, as on a real cluster). Returns (backend, workers, seconds, same
+    results as the 1-worker run) rows."""
     from soda.experiments.e6_common import run_agent_task
     from soda.experiments.runner import agent_seed, run_agents
 
     try:
         import ray  # noqa: F401
 
-        backends = [("local", 1), ("local", 2), ("ray", 2)]
+        backends = [("local", 1, None), ("local", 2, None), ("ray", 2, None)]
+        if ray_address:
+            backends.append(("ray", 2, ray_address))
     except ImportError:
-        backends = [("local", 1), ("local", 2)]
+        backends = [("local", 1, None), ("local", 2, None)]
     grid = load_map("tmaze")
     with tempfile.TemporaryDirectory() as tmp:
         base = Path(tmp) / "gng"
         explore(grid, ExploreConfig(steps=100_000)).gng.save(base)
         out = []
         reference = None
-        for backend, workers in backends:
+        for backend, workers, address in backends:
             tasks = [
                 {
                     "key": f"a{k}",
-                    "dir": f"{tmp}/{backend}{workers}/a{k}",
+                    "dir": f"{tmp}/{backend}{workers}{'c' if address else ''}/a{k}",
                     "route": "r",
                     "route_index": 0,
                     "map": "tmaze",
@@ -155,11 +161,14 @@ def bench_runner(episodes: int = 30, agents: int = 4) -> list[tuple[str, int, fl
                 for k in range(agents)
             ]
             t0 = time.perf_counter()
-            results = run_agents(run_agent_task, tasks, workers=workers, backend=backend)
+            results = run_agents(
+                run_agent_task, tasks, workers=workers, backend=backend, address=address
+            )
             wall = time.perf_counter() - t0
             logs = [r["log"] for r in results]
             reference = logs if reference is None else reference
-            out.append((backend, workers, wall, logs == reference))
+            name = f"{backend} (cluster at {address}, started before)" if address else backend
+            out.append((name, workers, wall, logs == reference))
     return out
 
 
@@ -171,6 +180,11 @@ def main() -> None:
     ap.add_argument("--runner", action="store_true")
     ap.add_argument("--runner-episodes", type=int, default=30)
     ap.add_argument("--runner-agents", type=int, default=4)
+    ap.add_argument(
+        "--ray-address",
+        default=None,
+        help="with --runner: also time a running Ray cluster (e.g. auto after `ray start --head`)",
+    )
     args = ap.parse_args()
     print(f"python {platform.python_version()}, {platform.machine()}, {time.strftime('%Y-%m-%d')}")
     rows = []
@@ -188,7 +202,7 @@ def main() -> None:
             f"{r['sim_steps_per_s']:,.0f} | {r['ratio']:.2f} |"
         )
     if args.runner:
-        res = bench_runner(args.runner_episodes, args.runner_agents)
+        res = bench_runner(args.runner_episodes, args.runner_agents, args.ray_address)
         t1 = res[0][2]
         print(
             f"\n| backend | workers | wall s ({args.runner_agents} A0 agents x "
