@@ -241,45 +241,31 @@ def run_experiment(args: argparse.Namespace, progress: Any = None) -> dict[str, 
     """Run the experiment ``args`` names (no printing); returns its results."""
     from dataclasses import replace
 
-    from soda.experiments import e6_1_tmaze, e6_2_ablation, e6_3_aces
+    from soda.experiments import a2_places, e6_1_tmaze, e6_2_ablation, e6_3_aces
 
     if args.which == "a2":
-        return _run_a2(args, progress)
-    mod = {"tmaze": e6_1_tmaze, "ablation": e6_2_ablation, "aces": e6_3_aces}[args.which]
-    cfg = mod.SCALES[args.scale]
-    if getattr(args, "routes", None):
-        cfg = replace(cfg, routes=tuple(args.routes))
-    if getattr(args, "conditions", None):
-        cfg = replace(cfg, conditions=tuple(args.conditions))
-    for field in ("gngs", "agents", "episodes", "gng_steps"):
-        if getattr(args, field, None):
-            cfg = replace(cfg, **{field: getattr(args, field)})
-    if getattr(args, "hc_stop", None):
-        cfg = replace(cfg, hc=replace(cfg.hc, stop=args.hc_stop))
-    if getattr(args, "gng", None):
-        raise ValueError("--gng is for the Ch. 5 experiments; navigation trains its own GNGs")
-    runner = {
-        "tmaze": e6_1_tmaze.run_tmaze_experiment,
-        "ablation": e6_2_ablation.run_ablation_experiment,
-        "aces": e6_3_aces.run_aces_experiment,
-    }[args.which]
+        runner, cfg = a2_places.run_a2_experiment, a2_config(args)
+    else:
+        mod = {"tmaze": e6_1_tmaze, "ablation": e6_2_ablation, "aces": e6_3_aces}[args.which]
+        cfg = mod.SCALES[args.scale]
+        if getattr(args, "routes", None):
+            cfg = replace(cfg, routes=tuple(args.routes))
+        if getattr(args, "conditions", None):
+            cfg = replace(cfg, conditions=tuple(args.conditions))
+        for field in ("gngs", "agents", "episodes", "gng_steps"):
+            if getattr(args, field, None):
+                cfg = replace(cfg, **{field: getattr(args, field)})
+        if getattr(args, "hc_stop", None):
+            cfg = replace(cfg, hc=replace(cfg.hc, stop=args.hc_stop))
+        if getattr(args, "gng", None):
+            raise ValueError("--gng is for the Ch. 5 experiments; navigation trains its own GNGs")
+        runner = {
+            "tmaze": e6_1_tmaze.run_tmaze_experiment,
+            "ablation": e6_2_ablation.run_ablation_experiment,
+            "aces": e6_3_aces.run_aces_experiment,
+        }[args.which]
     return runner(
         cfg,
-        args.out,
-        seed=args.seed,
-        workers=args.workers,
-        backend=args.backend,
-        address=args.address,
-        scale=args.scale,
-        progress=progress,
-    )
-
-
-def _run_a2(args: argparse.Namespace, progress: Any) -> dict[str, Any]:
-    from soda.experiments import a2_places
-
-    return a2_places.run_a2_experiment(
-        a2_config(args),
         args.out,
         seed=args.seed,
         workers=args.workers,
