@@ -435,6 +435,12 @@ class A2RunParams(_Strict):
         le=100,
         description="Greedy episodes of the A1 policy the places, paths and gateways are built from.",
     )
+    lengths: Literal["steps", "moving"] = Field(
+        "steps",
+        description="What an A1 action's length is when k-means splits long from short: "
+        "'steps', all its primitive steps (the thesis's length); 'moving', only the steps in "
+        "which the robot moved (its stall bit off), so an action stuck at a wall is short.",
+    )
     chunk: int = Field(
         10_000,
         ge=1,

@@ -15,7 +15,7 @@ from test_lab_kinds import _artifacts, create, ended, live_lab, wait_for
 
 from soda.learn.a2 import A2Agent
 from soda.learn.gng import HomeostaticGNG
-from soda.learn.navigation import NavigationAgent
+from soda.learn.navigation import EpisodeTrace, NavigationAgent
 from soda.learn.options import Percept
 from soda.learn.places import build_abstraction, policy_traces
 from soda.sim.mapio import load_map
@@ -82,6 +82,32 @@ def test_the_demo_steps_a_learned_a2_policy_one_option_at_a_time(lab, a1_run):
     places = lab.get(f"/api/runs/{rid}/demo/places").json()  # the run's own abstraction
     gates = {g["winner"] for g in places["gateways"]}
     assert gates == set(json.loads((lab.data / "runs" / rid / "a2.json").read_text())["gateways"])
+
+
+def test_an_a2_run_on_moving_lengths_and_its_places_use_that_split(lab, a1_run):
+    """``lengths: "moving"``: the run's abstraction (and the demo's overlay of it) splits on
+    the steps in which the robot moved, the library's ``moving_lengths``."""
+    params = {"a1_run": a1_run, "episodes": 1, "lengths": "moving", "figures": False}
+    rid = create(lab, kind="a2", map="tmaze", seed=6, params=params)
+    assert wait_for(lab, rid, ended, timeout=180)["status"] == "finished"
+    doc = json.loads((lab.data / "runs" / rid / "a2_traces.json").read_text())
+    traces = [EpisodeTrace.from_json(t) for t in doc["traces"]]
+    want = build_abstraction(traces, doc["success"], moving_lengths=True).summary()
+    kept = json.loads((lab.data / "runs" / rid / "places.json").read_text())
+    assert kept["split"] == want["split"] and kept["split"]["lengths"] == "moving"
+    shown = lab.get(f"/api/runs/{rid}/demo/places").json()
+    assert shown["split"] == want["split"] and "moving steps" in shown["definition"]
+    assert sorted(g["winner"] for g in shown["gateways"]) == sorted(
+        g["winner"] for g in want["gateways"]
+    )
+    bad = lab.post(
+        "/api/runs", json={"kind": "a2", "map": "tmaze", "params": {**params, "lengths": "x"}}
+    )
+    assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == [
+        "body",
+        "params",
+        "lengths",
+    ]
 
 
 def test_the_live_scene_overlays_the_places_the_demo_draws(lab, a1_run):

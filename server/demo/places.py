@@ -44,7 +44,8 @@ def places_of(d: RunDemo, episodes: int = GREEDY_EPISODES) -> dict[str, Any]:
     if d.kind == "a2":  # the abstraction the a2 run learned over (its kept traces)
         doc = json.loads((d.run_dir / "a2_traces.json").read_text())
         traces = [EpisodeTrace.from_json(t) for t in doc["traces"]]
-        return _answer(d, traces, [bool(v) for v in doc["success"]])
+        moving = d.config.get("lengths") == "moving"  # the split the run learned over
+        return _answer(d, traces, [bool(v) for v in doc["success"]], moving)
     cond = d.config.get("condition", "A1")
     if d.kind != "navigate" or cond != "A1":
         what = f"a {cond} navigate run" if d.kind == "navigate" else f"an {d.kind} run"
@@ -65,10 +66,12 @@ def places_of(d: RunDemo, episodes: int = GREEDY_EPISODES) -> dict[str, Any]:
     return _answer(d, traces, ok)
 
 
-def _answer(d: RunDemo, traces: list[EpisodeTrace], ok: list[bool]) -> dict[str, Any]:
+def _answer(
+    d: RunDemo, traces: list[EpisodeTrace], ok: list[bool], moving: bool = False
+) -> dict[str, Any]:
     episodes = len(traces)
     try:
-        ab = build_abstraction(traces, ok)
+        ab = build_abstraction(traces, ok, moving_lengths=moving)
     except ValueError as exc:  # too few A1 actions to split
         raise DemoError(409, f"run {d.run_id}: no places from its policy yet: {exc}") from None
     summary = ab.summary()
@@ -112,7 +115,7 @@ def _answer(d: RunDemo, traces: list[EpisodeTrace], ok: list[bool]) -> dict[str,
         ],
         "definition": f"built from {episodes} greedy episodes of the A1 policy "
         "(soda.learn.places, Sec. 7.2.2): A1 actions split long/short by k-means on their "
-        "primitive-step length; a gateway begins or ends a run of long actions with one "
+        f"{'moving steps (stall bit off)' if moving else 'primitive-step length'}; a gateway begins or ends a run of long actions with one "
         "progress vector; a path segment joins two gateways; a place is the states joined by "
         "short actions. Poses: the mean pose of the decisions begun in each state.",
     }

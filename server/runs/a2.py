@@ -120,7 +120,9 @@ class A2Run(_GNGPhaseRun):
             traces, ok = policy_traces(nav, self.params.greedy_episodes)
             doc = {"traces": [t.to_json() for t in traces], "success": ok}
             traces_file.write_text(json.dumps(doc) + "\n")
-        self.abstraction = build_abstraction(traces, ok)
+        self.abstraction = build_abstraction(
+            traces, ok, moving_lengths=self.params.lengths == "moving"
+        )
         self.a2 = A2Agent(nav, self.abstraction, self.seed)
         self.world = nav.world
         # Show the robot at the start until the first step; the noise counter is kept, so the
