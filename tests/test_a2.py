@@ -218,3 +218,30 @@ def test_gateway_option_terminations_and_backups_by_hand(setup, path, status, n)
     else:  # truncated at the cap: the last backup bootstraps, no fail reward
         assert _q(L, st[0])[a0] == pytest.approx(-0.5 - 0.45)
         assert _q(L, st[1])[sc.actions[1]] == pytest.approx(-0.5)
+
+
+def test_direction_options_group_the_segments_of_one_gateway_and_vector(setup):
+    """``path_options="direction"``: two runs from u0 along action 0 that end in different
+    gateways (u2, then u5) are two segment options, but one direction option reaching
+    either; its initiation set is u0 and both segments' interiors."""
+    grid, percept, task, u, _ = setup
+    # u0 -> u1 -> u2 long along 0, turns, then u0 -> u5 long along 0 in a second episode
+    t1 = make_trace([u[0], u[1], u[2], u[3]], [0, 0, 1, 1], [100, 90, 5, 6])
+    t2 = make_trace([u[0], u[5], u[3]], [0, 1, 1], [95, 6, 5])
+    ab = build_abstraction([t1, t2])
+    segs = sorted((p.start, p.end, p.action) for p in ab.paths)
+    assert segs == sorted([(u[0], u[2], 0), (u[0], u[5], 0)])
+
+    def agent(mode: str) -> A2Agent:
+        nav = NavigationAgent(grid, task, percept, "A1", 0)
+        return A2Agent(nav, build_abstraction([t1, t2]), 0, A2Params(path_options=mode))
+
+    by_segment = [o for o in agent("segment").options if o.kind == SEGMENT]
+    assert sorted(o.targets for o in by_segment) == sorted([(u[2],), (u[5],)])
+    d = agent("direction")
+    (only,) = [o for o in d.options if o.kind == SEGMENT]
+    assert (only.start, only.element, set(only.targets)) == (u[0], 0, {u[2], u[5]})
+    assert len(only.members) == 2 and only.name.startswith(f"from gateway {u[0]} along 0")
+    assert d.in_initiation(only, u[0]) and d.in_initiation(only, u[1])  # u1: a segment's interior
+    with pytest.raises(ValueError, match="path_options"):
+        A2Params(path_options="nearest")

@@ -316,6 +316,7 @@ def run_a2_task(task: dict[str, Any], report: Callable[[int], None]) -> dict[str
         fail_reward=task["a2"]["fail_reward"],
         max_a1=task["a2"]["max_a1"],
         nav=NavParams(**task["a2"]["nav"]),
+        path_options=task["a2"]["path_options"],
     )
     agent = A2Agent(nav, ab, task["seed"], params)
     log = EpisodeLog()

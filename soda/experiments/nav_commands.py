@@ -151,6 +151,13 @@ def _add_options(p: argparse.ArgumentParser) -> None:
         "off), not all its primitive steps",
     )
     add(
+        "--path-options",
+        choices=("segment", "direction"),
+        default=None,
+        help="a2: one option per path segment (default), or one per start gateway and "
+        "progress vector, reaching any of its segments' end gateways",
+    )
+    add(
         "--phase1-episodes",
         type=positive_int,
         default=None,
@@ -300,6 +307,8 @@ def a2_config(args: argparse.Namespace) -> Any:
     conds = getattr(args, "conditions", None) or ()
     if conds and not set(conds) <= {"A0", "A1", "A2"}:
         raise ValueError(f"a2 runs A2 and A1 (and A0 if asked), not {', '.join(conds)}")
+    if getattr(args, "path_options", None):
+        cfg = replace(cfg, a2=replace(cfg.a2, path_options=args.path_options))
     return replace(
         cfg,
         a0="A0" in conds,

@@ -16,6 +16,12 @@ distinctive state is always defined. Distinctive states are named by their winne
 - *path option* ``P(p)`` for each path segment ``p`` from gateway ``g0`` to ``g1``:
   ``I = {s : element(winner(s)) = p or winner(s) = g0}``; for a segment that ends in the
   episode's end (``places.END``) the target is the navigation goal.
+- *direction option* ``D(g0, i)`` (``A2Params.path_options = "direction"``, an option, not
+  the thesis's text): one per start gateway ``g0`` and progress vector ``i`` instead of one
+  per segment: ``I = {s : element(winner(s)) is one of those segments, or winner(s) = g0}``,
+  reached at *any* of their end gateways. Measured cause: from one gateway the same long
+  action ends at one of several gateways as the noise has it (GNG 0's unit 17 began 9
+  segments), so an option bound to one of them is left more often than reached.
 - **Decision (no option there):** in a state where no gateway or path option can start (a
   place without exits, e.g. the goal's), the A2 actions are the four A1 actions themselves,
   each a one-A1-action "option" (``A1(i)``), so an A2 agent can always act.
@@ -93,8 +99,16 @@ class A2Params:
     """A1 actions after which an option is truncated."""
     nav: NavParams = field(default_factory=NavParams)
     """Sarsa(lambda) of the A2 navigation learner and of every option (Sec. 6.1)."""
+    path_options: str = "segment"
+    """``"segment"``: one option per path segment, to its end gateway (Sec. 7.2.2);
+    ``"direction"``: one per (start gateway, progress vector), to any end gateway of the
+    segments it groups (module docstring)."""
 
     def __post_init__(self) -> None:
+        if self.path_options not in ("segment", "direction"):
+            raise ValueError(
+                f"A2Params.path_options must be 'segment' or 'direction', got {self.path_options!r}"
+            )
         if not self.max_a1 >= 1:
             raise ValueError(f"A2Params.max_a1 must be >= 1, got {self.max_a1}")
         if not self.fail_reward <= 0:
@@ -113,14 +127,20 @@ class A2Option:
     """The gateway it drives to (``END``: the goal); for A1_ACTION the action i."""
     start: int = -1
     """SEGMENT: the segment's start gateway."""
+    members: tuple[int, ...] = ()
+    """SEGMENT: the path segments it drives along (one, or a direction option's several)."""
+    targets: tuple[int, ...] = ()
+    """SEGMENT: the end gateways that count as reached (``END``: the goal)."""
 
     @property
     def name(self) -> str:
         if self.kind == GATEWAY:
             return f"place {self.element} -> gateway {self.target}"
         if self.kind == SEGMENT:
-            end = "goal" if self.target == END else f"gateway {self.target}"
-            return f"path {self.element} -> {end}"
+            ends = ", ".join("goal" if t == END else f"gateway {t}" for t in self.targets)
+            if len(self.members) > 1:
+                return f"from gateway {self.start} along {self.element} -> {ends}"
+            return f"path {self.members[0]} -> {ends}"
         return f"A1 action {self.target}"
 
 
@@ -175,7 +195,15 @@ class A2Agent:
         self.seed = int(seed)
         ab = abstraction
         opts = [A2Option(GATEWAY, q.id, g) for q in ab.places for g in q.exits]
-        opts += [A2Option(SEGMENT, p.id, p.end, p.start) for p in ab.paths]
+        if self.params.path_options == "segment":
+            opts += [A2Option(SEGMENT, p.id, p.end, p.start, (p.id,), (p.end,)) for p in ab.paths]
+        else:  # one per (start gateway, progress vector); element = the progress vector
+            groups: dict[tuple[int, int], list[Any]] = {}
+            for p in ab.paths:
+                groups.setdefault((p.start, p.action), []).append(p)
+            for (g0, i), ps in groups.items():
+                ends = tuple(dict.fromkeys(p.end for p in ps))
+                opts.append(A2Option(SEGMENT, i, ends[0], g0, tuple(p.id for p in ps), ends))
         self.n_a1 = len(nav.actions)
         opts += [A2Option(A1_ACTION, -1, i) for i in range(self.n_a1)]
         self.options = opts
@@ -200,7 +228,7 @@ class A2Agent:
         if o.kind == GATEWAY:
             return el == (PLACE, o.element) and int(winner) != o.target
         if o.kind == SEGMENT:
-            return el == (PATH, o.element) or int(winner) == o.start
+            return int(winner) == o.start or (el[0] == PATH and el[1] in o.members)
         return True
 
     def _options_at(self, winner: int) -> list[A2Option]:
@@ -250,13 +278,13 @@ class A2Agent:
             w2 = s2[-1]
             if watch.reached:
                 status = GOAL
-                if learn and o.target == END:
+                if learn and (o.target == END or END in o.targets):
                     L.update(s, a, rho, s2, None)
                 break
             if watch.cut:
                 status = BUDGET
                 break
-            if w2 == o.target:
+            if w2 == o.target or (o.kind == SEGMENT and w2 in o.targets):
                 status = REACHED
                 if learn:
                     L.update(s, a, rho, s2, None)
