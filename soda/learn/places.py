@@ -32,9 +32,9 @@ geometric mean of the centres), an option, not the default. Those outliers are s
 1,000-2,000-step actions spend 97-99 % of their steps pushing against a wall (the stall bit
 on), travelling 0-2 m. ``moving_lengths`` clusters (and classifies) ``m_k``, the steps in
 which the robot moved, instead of ``tau_k``: a length the robot itself can count (its stall
-bit), and the HSSH's sense of a long *travel* action; an option (the text says only "length"). **Decision:** the cut-off last action of every
-episode (ended by the goal test, so its length is truncated) is classified by ``theta`` but
-does not enter the clustering.
+bit), and the HSSH's sense of a long *travel* action; an option (the text says only
+"length"). **Decision:** the cut-off last action of every episode (ended by the goal test,
+so its length is truncated) is classified by ``theta`` but does not enter the clustering.
 
 **Runs, gateways, path segments.** A *run* is a maximal sequence of consecutive long
 instances of one episode with the same progress vector ``i``. Its first instance's start
