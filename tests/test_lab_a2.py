@@ -85,8 +85,9 @@ def test_the_demo_steps_a_learned_a2_policy_one_option_at_a_time(lab, a1_run):
 
 
 def test_an_a2_run_on_moving_lengths_and_its_places_use_that_split(lab, a1_run):
-    """``lengths: "moving"``: the run's abstraction (and the demo's overlay of it) splits on
-    the steps in which the robot moved, the library's ``moving_lengths``."""
+    """``lengths: "moving"``: the run's abstraction (and the demo's overlay of it, and the
+    policy the demo steps) splits on the steps in which the robot moved, the library's
+    ``moving_lengths``."""
     params = {"a1_run": a1_run, "episodes": 1, "lengths": "moving", "figures": False}
     rid = create(lab, kind="a2", map="tmaze", seed=6, params=params)
     assert wait_for(lab, rid, ended, timeout=180)["status"] == "finished"
@@ -100,6 +101,11 @@ def test_an_a2_run_on_moving_lengths_and_its_places_use_that_split(lab, a1_run):
     assert sorted(g["winner"] for g in shown["gateways"]) == sorted(
         g["winner"] for g in want["gateways"]
     )
+    # the demo steps its policy over the same abstraction (its options are the run's)
+    sess = lab.post(f"/api/runs/{rid}/demo/policy/reset", json={})
+    assert sess.status_code == 200, sess.text
+    step = lab.post(f"/api/runs/{rid}/demo/policy/step", json={"session": sess.json()["session"]})
+    assert step.status_code == 200, step.text
     bad = lab.post(
         "/api/runs", json={"kind": "a2", "map": "tmaze", "params": {**params, "lengths": "x"}}
     )

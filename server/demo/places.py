@@ -17,15 +17,14 @@ state (``Abstraction.mean_pose``).
 
 from __future__ import annotations
 
-import json
 from typing import Any
 
 import numpy as np
 from soda_lab.demo.runs import DemoError, DemoLab, RunDemo
 from soda_lab.models import Pose
 
-from soda.learn.navigation import EpisodeTrace, NavigationAgent
-from soda.learn.places import END, build_abstraction, policy_traces
+from soda.learn.navigation import EpisodeTrace
+from soda.learn.places import END, Abstraction, build_abstraction, policy_traces
 
 GREEDY_EPISODES = 5
 """Greedy episodes of the learned policy the abstraction is built from."""
@@ -41,11 +40,9 @@ def cached(demo: DemoLab, run_id: str) -> dict[str, Any]:
 
 def places_of(d: RunDemo, episodes: int = GREEDY_EPISODES) -> dict[str, Any]:
     """The abstraction of run ``d``'s learned A1 policy; 409 for a run without one."""
-    if d.kind == "a2":  # the abstraction the a2 run learned over (its kept traces)
-        doc = json.loads((d.run_dir / "a2_traces.json").read_text())
-        traces = [EpisodeTrace.from_json(t) for t in doc["traces"]]
-        moving = d.config.get("lengths") == "moving"  # the split the run learned over
-        return _answer(d, traces, [bool(v) for v in doc["success"]], moving)
+    if d.kind == "a2":  # the abstraction the a2 run learned over (its kept traces, its split)
+        ab, traces, ok = d.a2_abstraction()
+        return _answer(d, traces, ok, ab)
     cond = d.config.get("condition", "A1")
     if d.kind != "navigate" or cond != "A1":
         what = f"a {cond} navigate run" if d.kind == "navigate" else f"an {d.kind} run"
@@ -54,26 +51,19 @@ def places_of(d: RunDemo, episodes: int = GREEDY_EPISODES) -> dict[str, Any]:
             f"run {d.run_id} is {what}: places, paths and gateways are built from A1 "
             "actions (TF then HC), so only an A1 Navigate run (or an A2 run on one) has them",
         )
-    if d.agent_dir is None:
-        raise DemoError(409, f"run {d.run_id} has not saved its agent yet (it saves at the end)")
-    try:
-        task = d.task()
-        agent = NavigationAgent(d.grid, task, d.percept, cond, d.seed)
-        agent.restore(d.agent_dir)
-    except (ValueError, OSError, KeyError) as exc:
-        raise DemoError(409, f"run {d.run_id}: its saved agent cannot be loaded: {exc}") from None
+    agent, _ = d.saved_agent(cond)
     traces, ok = policy_traces(agent, episodes)
-    return _answer(d, traces, ok)
+    try:
+        ab = build_abstraction(traces, ok)
+    except ValueError as exc:  # too few A1 actions to split
+        raise DemoError(409, f"run {d.run_id}: no places from its policy yet: {exc}") from None
+    return _answer(d, traces, ok, ab)
 
 
 def _answer(
-    d: RunDemo, traces: list[EpisodeTrace], ok: list[bool], moving: bool = False
+    d: RunDemo, traces: list[EpisodeTrace], ok: list[bool], ab: Abstraction
 ) -> dict[str, Any]:
     episodes = len(traces)
-    try:
-        ab = build_abstraction(traces, ok, moving_lengths=moving)
-    except ValueError as exc:  # too few A1 actions to split
-        raise DemoError(409, f"run {d.run_id}: no places from its policy yet: {exc}") from None
     summary = ab.summary()
 
     def rows(states: Any) -> list[list[float]]:
@@ -115,7 +105,7 @@ def _answer(
         ],
         "definition": f"built from {episodes} greedy episodes of the A1 policy "
         "(soda.learn.places, Sec. 7.2.2): A1 actions split long/short by k-means on their "
-        f"{'moving steps (stall bit off)' if moving else 'primitive-step length'}; a gateway begins or ends a run of long actions with one "
+        f"{'moving steps (stall bit off)' if ab.lengths == 'moving' else 'primitive-step length'}; a gateway begins or ends a run of long actions with one "
         "progress vector; a path segment joins two gateways; a place is the states joined by "
         "short actions. Poses: the mean pose of the decisions begun in each state.",
     }

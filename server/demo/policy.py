@@ -8,7 +8,6 @@ steps each took.
 
 from __future__ import annotations
 
-import json
 import threading
 from typing import Any
 
@@ -27,9 +26,9 @@ from soda_lab.models import Pose
 from soda_lab.runs.a2 import a1_task
 
 from soda.learn.a2 import A2Agent
-from soda.learn.navigation import EpisodeTrace, NavigationAgent
+from soda.learn.navigation import NavigationAgent
 from soda.learn.options import CAUSE_WINNER_CHANGED
-from soda.learn.places import END, build_abstraction
+from soda.learn.places import END
 from soda.sim.motor import A0_NAMES
 
 
@@ -48,17 +47,7 @@ def new_session(d: RunDemo) -> dict[str, Any]:
             409,
             f"run {d.run_id} learned over primitive actions (A0): there are no high-level actions to step",
         )
-    if d.agent_dir is None:
-        raise DemoError(
-            409,
-            f"run {d.run_id} has not saved its agent yet (at the end, or at a checkpoint after an episode)",
-        )
-    try:
-        task = d.task()
-        agent = NavigationAgent(d.grid, task, d.percept, cond, d.seed)
-        agent.restore(d.agent_dir)
-    except (ValueError, OSError, KeyError) as exc:
-        raise DemoError(409, f"run {d.run_id}: its saved agent cannot be loaded: {exc}") from None
+    agent, task = d.saved_agent(cond)
     agent.world.reset(np.array([task.start]))
     return {
         "run_id": d.run_id,
@@ -83,9 +72,7 @@ def _a2_session(d: RunDemo) -> dict[str, Any]:
         a1_dir = d.run_dir.parent / str(d.config["a1_run"])
         _, a1_seed = a1_task(d.grid, a1_dir)
         nav = NavigationAgent(d.grid, task, d.percept, "A1", a1_seed)
-        doc = json.loads((d.run_dir / "a2_traces.json").read_text())
-        traces = [EpisodeTrace.from_json(t) for t in doc["traces"]]
-        a2 = A2Agent(nav, build_abstraction(traces, doc["success"]), d.seed)
+        a2 = A2Agent(nav, d.a2_abstraction()[0], d.seed)
         a2.restore(d.agent_dir)
     except (ValueError, OSError, KeyError) as exc:
         raise DemoError(

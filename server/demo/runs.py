@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from soda_lab.errors import ApiError
 from soda_lab.models import NavigateParams
-from soda_lab.runs.a2 import a1_task
+from soda_lab.runs.a2 import a1_task, kept_abstraction
 from soda_lab.runs.base import latest_checkpoint
 from soda_lab.runs.navigate import navigation_task
 
@@ -31,7 +31,9 @@ from soda.learn.activation_map import ActivationField, activation_field
 from soda.learn.features import FeatureMap
 from soda.learn.gng import HomeostaticGNG
 from soda.learn.hill_climbing import HCParams
+from soda.learn.navigation import EpisodeTrace, NavigationAgent
 from soda.learn.options import Percept
+from soda.learn.places import Abstraction
 from soda.learn.sarsa import SarsaLambda
 from soda.learn.trajectory_following import TFParams
 from soda.sim.env import NavTask
@@ -79,6 +81,30 @@ class RunDemo:
         if self.kind == "a2":
             return a1_task(self.grid, self.run_dir.parent / str(self.config["a1_run"]))[0]
         return navigation_task(self.grid, NavigateParams(**self.config))
+
+    def a2_abstraction(self) -> tuple[Abstraction, list[EpisodeTrace], list[bool]]:
+        """An a2 run's places, paths and gateways, its traces and their success flags: what
+        the run learned over (``soda_lab.runs.a2.kept_abstraction``, its own split)."""
+        return kept_abstraction(self.run_dir, self.config.get("lengths", "steps"))
+
+    def saved_agent(self, condition: str) -> tuple[NavigationAgent, NavTask]:
+        """The navigate run's saved agent (``condition`` A1, TF or A0) and its task; a 409
+        when it has saved none yet or its files do not load."""
+        if self.agent_dir is None:
+            raise DemoError(
+                409,
+                f"run {self.run_id} has not saved its agent yet "
+                "(at the end, or at a checkpoint after an episode)",
+            )
+        try:
+            task = self.task()
+            agent = NavigationAgent(self.grid, task, self.percept, condition, self.seed)
+            agent.restore(self.agent_dir)
+        except (ValueError, OSError, KeyError) as exc:
+            raise DemoError(
+                409, f"run {self.run_id}: its saved agent cannot be loaded: {exc}"
+            ) from None
+        return agent, task
 
     def hc_params(self) -> HCParams:
         """HC_i's parameters as the run built them."""

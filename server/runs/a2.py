@@ -35,11 +35,26 @@ from soda_lab.runs.options import gng_run_problem as _gng_run_problem
 from soda.learn.a2 import A2Agent
 from soda.learn.navigation import EPISODE_DEFINITIONS, EpisodeTrace, NavigationAgent
 from soda.learn.options import Percept
-from soda.learn.places import build_abstraction, policy_traces
+from soda.learn.places import Abstraction, build_abstraction, policy_traces
 from soda.sim.env import NavTask, resolve_task
 from soda.sim.grid import OccupancyGrid
 
 RECORD_KEYS = ("steps", "a2_actions", "a1_actions", "reward", "success", "stalls")
+TRACES_FILE = "a2_traces.json"
+"""The greedy A1 episodes an a2 run built its abstraction from (kept in its folder)."""
+
+
+def kept_abstraction(
+    run_dir: Path, lengths: str
+) -> tuple[Abstraction, list[EpisodeTrace], list[bool]]:
+    """The places, paths and gateways an a2 run learned over, with the traces and success
+    flags they came from: its kept traces (``TRACES_FILE``) under its split ``lengths``
+    (``A2RunParams.lengths``). The one builder for the run, its resume and the teaching
+    demo's overlay and policy, so all of them see the same A2 options."""
+    doc = json.loads((run_dir / TRACES_FILE).read_text())
+    traces = [EpisodeTrace.from_json(t) for t in doc["traces"]]
+    ok = [bool(v) for v in doc["success"]]
+    return build_abstraction(traces, ok, moving_lengths=lengths == "moving"), traces, ok
 
 
 def a1_task(grid: OccupancyGrid, a1_dir: Path) -> tuple[NavTask, int]:
@@ -111,18 +126,12 @@ class A2Run(_GNGPhaseRun):
         self.percept = Percept(self.gng)
         nav = NavigationAgent(self.grid, self.task, self.percept, "A1", self.a1_seed)
         nav.restore(self.a1_dir / "agent")
-        traces_file = self.run_dir / "a2_traces.json"
-        if traces_file.is_file():  # resumed: the abstraction this run was built on
-            doc = json.loads(traces_file.read_text())
-            traces = [EpisodeTrace.from_json(t) for t in doc["traces"]]
-            ok = [bool(v) for v in doc["success"]]
-        else:
+        traces_file = self.run_dir / TRACES_FILE
+        if not traces_file.is_file():  # a fresh run (a resumed one reads the kept traces)
             traces, ok = policy_traces(nav, self.params.greedy_episodes)
             doc = {"traces": [t.to_json() for t in traces], "success": ok}
             traces_file.write_text(json.dumps(doc) + "\n")
-        self.abstraction = build_abstraction(
-            traces, ok, moving_lengths=self.params.lengths == "moving"
-        )
+        self.abstraction = kept_abstraction(self.run_dir, self.params.lengths)[0]
         self.a2 = A2Agent(nav, self.abstraction, self.seed)
         self.world = nav.world
         # Show the robot at the start until the first step; the noise counter is kept, so the
