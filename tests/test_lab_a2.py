@@ -50,7 +50,7 @@ def test_an_a2_run_learns_over_places_of_an_a1_run(lab, a1_run):
     assert row["status"] == "finished", row
     p = row["progress"]
     assert p["episodes"] == 3 and p["phase"] == "a2" and p["gateways"] >= 1
-    assert {"a2.json", "places.json", "episodes.csv"} <= _artifacts(lab, rid)
+    assert {"a2.json", "places.json", "episodes.csv", "a2.png"} <= _artifacts(lab, rid)
     doc = json.loads((lab.data / "runs" / rid / "a2.json").read_text())
     assert doc["a1_run"] == a1_run and doc["episodes"] == 3 and doc["gateways"]
     keys = set(lab.get(f"/api/runs/{rid}/metrics").json()["series"])
@@ -94,6 +94,7 @@ def test_an_a2_run_on_moving_lengths_and_its_places_use_that_split(lab, a1_run):
     doc = json.loads((lab.data / "runs" / rid / "a2_traces.json").read_text())
     traces = [EpisodeTrace.from_json(t) for t in doc["traces"]]
     want = build_abstraction(traces, doc["success"], moving_lengths=True).summary()
+    assert "a2.png" not in _artifacts(lab, rid)  # figures: false
     kept = json.loads((lab.data / "runs" / rid / "places.json").read_text())
     assert kept["split"] == want["split"] and kept["split"]["lengths"] == "moving"
     shown = lab.get(f"/api/runs/{rid}/demo/places").json()

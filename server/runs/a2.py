@@ -165,15 +165,9 @@ class A2Run(_GNGPhaseRun):
             "stalls": int(ep.stalls),
         }
         self._records.append(rec)
-        for key in RECORD_KEYS:
-            self._metrics.append(
-                {
-                    "step": self.steps,
-                    "episode": self.episodes,
-                    "key": "episode_steps" if key == "steps" else key,
-                    "value": float(rec[key]),
-                }
-            )
+        self._add_metrics(
+            {"episode_steps" if k == "steps" else k: float(rec[k]) for k in RECORD_KEYS}
+        )
         self._save_last()
 
     def _save_last(self) -> None:
@@ -246,6 +240,26 @@ class A2Run(_GNGPhaseRun):
         (self.run_dir / "places.json").write_text(json.dumps(self.abstraction.summary()) + "\n")
         (self.run_dir / "a2.json").write_text(json.dumps(summary, indent=2) + "\n")
         self._write_records_csv(["episode", "step", *RECORD_KEYS])
+        if self.params.figures and self._records:
+            self._draw(status)
+
+    def _draw(self, status: str) -> None:
+        """``a2.png``: the learning curve, titled with the abstraction it learned over."""
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(6.4, 4.2))
+        FigureCanvasAgg(fig)
+        ax = fig.add_subplot(1, 1, 1)
+        self._plot_learning_curve(ax, status)
+        ab = self.abstraction
+        fig.suptitle(
+            f"{self.grid.name}: A2 over {len(ab.gateways)} gateways, {len(ab.paths)} path "
+            f"segments, {len(ab.places)} places (A1 run {self.params.a1_run})",
+            fontsize=9,
+        )
+        fig.tight_layout()
+        fig.savefig(self.run_dir / "a2.png", dpi=100)
 
     def warm_up(self) -> None:
         self._gng_warm_up()

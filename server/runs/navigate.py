@@ -209,16 +209,8 @@ class NavigateRun(_GNGPhaseRun):
             "stalls": int(ep.stalls),
         }
         self._records.append(rec)
-        for key in ("steps", "a1_actions", "reward", "success", "stalls"):
-            name = "episode_steps" if key == "steps" else key
-            self._metrics.append(
-                {
-                    "step": self.steps,
-                    "episode": self.episodes,
-                    "key": name,
-                    "value": float(rec[key]),
-                }
-            )
+        keys = ("steps", "a1_actions", "reward", "success", "stalls")
+        self._add_metrics({"episode_steps" if k == "steps" else k: float(rec[k]) for k in keys})
         self._sync_shadow()
         self._memo = self._make_memo()
 
@@ -373,12 +365,7 @@ class NavigateRun(_GNGPhaseRun):
         ax.set_ylabel("y (m)")
         ax.legend(fontsize=8, loc="lower left", framealpha=0.9)
         ax.set_title(f"{g.name}: {p.condition} navigation", fontsize=10)
-        ax2 = fig.add_subplot(1, 2, 2)
-        x = [r["episode"] for r in self._records]
-        ax2.plot(x, [r["steps"] for r in self._records], lw=0.8, color="#1f4e9c")
-        ax2.set_xlabel("episode")
-        ax2.set_ylabel("primitive steps per episode", color="#1f4e9c")
-        ax2.set_title(f"learning curve, {self.episodes} episodes ({status})", fontsize=10)
+        self._plot_learning_curve(fig.add_subplot(1, 2, 2), status)
         fig.tight_layout()
         fig.savefig(self.run_dir / "navigate.png", dpi=100)
 

@@ -125,6 +125,21 @@ class _GNGPhaseRun(LabRun):
             for r in self._records:
                 wr.writerow(r)
 
+    def _add_metrics(self, values: dict[str, Any]) -> None:
+        """One metrics row per value, at the current step and episode (the lab's curves)."""
+        for key, value in values.items():
+            self._metrics.append(
+                {"step": self.steps, "episode": self.episodes, "key": key, "value": value}
+            )
+
+    def _plot_learning_curve(self, ax: Any, status: str) -> None:
+        """Primitive steps per finished episode (``self._records``) on matplotlib's ``ax``."""
+        x = [r["episode"] for r in self._records]
+        ax.plot(x, [r["steps"] for r in self._records], lw=0.8, color="#1f4e9c")
+        ax.set_xlabel("episode")
+        ax.set_ylabel("primitive steps per episode", color="#1f4e9c")
+        ax.set_title(f"learning curve, {self.episodes} episodes ({status})", fontsize=10)
+
     _driver: StepDriver | None = None
     """The learning phase's stepper (set by ``_enter_learning``)."""
 
@@ -459,10 +474,7 @@ class OptionsRun(_GNGPhaseRun):
         }
         if p.option == "a1":
             values |= {"tf_steps": first.steps, "tf_cause": OPTION_CAUSES.index(first.cause)}
-        for key, value in values.items():
-            self._metrics.append(
-                {"step": self.steps, "episode": self.episodes, "key": key, "value": value}
-            )
+        self._add_metrics(values)
         for name, r in results:
             opt = (
                 self.tf.option(p.action, r.feature)
