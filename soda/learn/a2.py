@@ -59,7 +59,6 @@ same value), so no action is ever invalid.
 from __future__ import annotations
 
 import json
-import shutil
 from collections.abc import Generator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -73,6 +72,7 @@ from soda.learn.navigation import (
     GoalWatch,
     NavigationAgent,
     NavParams,
+    staged_folder,
 )
 from soda.learn.options import drive, learner_seed
 from soda.learn.places import END, PATH, PLACE, Abstraction
@@ -354,11 +354,11 @@ class A2Agent:
         and A1 agent's arguments) goes on exactly: the A1 agent (``NavigationAgent.save``:
         its options go on learning under A2), the A2 navigation learner, every option's
         learner, the clock. Written to ``FOLDER.tmp`` first, then moved into place."""
-        folder = Path(folder)
-        tmp = folder.with_name(folder.name + ".tmp")
-        if tmp.exists():
-            shutil.rmtree(tmp)
-        tmp.mkdir(parents=True)
+        with staged_folder(folder) as tmp:
+            self._write(tmp)
+        return Path(folder)
+
+    def _write(self, tmp: Path) -> None:
         self.nav.save(tmp / "a1")
         self.learner.save(tmp / "a2_navigation")
         (tmp / "a2_options").mkdir()
@@ -373,10 +373,6 @@ class A2Agent:
             "options": [o.name for o in self.options],
         }
         (tmp / "a2.json").write_text(json.dumps(doc) + "\n")
-        if folder.exists():
-            shutil.rmtree(folder)
-        tmp.rename(folder)
-        return folder
 
     def restore(self, folder: str | Path) -> None:
         """Load what ``save`` wrote; ValueError when it is another agent's."""

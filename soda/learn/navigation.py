@@ -71,10 +71,11 @@ null actions, ping-pong, HC winner changes) are counted as the agent runs.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import shutil
-from collections.abc import Callable, Generator, Hashable, Mapping
+from collections.abc import Callable, Generator, Hashable, Iterator, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -277,6 +278,21 @@ class EpisodeTrace:
             decision_actions=np.asarray(d["decision_actions"], dtype=np.int64),
             hc_steps=np.asarray(d["hc_steps"], dtype=np.int64),
         )
+
+
+@contextlib.contextmanager
+def staged_folder(folder: str | Path) -> Iterator[Path]:
+    """A fresh ``FOLDER.tmp`` to write a checkpoint into; when the block ends without an
+    error it replaces ``folder``, so a run stopped while saving keeps its previous one."""
+    folder = Path(folder)
+    tmp = folder.with_name(folder.name + ".tmp")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    yield tmp
+    if folder.exists():
+        shutil.rmtree(folder)
+    tmp.rename(folder)
 
 
 class DecisionLog:
@@ -965,11 +981,12 @@ class NavigationAgent:
         transitions), and ``extra`` (file name -> JSON document, e.g. the caller's episode
         log). Written to ``FOLDER.tmp`` first, then moved into place, so a run stopped
         while saving keeps its previous checkpoint."""
-        folder = Path(folder)
-        tmp = folder.with_name(folder.name + ".tmp")
-        if tmp.exists():
-            shutil.rmtree(tmp)
-        (tmp / "options").mkdir(parents=True)
+        with staged_folder(folder) as tmp:
+            self._write(tmp, extra)
+        return Path(folder)
+
+    def _write(self, tmp: Path, extra: Mapping[str, Any] | None) -> None:
+        (tmp / "options").mkdir()
         self.navigation_learner.save(tmp / "navigation")
         opts: dict[str, int] = {}
         if self.tf is not None:
@@ -999,10 +1016,6 @@ class NavigationAgent:
         (tmp / "agent.json").write_text(json.dumps(doc) + "\n")
         for name, extra_doc in (extra or {}).items():
             (tmp / name).write_text(json.dumps(extra_doc) + "\n")
-        if folder.exists():
-            shutil.rmtree(folder)
-        tmp.rename(folder)
-        return folder
 
     def restore(self, folder: str | Path) -> None:
         """Load what ``save`` wrote into this (freshly built, same-arguments) agent."""
