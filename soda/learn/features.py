@@ -67,6 +67,20 @@ def winner_index(W: np.ndarray, ids: np.ndarray, y: np.ndarray) -> int:
     return bi
 
 
+@njit(cache=True, inline="always")
+def _insert_ranked(
+    bd: np.ndarray, bi: np.ndarray, j: int, di: float, i: int, ids: np.ndarray
+) -> None:
+    """Put row ``i`` (distance ``di``) into the sorted best-n buffer ``bd``/``bi`` at slot
+    ``j`` or before it: the entries it ranks before (distance, then id) move one down."""
+    while j > 0 and _ranks_before(di, i, bd[j - 1], bi[j - 1], ids):
+        bd[j] = bd[j - 1]
+        bi[j] = bi[j - 1]
+        j -= 1
+    bd[j] = di
+    bi[j] = i
+
+
 @njit(cache=True)
 def top_n_of(d: np.ndarray, ids: np.ndarray, n: int) -> np.ndarray:
     """Rows of the ``min(n, len(d))`` smallest distances ``d`` (n_units,), nearest first;
@@ -85,12 +99,7 @@ def top_n_of(d: np.ndarray, ids: np.ndarray, n: int) -> np.ndarray:
         else:
             j = cnt
             cnt += 1
-        while j > 0 and _ranks_before(di, i, bd[j - 1], bi[j - 1], ids):
-            bd[j] = bd[j - 1]
-            bi[j] = bi[j - 1]
-            j -= 1
-        bd[j] = di
-        bi[j] = i
+        _insert_ranked(bd, bi, j, di, i, ids)
     return bi
 
 
@@ -189,12 +198,7 @@ def top_n_near(
             di = sqdist(W[i], y)
             j = cnt
             cnt += 1
-        while j > 0 and _ranks_before(di, i, bd[j - 1], bi[j - 1], ids):
-            bd[j] = bd[j - 1]
-            bi[j] = bi[j - 1]
-            j -= 1
-        bd[j] = di
-        bi[j] = i
+        _insert_ranked(bd, bi, j, di, i, ids)
 
 
 @njit(cache=True)
