@@ -20,17 +20,11 @@ from soda.learn.activation_map import (
     pose_lattice,
 )
 from soda.learn.features import FeatureMap
-from soda.sim.mapio import load_map
 from soda.sim.world import BatchWorld
 
 # Lattice points of a 0.1 m lattice sit at 0.05 + 0.1 k: these poses are on it.
 POSES = [(0.95, 4.95, 0.0), (4.95, 1.05, math.pi / 2), (4.95, 4.95, math.pi)]
 SIGMA = 6.0  # metres; any positive value: the test's expectations are computed from it
-
-
-@pytest.fixture(scope="module")
-def tmaze():
-    return load_map("tmaze")
 
 
 @pytest.fixture(scope="module")

@@ -24,7 +24,6 @@ from soda.learn.explore import (
 from soda.learn.gng import GNGParams, HomeostaticGNG
 from soda.learn.prototypes import plot_prototypes, prototype_rows
 from soda.learn.trajectory_following import TFParams
-from soda.sim.mapio import load_map
 
 SODA = Path(sys.executable).parent / "soda"
 EXPLORE_KEYS = {
@@ -71,11 +70,6 @@ def soda(*args: str, ok: bool = True) -> subprocess.CompletedProcess:
     if ok:
         assert proc.returncode == 0, proc.stderr
     return proc
-
-
-@pytest.fixture(scope="module")
-def tmaze():
-    return load_map("tmaze")
 
 
 def small(**kw) -> ExploreConfig:

@@ -51,11 +51,6 @@ SUMMARY_KEYS = {
 
 
 @pytest.fixture(scope="module")
-def tmaze():
-    return load_map("tmaze")
-
-
-@pytest.fixture(scope="module")
 def gng(tmaze):
     return explore(tmaze, ExploreConfig(steps=20_000, seed=3)).gng
 

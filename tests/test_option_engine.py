@@ -43,11 +43,6 @@ def _digest(obj: object) -> str:
 
 
 @pytest.fixture(scope="module")
-def tmaze():
-    return load_map("tmaze")
-
-
-@pytest.fixture(scope="module")
 def gng(tmaze):
     return explore(tmaze, ExploreConfig(steps=20_000, seed=3)).gng
 

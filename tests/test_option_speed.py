@@ -18,16 +18,10 @@ from soda.learn.explore import ExploreConfig, explore
 from soda.learn.navigation import NavigationAgent
 from soda.learn.options import Percept
 from soda.sim.env import resolve_task
-from soda.sim.mapio import load_map
 
 
 def _digest(obj: object) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()[:16]
-
-
-@pytest.fixture(scope="module")
-def tmaze():
-    return load_map("tmaze")
 
 
 @pytest.fixture(scope="module")

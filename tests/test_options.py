@@ -47,17 +47,11 @@ from soda.learn.trajectory_following import (
     tf_reward,
 )
 from soda.sim.laser import LaserParams
-from soda.sim.mapio import load_map
 from soda.sim.motor import A0, MotorBasis
 from soda.sim.poses import sample_free_poses
 from soda.sim.world import BatchWorld
 
 EPISODE = 10_000  # step-counter offset between episodes: fresh motor and laser noise each
-
-
-@pytest.fixture(scope="module")
-def tmaze():
-    return load_map("tmaze")
 
 
 @pytest.fixture(scope="module")
