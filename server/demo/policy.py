@@ -48,6 +48,17 @@ def new_session(d: RunDemo) -> dict[str, Any]:
             f"run {d.run_id} learned over primitive actions (A0): there are no high-level actions to step",
         )
     agent, task = d.saved_agent(cond)
+    return _at_start(
+        d,
+        agent,
+        task,
+        learned_tf=set(agent.tf) if agent.tf is not None else set(),
+        learned_hc=set(agent.hc) if agent.hc is not None else set(),
+    )
+
+
+def _at_start(d: RunDemo, agent: NavigationAgent, task: Any, **extra: Any) -> dict[str, Any]:
+    """A new session: ``agent``'s robot at the task's start, nothing stepped yet."""
     agent.world.reset(np.array([task.start]))
     return {
         "run_id": d.run_id,
@@ -58,8 +69,7 @@ def new_session(d: RunDemo) -> dict[str, Any]:
         "decisions": 0,
         "done": False,
         "lock": threading.Lock(),
-        "learned_tf": set(agent.tf) if agent.tf is not None else set(),
-        "learned_hc": set(agent.hc) if agent.hc is not None else set(),
+        **extra,
     }
 
 
@@ -78,18 +88,7 @@ def _a2_session(d: RunDemo) -> dict[str, Any]:
         raise DemoError(
             409, f"run {d.run_id}: its saved A2 agent cannot be loaded: {exc}"
         ) from None
-    nav.world.reset(np.array([task.start]))
-    return {
-        "run_id": d.run_id,
-        "agent": nav,
-        "a2": a2,
-        "task": task,
-        "steps": 0,
-        "reward": 0.0,
-        "decisions": 0,
-        "done": False,
-        "lock": threading.Lock(),
-    }
+    return _at_start(d, nav, task, a2=a2)
 
 
 def session_start(sid: str, sess: dict[str, Any]) -> dict[str, Any]:
