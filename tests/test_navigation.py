@@ -131,7 +131,7 @@ def _one_option_agent(tmaze, percept, gamma, steps):
 def test_option_rewards_summed_in_smdp_form(tmaze, percept, gamma):
     agent = _one_option_agent(tmaze, percept, gamma, 3)
     s0 = (agent.world.reset(np.array([agent.task.start])), agent.state())[1]
-    ep = agent.run_episode()
+    ep = agent.run_episode(reference=True)  # the scripted option is a Python stepper
     assert (ep.steps, ep.decisions, ep.stalls, ep.reward) == (3, 1, 2, -13.0)
     rho = -6.0 - gamma * 6.0 - gamma**2 * 1.0  # eq. 2.9
     q = agent.learner.q(s0)
@@ -154,7 +154,7 @@ def test_goal_check_cuts_an_option_short(tmaze, percept):
 
     agent.tf.steps = scripted
     agent.hc.steps = lambda watch, **kw: pytest.fail("HC must not start after the goal")
-    ep = agent.run_episode(record=True)
+    ep = agent.run_episode(record=True, reference=True)  # scripted: the Python stepper
     # cut right after the goal step, before the option looked at it
     assert ep.success and ep.decisions == 1 and ep.steps == len(ran) + 1 < 100
     d = np.hypot(*(ep.trace.poses[:, :2] - task.goal).T)

@@ -48,9 +48,9 @@ class NavigateRun(_GNGPhaseRun):
     drives) are taken a granted number of primitive steps at a time (``StepDriver``), so
     ``step_chunk(n)`` is exactly n primitive steps, also inside an A1 action, and a paused
     run's ``step`` is one primitive step (at an episode boundary the robot is first put back
-    at the start). A0 agents run the library's readable Python loop (``a0_episode_steps``;
-    the same results as the compiled kernel, which cannot be interrupted between steps, and
-    slower) on a plain ``SarsaLambda`` table.
+    at the start). Every condition runs the library's readable Python stepper (the same
+    results as ``run_episode``'s compiled kernels, which cannot be interrupted between
+    steps, and slower) on plain ``SarsaLambda`` tables.
 
     Checkpoints hold the state at the end of the last finished episode (a shadow agent that
     is brought up to date at every episode end: the navigation learner, the options touched,
@@ -120,11 +120,7 @@ class NavigateRun(_GNGPhaseRun):
         return None
 
     def _make_agent(self) -> NavigationAgent:
-        agent = NavigationAgent(
-            self.grid, self.task, self.percept, self.params.condition, self.seed
-        )
-        agent._dense = None  # A0: the Python loop on SarsaLambda (see the class docstring)
-        return agent
+        return NavigationAgent(self.grid, self.task, self.percept, self.params.condition, self.seed)
 
     def _enter_learning(self) -> None:
         self._load_gng()

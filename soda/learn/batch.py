@@ -2,7 +2,7 @@
 
 ``run_a0_lockstep(agents)`` runs one episode of every agent: each lockstep round advances
 every agent whose episode is still running by ``ROUND_STEPS`` primitive steps
-(``navigation._a0_step``: simulator step, winner, Sarsa(lambda) backup and the next
+(``nav_kernels._a0_step``: simulator step, winner, Sarsa(lambda) backup and the next
 decision), until all have reached their goal or time-out. The agents may differ in everything -- seeds, GNGs, maps,
 tasks -- and each keeps its own world, table, traces and random draws, so an agent's
 episode is bit-for-bit the one ``NavigationAgent.run_episode`` would have run alone
@@ -27,7 +27,8 @@ import numpy as np
 from numba import njit
 from numba.typed import List
 
-from soda.learn.navigation import CONDITION_A0, Episode, NavigationAgent, _a0_first, _a0_step
+from soda.learn.nav_kernels import _a0_first, _a0_step
+from soda.learn.navigation import CONDITION_A0, Episode, NavigationAgent
 
 ROUND_STEPS = 32
 """Primitive steps each agent takes per lockstep round: enough to keep one agent's table

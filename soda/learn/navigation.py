@@ -81,11 +81,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numba import njit, types
+from numba import types
 from numba.typed import Dict as NumbaDict
 
 from soda.learn.action_stats import ActionStats
-from soda.learn.features import FeatureMap, winner_near
+from soda.learn.features import FeatureMap
 from soda.learn.gng import HomeostaticGNG
 from soda.learn.high_level import (
     HC_LEARNED,
@@ -95,14 +95,21 @@ from soda.learn.high_level import (
     HighLevelActions,
 )
 from soda.learn.hill_climbing import HCOptions, HCParams
+from soda.learn.nav_kernels import (
+    N_COMPASS,
+    WATCH_SIZE,
+    CompiledActions,
+    _a0_episode,
+    _options_episode,
+)
 from soda.learn.options import Percept, as_percept, drive, learner_seed
-from soda.learn.sarsa import SarsaLambda, SarsaParams, backup, smdp_return
+from soda.learn.sarsa import SarsaLambda, SarsaParams, smdp_return
 from soda.learn.trajectory_following import TFOptions, TFParams
 from soda.sim.env import NavTask
 from soda.sim.grid import OccupancyGrid
 from soda.sim.motor import A0
 from soda.sim.sensors import compass as compass_sector
-from soda.sim.world import BatchWorld, step_batch
+from soda.sim.world import BatchWorld
 
 CONDITION_A0 = "A0"
 """Primitive actions (the baseline of Sec. 6.1)."""
@@ -114,11 +121,10 @@ CONDITION_A1_ORACLE = "A1-oracle"
 """A1 with the sampling climber as the HC step (it provably ends at a local maximum of f_k;
 ``soda.learn.high_level.HC_SAMPLING``): the settling experiment, not the thesis's."""
 CONDITIONS = (CONDITION_A0, CONDITION_A1, CONDITION_TF, CONDITION_A1_ORACLE)
+COMPILED_CONDITIONS = (CONDITION_A0, CONDITION_A1, CONDITION_TF)
+"""Conditions whose ``run_episode`` is one compiled call (``soda.learn.nav_kernels``)."""
 HC_METHOD_OF = {CONDITION_A1: HC_LEARNED, CONDITION_TF: None, CONDITION_A1_ORACLE: HC_SAMPLING}
 """The HC step of each options condition (``HighLevelActions``)."""
-
-N_COMPASS = 8
-"""Sectors of the eight-point compass (``soda.sim.sensors.compass``)."""
 
 
 @dataclass(frozen=True)
@@ -346,184 +352,6 @@ EPISODE_DEFINITIONS = {
 
 
 # --------------------------------------------------------------------------------------------
-# The compiled A0 episode (plumbing for speed; a0_episode_reference is its specification)
-# --------------------------------------------------------------------------------------------
-
-
-@njit(cache=True)
-def _state_code(poses, stall, ranges, units, ids, coding):
-    """Dense code of the state tuple and the winner's row.
-
-    ``code = (((stall * 8 + compass) * nbx + bx) * nby + by) * n_units + winner_row``;
-    ``units = (W, D, last)``: the weights, their distances (``FeatureMap.unit_distances``)
-    and a (1,) array holding the last winner's row, ``winner_near``'s guess (updated); the
-    winner is ``features.winner_index``'s, bit for bit.
-    """
-    xmin, ymin, bin_m, nbx, nby = coding
-    W, D, last = units
-    wrow = winner_near(W, ids, D, ranges[0], last[0])
-    last[0] = wrow
-    th = poses[0, 2]
-    c = int(math.floor((th + math.pi / 8) / (math.pi / 4))) % N_COMPASS
-    bx = 0
-    by = 0
-    if bin_m > 0.0:
-        bx = min(max(int(math.floor((poses[0, 0] - xmin) / bin_m)), 0), nbx - 1)
-        by = min(max(int(math.floor((poses[0, 1] - ymin) / bin_m)), 0), nby - 1)
-    st = 1 if stall[0] else 0
-    code = (((st * N_COMPASS + c) * nbx + bx) * nby + by) * W.shape[0] + wrow
-    return code, wrow
-
-
-@njit(cache=True)
-def _select(q, row, rng, eps):
-    """``SarsaLambda.select`` on row ``row`` of a dense table: the same draws, same ties."""
-    n = q.shape[1]
-    if eps > 0.0 and rng.random() < eps:
-        return min(int(rng.random() * n), n - 1)
-    if n == 1:
-        return 0
-    best = q[row, 0]
-    for a in range(1, n):
-        if q[row, a] > best:
-            best = q[row, a]
-    ties = 0
-    first = -1
-    for a in range(n):
-        if q[row, a] == best:
-            if first < 0:
-                first = a
-            ties += 1
-    if ties == 1:
-        return first
-    j = min(int(rng.random() * ties), ties - 1)
-    for a in range(n):
-        if q[row, a] == best:
-            if j == 0:
-                return a
-            j -= 1
-    return first
-
-
-@njit(cache=True)
-def _mark(seen, order, n_order, code):
-    if not seen[code]:
-        seen[code] = True
-        order[n_order[0]] = code
-        n_order[0] += 1
-
-
-@njit(cache=True)
-def _a0_first(ag):
-    """The first decision of an A0 episode from the world's current (reset) state.
-
-    ``ag`` is one agent's kernel arguments (``NavigationAgent._a0_args``):
-
-        (poses, steps, robot_ids, seed, vel, motor_noise, laser_noise, robot, laser,
-         cells, res, gx0, gy0, geo, ranges, stall, task, units, ids, coding, q, seen, order,
-         n_order, rng, clock, learn, tk, tu, hm, sc, trans, rec_poses, rec_winners, rec_actions)
-
-    ``task = (goal x, goal y, radius, max_steps, r_goal, r_step, r_stall)``; ``units`` as
-    ``_state_code``'s; ``learn = (alpha, gamma, lambda, eps0, eps_inf, half_life,
-    threshold)``; ``clock`` (1,) the epsilon clock; ``trans`` counts ``(code * 4 + a) *
-    n_codes + code'``; the recorders are filled when non-empty. Returns (code, action).
-    """
-    poses, _, _, _, _, _, _, _, _, _, _, _, _, _, ranges, stall = ag[:16]
-    _, units, ids, coding, q, seen, order, n_order, rng, clock, learn = ag[16:27]
-    rec_poses, rec_winners, rec_actions = ag[32:]
-    _, _, _, eps0, eps_inf, half_life, _ = learn
-    code, wrow = _state_code(poses, stall, ranges, units, ids, coding)
-    _mark(seen, order, n_order, code)
-    eps = eps_inf + (eps0 - eps_inf) * 2.0 ** (-clock[0] / half_life)
-    clock[0] += 1
-    a = _select(q, code, rng, eps)
-    if rec_poses.shape[0] > 0:
-        for j in range(3):
-            rec_poses[0, j] = poses[0, j]
-        rec_winners[0] = ids[wrow]
-        rec_actions[0] = a
-    return code, a
-
-
-@njit(cache=True)
-def _a0_step(ag, t, code, a):
-    """Primitive step ``t`` (1-based) of an A0 episode: act ``a`` in state ``code``, learn,
-    decide. Returns (next code, next action, reward, stalled, episode over, goal reached)."""
-    poses, steps, robot_ids, seed, vel, motor_noise, laser_noise, robot, laser = ag[:9]
-    cells, res, gx0, gy0, geo, ranges, stall = ag[9:16]
-    task, units, ids, coding, q, seen, order, n_order, rng, clock, learn = ag[16:27]
-    tk, tu, hm, sc, trans, rec_poses, rec_winners, rec_actions = ag[27:]
-    gx, gy, radius, max_steps_f, r_goal, r_step, r_stall = task
-    alpha, gamma, lam, eps0, eps_inf, half_life, thr = learn
-    n_a = q.shape[1]
-    n_codes = q.shape[0]
-    qf = q.reshape(-1)
-    step_batch(
-        poses,
-        steps,
-        robot_ids,
-        seed,
-        vel[a],
-        motor_noise,
-        laser_noise,
-        robot,
-        laser,
-        cells,
-        res,
-        gx0,
-        gy0,
-        geo,
-        ranges,
-        stall,
-    )
-    reached = math.hypot(poses[0, 0] - gx, poses[0, 1] - gy) <= radius
-    st = stall[0]
-    r = r_goal if reached else (r_stall if st else r_step)
-    code2, wrow2 = _state_code(poses, stall, ranges, units, ids, coding)
-    key = (code * n_a + a) * n_codes + code2
-    trans[key] = trans.get(key, 0) + 1
-    if rec_poses.shape[0] > 0:
-        for j in range(3):
-            rec_poses[t, j] = poses[0, j]
-    k = code * n_a + a
-    if reached:
-        backup(qf, k, r, True, 0.0, alpha, thr, True, tk, tu, hm, sc)
-        return code2, a, r, st, True, True
-    _mark(seen, order, n_order, code2)
-    if t == int(max_steps_f):  # truncation: bootstrap from the greedy action, clock untouched
-        a2 = _select(q, code2, rng, 0.0)
-        backup(
-            qf, k, r + gamma * q[code2, a2], False, gamma * lam, alpha, thr, True, tk, tu, hm, sc
-        )
-        return code2, a2, r, st, True, False
-    eps = eps_inf + (eps0 - eps_inf) * 2.0 ** (-clock[0] / half_life)
-    clock[0] += 1
-    a2 = _select(q, code2, rng, eps)
-    backup(qf, k, r + gamma * q[code2, a2], False, gamma * lam, alpha, thr, True, tk, tu, hm, sc)
-    if rec_poses.shape[0] > 0:
-        rec_winners[t] = ids[wrow2]
-        rec_actions[t] = a2
-    return code2, a2, r, st, False, False
-
-
-@njit(cache=True)
-def _a0_episode(ag):
-    """One A0 episode (``_a0_first``, then ``_a0_step`` until the goal or the time-out);
-    see ``a0_episode_reference``. Returns (steps, reward, success, stalls)."""
-    code, a = _a0_first(ag)
-    total = 0.0
-    n_stalls = 0
-    t = 0
-    while True:
-        t += 1
-        code, a, r, st, done, success = _a0_step(ag, t, code, a)
-        total += r
-        n_stalls += st
-        if done:
-            return t, total, success, n_stalls
-
-
-# --------------------------------------------------------------------------------------------
 # The goal test inside options (plumbing)
 # --------------------------------------------------------------------------------------------
 
@@ -671,9 +499,9 @@ class NavigationAgent:
         self.world = BatchWorld(grid, 1, seeds["world"])
         self._vel = self.world.motor.velocities(A0)[:, None, :]  # (4, 1, 2) v m/s, w rad/s
         self.learner = SarsaLambda(len(A0), self.params.sarsa_params(), seed=seeds["navigation"])
-        self.actions: HighLevelActions | None = None
+        self._actions: HighLevelActions | None = None
         if condition != CONDITION_A0:
-            self.actions = HighLevelActions(
+            self._actions = HighLevelActions(
                 self.percept,
                 HC_METHOD_OF[condition],
                 tf_params,
@@ -683,7 +511,8 @@ class NavigationAgent:
             )
         self.stats = ActionStats()
         self.current: ActionProgress | None = None
-        """The A1/TF action in progress, or the last one (its option, TF result, HC start)."""
+        """The A1/TF action in progress, or the last one (its option, TF result, HC start);
+        None after a compiled episode."""
         self.clock = 0
         self.episodes = 0
         self._transitions: dict[tuple[Hashable, int, Hashable], int] = {}
@@ -693,19 +522,28 @@ class NavigationAgent:
             self._coding = (float(xmin), float(ymin), float(task.xy_bin), int(nbx), int(nby))
         else:
             self._coding = (float(xmin), float(ymin), 0.0, 1, 1)
-        self._dense: _DenseTable | None = None
-        if condition == CONDITION_A0:
-            self._dense = _DenseTable(self)
+        self._dense = _DenseTable(self)
+        self._compiled: CompiledActions | None = None
+
+    @property
+    def actions(self) -> HighLevelActions | None:
+        """The A1/TF actions and their options (None for A0), brought up to date with the
+        compiled episodes first; the caller may change them."""
+        if self._compiled is not None:
+            self._compiled.to_python()
+        return self._actions
 
     @property
     def tf(self) -> TFOptions | None:
         """The options TF_ij (A1, TF, A1-oracle), else None."""
-        return self.actions.tf if self.actions is not None else None
+        actions = self.actions
+        return actions.tf if actions is not None else None
 
     @property
     def hc(self) -> HCOptions | None:
         """The learned options HC_k (A1), else None."""
-        return self.actions.hc if self.actions is not None else None
+        actions = self.actions
+        return actions.hc if actions is not None else None
 
     # -- state --------------------------------------------------------------------------
 
@@ -723,21 +561,20 @@ class NavigationAgent:
 
     @property
     def navigation_learner(self) -> SarsaLambda:
-        """The navigation ``SarsaLambda`` (for A0 synced from the compiled table first)."""
-        if self._dense is not None:
-            self._dense.to_sarsa()
+        """The navigation ``SarsaLambda``, brought up to date with the compiled episodes
+        first; the caller may change it."""
+        self._dense.to_python(stale=True)
         return self.learner
 
     def n_states(self) -> int:
         """Visited states in the navigation Q-table (Sec. 6.4: T-Maze 500-600, ACES 4000-5000)."""
-        if self._dense is not None:
+        if self._dense.dirty:
             return int(self._dense.n_order[0])
         return self.learner.n_states()
 
     def transition_counts(self) -> dict[tuple[Hashable, int, Hashable], int]:
         """``{(s, a, s'): n}`` over every decision so far (Sec. 6.2)."""
-        if self._dense is not None:
-            return self._dense.transitions()
+        self._dense.to_python()
         return dict(self._transitions)
 
     def transition_entropy(self) -> float:
@@ -748,19 +585,26 @@ class NavigationAgent:
     def run_episode(self, record: bool = False, *, reference: bool = False) -> Episode:
         """One episode from the start pose; learns. ``record`` keeps poses and decisions.
 
-        ``reference=True`` runs an A0 episode with the readable Python loop
-        (``a0_episode_reference``) instead of the compiled kernel: same result, slower.
+        A0, A1 and TF episodes run in one compiled call (``soda.learn.nav_kernels``);
+        ``reference=True`` runs the readable Python stepper instead (``episode_steps``): the
+        same result, slower. The oracle A1 always runs the stepper.
         """
-        if self.condition == CONDITION_A0 and not reference:
+        if not reference and self.condition in COMPILED_CONDITIONS:
             self.start_episode()
-            ep = self._a0_compiled(record)
+            if self.condition == CONDITION_A0:
+                ep = self._a0_compiled(record)
+            else:
+                ep = self._options_compiled(record)
             self.episodes += 1
             return ep
         return drive(self.episode_steps(record))
 
     def episode_steps(self, record: bool = False) -> Generator[Any, None, Episode]:
         """One learning episode as a stepper: one primitive step per ``next()``, the
-        ``Episode`` returned at the end (A0: the readable loop, ``a0_episode_reference``)."""
+        ``Episode`` returned at the end (A0: the readable loop, ``a0_episode_reference``;
+        A1, TF: the options' steppers). The compiled episodes of ``run_episode`` are pinned
+        to these."""
+        self._dense.to_python(stale=True)
         self.start_episode()
         if self.condition == CONDITION_A0:
             ep = yield from a0_episode_steps(self, record)
@@ -829,13 +673,12 @@ class NavigationAgent:
         s = self.state() if state is None else state
         watch.rewards = []
         outcome = prog = None
-        if self.actions is None:
+        actions = self.actions
+        if actions is None:
             yield watch.step(self._vel[a])
         else:
             prog = self.current = ActionProgress()
-            outcome = yield from cut_off(
-                self.actions.steps(watch, a, learn=learn, progress=prog), watch
-            )
+            outcome = yield from cut_off(actions.steps(watch, a, learn=learn, progress=prog), watch)
         s2 = self.state()
         if outcome is not None and learn:
             tf = outcome.tf
@@ -884,27 +727,77 @@ class NavigationAgent:
             watch.n_steps, decisions, total, watch.reached, watch.n_stalls, log.trace(watch)
         )
 
+    def _options_compiled(self, record: bool) -> Episode:
+        """An A1 or TF episode in one compiled call (``nav_kernels._options_episode``), the
+        world reset; ``_options_episode_steps`` is its specification."""
+        assert self._actions is not None
+        compiled = self._compiled
+        if compiled is None:
+            compiled = self._compiled = CompiledActions(self._actions, self.world.motor)
+        t = self.task
+        n = t.max_steps + 1 if record else 0
+        wv = np.zeros(WATCH_SIZE)
+        log = np.full((max(n - 1, 0), 4), -1, np.int64)
+        stats = np.empty((t.max_steps, 11))
+        tf, hc = compiled.args(t.max_steps)
+        nav = self._nav_args()
+        per = compiled.percept_args()
+        trail = np.zeros((n, 3))
+        wd, task = self._world_args(), self._task_args()
+        use_hc, window = compiled.use_hc, compiled.window
+        n_dec = _options_episode(nav, wd, task, per, tf, hc, use_hc, window, wv, trail, log, stats)
+        self.clock = int(nav[8][0])
+        self.learner.steps = self.clock
+        self._dense.dirty = True
+        compiled.dirty()
+        self.current = None
+        self.stats.end_episode()
+        for w0, a, c, w1, ex, ey, tx, ty, hc_unit, hc_last, done in stats[:n_dec].tolist():
+            if done:
+                hc_pair = (int(hc_unit), int(hc_last)) if compiled.use_hc else None
+                self.stats.add(int(w0), int(a), int(c), int(w1), (ex, ey), (tx, ty), hc_pair)
+            else:
+                self.stats.end_episode()
+        steps = int(wv[0])
+        trace = None
+        if record:
+            trace = EpisodeTrace(
+                poses=trail[: steps + 1].copy(),
+                decision_steps=log[:n_dec, 0].copy(),
+                decision_winners=log[:n_dec, 1].copy(),
+                decision_actions=log[:n_dec, 2].copy(),
+                hc_steps=log[:n_dec, 3].copy(),
+            )
+        return Episode(steps, int(n_dec), float(wv[6]), bool(wv[2]), int(wv[1]), trace)
+
     def _a0_compiled(self, record: bool) -> Episode:
         ag = self._a0_args(record)
         return self._a0_result(ag, *_a0_episode(ag))
 
     def _a0_args(self, record: bool) -> tuple:
         """The compiled A0 episode's arguments (``_a0_first``), traces cleared (plumbing)."""
-        d = self._dense
-        assert d is not None
-        if d.stale:
-            d.from_sarsa()
-        w, t, p = self.world, self.task, self.params
-        n = t.max_steps + 1 if record else 0
-        d.hm[:] = 0  # a truncated episode leaves traces; every episode starts without
-        d.sc[0] = 1.0
-        r = t.rewards
+        n = self.task.max_steps + 1 if record else 0
+        wd = self._world_args()
+        return (
+            *wd[:4],
+            self._vel,
+            *wd[4:],
+            self._task_args(),
+            *self._nav_args(),
+            np.zeros((n, 3)),
+            np.full(n, -1, np.int64),
+            np.full(n, -1, np.int64),
+        )
+
+    def _world_args(self) -> tuple:
+        """The world's arrays as the compiled episodes take them (``step_batch``'s, less the
+        commands)."""
+        w = self.world
         return (
             w.poses,
             w.steps,
             w.robot_ids,
             w.seed,
-            self._vel,
             w.motor_noise,
             w.laser_noise,
             w._robot_args,
@@ -913,15 +806,32 @@ class NavigationAgent:
             w._geo,
             w.ranges,
             w.stall,
-            (
-                float(t.goal[0]),
-                float(t.goal[1]),
-                float(t.goal_radius),
-                float(t.max_steps),
-                float(r.goal),
-                float(r.step),
-                float(r.stall),
-            ),
+        )
+
+    def _task_args(self) -> tuple:
+        """``(goal x, goal y, radius, max_steps, r_goal, r_step, r_stall)``."""
+        t = self.task
+        r = t.rewards
+        return (
+            float(t.goal[0]),
+            float(t.goal[1]),
+            float(t.goal_radius),
+            float(t.max_steps),
+            float(r.goal),
+            float(r.step),
+            float(r.stall),
+        )
+
+    def _nav_args(self) -> tuple:
+        """The navigation learner as the compiled episodes take it, synced from the Python
+        learner first if that is newer, traces cleared: ``(units, ids, coding, q, seen,
+        order, n_order, rng, clock, learn, tk, tu, hm, sc, trans)``."""
+        d = self._dense
+        d.from_python()
+        d.hm[:] = 0  # a truncated episode leaves traces; every episode starts without
+        d.sc[0] = 1.0
+        p = self.params
+        return (
             self._units,
             self.percept.ids,
             self._coding,
@@ -945,9 +855,6 @@ class NavigationAgent:
             d.hm,
             d.sc,
             d.trans,
-            np.zeros((n, 3)),
-            np.full(n, -1, np.int64),
-            np.full(n, -1, np.int64),
         )
 
     def _a0_result(
@@ -955,7 +862,6 @@ class NavigationAgent:
     ) -> Episode:
         """Book a finished compiled A0 episode (``ag`` from ``_a0_args``) into the agent."""
         d = self._dense
-        assert d is not None
         self.clock = int(ag[25][0])
         self.learner.steps = self.clock
         d.dirty = True
@@ -1033,12 +939,10 @@ class NavigationAgent:
         self._load_options(folder, doc)
         if "action_stats" in doc:
             self.stats = ActionStats.from_json(doc["action_stats"])
-        counts = {(tuple(s), int(a), tuple(s2)): int(n) for s, a, s2, n in doc["transitions"]}
-        if self._dense is not None:
-            self._dense = _DenseTable(self)
-            self._dense.set_transitions(counts)
-        else:
-            self._transitions = counts
+        self._transitions = {
+            (tuple(s), int(a), tuple(s2)): int(n) for s, a, s2, n in doc["transitions"]
+        }
+        self._dense = _DenseTable(self)
 
     def restore_options(self, folder: str | Path) -> int:
         """Load only the learned options (TF_ij, HC_k) of a checkpoint ``save`` wrote, e.g.
@@ -1089,11 +993,9 @@ def a0_episode_steps(agent: NavigationAgent, record: bool = False) -> Generator[
         time-out:  a' = greedy(s'); target r + gamma Q(s',a'); end   (truncation)
         else:      a' = eps-greedy(s'); target r + gamma Q(s',a'); s, a = s', a'
     """
-    d = agent._dense
-    if d is not None and d.dirty:
-        d.to_sarsa()
+    agent._dense.to_python(stale=True)
     sarsa, task, world = agent.learner, agent.task, agent.world
-    counts = agent.transition_counts() if d is not None else agent._transitions
+    counts = agent._transitions
     sarsa.steps = agent.clock
     s = agent.state()
     a = sarsa.select(s)
@@ -1128,9 +1030,6 @@ def a0_episode_steps(agent: NavigationAgent, record: bool = False) -> Generator[
         actions.append(a2)
         s, a = s2, a2
     agent.clock = sarsa.steps
-    if d is not None:
-        d.stale = True
-        d.set_transitions(counts)
     trace = None
     if poses is not None:
         trace = EpisodeTrace(
@@ -1144,12 +1043,13 @@ def a0_episode_steps(agent: NavigationAgent, record: bool = False) -> Generator[
 
 
 class _DenseTable:
-    """The A0 agent's navigation table in the compiled kernel's form (plumbing).
+    """The navigation table and transition counts in the compiled kernels' form (plumbing).
 
     Row ``code`` of ``q`` (n_codes, 4) is the state with that dense code (``_state_code``);
     ``seen`` and ``order`` replay the ``SarsaLambda``'s rows in order of first visit, so
-    ``to_sarsa`` / ``from_sarsa`` convert exactly (they use ``SarsaLambda``'s storage, which
-    the equivalence test pins). ``dirty``: the dense copy is newer; ``stale``: older.
+    ``to_python`` / ``from_python`` convert exactly to and from the agent's ``learner`` and
+    ``_transitions`` (they use ``SarsaLambda``'s storage, which the equivalence tests pin).
+    ``dirty``: the dense copy is newer; ``stale``: older.
     """
 
     def __init__(self, agent: NavigationAgent) -> None:
@@ -1169,8 +1069,8 @@ class _DenseTable:
         self.trans = NumbaDict.empty(key_type=types.int64, value_type=types.int64)
         self._row = {int(u): k for k, u in enumerate(agent.percept.ids.tolist())}
         self.dirty = False
-        self.stale = False
-        self.from_sarsa()
+        self.stale = True
+        self.from_python()
 
     def encode(self, state: tuple[int, ...]) -> int:
         _, _, _, nbx, nby = self.agent._coding
@@ -1189,7 +1089,10 @@ class _DenseTable:
         winner = int(self.agent.percept.ids[wrow])
         return nav_state(stall, c, winner, (bx, by) if bin_m > 0 else None)
 
-    def from_sarsa(self) -> None:
+    def from_python(self) -> None:
+        """Rebuild from the agent's learner and transitions if they are newer."""
+        if not self.stale:
+            return
         sarsa = self.agent.learner
         self.q[:] = sarsa.params.q_init
         self.seen[:] = False
@@ -1202,20 +1105,26 @@ class _DenseTable:
             self.n_order[0] += 1
         self.hm[:] = 0
         self.sc[0] = 1.0
+        self.set_transitions(self.agent._transitions)
         self.stale = False
 
-    def to_sarsa(self) -> None:
-        if not self.dirty:
-            return
-        sarsa = self.agent.learner
-        for code in self.order[: self.n_order[0]].tolist():
-            state = self.decode(code)
-            row = sarsa._index.get(state)
-            if row is None:
-                row = sarsa._add_row(state)
-            sarsa._q[row] = self.q[code]
-        sarsa.steps = self.agent.clock
-        self.dirty = False
+    def to_python(self, *, stale: bool = False) -> None:
+        """Bring the agent's learner and transitions up to this copy if it is newer;
+        ``stale``: the caller may change them, so rebuild from them before the next kernel."""
+        if self.dirty:
+            agent = self.agent
+            sarsa = agent.learner
+            for code in self.order[: self.n_order[0]].tolist():
+                state = self.decode(code)
+                row = sarsa._index.get(state)
+                if row is None:
+                    row = sarsa._add_row(state)
+                sarsa._q[row] = self.q[code]
+            sarsa.steps = agent.clock
+            agent._transitions = self.transitions()
+            self.dirty = False
+        if stale:
+            self.stale = True
 
     def transitions(self) -> dict[tuple[Hashable, int, Hashable], int]:
         n_a = self.q.shape[1]

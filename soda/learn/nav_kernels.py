@@ -1,0 +1,858 @@
+"""The navigation agent's compiled episodes (plumbing for speed): A0, and the options
+conditions TF and A1.
+
+Each runs one whole learning episode of a ``NavigationAgent`` in one compiled call, bit for
+bit the episode its readable Python specification runs (``tests/test_nav_kernels.py`` and
+``tests/test_option_speed.py`` pin them together):
+
+- ``_a0_episode``: the A0 agent (specification ``navigation.a0_episode_steps``): per
+  primitive step the simulator, the winner, the compass, a Sarsa(lambda) backup on a dense
+  table over all state codes and the next epsilon-greedy decision.
+- ``_options_episode``: the A1 and TF agents (specification: the options' steppers driven by
+  ``NavigationAgent._options_episode_steps``): per decision the epsilon-greedy choice of
+  the navigation learner, then TF_ij (``trajectory_following.TrajectoryFollowing.steps``)
+  and, for A1, HC_k (``hill_climbing.HillClimbing.steps``), each learning with its own
+  Sarsa(lambda) as it runs, the goal test and the step budget after every primitive step
+  (``navigation.GoalWatch``, ``cut_off``), and the SMDP backup of the decision (eq.
+  2.9-2.10). The oracle A1's sampling climber stays a Python stepper.
+
+How "bit for bit" is kept: the same float operations in the same order (``sarsa.backup`` is
+the one backup of every learner; ``options.observe`` the one percept; ``step_batch`` the one
+simulator step), and every learner draws from its own ``numpy`` Generator, handed to the
+kernel (numba shares the Generator's state with the Python object), in the same order.
+
+``CompiledOptions`` holds the option learners in the kernel's form: for each collection
+(TF_ij: slot ``i * n_units + row(j)``, 3 actions; HC_k: slot ``row(k)``, 4 actions) one Q
+table whose rows are ``(slot, Top-n state)`` pairs in order of first visit, found through a
+typed dict from ``slot * n_units**n + code(Top-n rows)``; each slot's epsilon clock, runs
+and Generator. It converts exactly to and from the ``SarsaLambda`` of every option object
+(``to_python``, ``from_python``), lazily, as ``navigation._DenseTable`` does for the
+navigation table. The eligibility traces are one buffer per collection: every option run
+starts by clearing its traces (``SarsaLambda.start_episode``), so only the running option's
+are ever live (they are not saved either).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, types
+from numba.typed import Dict as NumbaDict
+from numba.typed import List as NumbaList
+
+from soda.learn.features import winner_near
+from soda.learn.high_level import HighLevelActions
+from soda.learn.hill_climbing import HCOptions
+from soda.learn.options import learner_seed, observe
+from soda.learn.sarsa import SarsaParams, backup
+from soda.learn.trajectory_following import TFOptions, tf_actions
+from soda.sim.motor import MotorBasis
+from soda.sim.world import step_batch
+
+N_COMPASS = 8
+"""Sectors of the eight-point compass (``soda.sim.sensors.compass``)."""
+
+
+@njit(cache=True)
+def _state_code(poses, stall, ranges, units, ids, coding):
+    """Dense code of the state tuple and the winner's row.
+
+    ``code = (((stall * 8 + compass) * nbx + bx) * nby + by) * n_units + winner_row``;
+    ``units = (W, D, last)``: the weights, their distances (``FeatureMap.unit_distances``)
+    and a (1,) array holding the last winner's row, ``winner_near``'s guess (updated); the
+    winner is ``features.winner_index``'s, bit for bit.
+    """
+    xmin, ymin, bin_m, nbx, nby = coding
+    W, D, last = units
+    wrow = winner_near(W, ids, D, ranges[0], last[0])
+    last[0] = wrow
+    th = poses[0, 2]
+    c = int(math.floor((th + math.pi / 8) / (math.pi / 4))) % N_COMPASS
+    bx = 0
+    by = 0
+    if bin_m > 0.0:
+        bx = min(max(int(math.floor((poses[0, 0] - xmin) / bin_m)), 0), nbx - 1)
+        by = min(max(int(math.floor((poses[0, 1] - ymin) / bin_m)), 0), nby - 1)
+    st = 1 if stall[0] else 0
+    code = (((st * N_COMPASS + c) * nbx + bx) * nby + by) * W.shape[0] + wrow
+    return code, wrow
+
+
+@njit(cache=True)
+def _select(q, row, rng, eps):
+    """``SarsaLambda.select`` on row ``row`` of a dense table: the same draws, same ties."""
+    n = q.shape[1]
+    if eps > 0.0 and rng.random() < eps:
+        return min(int(rng.random() * n), n - 1)
+    if n == 1:
+        return 0
+    best = q[row, 0]
+    for a in range(1, n):
+        if q[row, a] > best:
+            best = q[row, a]
+    ties = 0
+    first = -1
+    for a in range(n):
+        if q[row, a] == best:
+            if first < 0:
+                first = a
+            ties += 1
+    if ties == 1:
+        return first
+    j = min(int(rng.random() * ties), ties - 1)
+    for a in range(n):
+        if q[row, a] == best:
+            if j == 0:
+                return a
+            j -= 1
+    return first
+
+
+@njit(cache=True)
+def _mark(seen, order, n_order, code):
+    if not seen[code]:
+        seen[code] = True
+        order[n_order[0]] = code
+        n_order[0] += 1
+
+
+@njit(cache=True)
+def _a0_first(ag):
+    """The first decision of an A0 episode from the world's current (reset) state.
+
+    ``ag`` is one agent's kernel arguments (``NavigationAgent._a0_args``):
+
+        (poses, steps, robot_ids, seed, vel, motor_noise, laser_noise, robot, laser,
+         cells, res, gx0, gy0, geo, ranges, stall, task, units, ids, coding, q, seen, order,
+         n_order, rng, clock, learn, tk, tu, hm, sc, trans, rec_poses, rec_winners, rec_actions)
+
+    ``task = (goal x, goal y, radius, max_steps, r_goal, r_step, r_stall)``; ``units`` as
+    ``_state_code``'s; ``learn = (alpha, gamma, lambda, eps0, eps_inf, half_life,
+    threshold)``; ``clock`` (1,) the epsilon clock; ``trans`` counts ``(code * 4 + a) *
+    n_codes + code'``; the recorders are filled when non-empty. Returns (code, action).
+    """
+    poses, _, _, _, _, _, _, _, _, _, _, _, _, _, ranges, stall = ag[:16]
+    _, units, ids, coding, q, seen, order, n_order, rng, clock, learn = ag[16:27]
+    rec_poses, rec_winners, rec_actions = ag[32:]
+    _, _, _, eps0, eps_inf, half_life, _ = learn
+    code, wrow = _state_code(poses, stall, ranges, units, ids, coding)
+    _mark(seen, order, n_order, code)
+    eps = eps_inf + (eps0 - eps_inf) * 2.0 ** (-clock[0] / half_life)
+    clock[0] += 1
+    a = _select(q, code, rng, eps)
+    if rec_poses.shape[0] > 0:
+        for j in range(3):
+            rec_poses[0, j] = poses[0, j]
+        rec_winners[0] = ids[wrow]
+        rec_actions[0] = a
+    return code, a
+
+
+@njit(cache=True)
+def _a0_step(ag, t, code, a):
+    """Primitive step ``t`` (1-based) of an A0 episode: act ``a`` in state ``code``, learn,
+    decide. Returns (next code, next action, reward, stalled, episode over, goal reached)."""
+    poses, steps, robot_ids, seed, vel, motor_noise, laser_noise, robot, laser = ag[:9]
+    cells, res, gx0, gy0, geo, ranges, stall = ag[9:16]
+    task, units, ids, coding, q, seen, order, n_order, rng, clock, learn = ag[16:27]
+    tk, tu, hm, sc, trans, rec_poses, rec_winners, rec_actions = ag[27:]
+    gx, gy, radius, max_steps_f, r_goal, r_step, r_stall = task
+    alpha, gamma, lam, eps0, eps_inf, half_life, thr = learn
+    n_a = q.shape[1]
+    n_codes = q.shape[0]
+    qf = q.reshape(-1)
+    step_batch(
+        poses,
+        steps,
+        robot_ids,
+        seed,
+        vel[a],
+        motor_noise,
+        laser_noise,
+        robot,
+        laser,
+        cells,
+        res,
+        gx0,
+        gy0,
+        geo,
+        ranges,
+        stall,
+    )
+    reached = math.hypot(poses[0, 0] - gx, poses[0, 1] - gy) <= radius
+    st = stall[0]
+    r = r_goal if reached else (r_stall if st else r_step)
+    code2, wrow2 = _state_code(poses, stall, ranges, units, ids, coding)
+    key = (code * n_a + a) * n_codes + code2
+    trans[key] = trans.get(key, 0) + 1
+    if rec_poses.shape[0] > 0:
+        for j in range(3):
+            rec_poses[t, j] = poses[0, j]
+    k = code * n_a + a
+    if reached:
+        backup(qf, k, r, True, 0.0, alpha, thr, True, tk, tu, hm, sc)
+        return code2, a, r, st, True, True
+    _mark(seen, order, n_order, code2)
+    if t == int(max_steps_f):  # truncation: bootstrap from the greedy action, clock untouched
+        a2 = _select(q, code2, rng, 0.0)
+        backup(
+            qf, k, r + gamma * q[code2, a2], False, gamma * lam, alpha, thr, True, tk, tu, hm, sc
+        )
+        return code2, a2, r, st, True, False
+    eps = eps_inf + (eps0 - eps_inf) * 2.0 ** (-clock[0] / half_life)
+    clock[0] += 1
+    a2 = _select(q, code2, rng, eps)
+    backup(qf, k, r + gamma * q[code2, a2], False, gamma * lam, alpha, thr, True, tk, tu, hm, sc)
+    if rec_poses.shape[0] > 0:
+        rec_winners[t] = ids[wrow2]
+        rec_actions[t] = a2
+    return code2, a2, r, st, False, False
+
+
+@njit(cache=True)
+def _a0_episode(ag):
+    """One A0 episode (``_a0_first``, then ``_a0_step`` until the goal or the time-out);
+    see ``a0_episode_reference``. Returns (steps, reward, success, stalls)."""
+    code, a = _a0_first(ag)
+    total = 0.0
+    n_stalls = 0
+    t = 0
+    while True:
+        t += 1
+        code, a, r, st, done, success = _a0_step(ag, t, code, a)
+        total += r
+        n_stalls += st
+        if done:
+            return t, total, success, n_stalls
+
+
+# --------------------------------------------------------------------------------------------
+# The compiled options episode (TF, A1)
+# --------------------------------------------------------------------------------------------
+
+# Per-episode scalars of the goal watch and of the action in progress, ``_options_episode``'s
+# ``wv`` array: primitive steps, stalls, goal reached, then the action's SMDP return rho,
+# its discount gamma^tau and the plain sum of its rewards (``GoalWatch.rewards``), and the
+# episode's reward (the sum of those sums, as ``_options_episode_steps`` adds them).
+_W_STEPS, _W_STALLS, _W_REACHED, _W_RHO, _W_DISCOUNT, _W_SUM, _W_TOTAL = range(7)
+WATCH_SIZE = 7
+
+
+@njit(cache=True)
+def _watch_step(wd, vel, task, gamma, wv, trail):
+    """``GoalWatch.step``: one simulator step with commands ``vel`` (1, 2), its reward into
+    the action's sums, the trail. Returns (stalled, cut: goal reached or budget spent)."""
+    poses, steps, robot_ids, seed, motor_noise, laser_noise, robot, laser = wd[:8]
+    cells, res, gx0, gy0, geo, ranges, stall = wd[8:]
+    step_batch(
+        poses,
+        steps,
+        robot_ids,
+        seed,
+        vel,
+        motor_noise,
+        laser_noise,
+        robot,
+        laser,
+        cells,
+        res,
+        gx0,
+        gy0,
+        geo,
+        ranges,
+        stall,
+    )
+    gx, gy, radius, budget, r_goal, r_step, r_stall = task
+    n = wv[_W_STEPS] + 1.0
+    wv[_W_STEPS] = n
+    reached = math.hypot(poses[0, 0] - gx, poses[0, 1] - gy) <= radius
+    st = stall[0]
+    if st:
+        wv[_W_STALLS] += 1.0
+        r = r_goal if reached else r_stall
+    else:
+        r = r_goal if reached else r_step
+    wv[_W_RHO] += wv[_W_DISCOUNT] * r  # smdp_return's fold, step by step
+    wv[_W_DISCOUNT] *= gamma
+    wv[_W_SUM] += r
+    if trail.shape[0] > 0:
+        k = int(n)
+        for c in range(3):
+            trail[k, c] = poses[0, c]
+    if reached:
+        wv[_W_REACHED] = 1.0
+    return st, reached or n >= budget
+
+
+@njit(cache=True)
+def _use(used, n_used, slot):
+    """Mark ``slot`` as run (its option object exists from its first run on, in this order)."""
+    for p in range(n_used[0]):
+        if used[p] == slot:
+            return
+    used[n_used[0]] = slot
+    n_used[0] += 1
+
+
+@njit(cache=True)
+def _option_row(store, slot, rows, n, n_units, q_init):
+    """The Q row of option ``slot``'s Top-n state ``rows[:n]`` (feature rows), added with
+    ``q_init`` if new (``SarsaLambda._row``)."""
+    q, row_slot, row_code, n_rows, index = store[:5]
+    code = 0
+    for k in range(n):
+        code = code * n_units + rows[k]
+    span = 1
+    for _ in range(n):
+        span *= n_units
+    key = slot * span + code
+    if key in index:
+        return index[key]
+    r = n_rows[0]
+    if r == q.shape[0]:
+        raise RuntimeError("CompiledOptions: the option table is full (reserve failed)")
+    n_rows[0] = r + 1
+    index[key] = r
+    row_slot[r] = slot
+    row_code[r] = code
+    for a in range(q.shape[1]):
+        q[r, a] = q_init
+    return r
+
+
+@njit(cache=True)
+def _epsilon(eps0, eps_inf, half_life, t):
+    """``SarsaLambda.epsilon(t)``."""
+    return eps_inf + (eps0 - eps_inf) * 2.0 ** (-t / half_life)
+
+
+@njit(cache=True)
+def _tf_run(i, jrow, wd, vel_i, task, gamma_nav, wv, trail, per, store, prm):
+    """TF_ij from the current scan (``TrajectoryFollowing.steps`` with ``learn=True``).
+
+    Returns (status, steps): status 0 ended by itself (terminated or timed out), 1 cut off
+    by the goal watch after its last step (no backup for it), 2 not initiated (0 steps).
+    """
+    W, ids, D, order, inv_s2, top, memo_y, memo_rows, memo = per
+    q, _, _, _, _, clocks, runs, used, n_used, tk, tu, hm, sc, gens = store
+    alpha, gamma, lam, eps0, eps_inf, half_life, thr, replacing, q_init = prm[:9]
+    max_steps, stall_limit, n = prm[9:]
+    n_units = W.shape[0]
+    n_a = q.shape[1]
+    qf = q.reshape(-1)
+    ranges = wd[13]
+    slot = i * n_units + jrow
+    _use(used, n_used, slot)
+    observe(W, ids, D, order, ranges[0], jrow, inv_s2, top[:n], memo_y, memo_rows, memo)
+    if memo_rows[0] != jrow:
+        return 2, 0
+    row = _option_row(store, slot, memo_rows, n, n_units, q_init)
+    rng = gens[slot]
+    hm[0] = 0  # start_episode
+    hm[1] = 0
+    sc[0] = 1.0
+    eps = _epsilon(eps0, eps_inf, half_life, clocks[slot])
+    clocks[slot] += 1
+    a = _select(q, row, rng, eps)
+    run_of_stalls = 0
+    d = gamma * lam
+    t = 0
+    while t < max_steps:
+        t += 1
+        st, cut = _watch_step(wd, vel_i[a], task, gamma_nav, wv, trail)
+        if cut:
+            return 1, t
+        f = observe(W, ids, D, order, ranges[0], jrow, inv_s2, top[:n], memo_y, memo_rows, memo)
+        run_of_stalls = run_of_stalls + 1 if st else 0
+        k = row * n_a + a
+        if memo_rows[0] != jrow or (stall_limit > 0 and run_of_stalls >= stall_limit):
+            backup(qf, k, 0.0, True, d, alpha, thr, replacing, tk, tu, hm, sc)  # eq. 3.6
+            break
+        row2 = _option_row(store, slot, memo_rows, n, n_units, q_init)
+        if t == max_steps:  # truncation: bootstrap from the greedy action
+            a2 = _select(q, row2, rng, 0.0)
+            backup(qf, k, f + gamma * q[row2, a2], False, d, alpha, thr, replacing, tk, tu, hm, sc)
+            break
+        eps = _epsilon(eps0, eps_inf, half_life, clocks[slot])
+        clocks[slot] += 1
+        a2 = _select(q, row2, rng, eps)
+        backup(qf, k, f + gamma * q[row2, a2], False, d, alpha, thr, replacing, tk, tu, hm, sc)
+        row = row2
+        a = a2
+    runs[slot] += 1
+    return 0, t
+
+
+@njit(cache=True)
+def _hc_run(wd, vel, task, gamma_nav, wv, trail, per, store, prm, window):
+    """HC_k, k the winner of the current scan (``HillClimbing.steps`` with ``learn=True``);
+    ``window`` (c_w,) is the k-Markov test's buffer. Returns (status, steps) as ``_tf_run``.
+    """
+    W, ids, D, order, inv_s2, top, memo_y, memo_rows, memo = per
+    q, _, _, _, _, clocks, runs, used, n_used, tk, tu, hm, sc, gens = store
+    alpha, gamma, lam, _, _, _, thr, replacing, q_init = prm[:9]
+    max_steps, n, c_w, c_stop, c_r1, c_r2, signed, end_on_exit, stall_ok = prm[9:]
+    n_units = W.shape[0]
+    n_a = q.shape[1]
+    qf = q.reshape(-1)
+    ranges = wd[13]
+    observe(W, ids, D, order, ranges[0], 0, inv_s2, top[:1], memo_y, memo_rows, memo)
+    krow = memo_rows[0]
+    slot = krow
+    _use(used, n_used, slot)
+    f = observe(W, ids, D, order, ranges[0], krow, inv_s2, top[:n], memo_y, memo_rows, memo)
+    row = _option_row(store, slot, memo_rows, n, n_units, q_init)
+    rng = gens[slot]
+    hm[0] = 0  # start_episode
+    hm[1] = 0
+    sc[0] = 1.0
+    clocks[slot] += 1  # greedy: optimism explores, the clock still counts
+    a = _select(q, row, rng, 0.0)
+    d = gamma * lam
+    count = 0
+    head = 0
+    t = 0
+    while t < max_steps:
+        t += 1
+        st, cut = _watch_step(wd, vel[a], task, gamma_nav, wv, trail)
+        if cut:
+            return 1, t
+        f2 = observe(W, ids, D, order, ranges[0], krow, inv_s2, top[:n], memo_y, memo_rows, memo)
+        delta = f2 - f
+        f = f2
+        v = delta if signed else abs(delta)
+        if count < c_w:  # the deque of the last c_w deltas, oldest at ``head``
+            window[count] = v
+            count += 1
+        else:
+            window[head] = v
+            head = (head + 1) % c_w
+        stop = False
+        if (stall_ok or not st) and count >= c_w:  # hill_climbing.k_markov_stop
+            total = 0.0
+            for p in range(c_w):
+                total += window[(head + p) % c_w]
+            stop = total / c_w < c_stop
+        k = row * n_a + a
+        if stop or (end_on_exit and memo_rows[0] != krow):
+            backup(qf, k, f2, True, d, alpha, thr, replacing, tk, tu, hm, sc)  # eq. 3.15
+            break
+        r = c_r1 * delta - c_r2
+        row2 = _option_row(store, slot, memo_rows, n, n_units, q_init)
+        clocks[slot] += 1
+        a2 = _select(q, row2, rng, 0.0)
+        backup(qf, k, r + gamma * q[row2, a2], False, d, alpha, thr, replacing, tk, tu, hm, sc)
+        row = row2
+        a = a2
+    runs[slot] += 1
+    return 0, t
+
+
+@njit(cache=True)
+def _options_episode(nav, wd, task, per, tf, hc, use_hc, window, wv, trail, log, stats):
+    """One learning episode of an A1 (``use_hc``) or TF agent from the world's current
+    (reset) state; see the module docstring. Returns the number of decisions.
+
+    ``nav = (units, ids, coding, q, seen, order, n_order, rng, clock, learn, tk, tu, hm, sc,
+    trans)`` is the navigation learner as in the A0 kernel (``_a0_first``); ``tf`` and ``hc``
+    are ``(store, params, velocities)`` of the collections (``CompiledOptions.args``);
+    ``wv`` (6,) the watch (``_W_*``, zeroed); ``trail`` (T + 1, 3) the poses when recording
+    (else empty); ``log`` (T, 4) int64 the decisions' start step, winner id, action and HC
+    start step (-1: none), when recording; ``stats`` (T, 11) float64 per decision: start
+    winner id, action, compass, end winner id, end x, end y, TF end x, TF end y, HC unit id,
+    HC's last winner id (-1 for TF-only), 1 if the action finished (0: cut off).
+    """
+    units, ids, coding, qn, seen, order, n_order, rng, clock, learn = nav[:10]
+    tkn, tun, hmn, scn, trans = nav[10:]
+    alpha, gamma, lam, eps0, eps_inf, half_life, thr = learn
+    poses, stall, ranges = wd[0], wd[14], wd[13]
+    per_top, per_memo_rows = per[5], per[7]
+    W = per[0]
+    budget = task[3]
+    tf_store, tf_prm, tf_vel = tf
+    hc_store, hc_prm, hc_vel = hc
+    n_a = qn.shape[1]
+    n_codes = qn.shape[0]
+    qfn = qn.reshape(-1)
+    recording = trail.shape[0] > 0
+    if recording:
+        for c in range(3):
+            trail[0, c] = poses[0, c]
+    code, wrow = _state_code(poses, stall, ranges, units, ids, coding)
+    _mark(seen, order, n_order, code)
+    a = _select(qn, code, rng, _epsilon(eps0, eps_inf, half_life, clock[0]))
+    n_dec = 0
+    while True:
+        start = wv[_W_STEPS]
+        wv[_W_RHO] = 0.0
+        wv[_W_DISCOUNT] = 1.0
+        wv[_W_SUM] = 0.0
+        compass = (code // (units[0].shape[0] * coding[3] * coding[4])) % N_COMPASS
+        observe(
+            W, ids, per[2], per[3], ranges[0], 0, per[4], per_top[:1], per[6], per_memo_rows, per[8]
+        )
+        jrow = per_memo_rows[0]
+        status, t_tf = _tf_run(
+            a, jrow, wd, tf_vel[a], task, gamma, wv, trail, per, tf_store, tf_prm
+        )
+        tf_x = poses[0, 0]
+        tf_y = poses[0, 1]
+        hc_start = -1
+        hc_unit = -1
+        if status != 1 and use_hc:
+            hc_start = t_tf
+            observe(
+                W,
+                ids,
+                per[2],
+                per[3],
+                ranges[0],
+                0,
+                per[4],
+                per_top[:1],
+                per[6],
+                per_memo_rows,
+                per[8],
+            )
+            hc_unit = ids[per_memo_rows[0]]
+            status, _ = _hc_run(wd, hc_vel, task, gamma, wv, trail, per, hc_store, hc_prm, window)
+        code2, wrow2 = _state_code(poses, stall, ranges, units, ids, coding)
+        row = stats[n_dec]
+        row[0] = ids[wrow]
+        row[1] = a
+        row[2] = compass
+        row[3] = ids[wrow2]
+        row[4] = poses[0, 0]
+        row[5] = poses[0, 1]
+        row[6] = tf_x
+        row[7] = tf_y
+        row[8] = hc_unit
+        row[9] = ids[wrow2] if use_hc else -1
+        row[10] = 1.0 if status != 1 else 0.0
+        if recording:
+            log[n_dec, 0] = int(start)
+            log[n_dec, 1] = ids[wrow]
+            log[n_dec, 2] = a
+            log[n_dec, 3] = -1 if hc_start < 0 else int(start) + hc_start
+        n_dec += 1
+        if wv[_W_STEPS] == start:
+            raise RuntimeError("an A1/TF action took no primitive step")
+        wv[_W_TOTAL] += wv[_W_SUM]
+        rho = wv[_W_RHO]
+        discount = wv[_W_DISCOUNT]
+        clock[0] += int(wv[_W_STEPS] - start)
+        key = (code * n_a + a) * n_codes + code2
+        trans[key] = trans.get(key, 0) + 1
+        k = code * n_a + a
+        if wv[_W_REACHED] > 0.0:
+            backup(qfn, k, rho, True, gamma * lam, alpha, thr, True, tkn, tun, hmn, scn)
+            return n_dec
+        _mark(seen, order, n_order, code2)
+        if wv[_W_STEPS] >= budget:  # time-out: a truncation
+            a2 = _select(qn, code2, rng, 0.0)
+        else:
+            a2 = _select(qn, code2, rng, _epsilon(eps0, eps_inf, half_life, clock[0]))
+        target = rho + discount * qn[code2, a2]
+        backup(qfn, k, target, False, discount * lam, alpha, thr, True, tkn, tun, hmn, scn)
+        if wv[_W_STEPS] >= budget:
+            return n_dec
+        code = code2
+        wrow = wrow2
+        a = a2
+
+
+# --------------------------------------------------------------------------------------------
+# The option learners in the kernel's form
+# --------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _fill_rows(store, slot, codes, qs, span):
+    """Append the rows ``codes`` (Top-n codes) with values ``qs`` to option ``slot``."""
+    q, row_slot, row_code, n_rows, index = store[:5]
+    for p in range(codes.shape[0]):
+        r = n_rows[0]
+        n_rows[0] = r + 1
+        index[slot * span + codes[p]] = r
+        row_slot[r] = slot
+        row_code[r] = codes[p]
+        q[r, :] = qs[p]
+
+
+class CompiledOptions:
+    """One option collection (``TFOptions`` or ``HCOptions``) in the kernel's form (module
+    docstring); ``to_python`` and ``from_python`` convert exactly.
+
+    Args:
+        options: the collection whose option objects this mirrors.
+        n_directions: 4 for TF_ij (one slot per direction i and unit), 1 for HC_k.
+        n_actions: actions of each option (TF: 3, eq. 3.7; HC: 4).
+        top_n: n of the options' Top-n state.
+        max_steps: the options' safety cap (bounds the live traces of one run).
+        ids: the feature map's unit ids, by row.
+
+    Attributes:
+        dirty: the kernel's tables are newer than the option objects'.
+        stale: the option objects are newer (or may have been changed by their holder).
+    """
+
+    def __init__(
+        self,
+        options: TFOptions | HCOptions,
+        n_directions: int,
+        n_actions: int,
+        top_n: int,
+        max_steps: int,
+        ids: np.ndarray,
+    ) -> None:
+        self.options = options
+        self.ids = ids
+        self.n_units = int(ids.shape[0])
+        self.top_n = int(top_n)
+        self.span = self.n_units**self.top_n
+        if self.n_units * n_directions * self.span >= 2**62:
+            raise ValueError("the Top-n states of this feature map do not fit a 64-bit code")
+        self.n_directions = int(n_directions)
+        self._row_of = {int(u): k for k, u in enumerate(ids.tolist())}
+        n_slots = n_directions * self.n_units
+        cap = 4096
+        self.q = np.empty((cap, n_actions))
+        self.row_slot = np.empty(cap, np.int64)
+        self.row_code = np.empty(cap, np.int64)
+        self.n_rows = np.zeros(1, np.int64)
+        self.index = NumbaDict.empty(key_type=types.int64, value_type=types.int64)
+        self.clocks = np.zeros(n_slots, np.int64)
+        self.runs = np.zeros(n_slots, np.int64)
+        self.used = np.zeros(n_slots, np.int64)
+        self.n_used = np.zeros(1, np.int64)
+        self.tk = np.zeros(max_steps + 2, np.int64)
+        self.tu = np.zeros(max_steps + 2)
+        self.hm = np.zeros(2, np.int64)
+        self.sc = np.ones(1)
+        # Every slot's Generator as the option object it would create would seed it
+        # (``TFOptions.option``, ``HCOptions.option``), so an option first run inside the
+        # kernel draws what it would have drawn.
+        self._gens = [
+            np.random.default_rng(learner_seed(options.seed, *self.key(s))) for s in range(n_slots)
+        ]
+        self.gens = NumbaList(self._gens)
+        self.dirty = False
+        self.stale = True
+
+    def key(self, slot: int) -> tuple[int, ...]:
+        """The arguments of the collection's ``option`` for a slot: (i, j) for TF_ij, (k,)
+        for HC_k."""
+        i, row = divmod(int(slot), self.n_units)
+        unit = int(self.ids[row])
+        return (i, unit) if self.n_directions > 1 else (unit,)
+
+    def slot(self, key: tuple[int, int] | int) -> int:
+        """The slot of an option's key in its collection: (i, j) for TF_ij, k for HC_k."""
+        if isinstance(key, tuple):
+            return int(key[0]) * self.n_units + self._row_of[int(key[1])]
+        return self._row_of[int(key)]
+
+    def store(self) -> tuple:
+        """The kernel's view of the tables (rebuilt after ``reserve`` grew them)."""
+        return (
+            self.q,
+            self.row_slot,
+            self.row_code,
+            self.n_rows,
+            self.index,
+            self.clocks,
+            self.runs,
+            self.used,
+            self.n_used,
+            self.tk,
+            self.tu,
+            self.hm,
+            self.sc,
+            self.gens,
+        )
+
+    def reserve(self, extra: int) -> None:
+        """Room for ``extra`` more rows (an episode of T steps adds at most 2 T + 2)."""
+        need = int(self.n_rows[0]) + int(extra)
+        cap = self.q.shape[0]
+        if need <= cap:
+            return
+        while cap < need:
+            cap *= 2
+        n = int(self.n_rows[0])
+        q = np.empty((cap, self.q.shape[1]))
+        q[:n] = self.q[:n]
+        row_slot = np.empty(cap, np.int64)
+        row_slot[:n] = self.row_slot[:n]
+        row_code = np.empty(cap, np.int64)
+        row_code[:n] = self.row_code[:n]
+        self.q, self.row_slot, self.row_code = q, row_slot, row_code
+
+    def _code(self, state: tuple[int, ...]) -> int:
+        code = 0
+        for unit in state:
+            code = code * self.n_units + self._row_of[int(unit)]
+        return code
+
+    def _state(self, code: int) -> tuple[int, ...]:
+        rows = []
+        for _ in range(self.top_n):
+            code, r = divmod(code, self.n_units)
+            rows.append(int(self.ids[r]))
+        return tuple(reversed(rows))
+
+    def from_python(self) -> None:
+        """Rebuild the tables from the option objects (they are the truth now)."""
+        self.n_rows[0] = 0
+        self.index.clear()
+        self.clocks[:] = 0
+        self.runs[:] = 0
+        self.n_used[0] = 0
+        for key, opt in self.options.items():
+            slot = self.slot(key)
+            self.used[self.n_used[0]] = slot
+            self.n_used[0] += 1
+            learner = opt.learner
+            states = learner.states()
+            self.reserve(len(states))
+            codes = np.array([self._code(s) for s in states], np.int64)
+            _fill_rows(self.store(), slot, codes, learner._q[: len(states)], self.span)
+            self.clocks[slot] = learner.steps
+            self.runs[slot] = opt.episodes
+            if learner._rng is not self._gens[slot]:
+                self._gens[slot] = learner._rng
+                self.gens[slot] = learner._rng
+        self.stale = False
+        self.dirty = False
+
+    def to_python(self) -> None:
+        """Bring the option objects up to the kernel's tables (creating, in the order of
+        their first run, those first run in the kernel)."""
+        if not self.dirty:
+            return
+        n = int(self.n_rows[0])
+        slots = self.row_slot[:n]
+        order = np.argsort(slots, kind="stable")
+        starts = np.searchsorted(slots[order], np.arange(self.clocks.shape[0] + 1))
+        for slot in self.used[: self.n_used[0]].tolist():
+            opt = self.options.option(*self.key(slot))
+            learner = opt.learner
+            rows = order[starts[slot] : starts[slot + 1]]
+            for r in rows[learner.n_states() :].tolist():
+                learner._add_row(self._state(int(self.row_code[r])))
+            learner._q[: rows.shape[0]] = self.q[rows]
+            learner.steps = int(self.clocks[slot])
+            learner._rng = self._gens[slot]
+            opt.episodes = int(self.runs[slot])
+        self.dirty = False
+
+    def args(self, params: tuple, velocities: np.ndarray) -> tuple:
+        """``(store, params, velocities)`` for ``_options_episode`` (sync first)."""
+        if self.stale:
+            self.from_python()
+        return (self.store(), params, velocities)
+
+
+class CompiledActions:
+    """The options of an A1 or TF agent's ``HighLevelActions`` in the kernel's form: TF_ij
+    and (A1) HC_k as ``CompiledOptions``, their parameters, their motor commands (for the
+    world's motor basis, as ``options.MotorCommands`` computes them) and the percept's
+    arrays."""
+
+    def __init__(self, actions: HighLevelActions, motor: MotorBasis) -> None:
+        percept = self.percept = actions.percept
+        ids = percept.ids
+        n_units = int(ids.shape[0])
+        tf = actions.tf
+        tp, ts = tf.params, tf.params.sarsa_params()
+        a0 = tf.a0
+        self.tf_vel = np.stack(
+            [motor.velocities(tf_actions(i, tp.c_tf, a0))[:, None, :] for i in range(len(a0))]
+        )
+        n_tf = min(tp.top_n, n_units)
+        self.tf = CompiledOptions(tf, len(a0), self.tf_vel.shape[1], n_tf, tp.max_steps, ids)
+        self.tf_params = (
+            *_learning(ts),
+            int(tp.max_steps),
+            int(tp.stall_limit or 0),
+            n_tf,
+        )
+        self.use_hc = actions.hc is not None
+        hp = actions.hc_params
+        hs = hp.sarsa_params()
+        n_hc = min(hp.top_n, n_units)
+        self.hc_params = (
+            *_learning(hs),
+            int(hp.max_steps),
+            n_hc,
+            int(hp.c_w),
+            float(hp.c_stop),
+            float(hp.c_r1),
+            float(hp.c_r2),
+            hp.stop == "signed",
+            bool(hp.end_on_exit),
+            bool(hp.stop_when_stalled),
+        )
+        self.hc_vel = motor.velocities(np.asarray(a0, np.float64))[:, None, :]
+        self.hc: CompiledOptions | None = None
+        if self.use_hc:
+            self.hc = CompiledOptions(actions.hc, 1, len(a0), n_hc, hp.max_steps, ids)
+        self.window = np.zeros(max(int(hp.c_w), 1))
+        self.top = np.empty(max(n_tf, n_hc), np.int64)
+
+    def _stores(self) -> list[CompiledOptions]:
+        return [self.tf] if self.hc is None else [self.tf, self.hc]
+
+    def args(self, max_steps: int) -> tuple[tuple, tuple]:
+        """``(tf, hc)`` for ``_options_episode``, room reserved for an episode of
+        ``max_steps`` (TF-only: the TF tables stand in for the HC ones, never used)."""
+        for store in self._stores():
+            store.reserve(2 * int(max_steps) + 2)
+        tf = self.tf.args(self.tf_params, self.tf_vel)
+        hc = tf[:1] if self.hc is None else self.hc.args(self.hc_params, self.hc_vel)[:1]
+        return tf, (*hc, self.hc_params, self.hc_vel)
+
+    def percept_args(self) -> tuple:
+        """``(W, ids, D, order, 1 / sigma^2, Top-n buffer, memo y, memo rows, memo)``: the
+        percept's arrays as ``options.observe`` takes them (its memo is shared)."""
+        p = self.percept
+        return (
+            p.W,
+            p.ids,
+            p._D,
+            p._order,
+            p.inv_sigma2,
+            self.top,
+            p._memo_y,
+            p._memo_rows,
+            p._memo,
+        )
+
+    def dirty(self) -> None:
+        """The kernel has run: its tables are newer than the option objects'."""
+        for store in self._stores():
+            store.dirty = True
+
+    def to_python(self) -> None:
+        """Bring the option objects up to date; they may be changed, so the kernel rebuilds
+        from them before it runs next."""
+        for store in self._stores():
+            store.to_python()
+            store.stale = True
+
+
+def _learning(sp: SarsaParams) -> tuple:
+    """A ``SarsaParams`` as the option kernels take it: (alpha, gamma, lambda, eps0,
+    eps_inf, half_life, threshold, replacing, q_init)."""
+    return (
+        float(sp.alpha),
+        float(sp.gamma),
+        float(sp.lambda_),
+        float(sp.epsilon0),
+        float(sp.epsilon_inf),
+        float(sp.half_life),
+        float(sp.trace_threshold),
+        bool(sp.replacing),
+        float(sp.q_init),
+    )
