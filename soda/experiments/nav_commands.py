@@ -410,8 +410,9 @@ def bench_agent(
     A0 walk as prototypes (a homeostatic GNG on a small map stops growing far below the
     thesis's 66-91 units). ``agents=K`` runs K agents (seeds ``seed .. seed + K - 1``) on
     that GNG: A0 agents in lockstep (``batch.run_a0_lockstep``, one compiled call per
-    episode round), A1 and TF agents one after the other. ``steps`` counts all agents'
-    primitive steps together. ``reference=True`` runs the A0 agents' readable Python loop.
+    episode round), A1 and TF agents one after the other (one compiled call per episode,
+    ``nav_kernels._options_episode``). ``steps`` counts all agents' primitive steps
+    together. ``reference=True`` runs the agents' readable Python steppers instead.
     Times are CPU seconds of this process (``time.process_time``), so other processes on
     the machine matter less; ``wall_steps_per_s`` is also given.
     """
@@ -419,7 +420,7 @@ def bench_agent(
 
     from soda.learn.batch import run_a0_lockstep
     from soda.learn.explore import ExploreConfig, explore
-    from soda.learn.navigation import NavigationAgent
+    from soda.learn.navigation import COMPILED_CONDITIONS, NavigationAgent
     from soda.learn.options import Percept
     from soda.sim.env import resolve_task
     from soda.sim.mapio import load_map
@@ -472,12 +473,12 @@ def bench_agent(
             sim_runs += 1
     done = clock() - s0
     sim_steps = sim_runs * len(vel)
-    if reference and kind == "A0":
-        path = "python reference"
+    if reference:
+        path = "python reference" if kind == "A0" else "python options"
     elif kind == "A0":
         path = "compiled, lockstep" if agents > 1 else "compiled"
     else:
-        path = "python options"
+        path = "compiled" if kind in COMPILED_CONDITIONS else "python options"
     return {
         "kind": kind,
         "map": map_name,
@@ -546,7 +547,7 @@ def add_bench_agent_parser(bench_subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument(
         "--reference",
         action="store_true",
-        help="A0: the readable Python loop instead of the compiled kernel",
+        help="the readable Python steppers instead of the compiled episode kernels",
     )
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench_agent)

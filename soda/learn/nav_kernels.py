@@ -63,10 +63,16 @@ def _state_code(poses, stall, ranges, units, ids, coding):
     and a (1,) array holding the last winner's row, ``winner_near``'s guess (updated); the
     winner is ``features.winner_index``'s, bit for bit.
     """
-    xmin, ymin, bin_m, nbx, nby = coding
     W, D, last = units
     wrow = winner_near(W, ids, D, ranges[0], last[0])
     last[0] = wrow
+    return _code_of(poses, stall, wrow, W.shape[0], coding), wrow
+
+
+@njit(cache=True)
+def _code_of(poses, stall, wrow, n_units, coding):
+    """``_state_code``'s code for a known winner row."""
+    xmin, ymin, bin_m, nbx, nby = coding
     th = poses[0, 2]
     c = int(math.floor((th + math.pi / 8) / (math.pi / 4))) % N_COMPASS
     bx = 0
@@ -75,8 +81,7 @@ def _state_code(poses, stall, ranges, units, ids, coding):
         bx = min(max(int(math.floor((poses[0, 0] - xmin) / bin_m)), 0), nbx - 1)
         by = min(max(int(math.floor((poses[0, 1] - ymin) / bin_m)), 0), nby - 1)
     st = 1 if stall[0] else 0
-    code = (((st * N_COMPASS + c) * nbx + bx) * nby + by) * W.shape[0] + wrow
-    return code, wrow
+    return (((st * N_COMPASS + c) * nbx + bx) * nby + by) * n_units + wrow
 
 
 @njit(cache=True)
@@ -286,13 +291,13 @@ def _watch_step(wd, vel, task, gamma, wv, trail):
 
 
 @njit(cache=True)
-def _use(used, n_used, slot):
-    """Mark ``slot`` as run (its option object exists from its first run on, in this order)."""
-    for p in range(n_used[0]):
-        if used[p] == slot:
-            return
-    used[n_used[0]] = slot
-    n_used[0] += 1
+def _use(used, n_used, runs, slot):
+    """Mark ``slot`` as run (its option object exists from its first run on, in this order):
+    ``runs[slot] < 0`` until then (-1 - runs)."""
+    if runs[slot] < 0:
+        runs[slot] = -1 - runs[slot]
+        used[n_used[0]] = slot
+        n_used[0] += 1
 
 
 @njit(cache=True)
@@ -328,6 +333,15 @@ def _epsilon(eps0, eps_inf, half_life, t):
 
 
 @njit(cache=True)
+def _winner(per, ranges):
+    """The row of the current scan's winner, Top-1 of ``observe`` (``Percept.winner``: the
+    options agents' ``state`` reads it so; the memo answers a scan already seen)."""
+    W, ids, D, order, inv_s2, top, memo_y, memo_rows, memo = per
+    observe(W, ids, D, order, ranges[0], 0, inv_s2, top[:1], memo_y, memo_rows, memo)
+    return memo_rows[0]
+
+
+@njit(cache=True)
 def _tf_run(i, jrow, wd, vel_i, task, gamma_nav, wv, trail, per, store, prm):
     """TF_ij from the current scan (``TrajectoryFollowing.steps`` with ``learn=True``).
 
@@ -343,7 +357,7 @@ def _tf_run(i, jrow, wd, vel_i, task, gamma_nav, wv, trail, per, store, prm):
     qf = q.reshape(-1)
     ranges = wd[13]
     slot = i * n_units + jrow
-    _use(used, n_used, slot)
+    _use(used, n_used, runs, slot)
     observe(W, ids, D, order, ranges[0], jrow, inv_s2, top[:n], memo_y, memo_rows, memo)
     if memo_rows[0] != jrow:
         return 2, 0
@@ -397,10 +411,9 @@ def _hc_run(wd, vel, task, gamma_nav, wv, trail, per, store, prm, window):
     n_a = q.shape[1]
     qf = q.reshape(-1)
     ranges = wd[13]
-    observe(W, ids, D, order, ranges[0], 0, inv_s2, top[:1], memo_y, memo_rows, memo)
-    krow = memo_rows[0]
+    krow = _winner(per, ranges)
     slot = krow
-    _use(used, n_used, slot)
+    _use(used, n_used, runs, slot)
     f = observe(W, ids, D, order, ranges[0], krow, inv_s2, top[:n], memo_y, memo_rows, memo)
     row = _option_row(store, slot, memo_rows, n, n_units, q_init)
     rng = gens[slot]
@@ -463,11 +476,10 @@ def _options_episode(nav, wd, task, per, tf, hc, use_hc, window, wv, trail, log,
     winner id, action, compass, end winner id, end x, end y, TF end x, TF end y, HC unit id,
     HC's last winner id (-1 for TF-only), 1 if the action finished (0: cut off).
     """
-    units, ids, coding, qn, seen, order, n_order, rng, clock, learn = nav[:10]
+    _, ids, coding, qn, seen, order, n_order, rng, clock, learn = nav[:10]
     tkn, tun, hmn, scn, trans = nav[10:]
     alpha, gamma, lam, eps0, eps_inf, half_life, thr = learn
     poses, stall, ranges = wd[0], wd[14], wd[13]
-    per_top, per_memo_rows = per[5], per[7]
     W = per[0]
     budget = task[3]
     tf_store, tf_prm, tf_vel = tf
@@ -479,7 +491,9 @@ def _options_episode(nav, wd, task, per, tf, hc, use_hc, window, wv, trail, log,
     if recording:
         for c in range(3):
             trail[0, c] = poses[0, c]
-    code, wrow = _state_code(poses, stall, ranges, units, ids, coding)
+    n_units = W.shape[0]
+    wrow = _winner(per, ranges)
+    code = _code_of(poses, stall, wrow, n_units, coding)
     _mark(seen, order, n_order, code)
     a = _select(qn, code, rng, _epsilon(eps0, eps_inf, half_life, clock[0]))
     n_dec = 0
@@ -488,13 +502,10 @@ def _options_episode(nav, wd, task, per, tf, hc, use_hc, window, wv, trail, log,
         wv[_W_RHO] = 0.0
         wv[_W_DISCOUNT] = 1.0
         wv[_W_SUM] = 0.0
-        compass = (code // (units[0].shape[0] * coding[3] * coding[4])) % N_COMPASS
-        observe(
-            W, ids, per[2], per[3], ranges[0], 0, per[4], per_top[:1], per[6], per_memo_rows, per[8]
-        )
-        jrow = per_memo_rows[0]
+        compass = (code // (n_units * coding[3] * coding[4])) % N_COMPASS
+        # TF_ij with j the winner now (the state's), then HC on the winner where TF ended
         status, t_tf = _tf_run(
-            a, jrow, wd, tf_vel[a], task, gamma, wv, trail, per, tf_store, tf_prm
+            a, wrow, wd, tf_vel[a], task, gamma, wv, trail, per, tf_store, tf_prm
         )
         tf_x = poses[0, 0]
         tf_y = poses[0, 1]
@@ -502,22 +513,10 @@ def _options_episode(nav, wd, task, per, tf, hc, use_hc, window, wv, trail, log,
         hc_unit = -1
         if status != 1 and use_hc:
             hc_start = t_tf
-            observe(
-                W,
-                ids,
-                per[2],
-                per[3],
-                ranges[0],
-                0,
-                per[4],
-                per_top[:1],
-                per[6],
-                per_memo_rows,
-                per[8],
-            )
-            hc_unit = ids[per_memo_rows[0]]
+            hc_unit = ids[_winner(per, ranges)]
             status, _ = _hc_run(wd, hc_vel, task, gamma, wv, trail, per, hc_store, hc_prm, window)
-        code2, wrow2 = _state_code(poses, stall, ranges, units, ids, coding)
+        wrow2 = _winner(per, ranges)
+        code2 = _code_of(poses, stall, wrow2, n_units, coding)
         row = stats[n_dec]
         row[0] = ids[wrow]
         row[1] = a
@@ -623,7 +622,7 @@ class CompiledOptions:
         self.n_rows = np.zeros(1, np.int64)
         self.index = NumbaDict.empty(key_type=types.int64, value_type=types.int64)
         self.clocks = np.zeros(n_slots, np.int64)
-        self.runs = np.zeros(n_slots, np.int64)
+        self.runs = np.full(n_slots, -1, np.int64)  # -1: never run (``_use``)
         self.used = np.zeros(n_slots, np.int64)
         self.n_used = np.zeros(1, np.int64)
         self.tk = np.zeros(max_steps + 2, np.int64)
@@ -707,7 +706,7 @@ class CompiledOptions:
         self.n_rows[0] = 0
         self.index.clear()
         self.clocks[:] = 0
-        self.runs[:] = 0
+        self.runs[:] = -1
         self.n_used[0] = 0
         for key, opt in self.options.items():
             slot = self.slot(key)
