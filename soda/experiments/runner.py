@@ -18,7 +18,8 @@ Stop and resume: the task functions checkpoint their agent every N episodes into
 own folder and, when started again, skip a finished agent (its result file is there) and
 continue an unfinished one from its last checkpoint (``soda.experiments.e6_common``).
 Stopping a run (Ctrl-C, a killed job) loses at most the episodes since each agent's last
-checkpoint; the runner itself keeps no state.
+checkpoint; the runner itself keeps no state. A pool worker whose run was killed (its
+parent process is gone) exits at its next ``report`` instead of running its agent on.
 
 Ray (optional: ``pip install '.[ray]'``) is imported only when asked for. Its usage
 statistics are switched off, the dashboard is not started, a local instance binds to
@@ -102,7 +103,11 @@ def _reporter(progress: ProgressFn | None, k: int) -> Callable[[int], None]:
 
 
 def _in_worker(fn: TaskFn, index: int, task: dict[str, Any], q: Any) -> Any:
+    parent = os.getppid()
+
     def report(n: int) -> None:
+        if os.getppid() != parent:  # the run was killed: an orphan must not go on computing
+            os._exit(1)
         if q is not None:
             q.put((index, n))
 

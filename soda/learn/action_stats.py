@@ -119,6 +119,44 @@ class ActionStats:
         """Consecutive pairs do not span episodes (nor an action cut off in between)."""
         self._last = None
 
+    def add_rows(self, rows: Iterable[Sequence[float]], with_hc: bool) -> None:
+        """``add`` for each finished action of a compiled episode, ``end_episode`` for each
+        one cut off, in order (plumbing: the same sums in the same order, one call). A row
+        is ``(w0, action, compass, w1, end x, end y, TF end x, TF end y, HC unit, HC's last
+        winner, finished)`` (``nav_kernels._options_episode``'s ``stats``)."""
+        end, tf_end = self.end, self.tf_end
+        last = self._last
+        n = nulls = pairs = pings = hc_changes = 0
+        for w0f, a, c, w1f, ex, ey, tx, ty, hc_unit, hc_last, done in rows:
+            if not done:
+                last = None
+                continue
+            w0, w1 = int(w0f), int(w1f)
+            n += 1
+            nulls += w1 == w0
+            if last is not None and last[1] == w0:
+                pairs += 1
+                pings += w1 == last[0] and w0 != w1
+            last = (w0, w1)
+            key = (w0, int(a), int(c))
+            for groups, x, y in ((end, ex, ey), (tf_end, tx, ty)):
+                sp = groups.get(key)
+                if sp is None:
+                    sp = groups[key] = _Spread()
+                sp.n += 1
+                sp.sx += x
+                sp.sy += y
+                sp.sq += x * x + y * y
+            hc_changes += hc_unit != hc_last
+        self._last = last
+        self.actions += n
+        self.null_actions += nulls
+        self.pairs += pairs
+        self.ping_pongs += pings
+        if with_hc:
+            self.hc_runs += n
+            self.hc_winner_changes += hc_changes
+
     def summary(self) -> dict[str, float | None]:
         """The rates and spreads (None where nothing was counted)."""
         return {

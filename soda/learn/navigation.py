@@ -57,13 +57,16 @@ in ``s`` and next decided in ``s'`` (counted over the whole run),
 (a terminal transition counts with ``s'`` the state at the goal; a pair seen once has entropy
 0 and counts in the mean, as in the thesis's "averaged over all pairs").
 
-Speed (plumbing, see ``docs/benchmarks.md``): A0 agents run each episode in one
-compiled kernel (``_a0_episode``: simulator step, winner, compass, Sarsa(lambda) on a dense
-table over all state codes) that replicates ``SarsaLambda`` bit for bit, random draws
-included (it draws from the learner's own ``numpy`` Generator); ``a0_episode_reference`` is
-the readable Python version over ``SarsaLambda`` and the tests pin the two together. A1 and
-TF agents run the options' steppers through ``GoalWatch``, a view of the world that applies
-the goal test and the step budget after every step and says when to cut the action off.
+Speed (plumbing, see ``docs/benchmarks.md``): ``run_episode`` runs every A0, A1 and TF
+episode in one compiled call (``soda.learn.nav_kernels``: the simulator, the percept, every
+learner's Sarsa(lambda) on arrays, and their random draws from their own ``numpy``
+Generators), bit for bit the readable steppers of ``episode_steps``: ``a0_episode_steps``
+over ``SarsaLambda`` for A0, the options' steppers through ``GoalWatch`` (a view of the
+world that applies the goal test and the step budget after every step and says when to cut
+the action off) for A1 and TF; the tests pin each pair together. The compiled tables are
+mirrored into the Python learners lazily (``_DenseTable``, ``nav_kernels.CompiledActions``):
+whoever reads ``navigation_learner``, ``actions``, ``tf`` or ``hc`` sees them up to date,
+and may change them.
 
 Funnelling statistics of the finished actions (``soda.learn.action_stats``: end-point spread,
 null actions, ping-pong, HC winner changes) are counted as the agent runs.
@@ -752,12 +755,7 @@ class NavigationAgent:
         compiled.dirty()
         self.current = None
         self.stats.end_episode()
-        for w0, a, c, w1, ex, ey, tx, ty, hc_unit, hc_last, done in stats[:n_dec].tolist():
-            if done:
-                hc_pair = (int(hc_unit), int(hc_last)) if compiled.use_hc else None
-                self.stats.add(int(w0), int(a), int(c), int(w1), (ex, ey), (tx, ty), hc_pair)
-            else:
-                self.stats.end_episode()
+        self.stats.add_rows(stats[:n_dec].tolist(), compiled.use_hc)
         steps = int(wv[0])
         trace = None
         if record:
