@@ -15,8 +15,9 @@ Each agent's winner comes from ``features.winner_near``, which computes exact ``
 distances for only the units the triangle inequality cannot rule out (measured faster than
 a SIMD kernel over all units: docs/benchmarks.md).
 
-A1 and TF agents are not batched here: their options run as Python loops (see
-``navigation``'s module docstring); docs/benchmarks.md says what batching them would need.
+A1 and TF agents are not batched here: each of their episodes is one compiled call already
+(``nav_kernels._options_episode``), and a batch would save only one Python round trip per
+episode (docs/benchmarks.md, "The options episode in one compiled call").
 """
 
 from __future__ import annotations
@@ -85,7 +86,7 @@ def run_a0_lockstep(agents: Sequence[NavigationAgent], record: bool = False) -> 
         if a.condition != CONDITION_A0:
             raise ValueError(
                 f"agent {i} is a {a.condition} agent: only A0 agents run in lockstep "
-                "(A1 and TF options are Python loops)"
+                "(A1 and TF agents run one compiled call per episode, run_episode)"
             )
     args = List()
     for a in agents:

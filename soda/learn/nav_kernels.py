@@ -123,23 +123,49 @@ def _mark(seen, order, n_order, code):
 
 
 @njit(cache=True)
+def _step_world(wd, vel):
+    """``step_batch`` with commands ``vel`` (1, 2) on the world's arrays ``wd = (poses,
+    steps, robot_ids, seed, motor_noise, laser_noise, robot, laser, cells, res, gx0, gy0,
+    geo, ranges, stall)`` (``NavigationAgent._world_args``)."""
+    poses, steps, robot_ids, seed, motor_noise, laser_noise, robot, laser = wd[:8]
+    cells, res, gx0, gy0, geo, ranges, stall = wd[8:]
+    step_batch(
+        poses,
+        steps,
+        robot_ids,
+        seed,
+        vel,
+        motor_noise,
+        laser_noise,
+        robot,
+        laser,
+        cells,
+        res,
+        gx0,
+        gy0,
+        geo,
+        ranges,
+        stall,
+    )
+
+
+@njit(cache=True)
 def _a0_first(ag):
     """The first decision of an A0 episode from the world's current (reset) state.
 
-    ``ag`` is one agent's kernel arguments (``NavigationAgent._a0_args``):
-
-        (poses, steps, robot_ids, seed, vel, motor_noise, laser_noise, robot, laser,
-         cells, res, gx0, gy0, geo, ranges, stall, task, units, ids, coding, q, seen, order,
-         n_order, rng, clock, learn, tk, tu, hm, sc, trans, rec_poses, rec_winners, rec_actions)
-
-    ``task = (goal x, goal y, radius, max_steps, r_goal, r_step, r_stall)``; ``units`` as
-    ``_state_code``'s; ``learn = (alpha, gamma, lambda, eps0, eps_inf, half_life,
-    threshold)``; ``clock`` (1,) the epsilon clock; ``trans`` counts ``(code * 4 + a) *
-    n_codes + code'``; the recorders are filled when non-empty. Returns (code, action).
+    ``ag = (world, vel, task, nav, rec_poses, rec_winners, rec_actions)`` is one agent's
+    kernel arguments (``NavigationAgent._a0_args``): ``world`` the world's arrays
+    (``_step_world``), ``vel`` (4, 1, 2) the commands of A0, ``task = (goal x, goal y,
+    radius, max_steps, r_goal, r_step, r_stall)``, ``nav = (units, ids, coding, q, seen,
+    order, n_order, rng, clock, learn, tk, tu, hm, sc, trans)`` the navigation learner:
+    ``units`` as ``_state_code``'s, ``learn = (alpha, gamma, lambda, eps0, eps_inf,
+    half_life, threshold)``, ``clock`` (1,) the epsilon clock, ``trans`` counts ``(code * 4
+    + a) * n_codes + code'``; the recorders are filled when non-empty. Returns (code,
+    action).
     """
-    poses, _, _, _, _, _, _, _, _, _, _, _, _, _, ranges, stall = ag[:16]
-    _, units, ids, coding, q, seen, order, n_order, rng, clock, learn = ag[16:27]
-    rec_poses, rec_winners, rec_actions = ag[32:]
+    wd, _, _, nav, rec_poses, rec_winners, rec_actions = ag
+    poses, ranges, stall = wd[0], wd[13], wd[14]
+    units, ids, coding, q, seen, order, n_order, rng, clock, learn = nav[:10]
     _, _, _, eps0, eps_inf, half_life, _ = learn
     code, wrow = _state_code(poses, stall, ranges, units, ids, coding)
     _mark(seen, order, n_order, code)
@@ -158,33 +184,16 @@ def _a0_first(ag):
 def _a0_step(ag, t, code, a):
     """Primitive step ``t`` (1-based) of an A0 episode: act ``a`` in state ``code``, learn,
     decide. Returns (next code, next action, reward, stalled, episode over, goal reached)."""
-    poses, steps, robot_ids, seed, vel, motor_noise, laser_noise, robot, laser = ag[:9]
-    cells, res, gx0, gy0, geo, ranges, stall = ag[9:16]
-    task, units, ids, coding, q, seen, order, n_order, rng, clock, learn = ag[16:27]
-    tk, tu, hm, sc, trans, rec_poses, rec_winners, rec_actions = ag[27:]
+    wd, vel, task, nav, rec_poses, rec_winners, rec_actions = ag
+    poses, ranges, stall = wd[0], wd[13], wd[14]
+    units, ids, coding, q, seen, order, n_order, rng, clock, learn = nav[:10]
+    tk, tu, hm, sc, trans = nav[10:]
     gx, gy, radius, max_steps_f, r_goal, r_step, r_stall = task
     alpha, gamma, lam, eps0, eps_inf, half_life, thr = learn
     n_a = q.shape[1]
     n_codes = q.shape[0]
     qf = q.reshape(-1)
-    step_batch(
-        poses,
-        steps,
-        robot_ids,
-        seed,
-        vel[a],
-        motor_noise,
-        laser_noise,
-        robot,
-        laser,
-        cells,
-        res,
-        gx0,
-        gy0,
-        geo,
-        ranges,
-        stall,
-    )
+    _step_world(wd, vel[a])
     reached = math.hypot(poses[0, 0] - gx, poses[0, 1] - gy) <= radius
     st = stall[0]
     r = r_goal if reached else (r_stall if st else r_step)
@@ -248,26 +257,8 @@ WATCH_SIZE = 7
 def _watch_step(wd, vel, task, gamma, wv, trail):
     """``GoalWatch.step``: one simulator step with commands ``vel`` (1, 2), its reward into
     the action's sums, the trail. Returns (stalled, cut: goal reached or budget spent)."""
-    poses, steps, robot_ids, seed, motor_noise, laser_noise, robot, laser = wd[:8]
-    cells, res, gx0, gy0, geo, ranges, stall = wd[8:]
-    step_batch(
-        poses,
-        steps,
-        robot_ids,
-        seed,
-        vel,
-        motor_noise,
-        laser_noise,
-        robot,
-        laser,
-        cells,
-        res,
-        gx0,
-        gy0,
-        geo,
-        ranges,
-        stall,
-    )
+    poses, stall = wd[0], wd[14]
+    _step_world(wd, vel)
     gx, gy, radius, budget, r_goal, r_step, r_stall = task
     n = wv[_W_STEPS] + 1.0
     wv[_W_STEPS] = n

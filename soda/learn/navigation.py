@@ -775,13 +775,11 @@ class NavigationAgent:
     def _a0_args(self, record: bool) -> tuple:
         """The compiled A0 episode's arguments (``_a0_first``), traces cleared (plumbing)."""
         n = self.task.max_steps + 1 if record else 0
-        wd = self._world_args()
         return (
-            *wd[:4],
+            self._world_args(),
             self._vel,
-            *wd[4:],
             self._task_args(),
-            *self._nav_args(),
+            self._nav_args(),
             np.zeros((n, 3)),
             np.full(n, -1, np.int64),
             np.full(n, -1, np.int64),
@@ -860,11 +858,11 @@ class NavigationAgent:
     ) -> Episode:
         """Book a finished compiled A0 episode (``ag`` from ``_a0_args``) into the agent."""
         d = self._dense
-        self.clock = int(ag[25][0])
+        self.clock = int(ag[3][8][0])
         self.learner.steps = self.clock
         d.dirty = True
         trace = None
-        rec_p, rec_w, rec_a = ag[32:]
+        rec_p, rec_w, rec_a = ag[4:]
         if rec_p.shape[0] > 0:
             k = int(steps)
             trace = EpisodeTrace(
