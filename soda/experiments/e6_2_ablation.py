@@ -10,7 +10,8 @@ Figures:
   A1 agents (x) against its TF-only agents (y), 95 % confidence intervals (t over agents),
   the line y = x;
 - ``fig6_7_abstract_actions.png``: A1/TF actions per successful episode among the last
-  100, A1 vs TF, +- one standard error across agents.
+  100, A1 vs TF: the summary's ``abstract_actions_per_success`` (pooled over agents), +- its
+  ``abstract_actions_per_success_sem`` (one standard error of the per-agent means).
 
 ``must_show``: TF learns as fast as A1 (the first-1000-episode mean steps, ratio TF / A1),
 TF uses more abstract actions per successful episode, HC lowers the transition entropy
@@ -347,24 +348,19 @@ def make_figures(
 
     fig = _figure(4.0, 3.6)
     ax = fig.add_subplot(1, 1, 1)
-    groups = group(run["agents"])
     route = route_name(ROUTE)
-    bars = [c for c in ("A1", "TF", ORACLE) if (route, c) in groups]
-    for k, cond in enumerate(bars):
-        per_agent = []
-        for a in groups.get((route, cond), []):
-            ok = np.asarray(a["log"]["success"][-100:], bool)
-            dec = np.asarray(a["log"]["decisions"][-100:], dtype=np.float64)[ok]
-            if dec.size:
-                per_agent.append(dec.mean())
-        m, _, sem = mean_sd_sem(per_agent) if per_agent else (math.nan, 0, 0)
+    rows = {r["condition"]: r for r in run["summary"] if r["route"] == route}
+    bars = [c for c in ("A1", "TF", ORACLE) if c in rows]
+    for k, cond in enumerate(bars):  # the summary's pooled mean and its per-agent s.e.
+        m = rows[cond]["abstract_actions_per_success"]
+        sem = rows[cond]["abstract_actions_per_success_sem"]
         ax.bar(
             k,
-            m if math.isfinite(m) else 0.0,
-            yerr=sem if len(per_agent) > 1 else None,
+            0.0 if m is None else m,
+            yerr=sem,
             color=CONDITION_COLOURS[cond],
             capsize=4,
-            label=f"{CONDITION_LABELS[cond]}, {len(per_agent)} agents",
+            label=f"{CONDITION_LABELS[cond]}, {rows[cond]['agents']} agents",
         )
     names = {"A1": "A1 (TF + HC)", "TF": "TF only", ORACLE: "A1-oracle"}
     ax.set_xticks(range(len(bars)), [names[c] for c in bars])
