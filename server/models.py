@@ -441,6 +441,12 @@ class A2RunParams(_Strict):
         "'steps', all its primitive steps (the thesis's length); 'moving', only the steps in "
         "which the robot moved (its stall bit off), so an action stuck at a wall is short.",
     )
+    bootstrap: bool = Field(
+        False,
+        description="Seed the A2 options and the A2 learner from the greedy episodes the "
+        "places were built from (soda.learn.a2.A2Agent.bootstrap), instead of learning from "
+        "nothing.",
+    )
     chunk: int = Field(
         10_000,
         ge=1,

@@ -245,3 +245,75 @@ def test_direction_options_group_the_segments_of_one_gateway_and_vector(setup):
     assert d.in_initiation(only, u[0]) and d.in_initiation(only, u[1])  # u1: a segment's interior
     with pytest.raises(ValueError, match="path_options"):
         A2Params(path_options="nearest")
+
+
+def test_recorded_decisions_rebuild_what_the_learner_saw(setup):
+    """A trace's decisions rebuilt (``recorded_decisions``) are the states, rewards and next
+    states the learner met while the episode ran: stall bits from repeated poses included."""
+    from soda.learn.navigation import DecisionLog, GoalWatch
+    from soda.learn.options import drive
+
+    grid, percept, task, _u, _tr = setup
+    nav = NavigationAgent(grid, task, percept, "A1", 5)
+    nav.world.reset(np.array([task.start]))
+    watch = GoalWatch(nav.world, task, 3000, True)
+    log, seen = DecisionLog(), []
+    rng = np.random.default_rng(1)
+    while not watch.cut:
+        s = nav.state()
+        a = int(rng.integers(len(nav.actions)))
+        log.add(watch.n_steps, s[-1], a)
+        seen.append(drive(nav.act_steps(a, watch, learn=False)))
+    rec = nav.recorded_decisions(log.trace(watch), watch.reached)
+    assert len(rec) == len(seen) > 5
+    assert [r.state for r in rec] == [d.state for d in seen]
+    assert [r.action for r in rec] == [d.action for d in seen]
+    assert [r.rewards for r in rec] == [list(d.rewards) for d in seen]
+    assert [r.next_state for r in rec[:-1]] == [d.next_state for d in seen[:-1]]
+    assert rec[-1].next_state is None and rec[-1].reached == watch.reached
+    assert any(s[0] == 1 for s in (r.state for r in rec[1:])) or any(
+        -6.0 in r.rewards for r in rec
+    ), "the episode should meet a wall, so that stall bits are checked"
+
+
+def test_bootstrap_seeds_certainty_equivalent_values_by_hand(setup):
+    """The hand trace u0 .. u5 (compass 0, no stall, -1 a step, 0 at the goal's step): each
+    table gets the values of the recorded experience (``a2._seed``), by hand."""
+    _grid, _percept, _task, u, tr = setup
+    agent, u = fresh(setup, bootstrap=True)
+    agent.nav.clock = 12_345  # the A1 agent's experience: the epsilon clock goes on from it
+    assert agent.bootstrap([tr]) == {"option_samples": 6, "executions": 6}
+    assert agent.clock == 12_345
+    s = {k: (0, 0, u[k]) for k in range(6)}
+    gate, seg0, seg1 = agent.options[1], agent.options[2], agent.options[3]
+    G = agent.option_learners[gate]  # place 1 -> u4: u2 -a1-> u3 -a1-> u4, 5 and 6 steps
+    assert G.q(s[3])[1] == -6.0 and G.q(s[2])[1] == -11.0
+    # the actions the trace never took there: below the one it took by the leave penalty
+    assert list(G.q(s[2])) == [-111.0, -11.0, -111.0, -111.0]
+    assert list(G.q(s[3])) == [-106.0, -6.0, -106.0, -106.0]
+    P0 = agent.option_learners[seg0]  # u0 -a0-> u1 -a0-> u2: 100 and 90 steps
+    assert (P0.q(s[0])[0], P0.q(s[1])[0]) == (-190.0, -90.0)
+    P1 = agent.option_learners[seg1]  # u4 -a0-> u5 -a0-> goal: 110, then 94 and the goal's 0
+    assert (P1.q(s[4])[0], P1.q(s[5])[0]) == (-204.0, -94.0)
+    assert all(L.n_states() == 2 for L in (G, P0, P1))
+    assert agent.option_learners[agent.options[0]].n_states() == 0  # no state can start it
+    # The A2 learner (one label: one option per state): the executions u5 (-94, goal),
+    # u4 (-204, goal), u3 -> u4 (-6), u2 -> u4 (-11), u1 -> u2 (-90), u0 -> u2 (-190).
+    want = {5: -94.0, 4: -204.0, 3: -210.0, 2: -215.0, 1: -305.0, 0: -405.0}
+    assert {k: agent.learner.q(s[k])[0] for k in want} == pytest.approx(want)
+    assert agent.learner.n_states() == 6
+    with pytest.raises(ValueError, match="success flags"):
+        agent.bootstrap([tr], [True, False])
+
+
+def test_bootstrap_leaves_out_what_a_running_option_would_not_do(setup):
+    """The hand trace as a time-out: its last action (cut) is no sample; the path option to
+    the goal then has one sample, into a state without any, so no value; the A2 learner's
+    executions never reach a terminal (the goal was not reached), so it gets none."""
+    _grid, _percept, _task, u, tr = setup
+    agent, u = fresh(setup, bootstrap=True)
+    assert agent.bootstrap([tr], [False]) == {"option_samples": 5, "executions": 4}
+    s = {k: (0, 0, u[k]) for k in range(6)}
+    assert agent.option_learners[agent.options[3]].n_states() == 0
+    assert agent.option_learners[agent.options[1]].q(s[2])[1] == -11.0  # reached: kept
+    assert agent.learner.n_states() == 0

@@ -13,7 +13,7 @@ from soda_lab.runs.a2 import A2Run, a1_task
 from soda_lab.runs.worker import latest_checkpoint, write_checkpoint
 from test_lab_kinds import _artifacts, create, ended, live_lab, wait_for
 
-from soda.learn.a2 import A2Agent
+from soda.learn.a2 import A2Agent, A2Params
 from soda.learn.gng import HomeostaticGNG
 from soda.learn.navigation import EpisodeTrace, NavigationAgent
 from soda.learn.options import Percept
@@ -208,3 +208,39 @@ def test_an_a2_run_resumes_bit_identically_and_is_the_librarys_agent(lab, a1_run
     again = A2Agent(nav, build_abstraction(traces, ok), 5)
     again.restore(d / "agent")
     assert again.episodes == 3
+
+
+def test_a_bootstrapped_a2_run_is_the_librarys_bootstrapped_agent(lab, a1_run):
+    """``bootstrap: true``: the run seeds its A2 agent from its kept traces before learning,
+    as ``A2Agent.bootstrap`` does for the library alone (same episodes, bit for bit); the
+    form's boolean arrives as a boolean, a string is refused."""
+    grid = load_map("tmaze")
+    runs = lab.data / "runs"
+    params = A2RunParams(a1_run=a1_run, episodes=2, figures=False, bootstrap=True)
+    run = A2Run("e" * 12, grid, 7, params, runs / ("e" * 12))
+    while not run.done():
+        run.step_chunk(500)
+    run.finish("finished")
+    d = runs / ("e" * 12)
+    task, a1_seed = a1_task(grid, runs / a1_run)
+    nav = NavigationAgent(grid, task, Percept(HomeostaticGNG.load(d / "gng")), "A1", a1_seed)
+    nav.restore(runs / a1_run / "agent")
+    traces, ok = policy_traces(nav, params.greedy_episodes)  # moves the world's noise on
+    kept = json.loads((d / "a2_traces.json").read_text())
+    assert [t.to_json() for t in traces] == kept["traces"] and ok == kept["success"]
+    agent = A2Agent(nav, build_abstraction(traces, ok), 7, A2Params(bootstrap=True))
+    seeded = agent.bootstrap(traces, ok)
+    assert seeded["option_samples"] > 0 and agent.clock == nav.clock > 0
+    eps = [agent.run_episode() for _ in range(2)]
+    assert [(e.steps, e.decisions, e.reward) for e in eps] == [
+        (r["steps"], r["a2_actions"], r["reward"]) for r in run._records
+    ]
+    bad = lab.post(
+        "/api/runs",
+        json={"kind": "a2", "map": "tmaze", "params": {"a1_run": a1_run, "bootstrap": "yes"}},
+    )
+    assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == [
+        "body",
+        "params",
+        "bootstrap",
+    ]

@@ -504,3 +504,19 @@ def test_windy_grid_greedy_path_is_15(seed):
     ag = SarsaLambda(4, p, seed)
     windy_train(ag, 500)
     assert windy_greedy_length(ag) == 15
+
+
+def test_set_q_adds_rows_past_the_initial_capacity_and_checks_its_values():
+    """``set_q`` on more new states than the table's first capacity (64 rows): every row
+    keeps its values through the growth; wrong shapes and non-finite values are refused."""
+    agent = SarsaLambda(3)
+    for k in range(200):
+        agent.set_q(("s", k), [k, -k, 0.5])
+    assert agent.n_states() == 200
+    for k in (0, 63, 64, 199):
+        assert list(agent.q(("s", k))) == [k, -k, 0.5]
+    with pytest.raises(ValueError, match="3 finite numbers"):
+        agent.set_q("x", [1.0, 2.0])
+    with pytest.raises(ValueError, match="finite"):
+        agent.set_q("x", [1.0, float("nan"), 0.0])
+    assert agent.n_states() == 200

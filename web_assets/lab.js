@@ -110,6 +110,7 @@ import { scenePlaces } from "./sceneplaces.js"; // the scene's A2 overlay button
       const types = typesOf(spec);
       const raw = el.value.trim();
       if (raw === "" && types.includes("null")) params[el.name] = null;
+      else if (types.includes("boolean")) params[el.name] = raw === "true";
       else if (types.includes("integer")) {
         const v = checkInt(el.name, minimumOf(spec), el);
         if (v === null) ok = false;

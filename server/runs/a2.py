@@ -6,7 +6,8 @@ A1 run's ``navigate.json``) and its learned agent. Entering the learning phase, 
 the places, path segments and gateways from ``greedy_episodes`` greedy episodes of that
 agent (``soda.learn.places.policy_traces``, ``build_abstraction``), keeps those traces in
 ``a2_traces.json`` (a resumed run rebuilds the same abstraction from them), and an
-``A2Agent`` over the A1 agent learns the task for ``episodes`` episodes, one primitive step
+``A2Agent`` over the A1 agent learns the task for ``episodes`` episodes (with ``bootstrap``,
+its options and learner first seeded from those traces: ``A2Agent.bootstrap``), one primitive step
 at a time through the ``StepDriver`` (pause, step and speed work as for navigate runs).
 
 Checkpoints hold the state at the end of the last finished episode: the agent is saved to
@@ -32,7 +33,7 @@ from soda_lab.runs.base import write_state_json as _write_state_json
 from soda_lab.runs.options import GNGPhaseRun as _GNGPhaseRun
 from soda_lab.runs.options import gng_run_problem as _gng_run_problem
 
-from soda.learn.a2 import A2Agent
+from soda.learn.a2 import A2Agent, A2Params
 from soda.learn.navigation import EPISODE_DEFINITIONS, EpisodeTrace, NavigationAgent
 from soda.learn.options import Percept
 from soda.learn.places import Abstraction, build_abstraction, policy_traces
@@ -131,8 +132,12 @@ class A2Run(_GNGPhaseRun):
             traces, ok = policy_traces(nav, self.params.greedy_episodes)
             doc = {"traces": [t.to_json() for t in traces], "success": ok}
             traces_file.write_text(json.dumps(doc) + "\n")
-        self.abstraction = kept_abstraction(self.run_dir, self.params.lengths)[0]
-        self.a2 = A2Agent(nav, self.abstraction, self.seed)
+        self.abstraction, traces, ok = kept_abstraction(self.run_dir, self.params.lengths)
+        self.a2 = A2Agent(
+            nav, self.abstraction, self.seed, A2Params(bootstrap=self.params.bootstrap)
+        )
+        if self.params.bootstrap:  # a resumed run's checkpoint then replaces what it seeded
+            self.a2.bootstrap(traces, ok)
         self.world = nav.world
         # Show the robot at the start until the first step; the noise counter is kept, so the
         # episodes are the library's own.

@@ -243,15 +243,16 @@ goal); ``tiny`` the smoke tests'."""
 # --------------------------------------------------------------------------------------------
 
 
-def _abstraction_of(task: dict[str, Any]) -> Any:
+def _abstraction_of(task: dict[str, Any]) -> tuple[Any, list[Any], list[bool]]:
+    """The abstraction of a task's GNG, and the traces and success flags it was built from."""
     from soda.learn.places import build_abstraction, traces_of
 
     results = [json.loads(Path(p).read_text()) for p in task["trace_sources"]]
-    return build_abstraction(
-        *traces_of(results, failed_if_none=True),
-        log_lengths=task["log_lengths"],
-        moving_lengths=task["moving_lengths"],
+    traces, ok = traces_of(results, failed_if_none=True)
+    ab = build_abstraction(
+        traces, ok, log_lengths=task["log_lengths"], moving_lengths=task["moving_lengths"]
     )
+    return ab, traces, ok
 
 
 def _a2_signature(task: dict[str, Any]) -> dict[str, Any]:
@@ -311,14 +312,16 @@ def run_a2_task(task: dict[str, Any], report: Callable[[int], None]) -> dict[str
         HCParams(**task["hc"]),
     )
     nav.restore(task["snapshot"])
-    ab = _abstraction_of(task)
+    ab, sources, ok = _abstraction_of(task)
     params = A2Params(
         fail_reward=task["a2"]["fail_reward"],
         max_a1=task["a2"]["max_a1"],
         nav=NavParams(**task["a2"]["nav"]),
         path_options=task["a2"]["path_options"],
+        bootstrap=task["a2"].get("bootstrap", False),
     )
     agent = A2Agent(nav, ab, task["seed"], params)
+    seeded = agent.bootstrap(sources, ok) if params.bootstrap else {}
     log = EpisodeLog()
     a1_decisions: list[int] = []
     traces = {}
@@ -348,6 +351,8 @@ def run_a2_task(task: dict[str, Any], report: Callable[[int], None]) -> dict[str
         "primitive_steps": agent.clock,
         "n_options": len(agent.options),
         "n_labels": agent.n_labels,
+        "bootstrap": seeded,
+        "option_outcomes": {f"{k}/{st}": n for (k, st), n in sorted(agent.outcomes.items())},
         "traces": traces,
         "wall_s": time.perf_counter() - t0,
     }

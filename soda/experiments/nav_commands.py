@@ -158,6 +158,13 @@ def _add_options(p: argparse.ArgumentParser) -> None:
         "progress vector, reaching any of its segments' end gateways",
     )
     add(
+        "--bootstrap",
+        action="store_true",
+        help="a2: seed the A2 options and the A2 learner from the recorded A1 episodes the "
+        "abstraction was built from (certainty-equivalent values), instead of learning from "
+        "nothing",
+    )
+    add(
         "--phase1-episodes",
         type=positive_int,
         default=None,
@@ -309,6 +316,8 @@ def a2_config(args: argparse.Namespace) -> Any:
         raise ValueError(f"a2 runs A2 and A1 (and A0 if asked), not {', '.join(conds)}")
     if getattr(args, "path_options", None):
         cfg = replace(cfg, a2=replace(cfg.a2, path_options=args.path_options))
+    if getattr(args, "bootstrap", False):
+        cfg = replace(cfg, a2=replace(cfg.a2, bootstrap=True))
     return replace(
         cfg,
         a0="A0" in conds,

@@ -48,6 +48,41 @@ epsilon 0.1 -> 0.01 with a half-life of 100,000 primitive steps on the A2 agent'
 The A1 actions run through the one engine (``NavigationAgent.act_steps`` over a
 ``GoalWatch``); their TF and HC options keep learning.
 
+**Bootstrap from the recorded episodes** (``A2Agent.bootstrap``, ``A2Params.bootstrap``; an
+option, not the thesis's text, which bootstraps only its proposed A0 re-learning "from its
+traces"). Learned from nothing, every option must find its own route over the aliased
+winners, and the A2 learner must try every option in every state, each try up to 30 A1
+actions (measured: 13-24 % success after 300 episodes). Before any learning, both are
+therefore seeded from the A1 episodes the abstraction was built from, rebuilt as the learner
+saw them (``NavigationAgent.recorded_decisions``):
+
+- *each option's table*: every recorded A1 action taken in the option's initiation set is a
+  sample of the option's semi-MDP: terminal where the option would have ended there
+  (``_status``: its target, with ``rho``; leaving ``I``, with ``rho + fail_reward``; the goal,
+  for an option to the goal), a transition to the next recorded state otherwise; one cut by
+  the goal under another target or by the time-out is left out, as it makes no backup when
+  running;
+- *the A2 learner's table* (after the options'): every stretch of a recorded episode that
+  starts where an option can start, whose every recorded A1 action is one the seeded option
+  would choose there (greedy on its table: intra-option learning's consistency condition,
+  Sutton, Precup & Singh 1999), and that runs until that option would have ended, is an
+  execution of the option, with the navigation reward summed over it; executions cut by
+  the time-out, or by the goal on the way to another target, are left out. (Without the
+  consistency condition, measured on one T-Maze GNG: every option looked as good as the A1
+  agent's own route from every state, and the A2 agent looped through options that left
+  after one A1 action, 4-14 % success.)
+
+Each table is set to the *certainty-equivalent* values of its samples (``_seed``): the ``Q``
+of the empirical semi-MDP, ``Q(s, a) = mean(rho + gamma^tau max_b Q(s', b))`` over the
+samples of ``(s, a)``, by value iteration to convergence; an action without samples in a
+seeded state is set below every one with samples by the leave penalty, so a seeded option
+starts by doing what the A1 agent did on its way to the option's target, and the A2 learner
+by the options that took it to the goal soonest. Rows without samples keep ``Q = 0``. Then
+both learn on, as above, their epsilon clock going on from the A1 agent's (``nav.clock``):
+the seeded tables are an experienced agent's, and a novice's epsilon of 0.1 per A1 action
+made the seeded options cap out (measured on one T-Maze agent: 103 capped runs in 60
+episodes and success falling from 100 % to 42 %; with the clock carried over, 19 and 92-100 %).
+
 **A2 navigation.** Sarsa(lambda) over the same state, one SMDP step per A2 action (its
 ``rho`` summed over every primitive step, discount ``gamma^tau``), the Sec. 6.1 parameters,
 the epsilon clock in primitive steps. **Decision (a varying action set):** the available
@@ -59,7 +94,8 @@ same value), so no action is ever invalid.
 from __future__ import annotations
 
 import json
-from collections.abc import Generator
+from collections import Counter
+from collections.abc import Generator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -69,9 +105,11 @@ import numpy as np
 from soda.learn.navigation import (
     DecisionLog,
     Episode,
+    EpisodeTrace,
     GoalWatch,
     NavigationAgent,
     NavParams,
+    RecordedDecision,
     staged_folder,
 )
 from soda.learn.options import drive, learner_seed
@@ -99,6 +137,9 @@ class A2Params:
     """A1 actions after which an option is truncated."""
     nav: NavParams = field(default_factory=NavParams)
     """Sarsa(lambda) of the A2 navigation learner and of every option (Sec. 6.1)."""
+    bootstrap: bool = False
+    """Seed the options' and the A2 learner's tables from the recorded A1 episodes
+    (``A2Agent.bootstrap``, which the caller runs); False: everything learns from nothing."""
     path_options: str = "segment"
     """``"segment"``: one option per path segment, to its end gateway (Sec. 7.2.2);
     ``"direction"``: one per (start gateway, progress vector), to any end gateway of the
@@ -131,6 +172,11 @@ class A2Option:
     """SEGMENT: the path segments it drives along (one, or a direction option's several)."""
     targets: tuple[int, ...] = ()
     """SEGMENT: the end gateways that count as reached (``END``: the goal)."""
+
+    @property
+    def to_goal(self) -> bool:
+        """Its target is the navigation goal (a path segment that ends in ``END``)."""
+        return self.target == END or END in self.targets
 
     @property
     def name(self) -> str:
@@ -219,6 +265,8 @@ class A2Agent:
         }
         self.clock = 0
         """Primitive steps over all episodes (the epsilon clock of every A2 learner)."""
+        self.outcomes: Counter[tuple[str, str]] = Counter()
+        """(option kind, how it ended) of every option run in learning episodes."""
         self.episodes = 0
 
     # -- the options ------------------------------------------------------------------
@@ -248,6 +296,25 @@ class A2Agent:
         learner.steps = self.clock
         return learner.select(s, greedy=greedy, advance_clock=False)
 
+    def _status(self, o: A2Option, reached: bool, cut: bool, w2: int, n: int) -> str | None:
+        """How option ``o`` ends after its ``n``-th A1 action ended in winner ``w2`` (None:
+        it goes on): the goal, the step budget, the target, leaving ``I``, the cap, in this
+        order (module docstring). The one rule for running options and for the recorded
+        experience that seeds them (``bootstrap``)."""
+        if reached:
+            return GOAL
+        if cut:
+            return BUDGET
+        if o.kind == A1_ACTION:
+            return DONE
+        if w2 == o.target or (o.kind == SEGMENT and w2 in o.targets):
+            return REACHED
+        if not self.in_initiation(o, w2):
+            return LEFT
+        if n >= self.params.max_a1:
+            return CAP
+        return None
+
     def option_steps(
         self, o: A2Option, watch: GoalWatch, *, learn: bool = True
     ) -> Generator[Any, None, A2Outcome]:
@@ -275,35 +342,115 @@ class A2Agent:
             self.clock += d.steps
             rho, discount = smdp_return(d.rewards, gamma)
             s2 = d.next_state
-            w2 = s2[-1]
-            if watch.reached:
-                status = GOAL
-                if learn and (o.target == END or END in o.targets):
+            status = self._status(o, watch.reached, watch.cut, s2[-1], n)
+            if status is None:
+                a2 = self._select(L, s2)
+                if learn:
+                    L.update(s, a, rho, s2, a2, discount=discount)
+                s, a = s2, a2
+                continue
+            if not learn or status == BUDGET:
+                break
+            if status == GOAL:
+                if o.to_goal:
                     L.update(s, a, rho, s2, None)
-                break
-            if watch.cut:
-                status = BUDGET
-                break
-            if w2 == o.target or (o.kind == SEGMENT and w2 in o.targets):
-                status = REACHED
-                if learn:
-                    L.update(s, a, rho, s2, None)
-                break
-            if not self.in_initiation(o, w2):
-                status = LEFT
-                if learn:
-                    L.update(s, a, rho + p.fail_reward, s2, None)
-                break
-            if n >= p.max_a1:
-                status = CAP
-                if learn:
-                    L.update(s, a, rho, s2, self._select(L, s2, greedy=True), discount=discount)
-                break
-            a2 = self._select(L, s2)
-            if learn:
-                L.update(s, a, rho, s2, a2, discount=discount)
-            s, a = s2, a2
+            elif status == CAP:
+                L.update(s, a, rho, s2, self._select(L, s2, greedy=True), discount=discount)
+            else:  # reached, or left (the penalty)
+                L.update(s, a, rho + (p.fail_reward if status == LEFT else 0.0), s2, None)
+            break
         return A2Outcome(o, status, n, rewards, starts)
+
+    # -- the bootstrap ----------------------------------------------------------------
+
+    def bootstrap(
+        self, traces: Sequence[EpisodeTrace], successful: Sequence[bool] | None = None
+    ) -> dict[str, int]:
+        """Seed every option's table and the A2 navigation learner from recorded A1
+        episodes of this task (module docstring, "Bootstrap"); ``successful`` flags each
+        trace (default: all reached the goal). Returns the samples each part was seeded
+        from (``option_samples``: recorded A1 actions inside an option's initiation set,
+        summed over options; ``executions``: option executions)."""
+        flags = [True] * len(traces) if successful is None else [bool(v) for v in successful]
+        if len(flags) != len(traces):
+            raise ValueError(f"{len(traces)} traces but {len(flags)} success flags")
+        episodes = [self.nav.recorded_decisions(tr, ok) for tr, ok in zip(traces, flags)]
+        gamma = self.params.nav.gamma
+        fail = self.params.fail_reward
+        n_samples = 0
+        for o, learner in self.option_learners.items():
+            samples = []
+            for ds in episodes:
+                for d in ds:
+                    if not self.in_initiation(o, d.state[-1]):
+                        continue
+                    s2 = d.next_state
+                    status = self._status(
+                        o, d.reached, s2 is None and not d.reached, -1 if s2 is None else s2[-1], 1
+                    )
+                    if status == BUDGET or (status == GOAL and not o.to_goal):
+                        continue  # cut: no backup, as when running
+                    rho, discount = smdp_return(d.rewards, gamma)
+                    if status in (None, CAP):
+                        samples.append((d.state, (d.action,), rho, discount, s2))
+                    else:
+                        samples.append(
+                            (
+                                d.state,
+                                (d.action,),
+                                rho + (fail if status == LEFT else 0.0),
+                                1.0,
+                                None,
+                            )
+                        )
+            n_samples += len(samples)
+            _seed(learner, samples, fail)
+        executions = []
+        for ds in episodes:
+            for k, d in enumerate(ds):
+                avail = self.available(d.state[-1])
+                for idx, o in enumerate(avail):
+                    if o.kind == A1_ACTION and d.action != o.target:
+                        continue
+                    last, status = self._ends(o, ds, k, consistent=True)
+                    if status is None:  # the seeded option would have chosen otherwise
+                        continue
+                    if status == BUDGET or (
+                        status == GOAL and o.kind != A1_ACTION and not o.to_goal
+                    ):
+                        # cut by the time-out, or by the goal on the way to another target:
+                        # the option, seeded and running, would not have gone there
+                        continue
+                    rewards = [r for x in ds[k : last + 1] for r in x.rewards]
+                    rho, discount = smdp_return(rewards, gamma)
+                    labels = tuple(range(idx, self.n_labels, len(avail)))
+                    executions.append((d.state, labels, rho, discount, ds[last].next_state))
+        _seed(self.learner, executions, fail)
+        # The seeded tables hold the A1 agent's experience: their exploration schedule goes
+        # on from its clock (epsilon 0.01 at E6.1's 1000 episodes), not from a novice's 0.1.
+        self.clock = max(self.clock, self.nav.clock)
+        return {"option_samples": n_samples, "executions": len(executions)}
+
+    def _ends(
+        self, o: A2Option, ds: Sequence[RecordedDecision], k: int, *, consistent: bool = False
+    ) -> tuple[int, str | None]:
+        """Where option ``o`` started at recorded decision ``k`` would have ended had it
+        chosen the recorded A1 actions: the index of its last decision, and how (``_status``).
+        ``consistent``: only if its policy, greedy on its table, would have chosen each of
+        them (else status None): intra-option learning's condition."""
+        learner = self.option_learners.get(o)
+        for j in range(k, len(ds)):
+            d = ds[j]
+            if consistent and learner is not None:
+                q = learner.q(d.state)
+                if q[d.action] < q.max():
+                    return j, None
+            s2 = d.next_state
+            cut = s2 is None and not d.reached
+            status = self._status(o, d.reached, cut, -1 if s2 is None else s2[-1], j - k + 1)
+            if status is not None:
+                return j, status
+        raise AssertionError("a recorded episode ends in a decision without a next state")
 
     # -- episodes ---------------------------------------------------------------------
 
@@ -329,6 +476,7 @@ class A2Agent:
             o = self.option_of(s, a)
             log.add(watch.n_steps, s[-1], self.index[o])
             out = yield from self.option_steps(o, watch, learn=True)
+            self.outcomes[(o.kind, out.status)] += 1
             decisions += 1
             a1 += out.a1_actions
             total += sum(out.rewards)
@@ -405,3 +553,70 @@ class A2Agent:
         task = self.nav.task
         watch = GoalWatch(self.nav.world, task, budget or task.max_steps, record)
         return drive(self.option_steps(o, watch, learn=learn)), watch
+
+
+def _seed(
+    learner: SarsaLambda,
+    samples: Sequence[tuple[Any, tuple[int, ...], float, float, Any]],
+    fail: float,
+) -> None:
+    """Seed ``learner``'s table with the certainty-equivalent values of recorded samples
+    ``(s, actions, rho, discount, s')`` (``s' = None``: terminal): the ``Q`` of the
+    empirical semi-MDP,
+
+        Q(s, a) = mean over the samples of (s, a) of  rho + discount * max_b Q(s', b)
+
+    (the max over the actions with samples in ``s'``; 0 at a terminal), by value iteration
+    from 0 until no value moves by 1e-9. A sample names every action (label) it stands for.
+    Samples into a state from which no sample reaches a terminal are left out first (their
+    value is unbounded below). Actions without samples in a seeded state are set below all
+    that have them, by ``fail`` (module docstring)."""
+    if not samples:
+        return
+    states = list(dict.fromkeys(x[0] for x in samples))
+    index = {st: i for i, st in enumerate(states)}
+    n_s, n_a = len(states), learner.n_actions
+    src = np.array([index[x[0]] for x in samples], np.int64)
+    nxt = np.array([n_s if x[4] is None else index.get(x[4], -1) for x in samples], np.int64)
+    # the states from which a sample chain reaches a terminal (n_s: the terminal itself)
+    good = np.zeros(n_s + 1, bool)
+    good[n_s] = True
+    while True:
+        ok = (nxt >= 0) & good[nxt]
+        new = good.copy()
+        new[src[ok]] = True
+        if np.array_equal(new, good):
+            break
+        good = new
+    keep = np.flatnonzero(ok)
+    if keep.size == 0:
+        return
+    groups: dict[tuple[int, tuple[int, ...]], int] = {}
+    gid = np.array(
+        [groups.setdefault((src[i], samples[i][1]), len(groups)) for i in keep], np.int64
+    )
+    g_state = np.zeros(len(groups), np.int64)
+    for (si, _), g in groups.items():
+        g_state[g] = si
+    rho = np.array([samples[i][2] for i in keep])
+    disc = np.array([samples[i][3] for i in keep])
+    to = nxt[keep]
+    count = np.bincount(gid, minlength=len(groups))
+    q = np.zeros(len(groups))
+    for _ in range(100_000):
+        v = np.full(n_s + 1, -np.inf)
+        np.maximum.at(v, g_state, q)
+        v[n_s] = 0.0
+        new = np.bincount(gid, rho + disc * v[to], minlength=len(groups)) / count
+        done = np.max(np.abs(new - q)) < 1e-9
+        q = new
+        if done:
+            break
+    rows: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    for (si, labels), g in groups.items():
+        vals, seen = rows.setdefault(si, (np.zeros(n_a), np.zeros(n_a, bool)))
+        vals[list(labels)] = q[g]
+        seen[list(labels)] = True
+    floor = float(q.min()) + fail
+    for si, (vals, seen) in rows.items():
+        learner.set_q(states[si], np.where(seen, vals, floor))

@@ -78,7 +78,7 @@ import contextlib
 import json
 import math
 import shutil
-from collections.abc import Callable, Generator, Hashable, Iterator, Mapping
+from collections.abc import Callable, Generator, Hashable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -444,6 +444,19 @@ class Decision:
         return len(self.rewards)
 
 
+@dataclass(frozen=True)
+class RecordedDecision:
+    """One decision of a recorded episode, rebuilt (``NavigationAgent.recorded_decisions``)."""
+
+    state: tuple[int, ...]
+    action: int
+    rewards: list[float]
+    next_state: tuple[int, ...] | None
+    """None for the episode's last decision (cut by the goal or the time-out)."""
+    reached: bool
+    """The goal was reached during it (the last decision of a successful episode)."""
+
+
 # --------------------------------------------------------------------------------------------
 # The agent (a thin stateful shell)
 # --------------------------------------------------------------------------------------------
@@ -553,14 +566,51 @@ class NavigationAgent:
     def state(self) -> tuple[int, ...]:
         """The current state tuple (see ``nav_state``)."""
         w = self.world
+        return self.state_at(w.poses[0], bool(w.stall[0]), self.percept.winner(w.ranges[0]))
+
+    def state_at(self, pose: Sequence[float], stall: bool, winner: int) -> tuple[int, ...]:
+        """The state tuple of the robot at ``pose`` (x, y, theta) with this stall bit and
+        winner: what ``state`` reads off the world, and what a recorded decision was taken
+        in (``recorded_decisions``)."""
         xy = None
         if self.task.xy_bin is not None:
             xmin, ymin, b, nbx, nby = self._coding
-            bx = min(max(math.floor((w.poses[0, 0] - xmin) / b), 0), nbx - 1)
-            by = min(max(math.floor((w.poses[0, 1] - ymin) / b), 0), nby - 1)
+            bx = min(max(math.floor((pose[0] - xmin) / b), 0), nbx - 1)
+            by = min(max(math.floor((pose[1] - ymin) / b), 0), nby - 1)
             xy = (bx, by)
-        c = int(compass_sector(w.poses[0, 2]))
-        return nav_state(bool(w.stall[0]), c, self.percept.winner(w.ranges[0]), xy)
+        return nav_state(stall, int(compass_sector(float(pose[2]))), winner, xy)
+
+    def recorded_decisions(self, trace: EpisodeTrace, success: bool) -> list[RecordedDecision]:
+        """The decisions of a recorded episode of this agent's task as the learner saw them:
+        each one's state, action, primitive rewards and next state, rebuilt from the trace.
+        A step stalled exactly when its pose equals the one before (the simulator reverts a
+        blocked move whole); the goal is reached at the last step of a ``success``ful
+        episode only (the goal test ends it); the last decision's ``next_state`` is None
+        (the goal or the time-out cut it)."""
+        poses = np.asarray(trace.poses, np.float64)
+        stalled = np.zeros(len(poses), bool)
+        stalled[1:] = np.all(poses[1:] == poses[:-1], axis=1)
+        starts = [int(v) for v in trace.decision_steps]
+        winners = [int(v) for v in trace.decision_winners]
+        last_step = len(poses) - 1
+        out = []
+        for k, s in enumerate(starts):
+            stop = starts[k + 1] if k + 1 < len(starts) else last_step
+            rewards = [
+                step_reward(success and j == last_step, bool(stalled[j]), self.task)
+                for j in range(s + 1, stop + 1)
+            ]
+            nxt = (
+                self.state_at(poses[stop], bool(stalled[stop]), winners[k + 1])
+                if k + 1 < len(starts)
+                else None
+            )
+            state = self.state_at(poses[s], bool(stalled[s]), winners[k])
+            reached = success and nxt is None
+            out.append(
+                RecordedDecision(state, int(trace.decision_actions[k]), rewards, nxt, reached)
+            )
+        return out
 
     @property
     def navigation_learner(self) -> SarsaLambda:

@@ -312,6 +312,15 @@ class SarsaLambda:
             return np.full(self.n_actions, self._q_init)
         return self._q[row].copy()
 
+    def set_q(self, state: Hashable, values: Sequence[float]) -> None:
+        """Set ``Q(state, .)`` (the row is added if new), e.g. to seed a table from recorded
+        experience; the traces and the clock are untouched."""
+        v = np.asarray(values, np.float64)
+        if v.shape != (self.n_actions,) or not np.all(np.isfinite(v)):
+            raise ValueError(f"Q values must be {self.n_actions} finite numbers, got {values!r}")
+        row = self._row(state)  # first: adding the row may grow (replace) the table
+        self._q[row] = v
+
     def n_states(self) -> int:
         """Number of visited states (rows of the table)."""
         return len(self._states)

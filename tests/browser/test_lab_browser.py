@@ -341,3 +341,36 @@ def test_lab_start_pause_resume_step_stop(browser: object, lab_url: str) -> None
         shot(page, "lab-06-stopped.png")
     finally:
         page.close()
+
+
+def test_the_a2_form_sends_its_bootstrap_choice_as_a_boolean(browser: object, lab_url: str) -> None:
+    """An a2 run's form shows the A1-run, length-split and bootstrap fields; the bootstrap
+    choice reaches ``POST /api/runs`` as a JSON boolean (the strict params refuse a
+    string), and the missing A1 run is named beside its field."""
+    page = browser.new_page(viewport={"width": 1440, "height": 1000})  # type: ignore[attr-defined]
+    sent: list[dict] = []
+    try:
+        page.goto(lab_url)
+        page.wait_for_selector("#health.ok", timeout=30_000)
+        page.wait_for_function("() => document.querySelector('#f-kind option[value=a2]')")
+        page.select_option("#f-kind", "a2")
+        for field in ("#f-a1-run", "#f-lengths", "#f-bootstrap"):
+            assert page.is_visible(field), field
+        page.select_option("#f-bootstrap", "true")
+        page.on(
+            "request",
+            lambda req: (
+                sent.append(req.post_data_json)
+                if req.method == "POST" and req.url.endswith("/api/runs")
+                else None
+            ),
+        )
+        page.click("#start-btn")
+        page.wait_for_function(
+            "() => document.querySelector('.field-error[data-field=a1_run]').textContent.length"
+        )
+        assert sent and sent[-1]["params"]["bootstrap"] is True, sent
+        assert "a1_run" in page.text_content(".field-error[data-field=a1_run]")
+        shot(page, "lab-a2-form.png")
+    finally:
+        page.close()
