@@ -52,12 +52,12 @@ def test_a2_joins_the_experiment_parser():
     assert set(SCALES) == {"tmaze", "aces4"}
     assert all({"quick", "full"} <= set(v) for v in SCALES.values())
     flags = ["--scale", "full", "--phase1-episodes", "300", "--episodes", "1200", "--gngs", "1"]
-    flags += ["--path-options", "direction"]
+    flags += ["--path-options", "direction", "--bootstrap"]
     args = parser.parse_args(["experiment", "a2", "--map", "aces4", "--out", "x", *flags])
     cfg = nav_commands.a2_config(args)
     full = SCALES["aces4"]["full"]
     assert (cfg.phase1.episodes, cfg.episodes, cfg.phase1.gngs) == (300, 1200, 1)
-    assert cfg.a2.path_options == "direction"
+    assert cfg.a2.path_options == "direction" and cfg.a2.bootstrap
     assert (cfg.phase1.agents, cfg.phase1.max_steps) == (full.phase1.agents, full.phase1.max_steps)
 
 
@@ -89,6 +89,15 @@ def test_tiny_a2_command_writes_results_and_reads_back(tmp_path, capsys):
     assert nav_commands.main(argv) == 0
     again = json.loads((out / "results.json").read_text())
     assert again["summary"] == res["summary"]
+    # --bootstrap: the A1 rows read back, the A2 agents seeded (and so re-run)
+    assert nav_commands.main([*argv, "--bootstrap"]) == 0
+    boot = json.loads((out / "results.json").read_text())
+    rows = {r["condition"]: r for r in boot["summary"]}
+    assert rows["A1"] == next(r for r in res["summary"] if r["condition"] == "A1")
+    for f in (out / "a2" / "agents").glob("*A2*/result.json"):
+        seeded = json.loads(f.read_text())["bootstrap"]
+        assert set(seeded) == {"option_samples", "executions"}
+        assert seeded["option_samples"] > 0
 
 
 def _route_trace(points, winners, actions):
