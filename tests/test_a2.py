@@ -100,14 +100,19 @@ def test_episode_counts_and_trace(setup):
     assert agent.learner.n_states() >= 1
 
 
-def test_a_saved_a2_agent_goes_on_exactly(setup, tmp_path):
+@pytest.mark.parametrize("bootstrap", [False, True])
+def test_a_saved_a2_agent_goes_on_exactly(setup, tmp_path, bootstrap):
     """``save`` then ``restore`` into a fresh agent: the next episode is the one the first
-    agent runs (steps, rewards, decisions, the A2 learner's values); a foreign one refuses."""
-    a, _ = fresh(setup, seed=4)
+    agent runs (steps, rewards, decisions, the A2 learner's values); a foreign one refuses.
+    A seeded agent's tables (and their pessimistic ``q_init``) come back too."""
+    a, _ = fresh(setup, seed=4, bootstrap=bootstrap)
+    if bootstrap:
+        a.bootstrap([setup[4]])
     a.run_episode()
     a.save(tmp_path / "ck")
-    b, _ = fresh(setup, seed=4)
+    b, _ = fresh(setup, seed=4, bootstrap=bootstrap)
     b.restore(tmp_path / "ck")
+    assert b.learner.params == a.learner.params
     assert (b.clock, b.episodes) == (a.clock, a.episodes)
     ea, eb = a.run_episode(record=True), b.run_episode(record=True)
     assert (ea.steps, ea.decisions, ea.reward, ea.a1_decisions) == (
@@ -288,9 +293,11 @@ def test_bootstrap_seeds_certainty_equivalent_values_by_hand(setup):
     gate, seg0, seg1 = agent.options[1], agent.options[2], agent.options[3]
     G = agent.option_learners[gate]  # place 1 -> u4: u2 -a1-> u3 -a1-> u4, 5 and 6 steps
     assert G.q(s[3])[1] == -6.0 and G.q(s[2])[1] == -11.0
-    # the actions the trace never took there: below the one it took by the leave penalty
+    # the actions the trace never took there, and every state met later: below every
+    # recorded value by the leave penalty
     assert list(G.q(s[2])) == [-111.0, -11.0, -111.0, -111.0]
-    assert list(G.q(s[3])) == [-106.0, -6.0, -106.0, -106.0]
+    assert list(G.q(s[3])) == [-111.0, -6.0, -111.0, -111.0]
+    assert list(G.q((1, 4, u[0]))) == [-111.0] * 4 and G.params.q_init == -111.0
     P0 = agent.option_learners[seg0]  # u0 -a0-> u1 -a0-> u2: 100 and 90 steps
     assert (P0.q(s[0])[0], P0.q(s[1])[0]) == (-190.0, -90.0)
     P1 = agent.option_learners[seg1]  # u4 -a0-> u5 -a0-> goal: 110, then 94 and the goal's 0
@@ -301,7 +308,9 @@ def test_bootstrap_seeds_certainty_equivalent_values_by_hand(setup):
     # u4 (-204, goal), u3 -> u4 (-6), u2 -> u4 (-11), u1 -> u2 (-90), u0 -> u2 (-190).
     want = {5: -94.0, 4: -204.0, 3: -210.0, 2: -215.0, 1: -305.0, 0: -405.0}
     assert {k: agent.learner.q(s[k])[0] for k in want} == pytest.approx(want)
-    assert agent.learner.n_states() == 6
+    assert agent.learner.n_states() == 6 and agent.learner.params.q_init == -505.0
+    # the seeded learners keep their seeds (their random draws are the unseeded agent's)
+    assert agent.learner.seed == fresh(setup)[0].learner.seed
     with pytest.raises(ValueError, match="success flags"):
         agent.bootstrap([tr], [True, False])
 

@@ -96,7 +96,7 @@ from __future__ import annotations
 import json
 from collections import Counter
 from collections.abc import Generator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -404,7 +404,7 @@ class A2Agent:
                             )
                         )
             n_samples += len(samples)
-            _seed(learner, samples, fail)
+            self.option_learners[o] = _seed(learner, samples, fail)
         executions = []
         for ds in episodes:
             for k, d in enumerate(ds):
@@ -425,7 +425,7 @@ class A2Agent:
                     rho, discount = smdp_return(rewards, gamma)
                     labels = tuple(range(idx, self.n_labels, len(avail)))
                     executions.append((d.state, labels, rho, discount, ds[last].next_state))
-        _seed(self.learner, executions, fail)
+        self.learner = _seed(self.learner, executions, fail)
         # The seeded tables hold the A1 agent's experience: their exploration schedule goes
         # on from its clock (epsilon 0.01 at E6.1's 1000 episodes), not from a novice's 0.1.
         self.clock = max(self.clock, self.nav.clock)
@@ -559,8 +559,8 @@ def _seed(
     learner: SarsaLambda,
     samples: Sequence[tuple[Any, tuple[int, ...], float, float, Any]],
     fail: float,
-) -> None:
-    """Seed ``learner``'s table with the certainty-equivalent values of recorded samples
+) -> SarsaLambda:
+    """``learner`` (fresh) seeded with the certainty-equivalent values of recorded samples
     ``(s, actions, rho, discount, s')`` (``s' = None``: terminal): the ``Q`` of the
     empirical semi-MDP,
 
@@ -569,10 +569,12 @@ def _seed(
     (the max over the actions with samples in ``s'``; 0 at a terminal), by value iteration
     from 0 until no value moves by 1e-9. A sample names every action (label) it stands for.
     Samples into a state from which no sample reaches a terminal are left out first (their
-    value is unbounded below). Actions without samples in a seeded state are set below all
-    that have them, by ``fail`` (module docstring)."""
+    value is unbounded below). Actions without samples in a seeded state, and every action
+    of a state first met later (the returned learner's ``q_init``), are set below all values
+    of the samples, by ``fail`` (module docstring). Without samples, ``learner`` itself.
+    """
     if not samples:
-        return
+        return learner
     states = list(dict.fromkeys(x[0] for x in samples))
     index = {st: i for i, st in enumerate(states)}
     n_s, n_a = len(states), learner.n_actions
@@ -590,7 +592,7 @@ def _seed(
         good = new
     keep = np.flatnonzero(ok)
     if keep.size == 0:
-        return
+        return learner
     groups: dict[tuple[int, tuple[int, ...]], int] = {}
     gid = np.array(
         [groups.setdefault((src[i], samples[i][1]), len(groups)) for i in keep], np.int64
@@ -618,5 +620,7 @@ def _seed(
         vals[list(labels)] = q[g]
         seen[list(labels)] = True
     floor = float(q.min()) + fail
+    seeded = SarsaLambda(n_a, replace(learner.params, q_init=floor), seed=learner.seed)
     for si, (vals, seen) in rows.items():
-        learner.set_q(states[si], np.where(seen, vals, floor))
+        seeded.set_q(states[si], np.where(seen, vals, floor))
+    return seeded
