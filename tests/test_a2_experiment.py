@@ -9,7 +9,8 @@ import json
 import pytest
 
 from soda.experiments import commands, nav_commands
-from soda.experiments.a2_places import SCALES, first_to_90, must_show
+from soda.experiments.a2_places import CONDITION_A2, SCALES, first_to_90, must_show
+from soda.experiments.e6_common import CONDITION_COLOURS, CONDITION_LABELS
 
 KEYS = {
     "final_mean_steps",
@@ -28,6 +29,13 @@ def test_first_to_90_by_hand():
     assert first_to_90(s, 1) == 2
     assert first_to_90([True] * 3, 5) is None
     assert first_to_90([False] * 10, 2) is None
+
+
+def test_the_a2_curve_has_its_own_colour_and_label():
+    """Fig. 7.2 draws A2 beside A1: without an entry of its own, matplotlib's default blue
+    made the two curves look alike."""
+    assert CONDITION_A2 in CONDITION_COLOURS and CONDITION_A2 in CONDITION_LABELS
+    assert len(set(CONDITION_COLOURS.values())) == len(CONDITION_COLOURS)
 
 
 def test_must_show_rules():

@@ -66,8 +66,15 @@ CONDITION_LABELS = {
     "A1": "A1 (TF + HC)",
     "TF": "TF only (no HC)",
     "A1-oracle": "A1 with the sampling climber (oracle HC)",
+    "A2": "A2 (options over A1, Sec. 7.2.2)",
 }
-CONDITION_COLOURS = {"A0": "#c0392b", "A1": "#1f5fbf", "TF": "#27ae60", "A1-oracle": "#8e44ad"}
+CONDITION_COLOURS = {
+    "A0": "#c0392b",
+    "A1": "#1f5fbf",
+    "TF": "#27ae60",
+    "A1-oracle": "#8e44ad",
+    "A2": "#e67e22",
+}
 HC_STOP_LABELS = {"signed": "net progress (signed mean delta f)", "abs": "eq. 3.12 mean |delta f|"}
 """How the HC step of A1 stops (``HCParams.stop``); shown in the summary rows."""
 

@@ -75,9 +75,10 @@ saw them (``NavigationAgent.recorded_decisions``):
 Each table is set to the *certainty-equivalent* values of its samples (``_seed``): the ``Q``
 of the empirical semi-MDP, ``Q(s, a) = mean(rho + gamma^tau max_b Q(s', b))`` over the
 samples of ``(s, a)``, by value iteration to convergence; an action without samples in a
-seeded state is set below every one with samples by the leave penalty, so a seeded option
-starts by doing what the A1 agent did on its way to the option's target, and the A2 learner
-by the options that took it to the goal soonest. Rows without samples keep ``Q = 0``. Then
+seeded state, and every action of a state the records never met (the table's ``q_init``),
+is set below every recorded value by the leave penalty, so a seeded option starts by doing
+what the A1 agent did on its way to the option's target, the A2 learner by the options that
+took it to the goal soonest, and neither explores a new state as if it were the best. Then
 both learn on, as above, their epsilon clock going on from the A1 agent's (``nav.clock``):
 the seeded tables are an experienced agent's, and a novice's epsilon of 0.1 per A1 action
 made the seeded options cap out (measured on one T-Maze agent: 103 capped runs in 60
