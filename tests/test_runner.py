@@ -9,6 +9,8 @@ import textwrap
 import time
 from pathlib import Path
 
+import pytest
+
 SCRIPT = textwrap.dedent(
     """
     import os, sys, time
@@ -22,7 +24,8 @@ SCRIPT = textwrap.dedent(
             report(1)
 
     if __name__ == "__main__":
-        run_agents(work, [{"pidfile": p} for p in sys.argv[1:]], workers=2)
+        progress = (lambda k, n: None) if os.environ.get("PROGRESS") else None
+        run_agents(work, [{"pidfile": p} for p in sys.argv[1:]], workers=2, progress=progress)
     """
 )
 
@@ -35,17 +38,34 @@ def _alive(pid: int) -> bool:
     return state not in ("Z", "X")  # a zombie has exited (nobody reaped it yet)
 
 
-def test_pool_workers_exit_when_the_run_is_killed(tmp_path):
+def _children(pid: int) -> list[int]:
+    """Every live process whose parent is ``pid``."""
+    kids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (FileNotFoundError, ProcessLookupError):
+            continue
+        if int(fields[1]) == pid and fields[0] not in ("Z", "X"):
+            kids.append(int(stat.parent.name))
+    return kids
+
+
+@pytest.mark.parametrize("with_progress", [False, True])
+def test_pool_workers_exit_when_the_run_is_killed(tmp_path, with_progress):
+    """Every process the run started goes: its workers, and any helper of the pool (a
+    ``multiprocessing.Manager`` serving the progress queue once outlived a killed run)."""
     script = tmp_path / "run.py"
     script.write_text(SCRIPT)
     pidfiles = [tmp_path / "w0.pid", tmp_path / "w1.pid"]
-    proc = subprocess.Popen([sys.executable, str(script), *map(str, pidfiles)])
+    argv = [sys.executable, str(script), *map(str, pidfiles)]
+    proc = subprocess.Popen(argv, env=os.environ | {"PROGRESS": "1" if with_progress else ""})
     try:
         deadline = time.monotonic() + 120
         while not all(p.is_file() and p.read_text() for p in pidfiles):
             assert proc.poll() is None and time.monotonic() < deadline, "workers never started"
             time.sleep(0.1)
-        pids = [int(p.read_text()) for p in pidfiles]
+        pids = sorted(set(_children(proc.pid)) | {int(p.read_text()) for p in pidfiles})
         assert all(_alive(pid) for pid in pids)
     finally:
         proc.kill()  # SIGKILL: the run cannot clean up after itself

@@ -8,8 +8,9 @@ One run = ``soda.learn.explore.explore`` on a map, written to a folder::
     DIR/walk.png                the map with the walk's trail (coverage at a glance)
 
 Several runs (the thesis trained ten GNGs per map, Sec. 4.2-4.3) go to ``DIR/run-XX`` with
-seeds ``S .. S + runs - 1``, one process per run (``ProcessPoolExecutor``, spawn context:
-each worker loads the map itself and imports numba fresh, nothing is forked), plus
+seeds ``S .. S + runs - 1``, in parallel through the one runner (``runner.run_agents``:
+spawn-context worker processes, each loading the map itself; in this process with one
+worker), plus
 ``DIR/summary.json``: per-run unit counts and their ``mean`` (arithmetic), ``std`` (sample
 standard deviation, ddof = 1; 0 for a single run), ``sem`` (std / sqrt(runs)), ``min``, ``max``.
 
@@ -21,12 +22,8 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import multiprocessing
 import os
-import queue as queue_mod
-import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
@@ -34,6 +31,7 @@ from typing import Any
 import numpy as np
 
 import soda
+from soda.experiments.runner import run_agents
 from soda.learn.explore import DEFINITIONS, ExploreConfig, ExploreProgress, explore
 
 EXPLORE_FORMAT = "soda-explore"
@@ -148,20 +146,17 @@ def _config_dict(config: ExploreConfig) -> dict[str, Any]:
 # -- many runs in parallel ---------------------------------------------------------------
 
 
-def _worker(
-    index: int,
-    map_spec: str,
-    load_options: dict[str, Any],
-    config: ExploreConfig,
-    out_dir: str,
-    figure: bool,
-    progress_queue: Any,
-) -> dict[str, Any]:
-    def report(p: ExploreProgress) -> None:
-        if progress_queue is not None:
-            progress_queue.put((index, p))
-
-    return run_explore(map_spec, load_options, config, out_dir, report, figure)
+def _explore_task(task: dict[str, Any], report: Callable[[Any], None]) -> dict[str, Any]:
+    """One run of ``run_many`` (a ``runner.run_agents`` task): ``report`` gets its
+    ``ExploreProgress``."""
+    return run_explore(
+        task["map_spec"],
+        task["load_options"],
+        task["config"],
+        task["out_dir"],
+        report,
+        task["figure"],
+    )
 
 
 def run_many(
@@ -191,28 +186,17 @@ def run_many(
     width = max(2, len(str(runs - 1)))
     dirs = [out / f"run-{k:0{width}d}" for k in range(runs)]
     configs = [replace(config, seed=config.seed + k) for k in range(runs)]
-    ctx = multiprocessing.get_context("spawn")
-    summaries: list[dict[str, Any] | None] = [None] * runs
-    with ctx.Manager() as manager:
-        q = manager.Queue() if progress is not None else None
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            futures = {
-                pool.submit(
-                    _worker, k, map_spec, load_options, configs[k], str(dirs[k]), figure, q
-                ): k
-                for k in range(runs)
-            }
-            pending = set(futures)
-            while pending:
-                if q is not None:
-                    _drain(q, progress)
-                for f in [f for f in pending if f.done()]:
-                    pending.discard(f)
-                    summaries[futures[f]] = f.result()  # re-raises a worker's error
-                if pending and q is None:
-                    time.sleep(0.05)
-            if q is not None:
-                _drain(q, progress)
+    tasks = [
+        {
+            "map_spec": map_spec,
+            "load_options": load_options,
+            "config": configs[k],
+            "out_dir": str(dirs[k]),
+            "figure": figure,
+        }
+        for k in range(runs)
+    ]
+    summaries = run_agents(_explore_task, tasks, workers=workers, progress=progress)
     done = [s for s in summaries if s is not None]
     doc = {
         "format": SUMMARY_FORMAT,
@@ -245,15 +229,6 @@ def run_many(
     }
     (out / "summary.json").write_text(json.dumps(doc, indent=1) + "\n")
     return doc
-
-
-def _drain(q: Any, progress: ProgressFn) -> None:
-    while True:
-        try:
-            index, p = q.get(timeout=0.05)
-        except queue_mod.Empty:
-            return
-        progress(index, p)
 
 
 def _stats(values: list[float]) -> dict[str, Any]:

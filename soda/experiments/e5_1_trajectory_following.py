@@ -51,10 +51,10 @@ from soda.experiments.e5_common import (
     moving_average,
     pairwise_spread,
     provide_gng,
-    run_conditions,
     welch,
     write_json,
 )
+from soda.experiments.runner import run_agents
 from soda.learn.trajectory_following import TFParams
 
 RESULTS_FORMAT = "soda-e5.1-tf"
@@ -259,7 +259,7 @@ def run_tf_experiment(
     if progress is not None:
         progress.start(sum(t["runs"] for t in tasks))
     cb: ProgressFn | None = None if progress is None else (lambda k, n: progress.advance(n))
-    raw = run_conditions(run_condition, tasks, workers, cb)
+    raw = run_agents(run_condition, tasks, workers=workers, progress=cb)
     results = analyse(config, tasks, raw)
     results.update(
         {

@@ -66,10 +66,10 @@ from soda.experiments.e5_common import (
     mean_sd_sem,
     moving_average,
     provide_gng,
-    run_conditions,
     welch,
     write_json,
 )
+from soda.experiments.runner import run_agents
 from soda.learn.hill_climbing import HCParams
 
 RESULTS_FORMAT = "soda-e5.2-hc"
@@ -468,7 +468,7 @@ def run_hc_experiment(
     if progress is not None:
         progress.start(sum(len(t["starts"]) for t in tasks))
     cb: ProgressFn | None = None if progress is None else (lambda k, n: progress.advance(n))
-    raw = run_conditions(run_condition, tasks, workers, cb)
+    raw = run_agents(run_condition, tasks, workers=workers, progress=cb)
     results = analyse(config, chosen, tasks, raw)
     results.update(
         {

@@ -5,8 +5,9 @@
   (``--gng PATH``) or trained here from the experiment's seed and cached in the output folder
   (``DIR/gng.npz`` + ``DIR/gng.json``), so an experiment is reproducible from nothing. The
   options learn on a *frozen* feature set (Sec. 5.1-5.2).
-- **Conditions in parallel** (plumbing): independent conditions (a start x a method, a feature
-  x a method) run in one process or in a spawn-context ``ProcessPoolExecutor``. Every
+- **Conditions in parallel**: independent conditions (a start x a method, a feature x a
+  method) run through the one runner (``runner.run_agents``), in this process or in
+  spawn-context worker processes. Every
   condition seeds its world and learner from ``condition_seed(seed, *key)`` alone and results
   are gathered in condition order, so the numbers do not depend on the number of workers.
 - **Statistics**, one formula each (the experiments copy them into ``results.json``):
@@ -28,11 +29,8 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import multiprocessing
-import queue as queue_mod
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -259,66 +257,6 @@ def _gng_facts(gng: Any, npz: Path) -> dict[str, Any]:
         "sigma_m": float(gng.mean_edge_length),
         "sha1": _sha1(npz),
     }
-
-
-# --------------------------------------------------------------------------------------------
-# Conditions in parallel (plumbing)
-# --------------------------------------------------------------------------------------------
-
-
-def _in_worker(fn: Callable[..., Any], index: int, task: dict[str, Any], q: Any) -> Any:
-    def report(n: int) -> None:
-        if q is not None:
-            q.put((index, n))
-
-    return fn(task, report)
-
-
-def run_conditions(
-    fn: Callable[[dict[str, Any], Callable[[int], None]], Any],
-    tasks: list[dict[str, Any]],
-    workers: int = 1,
-    progress: ProgressFn | None = None,
-) -> list[Any]:
-    """``[fn(task, report) for task in tasks]``, in ``workers`` processes (spawn) if > 1.
-
-    ``fn`` is a module-level function (it is pickled) and calls ``report(n)`` after ``n``
-    more units of work; ``progress(index, n)`` receives them in this process.
-    """
-    if workers < 1:
-        raise ValueError(f"workers must be >= 1, got {workers}")
-    if workers == 1 or len(tasks) <= 1:
-        out = []
-        for k, task in enumerate(tasks):
-            out.append(fn(task, (lambda n, k=k: progress(k, n)) if progress else (lambda n: None)))
-        return out
-    ctx = multiprocessing.get_context("spawn")
-    results: list[Any] = [None] * len(tasks)
-    with ctx.Manager() as manager:
-        q = manager.Queue() if progress is not None else None
-        with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx) as pool:
-            futures = {pool.submit(_in_worker, fn, k, t, q): k for k, t in enumerate(tasks)}
-            pending = set(futures)
-            while pending:
-                if q is not None:
-                    _drain(q, progress)
-                else:
-                    time.sleep(0.05)
-                for f in [f for f in pending if f.done()]:
-                    pending.discard(f)
-                    results[futures[f]] = f.result()  # re-raises a worker's error
-            if q is not None:
-                _drain(q, progress)
-    return results
-
-
-def _drain(q: Any, progress: ProgressFn) -> None:
-    while True:
-        try:
-            k, n = q.get(timeout=0.05)
-        except queue_mod.Empty:
-            return
-        progress(k, n)
 
 
 def write_json(path: Path, doc: dict[str, Any]) -> Path:

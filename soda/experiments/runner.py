@@ -43,9 +43,10 @@ import numpy as np
 BACKENDS = ("local", "ray")
 
 TaskFn = Callable[[dict[str, Any], Callable[[int], None]], Any]
-"""``fn(task, report) -> result``; ``report(n)``: n more units of work are done."""
-ProgressFn = Callable[[int, int], None]
-"""``progress(task index, units just finished)``, called in the calling process."""
+"""``fn(task, report) -> result``; ``report(n)``: n more units of work are done (any
+picklable value is passed on as it is: ``e4_features`` reports its ``ExploreProgress``)."""
+ProgressFn = Callable[[int, Any], None]
+"""``progress(task index, what the task reported)``, called in the calling process."""
 
 CONDITION_CODES = {"A0": 0, "A1": 1, "TF": 2, "A1-oracle": 1}
 """Seed codes; the oracle A1 shares A1's seeds (a paired comparison: same noise, same draws)."""
@@ -102,8 +103,18 @@ def _reporter(progress: ProgressFn | None, k: int) -> Callable[[int], None]:
     return lambda n: progress(k, n)
 
 
-def _in_worker(fn: TaskFn, index: int, task: dict[str, Any], q: Any) -> Any:
+_progress_queue: Any = None
+"""In a pool worker: the run's progress queue (``_init_worker``), or None."""
+
+
+def _init_worker(q: Any) -> None:
+    global _progress_queue
+    _progress_queue = q
+
+
+def _in_worker(fn: TaskFn, index: int, task: dict[str, Any]) -> Any:
     parent = os.getppid()
+    q = _progress_queue
 
     def report(n: int) -> None:
         if os.getppid() != parent:  # the run was killed: an orphan must not go on computing
@@ -121,28 +132,35 @@ def _run_pool(
     workers: int,
     progress: ProgressFn | None,
 ) -> list[Any]:
+    # The progress queue reaches the workers when they start (``initargs``), not through a
+    # ``Manager``: a manager is a server process of its own, which outlived a killed run.
     ctx = multiprocessing.get_context("spawn")
     results: list[Any] = [None] * len(tasks)
-    with ctx.Manager() as manager:
-        q = manager.Queue() if progress is not None else None
-        with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx) as pool:
-            futures = {pool.submit(_in_worker, fn, k, tasks[k], q): k for k in order}
-            pending = set(futures)
-            try:
-                while pending:
-                    if q is not None:
-                        _drain(q, progress)  # type: ignore[arg-type]
-                    else:
-                        time.sleep(0.05)
-                    for f in [f for f in pending if f.done()]:
-                        pending.discard(f)
-                        results[futures[f]] = f.result()  # re-raises a worker's error
-            except BaseException:
-                for f in pending:
-                    f.cancel()
-                raise
-            if q is not None:
-                _drain(q, progress)  # type: ignore[arg-type]
+    q = ctx.Queue() if progress is not None else None
+    with ProcessPoolExecutor(
+        max_workers=min(workers, len(tasks)),
+        mp_context=ctx,
+        initializer=_init_worker,
+        initargs=(q,),
+    ) as pool:
+        futures = {pool.submit(_in_worker, fn, k, tasks[k]): k for k in order}
+        pending = set(futures)
+        try:
+            while pending:
+                if q is not None:
+                    _drain(q, progress)  # type: ignore[arg-type]
+                else:
+                    time.sleep(0.05)
+                for f in [f for f in pending if f.done()]:
+                    pending.discard(f)
+                    results[futures[f]] = f.result()  # re-raises a worker's error
+        except BaseException:
+            for f in pending:
+                f.cancel()
+            raise
+    if q is not None:
+        _drain(q, progress)  # type: ignore[arg-type]
+        q.close()
     return results
 
 
