@@ -60,12 +60,13 @@ def test_a2_joins_the_experiment_parser():
     assert set(SCALES) == {"tmaze", "aces4"}
     assert all({"quick", "full"} <= set(v) for v in SCALES.values())
     flags = ["--scale", "full", "--phase1-episodes", "300", "--episodes", "1200", "--gngs", "1"]
-    flags += ["--path-options", "direction", "--bootstrap"]
+    flags += ["--path-options", "direction", "--bootstrap", "--record-successes"]
     args = parser.parse_args(["experiment", "a2", "--map", "aces4", "--out", "x", *flags])
     cfg = nav_commands.a2_config(args)
     full = SCALES["aces4"]["full"]
     assert (cfg.phase1.episodes, cfg.episodes, cfg.phase1.gngs) == (300, 1200, 1)
     assert cfg.a2.path_options == "direction" and cfg.a2.bootstrap
+    assert cfg.phase1.record_successes and not full.phase1.record_successes
     assert (cfg.phase1.agents, cfg.phase1.max_steps) == (full.phase1.agents, full.phase1.max_steps)
 
 

@@ -294,6 +294,39 @@ def test_a_finished_agent_extended_equals_a_longer_run(tmp_path, gng_file, condi
         run_agent_task({**short, "episodes": 4}, lambda n: None)
 
 
+def test_record_successes_keeps_every_successful_trace_and_changes_nothing_else(tmp_path, gng_file):
+    """``record_successes`` (``soda experiment a2 --record-successes``): the log is the
+    unrecorded run's, and the traces are the last ``record_last`` episodes' plus every
+    successful one's; a run saved without it is not taken for one with it."""
+    near = {"goal": [1.6, 5.0], "max_steps": 400}  # 0.7 m ahead of top_left: often reached
+    plain = run_agent_task(
+        _task(tmp_path / "a", gng_file, "A1", 8, 4, "agent") | near, lambda n: None
+    )
+    task = _task(tmp_path / "b", gng_file, "A1", 8, 4, "agent") | near
+    rec = run_agent_task(task | {"record_successes": True}, lambda n: None)
+    assert rec["log"] == plain["log"]
+    ok = [e for e, s in enumerate(rec["log"]["success"]) if s]
+    assert set(ok) - {7}, "the test needs a successful episode before the last"
+    assert sorted(map(int, rec["traces"])) == sorted(set(ok) | {7})
+    assert sorted(map(int, plain["traces"])) == [7]
+    for e in ok:
+        assert rec["traces"][str(e)]["decision_steps"] == plain_trace_steps(
+            tmp_path, gng_file, near, e
+        )
+    # the plain run's saved result is not read back for a run that asks for the successes
+    again = run_agent_task(
+        _task(tmp_path / "a", gng_file, "A1", 8, 4, "agent") | near | {"record_successes": True},
+        lambda n: None,
+    )
+    assert sorted(map(int, again["traces"])) == sorted(set(ok) | {7})
+
+
+def plain_trace_steps(tmp: Path, gng_file: Path, near: dict, e: int) -> list[int]:
+    """The decision steps of episode ``e`` of the same agent, recorded as its last one."""
+    t = _task(tmp / f"upto{e}", gng_file, "A1", e + 1, 100, "agent") | near
+    return run_agent_task(t, lambda n: None)["traces"][str(e)]["decision_steps"]
+
+
 def test_ray_backend_smoke(tmp_path, gng_file):
     pytest.importorskip("ray", reason="Ray is an optional extra (pip install '.[ray]')")
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")

@@ -6,7 +6,8 @@ navigation set-up):
 
 1. **A1 phase** (``phase1``, the E6 runner ``e6_common.run_navigation_experiment``): per GNG,
    ``agents`` A1 agents learn the route for ``phase1.episodes`` episodes with Sec. 6.1's
-   protocol; their last ``phase1.record_last`` episodes are recorded.
+   protocol; their last ``phase1.record_last`` episodes are recorded (with
+   ``--record-successes``, every successful one too).
 2. **Abstraction** (``soda.learn.places``): per GNG, from the recorded *successful*
    episodes of all its A1 agents (one feature set, so one set of distinctive states):
    the k-means split, the gateways, path segments and places. A GNG whose agents recorded
@@ -274,7 +275,10 @@ def _a2_signature(task: dict[str, Any]) -> dict[str, Any]:
         "log_lengths",
         "moving_lengths",
     )
-    return rounded({k: task[k] for k in keys})
+    sig = {k: task[k] for k in keys}
+    if task.get("record_successes"):  # the abstraction was built from more traces
+        sig["record_successes"] = True
+    return rounded(sig)
 
 
 def run_a2_task(task: dict[str, Any], report: Callable[[int], None]) -> dict[str, Any]:

@@ -134,6 +134,10 @@ class NavExperimentConfig:
     """The last this-many episodes of every A1/TF agent are recorded (poses, decisions)."""
     record_last_a0: int = 1
     """The same for A0 agents (their episodes are long)."""
+    record_successes: bool = False
+    """Also keep the trace of every successful episode of an A1/TF agent (``soda experiment
+    a2 --record-successes``: an abstraction built early has few successful episodes, and
+    the last ``record_last`` may hold none)."""
     smooth: int = 10
     """Window of the learning curves' moving average, episodes (display)."""
     final_window: int = 50
@@ -227,6 +231,7 @@ def _task_signature(task: dict[str, Any]) -> dict[str, Any]:
     agents not on HC's. The number of episodes is not part of it: a finished agent asked
     for more episodes continues from where it ended (episode ``e`` of a run does not depend
     on how many follow it), so a reduced-scale run can be resumed to full scale.
+    ``record_successes`` is, when on: a run saved without it holds too few traces.
     """
     keys = ("map", "start", "goal", "max_steps", "condition", "seed", "gng_sha1")
     sig: dict[str, Any] = {k: task[k] for k in keys}
@@ -235,6 +240,8 @@ def _task_signature(task: dict[str, Any]) -> dict[str, Any]:
         sig["tf"] = asdict(TFParams(**task["tf"]))
     if task["condition"] in (CONDITION_A1, CONDITION_A1_ORACLE):
         sig["hc"] = asdict(HCParams(**task["hc"]))
+    if task.get("record_successes"):  # a run saved without them lacks their traces
+        sig["record_successes"] = True
     return rounded(sig)
 
 
@@ -313,20 +320,26 @@ def run_agent_task(task: dict[str, Any], report: Callable[[int], None]) -> dict[
             wall_before = float(extra["wall_s"])
             report(len(log))
     record = set(range(n - int(task["record_last"]), n))
+    successes = bool(task.get("record_successes", False))
+
+    def kept(e: int) -> bool:
+        return e in record or (successes and log.success[e])
+
     every = int(task["checkpoint_every"])
     t0 = time.perf_counter()
     for e in range(len(log), n):
-        ep = agent.run_episode(record=e in record)
+        ep = agent.run_episode(record=successes or e in record)
         log.append(ep)
-        if ep.trace is not None:
+        if ep.trace is not None and kept(e):
             traces[e] = ep.trace
         report(1)
         if (e + 1) % every == 0 and e + 1 < n:
             wall = wall_before + time.perf_counter() - t0
             agent.save(ckpt, extra={"run.json": _run_doc(sig, log, traces, wall)})
     wall = wall_before + time.perf_counter() - t0
-    # Only the last record_last episodes of *this* length are kept, as in an unbroken run.
-    traces = {k: v for k, v in traces.items() if k in record}
+    # Only the last record_last episodes of *this* length are kept, as in an unbroken run
+    # (and, with record_successes, every successful one).
+    traces = {k: v for k, v in traces.items() if kept(k)}
     agent.save(folder / "final")
     counts = agent.transition_counts()
     result = {
@@ -412,6 +425,7 @@ def agent_tasks(
                             "gng_sha1": gng["sha1"],
                             "episodes": cfg.episodes,
                             "record_last": min(last, cfg.episodes),
+                            "record_successes": cfg.record_successes and cond != CONDITION_A0,
                             "checkpoint_every": cfg.checkpoint_every,
                             "nav": asdict(cfg.nav),
                             "tf": asdict(cfg.tf),

@@ -165,6 +165,12 @@ def _add_options(p: argparse.ArgumentParser) -> None:
         "nothing",
     )
     add(
+        "--record-successes",
+        action="store_true",
+        help="a2: phase 1 also records every successful A1 episode, and the abstraction is "
+        "built from all of them (not only from those among the last recorded ones)",
+    )
+    add(
         "--phase1-episodes",
         type=positive_int,
         default=None,
@@ -308,6 +314,8 @@ def a2_config(args: argparse.Namespace) -> Any:
         p1 = replace(p1, routes=tuple(args.routes[:1]))
     if getattr(args, "phase1_episodes", None):
         p1 = replace(p1, episodes=args.phase1_episodes)
+    if getattr(args, "record_successes", False):
+        p1 = replace(p1, record_successes=True)
     cfg = replace(cfg, phase1=p1)
     if getattr(args, "episodes", None):
         cfg = replace(cfg, episodes=args.episodes)
