@@ -7,8 +7,9 @@ the places, path segments and gateways from ``greedy_episodes`` greedy episodes 
 agent (``soda.learn.places.policy_traces``, ``build_abstraction``), keeps those traces in
 ``a2_traces.json`` (a resumed run rebuilds the same abstraction from them), and an
 ``A2Agent`` over the A1 agent learns the task for ``episodes`` episodes (with ``bootstrap``,
-its options and learner first seeded from those traces: ``A2Agent.bootstrap``), one primitive step
-at a time through the ``StepDriver`` (pause, step and speed work as for navigate runs).
+its options and learner first seeded from those traces: ``A2Agent.bootstrap``), one
+primitive step at a time through the ``StepDriver`` (pause, step and speed work as for
+navigate runs).
 
 Checkpoints hold the state at the end of the last finished episode: the agent is saved to
 ``a2_last/`` at every episode end (``A2Agent.save``: the A1 agent, whose options go on

@@ -386,9 +386,7 @@ class A2Agent:
                     if not self.in_initiation(o, d.state[-1]):
                         continue
                     s2 = d.next_state
-                    status = self._status(
-                        o, d.reached, s2 is None and not d.reached, -1 if s2 is None else s2[-1], 1
-                    )
+                    status = self._recorded_status(o, d, 1)
                     if status == BUDGET or (status == GOAL and not o.to_goal):
                         continue  # cut: no backup, as when running
                     rho, discount = smdp_return(d.rewards, gamma)
@@ -446,12 +444,17 @@ class A2Agent:
                 q = learner.q(d.state)
                 if q[d.action] < q.max():
                     return j, None
-            s2 = d.next_state
-            cut = s2 is None and not d.reached
-            status = self._status(o, d.reached, cut, -1 if s2 is None else s2[-1], j - k + 1)
+            status = self._recorded_status(o, d, j - k + 1)
             if status is not None:
                 return j, status
         raise AssertionError("a recorded episode ends in a decision without a next state")
+
+    def _recorded_status(self, o: A2Option, d: RecordedDecision, n: int) -> str | None:
+        """``_status`` of option ``o`` after recorded decision ``d``, its ``n``-th A1 action
+        (the last decision, without a next state, was cut by the goal or the time-out)."""
+        s2 = d.next_state
+        cut = s2 is None and not d.reached
+        return self._status(o, d.reached, cut, END if s2 is None else s2[-1], n)
 
     # -- episodes ---------------------------------------------------------------------
 
