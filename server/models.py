@@ -447,6 +447,13 @@ class A2RunParams(_Strict):
         "places were built from (soda.learn.a2.A2Agent.bootstrap), instead of learning from "
         "nothing.",
     )
+    nodes: Literal["winner", "state"] = Field(
+        "winner",
+        description="What names a distinctive state in the places, paths and gateways: "
+        "'winner', its GNG unit (the thesis's dstate); 'state', the navigation state without "
+        "its stall bit (compass and, on ACES, the position bin, with the winner), so one unit "
+        "seen facing two ways, or in two bins, is two states (soda.learn.places, 'Nodes').",
+    )
     chunk: int = Field(
         10_000,
         ge=1,

@@ -326,3 +326,29 @@ def test_bootstrap_leaves_out_what_a_running_option_would_not_do(setup):
     assert agent.option_learners[agent.options[3]].n_states() == 0
     assert agent.option_learners[agent.options[1]].q(s[2])[1] == -11.0  # reached: kept
     assert agent.learner.n_states() == 0
+
+
+def test_state_nodes_cover_every_state_and_drive_the_options(setup):
+    """Nodes named by the navigation state (``build_abstraction(coding=...)``): every
+    (compass, unit) has an element and options; a hand trace all at compass 0 seeds the
+    same values as with winner nodes; an episode's every decision is an option available
+    in the node it was taken in (read off the trace's pose there)."""
+    from soda.learn.places import decision_node
+
+    grid, percept, task, u, tr = setup
+    nav = NavigationAgent(grid, task, percept, "A1", 2)
+    ab = build_abstraction([tr], coding=nav.coding)
+    agent = A2Agent(nav, ab, 2, A2Params(bootstrap=True))
+    nodes = ab.all_nodes(percept.ids.tolist())
+    assert len(nodes) == 8 * len(percept.ids) == len(agent._available)
+    assert all(ab.element_of[v][0] in (PLACE, PATH) and agent.available(v) for v in nodes)
+    assert [o.name for o in agent.available((0, u[2]))] == [f"place 1 -> gateway {u[4]} E"]
+    assert agent.option_of((0, 0, u[2]), 0) is agent.available((0, u[2]))[0]
+    by_winner, _ = fresh(setup, seed=2, bootstrap=True)
+    assert agent.bootstrap([tr]) == by_winner.bootstrap([tr])
+    s = (0, 0, u[2])
+    assert list(agent.learner.q(s)) == list(by_winner.learner.q(s))
+    ep = agent.run_episode(record=True)
+    assert ep.decisions >= 1
+    for k, o in enumerate(ep.trace.decision_actions.tolist()):
+        assert agent.options[o] in agent.available(decision_node(ep.trace, k, nav.coding))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+from dataclasses import replace
 
 import pytest
 
@@ -61,12 +62,16 @@ def test_a2_joins_the_experiment_parser():
     assert all({"quick", "full"} <= set(v) for v in SCALES.values())
     flags = ["--scale", "full", "--phase1-episodes", "300", "--episodes", "1200", "--gngs", "1"]
     flags += ["--path-options", "direction", "--bootstrap", "--record-successes"]
+    flags += ["--nodes", "state"]
     args = parser.parse_args(["experiment", "a2", "--map", "aces4", "--out", "x", *flags])
     cfg = nav_commands.a2_config(args)
     full = SCALES["aces4"]["full"]
     assert (cfg.phase1.episodes, cfg.episodes, cfg.phase1.gngs) == (300, 1200, 1)
     assert cfg.a2.path_options == "direction" and cfg.a2.bootstrap
     assert cfg.phase1.record_successes and not full.phase1.record_successes
+    assert cfg.nodes == "state" and full.nodes == "winner"
+    with pytest.raises(ValueError, match="nodes must be one of"):
+        replace(full, nodes="unit")
     assert (cfg.phase1.agents, cfg.phase1.max_steps) == (full.phase1.agents, full.phase1.max_steps)
 
 
@@ -107,6 +112,14 @@ def test_tiny_a2_command_writes_results_and_reads_back(tmp_path, capsys):
         seeded = json.loads(f.read_text())["bootstrap"]
         assert set(seeded) == {"option_samples", "executions"}
         assert seeded["option_samples"] > 0
+    # --nodes state: the same A1 rows; the abstraction's nodes are (compass, winner)
+    assert nav_commands.main([*argv, "--bootstrap", "--nodes", "state"]) == 0
+    st = json.loads((out / "results.json").read_text())
+    assert {r["condition"]: r for r in st["summary"]}["A1"] == rows["A1"]
+    ab = st["abstraction"][0]
+    assert ab["nodes"] == "state" and ab["gateways"]
+    for g in ab["gateways"]:
+        assert len(g["node"]) == 2 and g["node"][1] == g["winner"] and 0 <= g["node"][0] < 8
 
 
 def _route_trace(points, winners, actions):

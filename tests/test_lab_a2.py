@@ -15,7 +15,7 @@ from test_lab_kinds import _artifacts, create, ended, live_lab, wait_for
 
 from soda.learn.a2 import A2Agent, A2Params
 from soda.learn.gng import HomeostaticGNG
-from soda.learn.navigation import EpisodeTrace, NavigationAgent
+from soda.learn.navigation import EpisodeTrace, NavigationAgent, StateCoding
 from soda.learn.options import Percept
 from soda.learn.places import build_abstraction, policy_traces
 from soda.sim.mapio import load_map
@@ -114,6 +114,45 @@ def test_an_a2_run_on_moving_lengths_and_its_places_use_that_split(lab, a1_run):
         "body",
         "params",
         "lengths",
+    ]
+
+
+def test_an_a2_run_on_state_nodes_names_gateways_by_heading(lab, a1_run):
+    """``nodes: "state"``: the run's distinctive states are (compass, winner), as the
+    library's ``build_abstraction(coding=...)`` builds them from its kept traces; the demo's
+    overlay and policy use them, and another name is refused."""
+    params = {"a1_run": a1_run, "episodes": 1, "nodes": "state", "figures": False}
+    rid = create(lab, kind="a2", map="tmaze", seed=8, params=params)
+    assert wait_for(lab, rid, ended, timeout=180)["status"] == "finished"
+    run = lab.data / "runs" / rid
+    doc = json.loads((run / "a2_traces.json").read_text())
+    grid = load_map("tmaze")
+    coding = StateCoding.of(a1_task(grid, lab.data / "runs" / a1_run)[0], grid)
+    traces = [EpisodeTrace.from_json(t) for t in doc["traces"]]
+    want = json.loads(
+        json.dumps(build_abstraction(traces, doc["success"], coding=coding).summary())
+    )
+    kept = json.loads((run / "places.json").read_text())
+    assert kept["nodes"] == "state" and kept["gateways"] == want["gateways"]
+    summary = json.loads((run / "a2.json").read_text())
+    assert summary["nodes"] == "state"
+    assert summary["gateways"] == [g["node"] for g in want["gateways"]]
+    shown = lab.get(f"/api/runs/{rid}/demo/places").json()
+    assert shown["nodes"] == "state" and shown["gateways"]
+    for g in shown["gateways"]:
+        assert len(g["node"]) == 2 and g["node"][1] == g["winner"] and " " in g["name"]
+    sess = lab.post(f"/api/runs/{rid}/demo/policy/reset", json={}).json()
+    step = lab.post(f"/api/runs/{rid}/demo/policy/step", json={"session": sess["session"]})
+    assert step.status_code == 200, step.text
+    target = step.json()["a2"]["target"]
+    assert target == "goal" or isinstance(target, (int, list))
+    bad = lab.post(
+        "/api/runs", json={"kind": "a2", "map": "tmaze", "params": {**params, "nodes": "unit"}}
+    )
+    assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == [
+        "body",
+        "params",
+        "nodes",
     ]
 
 

@@ -5,15 +5,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from soda.learn.navigation import EpisodeTrace
+from soda.learn.navigation import EpisodeTrace, StateCoding
 from soda.learn.places import (
     END,
     PATH,
     PLACE,
+    Abstraction,
     action_instances,
     build_abstraction,
+    decision_node,
     find_runs,
     kmeans_split,
+    node_name,
+    winner_of,
 )
 
 
@@ -42,7 +46,7 @@ LENGTHS = [100, 90, 5, 6, 110, 95]
 def test_action_instances_lengths_and_ends():
     inst = action_instances([make_trace(WINNERS, ACTIONS, LENGTHS)])
     assert [a.length for a in inst] == LENGTHS
-    assert [a.end_winner for a in inst] == [11, 12, 20, 21, 30, END]
+    assert [a.end_node for a in inst] == [11, 12, 20, 21, 30, END]
     assert inst[-1].cut and not inst[0].cut
     assert inst[1].start_pose[0] == pytest.approx(1.0)
     assert inst[-1].end_pose[0] == pytest.approx(sum(LENGTHS) / 100.0)
@@ -118,6 +122,58 @@ def test_assign_units_nearest_prototype():
     fresh = build_abstraction([make_trace(WINNERS, ACTIONS, LENGTHS)])
     with pytest.raises(ValueError, match="no unit"):
         fresh.assign_units(W[:2], [500, 501])
+
+
+def with_headings(trace, headings):
+    """``trace`` with the heading of every step of decision k set to ``headings[k]``."""
+    poses = trace.poses.copy()
+    bounds = [*trace.decision_steps.tolist(), len(poses)]
+    for k, th in enumerate(headings):
+        poses[bounds[k] : bounds[k + 1], 2] = th
+    return EpisodeTrace(
+        poses, trace.decision_steps, trace.decision_winners, trace.decision_actions, trace.hc_steps
+    )
+
+
+def test_state_nodes_tell_a_unit_apart_by_heading():
+    """Unit 11 is a path interior heading east (compass 0) and a place state heading west
+    (compass 4): winner nodes put it in one element (a tie goes to the place, so the path
+    loses it), state nodes in both."""
+    east = with_headings(make_trace(WINNERS, ACTIONS, LENGTHS), [0.0] * 6)
+    west = with_headings(make_trace([40, 11, 41], [1, 1, 0], [4, 5, 100]), [np.pi] * 3)
+    coding = StateCoding(0.0, 0.0, None)
+    inst = action_instances([east], coding=coding)
+    assert [a.start_node for a in inst] == [(0, w) for w in WINNERS]
+    assert [a.end_node for a in inst][-2:] == [(0, 30), END]
+    assert decision_node(west, 1, coding) == (4, 11) and decision_node(west, 1, None) == 11
+    by_winner = build_abstraction([east, west])
+    assert by_winner.element_of[11][0] == PLACE and 11 not in by_winner.paths[0].states
+    ab = build_abstraction([east, west], coding=coding)
+    assert ab.nodes == "state" and ab.node((1, 4, 11)) == (4, 11)
+    assert ab.element_of[(0, 11)] == (PATH, 0) and (0, 11) in ab.paths[0].states
+    assert ab.element_of[(4, 11)][0] == PLACE
+    assert ab.element_of[(4, 11)] == ab.element_of[(4, 40)]  # joined by a short action
+    assert ab.gateways[0] == (0, 10) and winner_of(ab.gateways[0]) == 10
+    assert node_name((4, 11)) == "11 W" and node_name((2, 3, 1, 11)) == "11 N (3, 1)"
+    doc = ab.summary()
+    assert doc["nodes"] == "state" and doc["gateways"][0]["node"] == [0, 10]
+    assert doc["gateways"][0]["winner"] == 10 and doc["paths"][0]["start"] == [0, 10]
+
+
+def test_assign_state_nodes_bin_then_compass_then_prototype():
+    """An unseen (compass, x-bin, y-bin, unit) takes the element of the seen node nearest in
+    bin, then compass, then prototype (module docstring), so the heading beats the scan."""
+    coding = StateCoding(0.0, 0.0, 10.0, 2, 1)
+    seen = {(0, 0, 0, 1): (PLACE, 0), (2, 0, 0, 2): (PATH, 0), (2, 1, 0, 1): (PLACE, 1)}
+    ab = Abstraction(None, [], [], (), [], [], dict(seen), coding=coding)  # type: ignore[arg-type]
+    W = np.array([[0.0], [5.0], [0.2]])  # units 1, 2, 3: 3's scan is nearly 1's
+    ab.assign_units(W, [1, 2, 3])
+    assert len(ab.element_of) == 8 * 2 * 1 * 3
+    assert ab.element_of[(2, 0, 0, 1)] == (PATH, 0)  # same bin, same compass: unit 2's
+    assert ab.element_of[(1, 0, 0, 3)] == (PLACE, 0)  # compass 1: 0 and 2 tie, 1 nearest
+    assert ab.element_of[(2, 1, 0, 3)] == (PLACE, 1)  # bin 1 first
+    assert ab.element_of[(6, 1, 0, 2)] == (PLACE, 1)  # the only node in bin 1
+    assert all(ab.element_of[k] == v for k, v in seen.items())
 
 
 def test_no_traces_is_an_error():

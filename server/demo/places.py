@@ -24,7 +24,7 @@ from soda_lab.demo.runs import DemoError, DemoLab, RunDemo
 from soda_lab.models import Pose
 
 from soda.learn.navigation import EpisodeTrace
-from soda.learn.places import END, Abstraction, build_abstraction, policy_traces
+from soda.learn.places import END, Abstraction, build_abstraction, node_json, policy_traces
 
 GREEDY_EPISODES = 5
 """Greedy episodes of the learned policy the abstraction is built from."""
@@ -76,11 +76,15 @@ def _answer(
         gateways.append(
             {
                 "winner": g["winner"],
+                "node": g["node"],
+                "name": g["name"],
                 "pose": None if p is None else Pose.of(p),
                 "begins": g["begins"],
                 "ends": g["ends"],
             }
         )
+    # poses from the abstraction's own nodes (the summary's are JSON: lists, not tuples)
+    path_poses = [rows([*p.states] + ([] if p.end == END else [p.end])) for p in ab.paths]
     return {
         "run_id": d.run_id,
         "episodes": episodes,
@@ -94,15 +98,21 @@ def _answer(
                 "start": p["start"],
                 "end": "goal" if p["end"] == END else p["end"],
                 "action": p["action"],
-                "poses": rows(p["states"] + ([] if p["end"] == END else [p["end"]])),
+                "poses": path_poses[k],
                 "traversals": p["traversals"],
             }
-            for p in summary["paths"]
+            for k, p in enumerate(summary["paths"])
         ],
         "places": [
-            {"id": q["id"], "states": q["states"], "poses": rows(q["states"]), "exits": q["exits"]}
-            for q in summary["places"]
+            {
+                "id": q.id,
+                "states": [node_json(v) for v in q.states],
+                "poses": rows(q.states),
+                "exits": [node_json(v) for v in q.exits],
+            }
+            for q in ab.places
         ],
+        "nodes": ab.nodes,
         "definition": f"built from {episodes} greedy episodes of the A1 policy "
         "(soda.learn.places, Sec. 7.2.2): A1 actions split long/short by k-means on their "
         f"{'moving steps (stall bit off)' if ab.lengths == 'moving' else 'primitive-step length'}; a gateway begins or ends a run of long actions with one "

@@ -28,7 +28,7 @@ from soda_lab.runs.a2 import a1_task
 from soda.learn.a2 import A2Agent
 from soda.learn.navigation import NavigationAgent
 from soda.learn.options import CAUSE_WINNER_CHANGED
-from soda.learn.places import END
+from soda.learn.places import END, node_json
 from soda.sim.motor import A0_NAMES
 
 
@@ -168,7 +168,7 @@ def _a2_decision(sess: dict[str, Any]) -> dict[str, Any]:
         "option": o.name,
         "a2": {
             "kind": o.kind,
-            "target": "goal" if o.target == END else o.target,
+            "target": "goal" if o.target == END else node_json(o.target),
             "a1_actions": out.a1_actions,
             "status": out.status,
         },

@@ -85,7 +85,7 @@ class RunDemo:
     def a2_abstraction(self) -> tuple[Abstraction, list[EpisodeTrace], list[bool]]:
         """An a2 run's places, paths and gateways, its traces and their success flags: what
         the run learned over (``soda_lab.runs.a2.kept_abstraction``, its own split)."""
-        return kept_abstraction(self.run_dir, self.config.get("lengths", "steps"))
+        return kept_abstraction(self.run_dir, self.config, self.grid, self.task())
 
     def saved_agent(self, condition: str) -> tuple[NavigationAgent, NavTask]:
         """The navigate run's saved agent (``condition`` A1, TF or A0) and its task; a 409

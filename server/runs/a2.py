@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import json
 import shutil
-from collections.abc import Generator
+from collections.abc import Generator, Mapping
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -35,9 +35,14 @@ from soda_lab.runs.options import GNGPhaseRun as _GNGPhaseRun
 from soda_lab.runs.options import gng_run_problem as _gng_run_problem
 
 from soda.learn.a2 import A2Agent, A2Params
-from soda.learn.navigation import EPISODE_DEFINITIONS, EpisodeTrace, NavigationAgent
+from soda.learn.navigation import (
+    EPISODE_DEFINITIONS,
+    EpisodeTrace,
+    NavigationAgent,
+    StateCoding,
+)
 from soda.learn.options import Percept
-from soda.learn.places import Abstraction, build_abstraction, policy_traces
+from soda.learn.places import Abstraction, build_abstraction, node_json, policy_traces
 from soda.sim.env import NavTask, resolve_task
 from soda.sim.grid import OccupancyGrid
 
@@ -47,16 +52,19 @@ TRACES_FILE = "a2_traces.json"
 
 
 def kept_abstraction(
-    run_dir: Path, lengths: str
+    run_dir: Path, config: Mapping[str, Any], grid: OccupancyGrid, task: NavTask
 ) -> tuple[Abstraction, list[EpisodeTrace], list[bool]]:
     """The places, paths and gateways an a2 run learned over, with the traces and success
-    flags they came from: its kept traces (``TRACES_FILE``) under its split ``lengths``
-    (``A2RunParams.lengths``). The one builder for the run, its resume and the teaching
-    demo's overlay and policy, so all of them see the same A2 options."""
+    flags they came from: its kept traces (``TRACES_FILE``) under its ``config``'s split
+    ``lengths`` and ``nodes`` (``A2RunParams``; state nodes read with the coding of ``task``
+    on ``grid``). The one builder for the run, its resume and the teaching demo's overlay
+    and policy, so all of them see the same A2 options."""
     doc = json.loads((run_dir / TRACES_FILE).read_text())
     traces = [EpisodeTrace.from_json(t) for t in doc["traces"]]
     ok = [bool(v) for v in doc["success"]]
-    return build_abstraction(traces, ok, moving_lengths=lengths == "moving"), traces, ok
+    coding = StateCoding.of(task, grid) if config.get("nodes", "winner") == "state" else None
+    moving = config.get("lengths", "steps") == "moving"
+    return build_abstraction(traces, ok, moving_lengths=moving, coding=coding), traces, ok
 
 
 def a1_task(grid: OccupancyGrid, a1_dir: Path) -> tuple[NavTask, int]:
@@ -133,7 +141,9 @@ class A2Run(_GNGPhaseRun):
             traces, ok = policy_traces(nav, self.params.greedy_episodes)
             doc = {"traces": [t.to_json() for t in traces], "success": ok}
             traces_file.write_text(json.dumps(doc) + "\n")
-        self.abstraction, traces, ok = kept_abstraction(self.run_dir, self.params.lengths)
+        self.abstraction, traces, ok = kept_abstraction(
+            self.run_dir, self.params.model_dump(), self.grid, self.task
+        )
         self.a2 = A2Agent(
             nav, self.abstraction, self.seed, A2Params(bootstrap=self.params.bootstrap)
         )
@@ -230,7 +240,8 @@ class A2Run(_GNGPhaseRun):
             "episodes_requested": self.n_episodes,
             "steps": self.steps,
             "greedy_episodes": self.params.greedy_episodes,
-            "gateways": list(self.abstraction.gateways),
+            "nodes": self.abstraction.nodes,
+            "gateways": [node_json(g) for g in self.abstraction.gateways],
             "a2_options": [o.name for o in a2.options],
             "wall_s": self.wall_s,
             "definitions": dict(self.definitions),

@@ -64,6 +64,7 @@ from soda.experiments.runner import run_agents
 from soda.learn.a2 import A2Params
 from soda.learn.hill_climbing import HCParams
 from soda.learn.navigation import CONDITION_A0, CONDITION_A1, NavParams
+from soda.learn.places import NODES, node_json, node_name
 from soda.learn.trajectory_following import TFParams
 
 RESULTS_FORMAT = "soda-a2-places"
@@ -116,6 +117,13 @@ class A2ExperimentConfig:
     """k-means on ln(tau) instead of tau (``places.kmeans_split``)."""
     moving_lengths: bool = False
     """k-means on the moving steps m instead of tau (``places.build_abstraction``)."""
+    nodes: str = "winner"
+    """What names a distinctive state: ``"winner"`` or ``"state"`` (the navigation state
+    without its stall bit; ``places`` module docstring, "Nodes")."""
+
+    def __post_init__(self) -> None:
+        if self.nodes not in NODES:
+            raise ValueError(f"nodes must be one of {NODES}, got {self.nodes!r}")
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -246,14 +254,49 @@ goal); ``tiny`` the smoke tests'."""
 
 def _abstraction_of(task: dict[str, Any]) -> tuple[Any, list[Any], list[bool]]:
     """The abstraction of a task's GNG, and the traces and success flags it was built from."""
-    from soda.learn.places import build_abstraction, traces_of
+    from soda.learn.places import traces_of
 
     results = [json.loads(Path(p).read_text()) for p in task["trace_sources"]]
     traces, ok = traces_of(results, failed_if_none=True)
-    ab = build_abstraction(
-        traces, ok, log_lengths=task["log_lengths"], moving_lengths=task["moving_lengths"]
+    ab = _build(
+        traces,
+        ok,
+        task["map"],
+        task,
+        log_lengths=task["log_lengths"],
+        moving_lengths=task["moving_lengths"],
+        nodes=task.get("nodes", "winner"),
     )
     return ab, traces, ok
+
+
+def _build(
+    traces: list[Any],
+    ok: list[bool],
+    map_name: str,
+    route: dict[str, Any],
+    *,
+    log_lengths: bool,
+    moving_lengths: bool,
+    nodes: str,
+) -> Any:
+    """``places.build_abstraction`` of the experiment's options; state nodes are read with
+    the coding of the route's task (``route``: its ``start``, ``goal``, ``max_steps``)."""
+    from soda.learn.navigation import StateCoding
+    from soda.learn.places import build_abstraction
+    from soda.sim.env import resolve_task
+    from soda.sim.mapio import load_map
+
+    coding = None
+    if nodes == "state":
+        grid = load_map(map_name)
+        task = resolve_task(
+            grid, start=route["start"], goal=route["goal"], max_steps=route["max_steps"]
+        )
+        coding = StateCoding.of(task, grid)
+    return build_abstraction(
+        traces, ok, log_lengths=log_lengths, moving_lengths=moving_lengths, coding=coding
+    )
 
 
 def _a2_signature(task: dict[str, Any]) -> dict[str, Any]:
@@ -278,6 +321,8 @@ def _a2_signature(task: dict[str, Any]) -> dict[str, Any]:
     sig = {k: task[k] for k in keys}
     if task.get("record_successes"):  # the abstraction was built from more traces
         sig["record_successes"] = True
+    if task.get("nodes", "winner") != "winner":
+        sig["nodes"] = task["nodes"]
     return rounded(sig)
 
 
@@ -384,7 +429,7 @@ def run_a2_experiment(
 ) -> dict[str, Any]:
     """Phase 1, the abstraction, phase 2 (module docstring); writes ``results.json``, the
     figures and ``abstraction-gK.json``; returns the results."""
-    from soda.learn.places import build_abstraction, traces_of
+    from soda.learn.places import traces_of
     from soda.sim.mapio import load_map
 
     t0 = time.perf_counter()
@@ -409,8 +454,15 @@ def run_a2_experiment(
             "from_timeouts": bool(traces) and not any(ok),
         }
         if traces:
-            ab = build_abstraction(
-                traces, ok, log_lengths=cfg.log_lengths, moving_lengths=cfg.moving_lengths
+            route = next(t for t in tasks1 if t["gng_index"] == g)
+            ab = _build(
+                traces,
+                ok,
+                p1.map_name,
+                route,
+                log_lengths=cfg.log_lengths,
+                moving_lengths=cfg.moving_lengths,
+                nodes=cfg.nodes,
             )
             abstractions[g] = ab
             traces_by_gng[g] = traces
@@ -452,6 +504,7 @@ def run_a2_experiment(
                     "a2": asdict(cfg.a2),
                     "log_lengths": cfg.log_lengths,
                     "moving_lengths": cfg.moving_lengths,
+                    "nodes": cfg.nodes,
                     "units": n2,
                     "cost": float(n2),
                 }
@@ -584,12 +637,12 @@ def junction_gateways(ab: Any, grid: Any, margin: float = 0.5) -> dict[str, Any]
     entering, leaving = set(), set()
     for ev in ab.gateway_events():
         if inside(ev["pose"], margin) and not inside(ev["other_pose"], 0.0):
-            (entering if ev["role"] == "end" else leaving).add(int(ev["winner"]))
+            (entering if ev["role"] == "end" else leaving).add(ev["node"])
     return {
         "junction_m": [cx - hx, cx + hx, cy - hy, cy + hy],
         "margin_m": margin,
-        "entering": sorted(entering),
-        "leaving": sorted(leaving),
+        "entering": [node_json(v) for v in sorted(entering)],
+        "leaving": [node_json(v) for v in sorted(leaving)],
         "holds": bool(entering) and bool(leaving),
         "gateways": len(ab.gateways),
         "gateways_not_at_junction": len(set(ab.gateways) - entering - leaving),
@@ -660,10 +713,10 @@ def plot_places(grid: Any, ab: Any, traces: list[Any], path: Path, *, title: str
         x, y, _ = ev["pose"]
         filled = ev["role"] == "begin"
         ax.plot(x, y, "*", ms=11, mec="#b00", mfc="#f33" if filled else "none", mew=1.0)
-        if ev["winner"] not in labelled:
-            labelled.add(ev["winner"])
+        if ev["node"] not in labelled:
+            labelled.add(ev["node"])
             ax.annotate(
-                str(ev["winner"]),
+                node_name(ev["node"]),
                 (x, y),
                 xytext=(4, 4),
                 textcoords="offset points",

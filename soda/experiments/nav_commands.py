@@ -165,6 +165,13 @@ def _add_options(p: argparse.ArgumentParser) -> None:
         "nothing",
     )
     add(
+        "--nodes",
+        choices=("winner", "state"),
+        default=None,
+        help="a2: name a distinctive state by its winner (default, as the thesis) or by the "
+        "navigation state without its stall bit (compass[, position bins], winner)",
+    )
+    add(
         "--record-successes",
         action="store_true",
         help="a2: phase 1 also records every successful A1 episode, and the abstraction is "
@@ -331,6 +338,7 @@ def a2_config(args: argparse.Namespace) -> Any:
         a0="A0" in conds,
         log_lengths=bool(getattr(args, "log_lengths", False)),
         moving_lengths=bool(getattr(args, "moving_lengths", False)),
+        nodes=getattr(args, "nodes", None) or "winner",
     )
 
 

@@ -7,18 +7,20 @@ for reaching the end gateway from anywhere within the path segment", learned ove
 thesis learns TF and HC over A0. The places, path segments and gateways come from
 ``soda.learn.places`` (built from an A1 agent's recorded episodes); every GNG unit is given an
 element first (``Abstraction.assign_units``), so "the place" or "the path segment" of a
-distinctive state is always defined. Distinctive states are named by their winner.
+distinctive state is always defined. Distinctive states are the abstraction's *nodes*
+(``places.node_of``): their winner, or (an option) the navigation state without its stall
+bit; ``node(s)`` below.
 
 **The A2 options** ``o = <I, beta, R, A1, pi>`` (Sec. 2.1.2):
 
 - *gateway option* ``G(q, g)`` for each exit gateway ``g`` of each place ``q``:
-  ``I = {s : element(winner(s)) = q, winner(s) != g}``;
+  ``I = {s : element(node(s)) = q, node(s) != g}``;
 - *path option* ``P(p)`` for each path segment ``p`` from gateway ``g0`` to ``g1``:
-  ``I = {s : element(winner(s)) = p or winner(s) = g0}``; for a segment that ends in the
+  ``I = {s : element(node(s)) = p or node(s) = g0}``; for a segment that ends in the
   episode's end (``places.END``) the target is the navigation goal.
 - *direction option* ``D(g0, i)`` (``A2Params.path_options = "direction"``, an option, not
   the thesis's text): one per start gateway ``g0`` and progress vector ``i`` instead of one
-  per segment: ``I = {s : element(winner(s)) is one of those segments, or winner(s) = g0}``,
+  per segment: ``I = {s : element(node(s)) is one of those segments, or node(s) = g0}``,
   reached at *any* of their end gateways. Measured cause: from one gateway the same long
   action ends at one of several gateways as the noise has it (GNG 0's unit 17 began 9
   segments), so an option bound to one of them is left more often than reached.
@@ -26,7 +28,7 @@ distinctive state is always defined. Distinctive states are named by their winne
   place without exits, e.g. the goal's), the A2 actions are the four A1 actions themselves,
   each a one-A1-action "option" (``A1(i)``), so an A2 agent can always act.
 
-Termination ``beta`` after every A1 action: *reached* when the winner is the target gateway
+Termination ``beta`` after every A1 action: *reached* when the node is the target gateway
 (for ``END``: the navigation goal was reached); *left* when the new state is outside ``I``
 and is not the target; *cap* after ``A2Params.max_a1`` A1 actions (a truncation, **Decision**:
 the thesis states no cap; 30 A1 actions is more than the whole T-Maze route takes); and the
@@ -114,7 +116,7 @@ from soda.learn.navigation import (
     staged_folder,
 )
 from soda.learn.options import drive, learner_seed
-from soda.learn.places import END, PATH, PLACE, Abstraction
+from soda.learn.places import END, PATH, PLACE, Abstraction, Node, node_name
 from soda.learn.sarsa import SarsaLambda, smdp_return
 
 GATEWAY = "gateway"
@@ -165,13 +167,13 @@ class A2Option:
     """``GATEWAY``, ``SEGMENT`` or ``A1_ACTION``."""
     element: int
     """The place (GATEWAY), the path segment (SEGMENT); -1 for A1_ACTION."""
-    target: int
+    target: Node
     """The gateway it drives to (``END``: the goal); for A1_ACTION the action i."""
-    start: int = -1
+    start: Node = -1
     """SEGMENT: the segment's start gateway."""
     members: tuple[int, ...] = ()
     """SEGMENT: the path segments it drives along (one, or a direction option's several)."""
-    targets: tuple[int, ...] = ()
+    targets: tuple[Node, ...] = ()
     """SEGMENT: the end gateways that count as reached (``END``: the goal)."""
 
     @property
@@ -182,11 +184,13 @@ class A2Option:
     @property
     def name(self) -> str:
         if self.kind == GATEWAY:
-            return f"place {self.element} -> gateway {self.target}"
+            return f"place {self.element} -> gateway {node_name(self.target)}"
         if self.kind == SEGMENT:
-            ends = ", ".join("goal" if t == END else f"gateway {t}" for t in self.targets)
+            ends = ", ".join(
+                "goal" if t == END else f"gateway {node_name(t)}" for t in self.targets
+            )
             if len(self.members) > 1:
-                return f"from gateway {self.start} along {self.element} -> {ends}"
+                return f"from gateway {node_name(self.start)} along {self.element} -> {ends}"
             return f"path {self.members[0]} -> {ends}"
         return f"A1 action {self.target}"
 
@@ -255,7 +259,7 @@ class A2Agent:
         opts += [A2Option(A1_ACTION, -1, i) for i in range(self.n_a1)]
         self.options = opts
         self.index = {o: k for k, o in enumerate(opts)}
-        self._available = {int(u): self._options_at(int(u)) for u in nav.percept.ids.tolist()}
+        self._available = {v: self._options_at(v) for v in ab.all_nodes(nav.percept.ids.tolist())}
         self.n_labels = max(len(v) for v in self._available.values())
         sp = self.params.nav.sarsa_params()
         self.learner = SarsaLambda(self.n_labels, sp, seed=learner_seed(self.seed, 10))
@@ -272,33 +276,37 @@ class A2Agent:
 
     # -- the options ------------------------------------------------------------------
 
-    def in_initiation(self, o: A2Option, winner: int) -> bool:
-        el = self.abstraction.element_of[int(winner)]
+    def node(self, state: Sequence[int]) -> Node:
+        """``node(s)``: the distinctive state the abstraction names ``state`` by."""
+        return self.abstraction.node(state)
+
+    def in_initiation(self, o: A2Option, node: Node) -> bool:
+        el = self.abstraction.element_of[node]
         if o.kind == GATEWAY:
-            return el == (PLACE, o.element) and int(winner) != o.target
+            return el == (PLACE, o.element) and node != o.target
         if o.kind == SEGMENT:
-            return int(winner) == o.start or (el[0] == PATH and el[1] in o.members)
+            return node == o.start or (el[0] == PATH and el[1] in o.members)
         return True
 
-    def _options_at(self, winner: int) -> list[A2Option]:
-        here = [o for o in self.options if o.kind != A1_ACTION and self.in_initiation(o, winner)]
+    def _options_at(self, node: Node) -> list[A2Option]:
+        here = [o for o in self.options if o.kind != A1_ACTION and self.in_initiation(o, node)]
         return here or [o for o in self.options if o.kind == A1_ACTION]
 
-    def available(self, winner: int) -> list[A2Option]:
-        """``O(s)``: the options that can start in a state with this winner."""
-        return self._available[int(winner)]
+    def available(self, node: Node) -> list[A2Option]:
+        """``O(s)``: the options that can start in a state of this node."""
+        return self._available[node]
 
     def option_of(self, state: tuple[int, ...], label: int) -> A2Option:
         """The option label ``label`` names in ``state`` (``O(s)[label mod |O(s)|]``)."""
-        avail = self.available(state[-1])
+        avail = self.available(self.node(state))
         return avail[int(label) % len(avail)]
 
     def _select(self, learner: SarsaLambda, s: tuple[int, ...], greedy: bool = False) -> int:
         learner.steps = self.clock
         return learner.select(s, greedy=greedy, advance_clock=False)
 
-    def _status(self, o: A2Option, reached: bool, cut: bool, w2: int, n: int) -> str | None:
-        """How option ``o`` ends after its ``n``-th A1 action ended in winner ``w2`` (None:
+    def _status(self, o: A2Option, reached: bool, cut: bool, w2: Node, n: int) -> str | None:
+        """How option ``o`` ends after its ``n``-th A1 action ended in node ``w2`` (None:
         it goes on): the goal, the step budget, the target, leaving ``I``, the cap, in this
         order (module docstring). The one rule for running options and for the recorded
         experience that seeds them (``bootstrap``)."""
@@ -343,7 +351,7 @@ class A2Agent:
             self.clock += d.steps
             rho, discount = smdp_return(d.rewards, gamma)
             s2 = d.next_state
-            status = self._status(o, watch.reached, watch.cut, s2[-1], n)
+            status = self._status(o, watch.reached, watch.cut, self.node(s2), n)
             if status is None:
                 a2 = self._select(L, s2)
                 if learn:
@@ -383,7 +391,7 @@ class A2Agent:
             samples = []
             for ds in episodes:
                 for d in ds:
-                    if not self.in_initiation(o, d.state[-1]):
+                    if not self.in_initiation(o, self.node(d.state)):
                         continue
                     s2 = d.next_state
                     status = self._recorded_status(o, d, 1)
@@ -407,7 +415,7 @@ class A2Agent:
         executions = []
         for ds in episodes:
             for k, d in enumerate(ds):
-                avail = self.available(d.state[-1])
+                avail = self.available(self.node(d.state))
                 for idx, o in enumerate(avail):
                     if o.kind == A1_ACTION and d.action != o.target:
                         continue
@@ -454,7 +462,7 @@ class A2Agent:
         (the last decision, without a next state, was cut by the goal or the time-out)."""
         s2 = d.next_state
         cut = s2 is None and not d.reached
-        return self._status(o, d.reached, cut, END if s2 is None else s2[-1], n)
+        return self._status(o, d.reached, cut, END if s2 is None else self.node(s2), n)
 
     # -- episodes ---------------------------------------------------------------------
 

@@ -184,6 +184,52 @@ def nav_state(
     return (int(bool(stall)), int(compass), int(xy_bin[0]), int(xy_bin[1]), int(winner))
 
 
+@dataclass(frozen=True)
+class StateCoding:
+    """How a pose, a stall bit and a winner become the navigation state (``nav_state``):
+    the compass sector of the heading and, on a task with position bins (Sec. 6.3), the bin
+    of ``(x, y)`` counted from the map's lower-left corner, clipped to the map's bins."""
+
+    xmin: float
+    ymin: float
+    bin: float | None
+    """Bin size in metres; None: no position bins."""
+    nbx: int = 1
+    nby: int = 1
+
+    @classmethod
+    def of(cls, task: NavTask, grid: OccupancyGrid) -> StateCoding:
+        xmin, _, ymin, _ = grid.extent
+        if task.xy_bin is None:
+            return cls(float(xmin), float(ymin), None)
+        nbx, nby = task.xy_bin_counts
+        return cls(float(xmin), float(ymin), float(task.xy_bin), int(nbx), int(nby))
+
+    def state(self, pose: Sequence[float], stall: bool, winner: int) -> tuple[int, ...]:
+        """The state tuple of the robot at ``pose`` (x, y, theta)."""
+        xy = None
+        if self.bin is not None:
+            bx = min(max(math.floor((pose[0] - self.xmin) / self.bin), 0), self.nbx - 1)
+            by = min(max(math.floor((pose[1] - self.ymin) / self.bin), 0), self.nby - 1)
+            xy = (bx, by)
+        return nav_state(stall, int(compass_sector(float(pose[2]))), winner, xy)
+
+    def places(self) -> list[tuple[int, ...]]:
+        """Every ``(compass[, x-bin, y-bin])``: a state without its stall bit and winner."""
+        if self.bin is None:
+            return [(c,) for c in range(N_COMPASS)]
+        return [
+            (c, bx, by)
+            for c in range(N_COMPASS)
+            for bx in range(self.nbx)
+            for by in range(self.nby)
+        ]
+
+    def kernel_tuple(self) -> tuple[float, float, float, int, int]:
+        """``(xmin, ymin, bin or 0, nbx, nby)``: what the compiled episode codes states with."""
+        return (self.xmin, self.ymin, self.bin or 0.0, self.nbx, self.nby)
+
+
 def step_reward(reached: bool, stall: bool, task: NavTask) -> float:
     """Reward of one primitive step (Sec. 6.1): goal 0, else stall -6, else -1."""
     r = task.rewards
@@ -532,12 +578,8 @@ class NavigationAgent:
         self.clock = 0
         self.episodes = 0
         self._transitions: dict[tuple[Hashable, int, Hashable], int] = {}
-        xmin, _, ymin, _ = grid.extent
-        if task.xy_bin is not None:
-            nbx, nby = task.xy_bin_counts
-            self._coding = (float(xmin), float(ymin), float(task.xy_bin), int(nbx), int(nby))
-        else:
-            self._coding = (float(xmin), float(ymin), 0.0, 1, 1)
+        self.coding = StateCoding.of(task, grid)
+        self._coding = self.coding.kernel_tuple()
         self._dense = _DenseTable(self)
         self._compiled: CompiledActions | None = None
 
@@ -572,13 +614,7 @@ class NavigationAgent:
         """The state tuple of the robot at ``pose`` (x, y, theta) with this stall bit and
         winner: what ``state`` reads off the world, and what a recorded decision was taken
         in (``recorded_decisions``)."""
-        xy = None
-        if self.task.xy_bin is not None:
-            xmin, ymin, b, nbx, nby = self._coding
-            bx = min(max(math.floor((pose[0] - xmin) / b), 0), nbx - 1)
-            by = min(max(math.floor((pose[1] - ymin) / b), 0), nby - 1)
-            xy = (bx, by)
-        return nav_state(stall, int(compass_sector(float(pose[2]))), winner, xy)
+        return self.coding.state(pose, stall, winner)
 
     def recorded_decisions(self, trace: EpisodeTrace, success: bool) -> list[RecordedDecision]:
         """The decisions of a recorded episode of this agent's task as the learner saw them:

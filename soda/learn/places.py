@@ -10,13 +10,22 @@ together would become places." This module builds that abstraction from recorded
 (``navigation.EpisodeTrace``) of an A1 agent; ``soda.learn.a2`` learns options over it.
 
 **A1 action instances.** Action ``k`` of a trace began at ``poses[s_k]``, ``s_k =
-decision_steps[k]``, in distinctive state ``w_k = decision_winners[k]`` (the winner: a
-distinctive state is named by its GNG unit, as in Fig. 6.3), with progress vector ``i_k =
-decision_actions[k]`` (the ``i`` of TF_ij), and ran
+decision_steps[k]``, in distinctive state ``w_k`` (its *node*, below), with progress
+vector ``i_k = decision_actions[k]`` (the ``i`` of TF_ij), and ran
 
     tau_k = s_{k+1} - s_k                     primitive steps (the last: T - s_k)
 
 ending in ``w_{k+1}`` (the last action of an episode ends in the episode's end, ``END``).
+
+**Nodes: what names a distinctive state.** By default its winner ``decision_winners[k]``
+(a distinctive state is named by its GNG unit, as in Fig. 6.3). With a ``StateCoding``
+(``build_abstraction(coding=...)``, an option, not the thesis's text) it is the navigation
+state without its stall bit, ``(compass, winner)`` or ``(compass, x-bin, y-bin, winner)``
+(Sec. 6.1, 6.3), read off the pose where the decision began: what the A1 learner itself
+tells apart. Measured cause: with 21-49 units, one unit wins in several corridors (on the
+T-Maze, GNG 0's corridor gateways have a pose spread of 0.9-1.2 m; on aces4 one unit is a
+gateway in several corridors), and facing north and facing south along a corridor look
+alike to the laser but not to the compass.
 Of those, ``m_k`` moved the robot: a stalled step is reverted whole by the simulator (Stage's
 rule), so the robot's stall bit (part of its navigation state, Sec. 6.1) is on exactly at
 the steps whose pose equals the one before.
@@ -56,28 +65,60 @@ that end one. **Decision (conflicts):** a state seen both inside a path segment 
 elsewhere goes to where it was seen most often (ties: the place); a gateway is always a
 place state.
 
-**Every unit has an element.** ``Abstraction.assign_units`` puts each GNG unit never seen in
-the traces into the element (place or path segment) of the seen unit whose prototype is
-nearest (squared Euclidean distance in scan space), so the A2 options' initiation sets
-cover the whole feature set.
+**Every node has an element.** ``Abstraction.assign_units`` puts each node never seen in
+the traces into the element (place or path segment) of the nearest seen node: for winner
+nodes, the seen unit whose prototype is nearest (squared Euclidean distance in scan space);
+for state nodes, **Decision:** the nearest in position bin (Manhattan distance in bins),
+then in compass (sectors apart, circularly), then in prototype, in that order (the bin and
+the heading say more about where the robot is than an aliased scan does). So the A2
+options' initiation sets cover every state the A1 learner can be in.
 """
 
 from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Iterable, Sequence
+from collections.abc import Hashable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from soda.learn.navigation import EpisodeTrace
+from soda.learn.navigation import EpisodeTrace, StateCoding
+from soda.sim.sensors import COMPASS_POINTS
 
 END = -1
 """The pseudo-gateway at the end of an episode (its goal, for a successful one)."""
 PLACE = "place"
 PATH = "path"
+NODES = ("winner", "state")
+"""What can name a distinctive state (module docstring, "Nodes")."""
+
+Node = Hashable
+"""A distinctive state as the abstraction names it: a winner (int), or the navigation state
+without its stall bit (a tuple ending in the winner; module docstring, "Nodes")."""
+
+
+def node_of(state: Sequence[int], coding: StateCoding | None) -> Node:
+    """The node of navigation state ``state`` (``(stall, compass[, x-bin, y-bin], winner)``)."""
+    return int(state[-1]) if coding is None else tuple(int(v) for v in state[1:])
+
+
+def winner_of(node: Node) -> int:
+    """The GNG unit of a node (``END`` for ``END``)."""
+    return int(node[-1]) if isinstance(node, tuple) else int(node)  # type: ignore[index]
+
+
+def node_name(node: Node) -> str:
+    """``"17"``, ``"17 N"`` or ``"17 N (2, 1)"``: unit, heading, position bin."""
+    if not isinstance(node, tuple):
+        return str(node)
+    text = f"{node[-1]} {COMPASS_POINTS[node[0]]}"
+    return text + (f" ({node[1]}, {node[2]})" if len(node) == 4 else "")
+
+
+def node_json(node: Node) -> int | list[int]:
+    return list(node) if isinstance(node, tuple) else int(node)  # type: ignore[call-overload]
 
 
 @dataclass(frozen=True)
@@ -90,9 +131,9 @@ class ActionInstance:
     """k: its place in the episode's sequence of decisions."""
     action: int
     """i: the progress vector of its TF_ij."""
-    start_winner: int
-    end_winner: int
-    """The next decision's winner, or ``END`` for the episode's last action."""
+    start_node: Node
+    end_node: Node
+    """The next decision's node, or ``END`` for the episode's last action."""
     length: int
     """tau: primitive steps, TF and HC together."""
     moving: int
@@ -103,14 +144,17 @@ class ActionInstance:
     @property
     def cut(self) -> bool:
         """The episode ended inside it (its length is truncated)."""
-        return self.end_winner == END
+        return self.end_node == END
 
 
 def action_instances(
-    traces: Sequence[EpisodeTrace], successful: Sequence[bool] | None = None
+    traces: Sequence[EpisodeTrace],
+    successful: Sequence[bool] | None = None,
+    coding: StateCoding | None = None,
 ) -> list[ActionInstance]:
     """Every A1 action of every trace (see the module docstring for ``tau_k``); the last
-    action of a trace marked unsuccessful (ended by the time-out) is left out."""
+    action of a trace marked unsuccessful (ended by the time-out) is left out. ``coding``:
+    nodes are navigation states (module docstring, "Nodes"), else winners."""
     out = []
     for e, tr in enumerate(traces):
         starts = np.asarray(tr.decision_steps, np.int64)
@@ -120,14 +164,13 @@ def action_instances(
             if last and successful is not None and not successful[e]:
                 break
             stop = n_poses - 1 if last else int(starts[k + 1])
-            end_w = END if last else int(tr.decision_winners[k + 1])
             out.append(
                 ActionInstance(
                     episode=e,
                     index=k,
                     action=int(tr.decision_actions[k]),
-                    start_winner=int(tr.decision_winners[k]),
-                    end_winner=end_w,
+                    start_node=decision_node(tr, k, coding),
+                    end_node=END if last else decision_node(tr, k + 1, coding),
                     length=stop - int(s),
                     moving=_moving_steps(tr.poses, int(s), stop),
                     start_pose=tuple(float(v) for v in tr.poses[s]),  # type: ignore[arg-type]
@@ -135,6 +178,15 @@ def action_instances(
                 )
             )
     return out
+
+
+def decision_node(trace: EpisodeTrace, k: int, coding: StateCoding | None) -> Node:
+    """The node decision ``k`` of a trace began in: its winner, or its navigation state
+    without the stall bit, read off the pose where it began."""
+    w = int(trace.decision_winners[k])
+    if coding is None:
+        return w
+    return node_of(coding.state(trace.poses[int(trace.decision_steps[k])], False, w), coding)
 
 
 def _moving_steps(poses: np.ndarray, start: int, stop: int) -> int:
@@ -215,9 +267,9 @@ class Run:
     action: int
     instances: tuple[int, ...]
     """Indices into the instance list."""
-    start: int
-    end: int
-    states: tuple[int, ...]
+    start: Node
+    end: Node
+    states: tuple[Node, ...]
     """The start states of its instances (the first is the start gateway)."""
 
 
@@ -232,14 +284,14 @@ def find_runs(
     def close() -> None:
         if cur:
             first, last = instances[cur[0]], instances[cur[-1]]
-            states = tuple(instances[k].start_winner for k in cur)
+            states = tuple(instances[k].start_node for k in cur)
             runs.append(
                 Run(
                     first.episode,
                     first.action,
                     tuple(cur),
-                    first.start_winner,
-                    last.end_winner,
+                    first.start_node,
+                    last.end_node,
                     states,
                 )
             )
@@ -262,13 +314,13 @@ class PathSegment:
     """The runs between two gateways (Sec. 7.2.2)."""
 
     id: int
-    start: int
-    """Start gateway (a winner)."""
-    end: int
-    """End gateway (a winner, or ``END``)."""
+    start: Node
+    """Start gateway."""
+    end: Node
+    """End gateway (or ``END``)."""
     action: int
     """The runs' most common progress vector i."""
-    states: tuple[int, ...]
+    states: tuple[Node, ...]
     """Its distinctive states: the start gateway, then the interior states in order of first
     visit. Interior states assigned to another element (conflicts) are left out."""
     traversals: int
@@ -282,47 +334,58 @@ class Place:
     """A group of distinctive states joined by short actions (Sec. 7.2.2)."""
 
     id: int
-    states: tuple[int, ...]
-    exits: tuple[int, ...]
+    states: tuple[Node, ...]
+    exits: tuple[Node, ...]
     """Gateways in it that start a path segment."""
-    entries: tuple[int, ...]
+    entries: tuple[Node, ...]
     """Gateways in it that end a path segment."""
 
 
 @dataclass
 class Abstraction:
-    """Places, path segments and gateways over the distinctive states (winners)."""
+    """Places, path segments and gateways over the distinctive states (nodes)."""
 
     split: LengthSplit
     instances: list[ActionInstance]
     runs: list[Run]
-    gateways: tuple[int, ...]
+    gateways: tuple[Node, ...]
     paths: list[PathSegment]
     places: list[Place]
-    element_of: dict[int, tuple[str, int]]
-    """Winner -> (``"place"`` or ``"path"``, id): every state seen (and, after
-    ``assign_units``, every unit)."""
-    poses: dict[int, list[tuple[float, float, float]]] = field(default_factory=dict)
-    """Winner -> the poses where a recorded decision began in it."""
+    element_of: dict[Node, tuple[str, int]]
+    """Node -> (``"place"`` or ``"path"``, id): every node seen (and, after
+    ``assign_units``, every node of the feature set)."""
+    poses: dict[Node, list[tuple[float, float, float]]] = field(default_factory=dict)
+    """Node -> the poses where a recorded decision began in it."""
     lengths: str = "steps"
     """What the split clustered: ``"steps"`` (tau) or ``"moving"`` (m, the moving steps)."""
+    coding: StateCoding | None = None
+    """Nodes are navigation states read with this coding; None: winners (module docstring)."""
 
-    def place_of(self, winner: int) -> Place | None:
-        kind, k = self.element_of.get(int(winner), (None, -1))
+    @property
+    def nodes(self) -> str:
+        """``"winner"`` or ``"state"``: what names a distinctive state."""
+        return "winner" if self.coding is None else "state"
+
+    def node(self, state: Sequence[int]) -> Node:
+        """The node of the navigation state ``state`` (``node_of``)."""
+        return node_of(state, self.coding)
+
+    def place_of(self, node: Node) -> Place | None:
+        kind, k = self.element_of.get(node, (None, -1))
         return self.places[k] if kind == PLACE else None
 
-    def mean_pose(self, winner: int) -> tuple[float, float, float] | None:
-        """Mean (x, y) and circular-mean heading of the decisions begun in ``winner``."""
-        p = self.poses.get(int(winner))
+    def mean_pose(self, node: Node) -> tuple[float, float, float] | None:
+        """Mean (x, y) and circular-mean heading of the decisions begun in ``node``."""
+        p = self.poses.get(node)
         if not p:
             return None
         a = np.asarray(p)
         th = float(np.arctan2(np.sin(a[:, 2]).mean(), np.cos(a[:, 2]).mean()))
         return float(a[:, 0].mean()), float(a[:, 1].mean()), th
 
-    def gateway_roles(self) -> dict[int, dict[str, Any]]:
+    def gateway_roles(self) -> dict[Node, dict[str, Any]]:
         """Per gateway: runs it begins, runs it ends, the progress vectors of those runs."""
-        out: dict[int, dict[str, Any]] = {
+        out: dict[Node, dict[str, Any]] = {
             g: {"begins": 0, "ends": 0, "begin_actions": [], "end_actions": []}
             for g in self.gateways
         }
@@ -336,65 +399,94 @@ class Abstraction:
         return out
 
     def gateway_events(self) -> list[dict[str, Any]]:
-        """Every time a run began or ended in a gateway: ``{"winner", "role" ("begin" |
-        "end"), "action" (the run's i), "pose" (x, y, theta where it began or ended),
-        "other_pose" (where the run ended or began), "run"}``; a run cut by the episode's end has no end event."""
+        """Every time a run began or ended in a gateway: ``{"node", "winner" (its unit),
+        "role" ("begin" | "end"), "action" (the run's i), "pose" (x, y, theta where it began
+        or ended), "other_pose" (where the run ended or began), "run"}``; a run cut by the
+        episode's end has no end event."""
         out = []
         for k, r in enumerate(self.runs):
             first, last = self.instances[r.instances[0]], self.instances[r.instances[-1]]
-            out.append(
-                {
-                    "winner": r.start,
-                    "role": "begin",
-                    "action": r.action,
-                    "pose": first.start_pose,
-                    "other_pose": last.end_pose,
-                    "run": k,
-                }
-            )
+            ends = [(r.start, "begin", first.start_pose, last.end_pose)]
             if r.end != END:
+                ends.append((r.end, "end", last.end_pose, first.start_pose))
+            for node, role, pose, other in ends:
                 out.append(
                     {
-                        "winner": r.end,
-                        "role": "end",
+                        "node": node,
+                        "winner": winner_of(node),
+                        "role": role,
                         "action": r.action,
-                        "pose": last.end_pose,
-                        "other_pose": first.start_pose,
+                        "pose": pose,
+                        "other_pose": other,
                         "run": k,
                     }
                 )
         return out
 
+    def all_nodes(self, ids: Sequence[int]) -> list[Node]:
+        """Every node of a feature set with stable unit ids ``ids``: the units, or every
+        (compass[, x-bin, y-bin], unit) of the coding."""
+        units = [int(u) for u in ids]
+        if self.coding is None:
+            return units
+        return [(*where, u) for where in self.coding.places() for u in units]
+
     def assign_units(self, W: np.ndarray, ids: Sequence[int]) -> None:
-        """Give every unit (rows of prototypes ``W``, stable ids ``ids``) an element: its
-        own if seen, else the element of the seen unit with the nearest prototype."""
-        ids = [int(u) for u in ids]
-        seen = [k for k, u in enumerate(ids) if u in self.element_of]
+        """Give every node of the feature set (prototypes ``W``, rows in the order of the
+        stable ids ``ids``) an element: its own if seen, else the nearest seen node's (module
+        docstring, "Every node has an element")."""
+        row = {int(u): k for k, u in enumerate(ids)}
+        W = np.asarray(W, np.float64)
+        nodes = self.all_nodes(ids)
+        seen = [v for v in nodes if v in self.element_of]
         if not seen:
             raise ValueError("no unit of this feature set appears in the abstraction")
-        Ws = np.asarray(W, np.float64)[seen]
-        for k, u in enumerate(ids):
-            if u not in self.element_of:
-                d = ((Ws - np.asarray(W[k], np.float64)) ** 2).sum(axis=1)
-                self.element_of[u] = self.element_of[ids[seen[int(np.argmin(d))]]]
+        unseen = [v for v in nodes if v not in self.element_of]
+        if not unseen:
+            return
+        Ws = W[[row[winner_of(v)] for v in seen]]
+        if self.coding is None:
+            far = np.zeros((len(unseen), len(seen)), np.int64)
+        else:  # (bins apart, sectors apart) first, as one lexicographic integer key
+            S = np.asarray([v[:-1] for v in seen], np.int64)  # type: ignore[index]
+            U = np.asarray([v[:-1] for v in unseen], np.int64)  # type: ignore[index]
+            dc = np.abs(U[:, None, 0] - S[None, :, 0]) % 8
+            dc = np.minimum(dc, 8 - dc)
+            db = np.abs(U[:, None, 1:] - S[None, :, 1:]).sum(axis=2) if S.shape[1] > 1 else 0
+            far = db * 8 + dc
+        for k, v in enumerate(unseen):
+            key = far[k]
+            cand = np.flatnonzero(key == key.min())
+            d = ((Ws[cand] - W[row[winner_of(v)]]) ** 2).sum(axis=1)
+            self.element_of[v] = self.element_of[seen[int(cand[int(np.argmin(d))])]]
 
     def summary(self) -> dict[str, Any]:
-        """The abstraction as JSON: the split, gateways (mean pose, roles), segments, places."""
+        """The abstraction as JSON: the split, gateways (mean pose, roles), segments, places;
+        nodes as ``node_json`` writes them."""
         roles = self.gateway_roles()
+        nj = node_json
         return {
             "split": self.split.to_json() | {"lengths": self.lengths},
+            "nodes": self.nodes,
             "instances": len(self.instances),
             "runs": len(self.runs),
             "gateways": [
-                {"winner": g, "mean_pose": self.mean_pose(g), **roles[g]} for g in self.gateways
+                {
+                    "winner": winner_of(g),
+                    "node": nj(g),
+                    "name": node_name(g),
+                    "mean_pose": self.mean_pose(g),
+                    **roles[g],
+                }
+                for g in self.gateways
             ],
             "paths": [
                 {
                     "id": p.id,
-                    "start": p.start,
-                    "end": p.end,
+                    "start": nj(p.start),
+                    "end": nj(p.end),
                     "action": p.action,
-                    "states": list(p.states),
+                    "states": [nj(v) for v in p.states],
                     "traversals": p.traversals,
                     "a1_actions_mean": p.a1_actions,
                 }
@@ -403,9 +495,9 @@ class Abstraction:
             "places": [
                 {
                     "id": q.id,
-                    "states": list(q.states),
-                    "exits": list(q.exits),
-                    "entries": list(q.entries),
+                    "states": [nj(v) for v in q.states],
+                    "exits": [nj(v) for v in q.exits],
+                    "entries": [nj(v) for v in q.entries],
                 }
                 for q in self.places
             ],
@@ -447,14 +539,17 @@ def build_abstraction(
     *,
     log_lengths: bool = False,
     moving_lengths: bool = False,
+    coding: StateCoding | None = None,
 ) -> Abstraction:
     """Places, path segments and gateways from recorded A1 episodes (module docstring);
     ``successful`` (default: all) flags each trace (see ``action_instances``);
     ``log_lengths``: the k-means on ``ln tau`` (``kmeans_split``); ``moving_lengths``: on
-    the moving steps ``m`` instead of ``tau`` (with ``log_lengths``: on ``ln m``)."""
+    the moving steps ``m`` instead of ``tau`` (with ``log_lengths``: on ``ln m``);
+    ``coding``: nodes are the agent's navigation states read with it (``NavigationAgent.
+    coding``), else winners (module docstring, "Nodes")."""
     if not traces:
         raise ValueError("no recorded episodes to build places, paths and gateways from")
-    inst = action_instances(traces, successful)
+    inst = action_instances(traces, successful, coding)
 
     def length(a: ActionInstance) -> int:
         return a.moving if moving_lengths else a.length
@@ -478,14 +573,14 @@ def build_abstraction(
         for r in by_key[key]:
             for k in r.instances[1:]:
                 interior[k] = p
-    votes: dict[int, Counter] = {}
+    votes: dict[Node, Counter] = {}
     for k, a in enumerate(inst):
-        w = a.start_winner
+        w = a.start_node
         if w not in gate:
             votes.setdefault(w, Counter())[
                 (PATH, interior[k]) if k in interior else (PLACE, -1)
             ] += 1
-    element: dict[int, tuple[str, int]] = {}
+    element: dict[Node, tuple[str, int]] = {}
     place_states = set(gate)
     for w, c in votes.items():
         best = max(c.values())
@@ -514,22 +609,22 @@ def build_abstraction(
     # Places: components of the short-action graph over the place states.
     parent = {w: w for w in place_states}
 
-    def find(w: int) -> int:
+    def find(w: Node) -> Node:
         while parent[w] != w:
             parent[w] = parent[parent[w]]
             w = parent[w]
         return w
 
     for a in inst:
-        if split.is_long(length(a)) or a.end_winner == END:
+        if split.is_long(length(a)) or a.end_node == END:
             continue
-        u, v = a.start_winner, a.end_winner
+        u, v = a.start_node, a.end_node
         if u in parent and v in parent:
             ru, rv = find(u), find(v)
             if ru != rv:
                 parent[max(ru, rv)] = min(ru, rv)
-    order = list(dict.fromkeys([w for a in inst for w in (a.start_winner, a.end_winner)]))
-    comps: dict[int, list[int]] = {}
+    order = list(dict.fromkeys([w for a in inst for w in (a.start_node, a.end_node)]))
+    comps: dict[Node, list[Node]] = {}
     for w in order:
         if w in parent:
             comps.setdefault(find(w), []).append(w)
@@ -548,9 +643,9 @@ def build_abstraction(
         for w in members:
             element[w] = (PLACE, q)
 
-    poses: dict[int, list[tuple[float, float, float]]] = {}
+    poses: dict[Node, list[tuple[float, float, float]]] = {}
     for a in inst:
-        poses.setdefault(a.start_winner, []).append(a.start_pose)
+        poses.setdefault(a.start_node, []).append(a.start_pose)
     return Abstraction(
         split,
         inst,
@@ -561,4 +656,5 @@ def build_abstraction(
         element,
         poses,
         "moving" if moving_lengths else "steps",
+        coding,
     )

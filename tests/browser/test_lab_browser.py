@@ -344,9 +344,10 @@ def test_lab_start_pause_resume_step_stop(browser: object, lab_url: str) -> None
 
 
 def test_the_a2_form_sends_its_bootstrap_choice_as_a_boolean(browser: object, lab_url: str) -> None:
-    """An a2 run's form shows the A1-run, length-split and bootstrap fields; the bootstrap
-    choice reaches ``POST /api/runs`` as a JSON boolean (the strict params refuse a
-    string), and the missing A1 run is named beside its field."""
+    """An a2 run's form shows the A1-run, length-split, bootstrap and node fields; the
+    bootstrap choice reaches ``POST /api/runs`` as a JSON boolean (the strict params refuse
+    a string), the node choice as its name, and the missing A1 run is named beside its
+    field."""
     page = browser.new_page(viewport={"width": 1440, "height": 1000})  # type: ignore[attr-defined]
     sent: list[dict] = []
     try:
@@ -354,9 +355,10 @@ def test_the_a2_form_sends_its_bootstrap_choice_as_a_boolean(browser: object, la
         page.wait_for_selector("#health.ok", timeout=30_000)
         page.wait_for_function("() => document.querySelector('#f-kind option[value=a2]')")
         page.select_option("#f-kind", "a2")
-        for field in ("#f-a1-run", "#f-lengths", "#f-bootstrap"):
+        for field in ("#f-a1-run", "#f-lengths", "#f-bootstrap", "#f-nodes"):
             assert page.is_visible(field), field
         page.select_option("#f-bootstrap", "true")
+        page.select_option("#f-nodes", "state")
         page.on(
             "request",
             lambda req: (
@@ -370,6 +372,7 @@ def test_the_a2_form_sends_its_bootstrap_choice_as_a_boolean(browser: object, la
             "() => document.querySelector('.field-error[data-field=a1_run]').textContent.length"
         )
         assert sent and sent[-1]["params"]["bootstrap"] is True, sent
+        assert sent[-1]["params"]["nodes"] == "state", sent
         assert "a1_run" in page.text_content(".field-error[data-field=a1_run]")
         shot(page, "lab-a2-form.png")
     finally:
