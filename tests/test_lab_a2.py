@@ -44,6 +44,12 @@ def a1_run(lab) -> str:
     return rid
 
 
+def refused(lab, params: dict, field: str) -> None:
+    """``POST /api/runs`` of an a2 run with these params is a 422 naming ``params.field``."""
+    bad = lab.post("/api/runs", json={"kind": "a2", "map": "tmaze", "params": params})
+    assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["body", "params", field]
+
+
 def test_an_a2_run_learns_over_places_of_an_a1_run(lab, a1_run):
     rid = create(lab, kind="a2", map="tmaze", seed=3, params={"a1_run": a1_run, "episodes": 3})
     row = wait_for(lab, rid, ended, timeout=180)
@@ -107,14 +113,7 @@ def test_an_a2_run_on_moving_lengths_and_its_places_use_that_split(lab, a1_run):
     assert sess.status_code == 200, sess.text
     step = lab.post(f"/api/runs/{rid}/demo/policy/step", json={"session": sess.json()["session"]})
     assert step.status_code == 200, step.text
-    bad = lab.post(
-        "/api/runs", json={"kind": "a2", "map": "tmaze", "params": {**params, "lengths": "x"}}
-    )
-    assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == [
-        "body",
-        "params",
-        "lengths",
-    ]
+    refused(lab, {**params, "lengths": "x"}, "lengths")
 
 
 def test_an_a2_run_on_state_nodes_names_gateways_by_heading(lab, a1_run):
@@ -146,14 +145,7 @@ def test_an_a2_run_on_state_nodes_names_gateways_by_heading(lab, a1_run):
     assert step.status_code == 200, step.text
     target = step.json()["a2"]["target"]
     assert target == "goal" or isinstance(target, (int, list))
-    bad = lab.post(
-        "/api/runs", json={"kind": "a2", "map": "tmaze", "params": {**params, "nodes": "unit"}}
-    )
-    assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == [
-        "body",
-        "params",
-        "nodes",
-    ]
+    refused(lab, {**params, "nodes": "unit"}, "nodes")
 
 
 def test_the_live_scene_overlays_the_places_the_demo_draws(lab, a1_run):
@@ -274,12 +266,4 @@ def test_a_bootstrapped_a2_run_is_the_librarys_bootstrapped_agent(lab, a1_run):
     assert [(e.steps, e.decisions, e.reward) for e in eps] == [
         (r["steps"], r["a2_actions"], r["reward"]) for r in run._records
     ]
-    bad = lab.post(
-        "/api/runs",
-        json={"kind": "a2", "map": "tmaze", "params": {"a1_run": a1_run, "bootstrap": "yes"}},
-    )
-    assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == [
-        "body",
-        "params",
-        "bootstrap",
-    ]
+    refused(lab, {"a1_run": a1_run, "bootstrap": "yes"}, "bootstrap")

@@ -724,6 +724,9 @@ def plot_places(grid: Any, ab: Any, traces: list[Any], path: Path, *, title: str
                 color="#700",
             )
     n_place_states = sum(1 for v in ab.element_of.values() if v[0] == PLACE)
+    what = "units" if ab.nodes == "winner" else "(heading, unit) states"
+    if ab.coding is not None and ab.coding.bin is not None:
+        what = "(heading, bin, unit) states"
     ax.set_xlim(xmin, xmax)
     ax.set_ylim(ymin, ymax)
     ax.set_aspect("equal")
@@ -731,7 +734,7 @@ def plot_places(grid: Any, ab: Any, traces: list[Any], path: Path, *, title: str
     ax.set_ylabel("y (m)")
     ax.set_title(
         title + f"\n{len(ab.gateways)} gateways, {len(ab.paths)} path segments, "
-        f"{len(ab.places)} places ({n_place_states} units in places)",
+        f"{len(ab.places)} places ({n_place_states} {what} in places)",
         fontsize=8,
     )
     fig.tight_layout()
