@@ -120,6 +120,8 @@ def test_tiny_a2_command_writes_results_and_reads_back(tmp_path, capsys):
     assert ab["nodes"] == "state" and ab["gateways"]
     for g in ab["gateways"]:
         assert len(g["node"]) == 2 and g["node"][1] == g["winner"] and 0 <= g["node"][0] < 8
+    for f in (out / "a2" / "agents").glob("*A2*/result.json"):  # re-run, not read back
+        assert json.loads(f.read_text())["task"]["nodes"] == "state"
 
 
 def _route_trace(points, winners, actions):
