@@ -97,7 +97,7 @@ function draw(g, toPx) {
     g.fillRect(x - 7, y - 7, 14, 14);
     g.strokeRect(x - 7, y - 7, 14, 14);
     g.fillStyle = "#111";
-    g.fillText(`g${gw.name ?? gw.winner}`, x + 9, y - 8);
+    g.fillText(`g${gw.name}`, x + 9, y - 8);
   }
 }
 

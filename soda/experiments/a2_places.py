@@ -261,7 +261,6 @@ def _abstraction_of(task: dict[str, Any]) -> tuple[Any, list[Any], list[bool]]:
     ab = _build(
         traces,
         ok,
-        task["map"],
         task,
         log_lengths=task["log_lengths"],
         moving_lengths=task["moving_lengths"],
@@ -273,7 +272,6 @@ def _abstraction_of(task: dict[str, Any]) -> tuple[Any, list[Any], list[bool]]:
 def _build(
     traces: list[Any],
     ok: list[bool],
-    map_name: str,
     route: dict[str, Any],
     *,
     log_lengths: bool,
@@ -281,7 +279,8 @@ def _build(
     nodes: str,
 ) -> Any:
     """``places.build_abstraction`` of the experiment's options; state nodes are read with
-    the coding of the route's task (``route``: its ``start``, ``goal``, ``max_steps``)."""
+    the coding of the route's task (``route``: an agent task's ``map``, ``start``, ``goal``,
+    ``max_steps``)."""
     from soda.learn.navigation import StateCoding
     from soda.learn.places import build_abstraction
     from soda.sim.env import resolve_task
@@ -289,7 +288,7 @@ def _build(
 
     coding = None
     if nodes == "state":
-        grid = load_map(map_name)
+        grid = load_map(route["map"])
         task = resolve_task(
             grid, start=route["start"], goal=route["goal"], max_steps=route["max_steps"]
         )
@@ -458,7 +457,6 @@ def run_a2_experiment(
             ab = _build(
                 traces,
                 ok,
-                p1.map_name,
                 route,
                 log_lengths=cfg.log_lengths,
                 moving_lengths=cfg.moving_lengths,

@@ -386,12 +386,13 @@ class A2Agent:
         episodes = [self.nav.recorded_decisions(tr, ok) for tr, ok in zip(traces, flags)]
         gamma = self.params.nav.gamma
         fail = self.params.fail_reward
+        nodes = [[self.node(d.state) for d in ds] for ds in episodes]  # once, not per option
         n_samples = 0
         for o, learner in self.option_learners.items():
             samples = []
-            for ds in episodes:
-                for d in ds:
-                    if not self.in_initiation(o, self.node(d.state)):
+            for ds, ns in zip(episodes, nodes):
+                for d, v in zip(ds, ns):
+                    if not self.in_initiation(o, v):
                         continue
                     s2 = d.next_state
                     status = self._recorded_status(o, d, 1)
@@ -413,9 +414,9 @@ class A2Agent:
             n_samples += len(samples)
             self.option_learners[o] = _seed(learner, samples, fail)
         executions = []
-        for ds in episodes:
+        for ds, ns in zip(episodes, nodes):
             for k, d in enumerate(ds):
-                avail = self.available(self.node(d.state))
+                avail = self.available(ns[k])
                 for idx, o in enumerate(avail):
                     if o.kind == A1_ACTION and d.action != o.target:
                         continue

@@ -450,10 +450,11 @@ class Abstraction:
         else:  # (bins apart, sectors apart) first, as one lexicographic integer key
             S = np.asarray([v[:-1] for v in seen], np.int64)  # type: ignore[index]
             U = np.asarray([v[:-1] for v in unseen], np.int64)  # type: ignore[index]
-            dc = np.abs(U[:, None, 0] - S[None, :, 0]) % 8
-            dc = np.minimum(dc, 8 - dc)
+            n_c = len(COMPASS_POINTS)
+            dc = np.abs(U[:, None, 0] - S[None, :, 0]) % n_c
+            dc = np.minimum(dc, n_c - dc)
             db = np.abs(U[:, None, 1:] - S[None, :, 1:]).sum(axis=2) if S.shape[1] > 1 else 0
-            far = db * 8 + dc
+            far = db * n_c + dc  # a bin apart outweighs any compass difference
         for k, v in enumerate(unseen):
             key = far[k]
             cand = np.flatnonzero(key == key.min())
