@@ -1,11 +1,13 @@
-"""The winner search at thesis GNG sizes: plain ``winner_index`` vs pruned ``winner_near``.
+"""The winner and Top-n searches at thesis GNG sizes: a full scan, the triangle inequality
+alone, and the triangle inequality with the segment bound (``features.segment_sums``).
 
-    .venv/bin/python benchmarks/winner_speed.py [--units 30,66,91] [--scans 20000]
+    .venv/bin/python benchmarks/winner_speed.py [--units 30,66,91] [--scans 20000] [--n 3]
 
 Prototypes: distinct scans of a random A0 walk on the T-Maze (as ``soda bench agent
 --units``); inputs: the scans of a second walk, in order (each search starts from the last
-winner, as the A0 agent's does). Checks that both give the same winners, then prints us per
-winner, best of three, side by side in one process.
+winner, as the agents' do). Checks that all three give the same winners and Top-n, then
+prints us per search, best of three, side by side in one process. "Triangle only" is the
+same kernel given no segments (a bound of 0, which never rules a unit out).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from soda.experiments.nav_commands import _benchmark_features
-from soda.learn.features import winner_index, winner_near
+from soda.learn.features import top_n_indices, top_n_near, winner_index, winner_near
 from soda.sim.mapio import load_map
 from soda.sim.motor import A0
 from soda.sim.poses import default_start
@@ -25,23 +27,45 @@ from soda.sim.world import BatchWorld
 
 
 @njit(cache=True)
-def _walk_near(W, ids, D, Y, out):
+def _walk_near(W, ids, D, seg, sy, Y, out):
     g = 0
     for t in range(Y.shape[0]):
-        g = winner_near(W, ids, D, Y[t], g)
-        out[t] = g
+        g = winner_near(W, ids, D, seg, Y[t], g, sy)
+        out[t, 0] = g
+
+
+@njit(cache=True)
+def _walk_top_near(W, ids, D, order, seg, sy, Y, out):
+    g = 0
+    dist = np.empty(out.shape[1])
+    for t in range(Y.shape[0]):
+        top_n_near(W, ids, D, order, seg, Y[t], out.shape[1], g, out[t], sy, dist)
+        g = out[t, 0]
 
 
 @njit(cache=True)
 def _walk_plain(W, ids, Y, out):
     for t in range(Y.shape[0]):
-        out[t] = winner_index(W, ids, Y[t])
+        if out.shape[1] == 1:
+            out[t, 0] = winner_index(W, ids, Y[t])
+        else:
+            out[t] = top_n_indices(W, ids, Y[t], out.shape[1])
+
+
+def _best_of_three(fn, *args) -> float:
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        fn(*args)
+        best = min(best, time.perf_counter() - t0)
+    return best
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--units", default="30,66,91")
     ap.add_argument("--scans", type=int, default=20_000)
+    ap.add_argument("--n", type=int, default=3, help="Top-n's n (the options' Top-3)")
     args = ap.parse_args()
     grid = load_map("tmaze")
     world = BatchWorld(grid, seed=1)
@@ -49,25 +73,35 @@ def main() -> None:
     rng = np.random.default_rng(1)
     u = world.motor.velocities(A0)[rng.integers(0, 4, (args.scans, 1))]
     Y = world.rollout(u, record=True)[:, 0].astype(np.float64)
-    print("| units | plain `winner_index` us | `winner_near` us | speed-up |")
-    print("|---|---|---|---|")
-    for n in (int(v) for v in args.units.split(",")):
-        fm = _benchmark_features(grid, n, 0)
-        W, ids, D = fm.weights, fm.ids, fm.unit_distances
-        a, b = np.zeros(len(Y), np.int64), np.zeros(len(Y), np.int64)
-        _walk_near(W, ids, D, Y, a)
-        _walk_plain(W, ids, Y, b)
-        assert np.array_equal(a, b), "winner_near disagrees with winner_index"
-        near = plain = float("inf")
-        for _ in range(3):
-            t0 = time.perf_counter()
-            _walk_near(W, ids, D, Y, a)
-            near = min(near, time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            _walk_plain(W, ids, Y, b)
-            plain = min(plain, time.perf_counter() - t0)
-        us = 1e6 / len(Y)
-        print(f"| {n} | {plain * us:.2f} | {near * us:.2f} | {plain / near:.1f} |")
+    print("| units | search | full scan us | triangle only us | with segments us | x triangle |")
+    print("|---|---|---|---|---|---|")
+    for units in (int(v) for v in args.units.split(",")):
+        fm = _benchmark_features(grid, units, 0)
+        W, ids, D, order = fm.weights, fm.ids, fm.unit_distances, fm.unit_order
+        kinds = {
+            "triangle": ((np.empty((units, 0)), 0.0), np.empty(0)),
+            "segments": (fm.unit_segments, np.empty(fm.n_segments)),
+        }
+        for n in (1, args.n):
+            m = min(n, units)
+            want = np.zeros((len(Y), m), np.int64)
+            _walk_plain(W, ids, Y, want)
+            t = {"plain": _best_of_three(_walk_plain, W, ids, Y, want)}
+            for name, (seg, sy) in kinds.items():
+                got = np.zeros((len(Y), m), np.int64)
+                if n == 1:
+                    run = (_walk_near, W, ids, D, seg, sy, Y, got)
+                else:
+                    run = (_walk_top_near, W, ids, D, order, seg, sy, Y, got)
+                run[0](*run[1:])
+                assert np.array_equal(got, want), f"{name} pruning disagrees with the full scan"
+                t[name] = _best_of_three(*run)
+            us = 1e6 / len(Y)
+            label = "winner" if n == 1 else f"Top-{n}"
+            print(
+                f"| {units} | {label} | {t['plain'] * us:.2f} | {t['triangle'] * us:.2f} | "
+                f"{t['segments'] * us:.2f} | {t['triangle'] / t['segments']:.2f} |"
+            )
 
 
 if __name__ == "__main__":

@@ -8,11 +8,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from soda.learn.features import (
+    SEGMENT,
     FeatureMap,
+    _segment_bound,
+    _segment_limit,
     _sqdists,
     activations,
     feature_map,
     perceptual_neighbourhood,
+    segment_sums,
     top_n,
     top_n_indices,
     top_n_near,
@@ -167,13 +171,14 @@ def test_pruned_winner_and_top_n_of_distances_are_exact(seed, n_units, dim, n):
     W[: n_units // 3] = rng.random((n_units // 3, dim)) * 8.0
     ids = rng.permutation(10 * n_units)[:n_units].astype(np.int64)
     fm = FeatureMap(W, ids, 1.0)
+    seg, sy = fm.unit_segments, np.empty(fm.n_segments)
     for trial in range(10):
         y = W[rng.integers(n_units)] + (trial % 3) * rng.normal(0.0, 0.3, dim)
         if trial % 4 == 3:
             y = rng.integers(0, 4, dim).astype(np.float64) * 0.5
         want = winner_index(fm.weights, fm.ids, y)
         for guess in {0, n_units - 1, int(rng.integers(n_units)), want}:
-            assert winner_near(fm.weights, fm.ids, fm.unit_distances, y, guess) == want
+            assert winner_near(fm.weights, fm.ids, fm.unit_distances, seg, y, guess, sy) == want
         d = np.array([sqdist(fm.weights[i], y) for i in range(n_units)])
         order = sorted(range(n_units), key=lambda i: (d[i], ids[i]))[: min(n, n_units)]
         assert top_n_of(d, fm.ids, n).tolist() == order
@@ -208,6 +213,7 @@ def test_pruned_top_n_is_the_full_scan_from_any_guess(seed, n_units, dim, n):
     ids = rng.permutation(10 * n_units)[:n_units].astype(np.int64)
     fm = FeatureMap(W, ids, 1.0)
     out = np.empty(min(n, n_units), np.int64)
+    seg, sy, dist = fm.unit_segments, np.empty(fm.n_segments), np.empty(n_units)
     for trial in range(10):
         y = W[rng.integers(n_units)] + (trial % 3) * rng.normal(0.0, 0.3, dim)
         if trial % 4 == 3:
@@ -215,5 +221,92 @@ def test_pruned_top_n_is_the_full_scan_from_any_guess(seed, n_units, dim, n):
         want = top_n_indices(fm.weights, fm.ids, y, n).tolist()
         for guess in {0, n_units - 1, int(rng.integers(n_units)), want[0]}:
             out[:] = -1
-            top_n_near(fm.weights, fm.ids, fm.unit_distances, fm.unit_order, y, n, guess, out)
+            D, order = fm.unit_distances, fm.unit_order
+            top_n_near(fm.weights, fm.ids, D, order, seg, y, n, guess, out, sy, dist)
+            assert dist[: len(want)].tolist() == [sqdist(fm.weights[i], y) for i in want]
             assert out.tolist() == want
+
+
+def test_segment_sums_by_hand():
+    """20 components: one full segment of 15 and one of 5, each sum over sqrt(its length)."""
+    assert SEGMENT == 15
+    x = np.arange(1.0, 21.0)
+    out = np.empty(2)
+    assert segment_sums(x, out) == 20.0
+    assert out == pytest.approx([120.0 / np.sqrt(15.0), 90.0 / np.sqrt(5.0)], rel=1e-15)
+    # w - y constant on each segment: Cauchy-Schwarz holds with equality
+    w, y = np.r_[np.full(15, 3.0), np.full(5, 1.0)], np.zeros(20)
+    sw, sy = np.empty(2), np.empty(2)
+    segment_sums(w, sw), segment_sums(y, sy)
+    assert _segment_bound(sw, sy) == pytest.approx(15 * 9.0 + 5 * 1.0, rel=1e-14)
+    # a beam that alone differs is seen at 1/|b| of its square
+    y[3] = 2.0
+    segment_sums(y, sy)
+    assert _segment_bound(sw, sy) == pytest.approx((45.0 - 2.0) ** 2 / 15 + 5.0, rel=1e-14)
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    dim=st.sampled_from([1, 7, 15, 16, 44, 180]),
+    scale=st.sampled_from([1e-3, 1.0, 8.0, 1e6]),
+    offset=st.sampled_from([0.0, 1.0, 1e6]),
+)
+def test_segment_bound_never_exceeds_the_distance(seed, dim, scale, offset):
+    """``L(w, y) <= ||w - y||^2`` (the bound that skips units), and past ``_segment_limit``
+    of a distance the computed ``sqdist`` is strictly above that distance, at any magnitude
+    (near-equal large components are where the segment sums lose the most to rounding)."""
+    rng = np.random.default_rng(seed)
+    w = offset + scale * rng.random(dim)
+    y = w + scale * rng.normal(0.0, 10.0 ** rng.uniform(-8, 0), dim)
+    n_seg = -(-dim // SEGMENT)
+    sw, sy = np.empty(n_seg), np.empty(n_seg)
+    top = max(segment_sums(w, sw), segment_sums(y, sy))
+    d = sqdist(w, y)
+    bound = _segment_bound(sw, sy)
+    assert bound <= _segment_limit(d, top, n_seg)
+    for best in (0.0, d / 4, d * 0.999999):
+        if bound > _segment_limit(best, top, n_seg):
+            assert d > best
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    n_units=st.integers(2, 60),
+    dim=st.sampled_from([3, 15, 180]),
+    n=st.integers(1, 5),
+)
+def test_pruned_search_is_exact_on_large_near_equal_components(seed, n_units, dim, n):
+    """Winner and Top-n with the segment bound stay the full scan's when every component is
+    about 1e6 and units differ in the last digits (ties included)."""
+    rng = np.random.default_rng(seed)
+    W = 1e6 + rng.integers(0, 3, (n_units, dim)) * 1e-4
+    W[: n_units // 2] += rng.random((n_units // 2, dim)) * 1e-3
+    fm = FeatureMap(W, np.arange(n_units) * 3 + 1, 1.0)
+    seg, sy = fm.unit_segments, np.empty(fm.n_segments)
+    out = np.empty(min(n, n_units), np.int64)
+    for trial in range(6):
+        y = fm.weights[rng.integers(n_units)] + rng.normal(0.0, 1e-4, dim) * (trial % 2)
+        want = top_n_indices(fm.weights, fm.ids, y, n).tolist()
+        for guess in (0, n_units - 1, want[0]):
+            assert winner_near(fm.weights, fm.ids, fm.unit_distances, seg, y, guess, sy) == want[0]
+            D, order = fm.unit_distances, fm.unit_order
+            top_n_near(fm.weights, fm.ids, D, order, seg, y, n, guess, out, sy, np.empty(n))
+            assert out.tolist() == want
+
+
+def test_an_exact_tie_at_the_segment_bound_still_goes_to_the_smaller_id():
+    """Two prototypes at exactly the same distance from the scan, each constant on every
+    segment, so the segment bound equals the distance (up to rounding, which here puts it
+    just above): the unit with the smaller id must win from either guess, so the bound may
+    not rule out a unit it meets with equality."""
+    y = np.zeros(180)
+    fm = FeatureMap(np.stack([np.full(180, 0.7), np.full(180, -0.7)]), np.array([5, 2]), 1.0)
+    seg, sy = fm.unit_segments, np.empty(fm.n_segments)
+    out = np.empty(2, np.int64)
+    for guess in (0, 1):
+        assert winner_near(fm.weights, fm.ids, fm.unit_distances, seg, y, guess, sy) == 1
+        D, order = fm.unit_distances, fm.unit_order
+        top_n_near(fm.weights, fm.ids, D, order, seg, y, 2, guess, out, sy, np.empty(2))
+        assert out.tolist() == [1, 0]

@@ -28,7 +28,9 @@ can be called from other numba kernels (TF and HC options run one per primitive 
 Speed (plumbing): ``winner_near`` finds the same winner as ``winner_index`` while computing
 the distances of only the units the triangle inequality cannot rule out, starting from a
 guess (the previous step's winner); the compiled A0 episode uses it every primitive step.
-``top_n_near`` does the same for Top-n (the options' percept, ``options.Percept``).
+``top_n_near`` does the same for Top-n (the options' percept, ``options.Percept``). Both
+also skip, before any distance, a unit whose *segment bound* (``segment_sums``) already
+exceeds the best distance so far.
 """
 
 from __future__ import annotations
@@ -116,9 +118,77 @@ PRUNE_MARGIN = 1e-9
 """Relative margin of ``winner_near``'s triangle-inequality test: far above the rounding
 of a 180-term squared distance (about 180 x 2^-53 = 2e-14 relative)."""
 
+SEGMENT = 15
+"""Components per segment of ``segment_sums`` (180 beams: 12 segments)."""
+_EPS = 2.0**-52
+
+
+@njit(cache=True, fastmath={"reassoc", "contract", "nsz"})
+def segment_sums(x: np.ndarray, out: np.ndarray) -> float:
+    """The scaled segment sums of ``x`` (dim,) into ``out`` (ceil(dim / SEGMENT),):
+    ``s_b = sum_{k in b} x_k / sqrt(|b|)`` over consecutive segments ``b`` of ``SEGMENT``
+    components (the last may be shorter); returns ``max_k |x_k|``.
+
+    **The segment bound.** For a prototype ``w`` and a scan ``y``, Cauchy-Schwarz on each
+    segment, ``(sum_{k in b} (w_k - y_k))^2 <= |b| sum_{k in b} (w_k - y_k)^2``, gives
+
+        L(w, y) = sum_b (s_b(w) - s_b(y))^2  <=  ||w - y||^2,
+
+    a lower bound from 12 numbers instead of 180. Laser scans are smooth along the beams, so
+    it is close: on the T-Maze it rules out most of the units the triangle inequality leaves
+    (PCA-like projections were tried and cost more than they saved; docs/benchmarks.md).
+    It only ever *skips* units (``_segment_limit`` bounds its rounding), so it is computed
+    with reassociated sums (vectorised); the distances that rank units stay ``sqdist``'s.
+    """
+    dim = x.shape[0]
+    top = 0.0
+    for b in range(out.shape[0]):
+        lo = b * SEGMENT
+        hi = min(lo + SEGMENT, dim)
+        acc = 0.0
+        for k in range(lo, hi):
+            acc += x[k]
+            top = max(top, abs(x[k]))
+        out[b] = acc / math.sqrt(hi - lo)
+    return top
+
+
+@njit(cache=True, fastmath={"reassoc", "contract", "nsz"}, inline="always")
+def _segment_bound(sw: np.ndarray, sy: np.ndarray) -> float:
+    """``L(w, y)`` of ``segment_sums``, from the two segment-sum vectors."""
+    acc = 0.0
+    for b in range(sy.shape[0]):
+        d = sw[b] - sy[b]
+        acc += d * d
+    return acc
+
+
+@njit(cache=True, inline="always")
+def _segment_limit(best: float, magnitude: float, n_seg: int) -> float:
+    """A value of the computed segment bound above which a unit is strictly farther than
+    squared distance ``best``, rounding included.
+
+    Each segment sum of at most ``SEGMENT`` terms of size at most ``magnitude`` (in any order)
+    is off by at most ``SEGMENT^2 eps magnitude``, so each difference ``s_b(w) - s_b(y)`` by
+    ``e = 2 SEGMENT^1.5 eps magnitude`` (doubled again here) and ``sqrt(L)`` by
+    ``sqrt(n_seg) e``; the sum of squares' own rounding and ``sqdist``'s are far inside
+    ``PRUNE_MARGIN``. So ``L > (sqrt(best) (1 + margin) + sqrt(n_seg) e + 1e-12)^2`` means
+    ``||w - y||^2 > best`` with room to spare, and the computed ``sqdist`` too."""
+    e = 4.0 * SEGMENT**1.5 * _EPS * magnitude
+    r = math.sqrt(best) * (1.0 + PRUNE_MARGIN) + math.sqrt(n_seg) * e + 1e-12
+    return r * r
+
 
 @njit(cache=True)
-def winner_near(W: np.ndarray, ids: np.ndarray, D: np.ndarray, y: np.ndarray, guess: int) -> int:
+def winner_near(
+    W: np.ndarray,
+    ids: np.ndarray,
+    D: np.ndarray,
+    seg: tuple[np.ndarray, float],
+    y: np.ndarray,
+    guess: int,
+    sy: np.ndarray,
+) -> int:
     """``winner_index(W, ids, y)``, exactly, skipping units that cannot win.
 
     ``D`` (n, n) holds the prototypes' distances ``||w_i - w_j||`` (``FeatureMap.
@@ -128,20 +198,30 @@ def winner_near(W: np.ndarray, ids: np.ndarray, D: np.ndarray, y: np.ndarray, gu
     strictly farther than ``b``: it is skipped. The test has a margin (``PRUNE_MARGIN``)
     that dwarfs rounding, so a skipped unit's computed ``sqdist`` is strictly above the
     best one's: it could neither win nor tie, and the result is ``winner_index``'s, ties
-    included. Consecutive scans are close, so most units are skipped after one lookup;
-    of the others, most stop part-way (``gng.sqdist_below``).
+    included. Consecutive scans are close, so most units are skipped after one lookup.
+    Of the others, those whose segment bound is above the best are skipped too (``seg`` =
+    ``FeatureMap.unit_segments``: the prototypes' segment sums and largest component;
+    ``sy`` a buffer for the scan's, ``segment_sums``), and most of the rest stop part-way
+    (``gng.sqdist_below``).
     """
+    S, w_top = seg
+    top = max(segment_sums(y, sy), w_top)
+    n_seg = sy.shape[0]
     bi = guess
     best = sqdist(W[bi], y)
     reach = 2.0 * math.sqrt(best) * (1.0 + PRUNE_MARGIN) + 1e-12
+    limit = _segment_limit(best, top, n_seg)
     for i in range(W.shape[0]):
         if i == guess or D[bi, i] > reach:
+            continue
+        if _segment_bound(S[i], sy) > limit:
             continue
         d = sqdist_below(W[i], y, best)  # stops once above the best: cannot win or tie
         if _ranks_before(d, i, best, bi, ids):
             best = d
             bi = i
             reach = 2.0 * math.sqrt(best) * (1.0 + PRUNE_MARGIN) + 1e-12
+            limit = _segment_limit(best, top, n_seg)
     return bi
 
 
@@ -151,10 +231,13 @@ def top_n_near(
     ids: np.ndarray,
     D: np.ndarray,
     order: np.ndarray,
+    seg: tuple[np.ndarray, float],
     y: np.ndarray,
     n: int,
     guess: int,
     out: np.ndarray,
+    sy: np.ndarray,
+    dist: np.ndarray,
 ) -> None:
     """``top_n_indices(W, ids, y, n)``, exactly, into ``out`` (min(n, len(W)),), skipping
     units that cannot be among the n nearest.
@@ -170,11 +253,17 @@ def top_n_near(
     could be in Top-n or tie with its last one is skipped. Of the units visited, most stop
     part-way (``gng.sqdist_below`` against ``d_n^2``). Ties go to the smaller id, as in
     ``top_n_of``: (distance, id) is a total order, so the order of the visits does not
-    matter.
+    matter. Before its distance, a unit whose segment bound is above ``d_n`` is skipped
+    (``winner_near``; ``seg``, ``sy`` as there). ``dist`` (at least n,) receives the Top-n's
+    squared distances, each ``sqdist``'s to the bit (a unit is kept only when its distance
+    was not cut short).
     """
+    S, w_top = seg
+    top = max(segment_sums(y, sy), w_top)
+    n_seg = sy.shape[0]
     m = W.shape[0]
     n = min(n, m)
-    bd = np.empty(n, np.float64)
+    bd = dist
     bi = out
     d_g = sqdist(W[guess], y)
     bd[0] = d_g
@@ -190,6 +279,8 @@ def top_n_near(
             reach = (r_g + math.sqrt(bd[n - 1])) * (1.0 + PRUNE_MARGIN) + 1e-12
             if D[guess, i] > reach:
                 break  # order[g] is increasing: every later unit is ruled out too
+            if _segment_bound(S[i], sy) > _segment_limit(bd[n - 1], top, n_seg):
+                continue
             di = sqdist_below(W[i], y, bd[n - 1])
             if not _ranks_before(di, i, bd[n - 1], bi[n - 1], ids):
                 continue
@@ -271,6 +362,22 @@ class FeatureMap:
         order = np.argsort(self.unit_distances, axis=1, kind="stable").astype(np.int64)
         order.setflags(write=False)
         return order
+
+    @cached_property
+    def unit_segments(self) -> tuple[np.ndarray, float]:
+        """(the prototypes' segment sums (n_units, n_segments), their largest ``|w_k|``):
+        ``winner_near``'s and ``top_n_near``'s ``seg`` (``segment_sums``)."""
+        S = np.empty((self.n_units, self.n_segments))
+        top = 0.0
+        for i in range(self.n_units):
+            top = max(top, segment_sums(self.weights[i], S[i]))
+        S.setflags(write=False)
+        return S, float(top)
+
+    @property
+    def n_segments(self) -> int:
+        """Length of a ``segment_sums`` vector (``winner_near``'s buffer ``sy``)."""
+        return -(-self.dim // SEGMENT)
 
     @property
     def n_units(self) -> int:

@@ -59,12 +59,13 @@ def _state_code(poses, stall, ranges, units, ids, coding):
     """Dense code of the state tuple and the winner's row.
 
     ``code = (((stall * 8 + compass) * nbx + bx) * nby + by) * n_units + winner_row``;
-    ``units = (W, D, last)``: the weights, their distances (``FeatureMap.unit_distances``)
-    and a (1,) array holding the last winner's row, ``winner_near``'s guess (updated); the
-    winner is ``features.winner_index``'s, bit for bit.
+    ``units = (W, D, seg, sy, last)``: the weights, their distances (``FeatureMap.
+    unit_distances``), their segment sums (``FeatureMap.unit_segments``), a buffer for the
+    scan's and a (1,) array holding the last winner's row, ``winner_near``'s guess (updated);
+    the winner is ``features.winner_index``'s, bit for bit.
     """
-    W, D, last = units
-    wrow = winner_near(W, ids, D, ranges[0], last[0])
+    W, D, seg, sy, last = units
+    wrow = winner_near(W, ids, D, seg, ranges[0], last[0], sy)
     last[0] = wrow
     return _code_of(poses, stall, wrow, W.shape[0], coding), wrow
 
@@ -327,8 +328,8 @@ def _epsilon(eps0, eps_inf, half_life, t):
 def _winner(per, ranges):
     """The row of the current scan's winner, Top-1 of ``observe`` (``Percept.winner``: the
     options agents' ``state`` reads it so; the memo answers a scan already seen)."""
-    W, ids, D, order, inv_s2, top, memo_y, memo_rows, memo = per
-    observe(W, ids, D, order, ranges[0], 0, inv_s2, top[:1], memo_y, memo_rows, memo)
+    W, ids, near, inv_s2, top, memo_y, memo_rows, memo = per
+    observe(W, ids, near, ranges[0], 0, inv_s2, top[:1], memo_y, memo_rows, memo)
     return memo_rows[0]
 
 
@@ -339,7 +340,7 @@ def _tf_run(i, jrow, wd, vel_i, task, gamma_nav, wv, trail, per, store, prm):
     Returns (status, steps): status 0 ended by itself (terminated or timed out), 1 cut off
     by the goal watch after its last step (no backup for it), 2 not initiated (0 steps).
     """
-    W, ids, D, order, inv_s2, top, memo_y, memo_rows, memo = per
+    W, ids, near, inv_s2, top, memo_y, memo_rows, memo = per
     q, _, _, _, _, clocks, runs, used, n_used, tk, tu, hm, sc, gens = store
     alpha, gamma, lam, eps0, eps_inf, half_life, thr, replacing, q_init = prm[:9]
     max_steps, stall_limit, n = prm[9:]
@@ -349,7 +350,7 @@ def _tf_run(i, jrow, wd, vel_i, task, gamma_nav, wv, trail, per, store, prm):
     ranges = wd[13]
     slot = i * n_units + jrow
     _use(used, n_used, runs, slot)
-    observe(W, ids, D, order, ranges[0], jrow, inv_s2, top[:n], memo_y, memo_rows, memo)
+    observe(W, ids, near, ranges[0], jrow, inv_s2, top[:n], memo_y, memo_rows, memo)
     if memo_rows[0] != jrow:
         return 2, 0
     row = _option_row(store, slot, memo_rows, n, n_units, q_init)
@@ -368,7 +369,7 @@ def _tf_run(i, jrow, wd, vel_i, task, gamma_nav, wv, trail, per, store, prm):
         st, cut = _watch_step(wd, vel_i[a], task, gamma_nav, wv, trail)
         if cut:
             return 1, t
-        f = observe(W, ids, D, order, ranges[0], jrow, inv_s2, top[:n], memo_y, memo_rows, memo)
+        f = observe(W, ids, near, ranges[0], jrow, inv_s2, top[:n], memo_y, memo_rows, memo)
         run_of_stalls = run_of_stalls + 1 if st else 0
         k = row * n_a + a
         if memo_rows[0] != jrow or (stall_limit > 0 and run_of_stalls >= stall_limit):
@@ -394,7 +395,7 @@ def _hc_run(wd, vel, task, gamma_nav, wv, trail, per, store, prm, window):
     """HC_k, k the winner of the current scan (``HillClimbing.steps`` with ``learn=True``);
     ``window`` (c_w,) is the k-Markov test's buffer. Returns (status, steps) as ``_tf_run``.
     """
-    W, ids, D, order, inv_s2, top, memo_y, memo_rows, memo = per
+    W, ids, near, inv_s2, top, memo_y, memo_rows, memo = per
     q, _, _, _, _, clocks, runs, used, n_used, tk, tu, hm, sc, gens = store
     alpha, gamma, lam, _, _, _, thr, replacing, q_init = prm[:9]
     max_steps, n, c_w, c_stop, c_r1, c_r2, signed, end_on_exit, stall_ok = prm[9:]
@@ -405,7 +406,7 @@ def _hc_run(wd, vel, task, gamma_nav, wv, trail, per, store, prm, window):
     krow = _winner(per, ranges)
     slot = krow
     _use(used, n_used, runs, slot)
-    f = observe(W, ids, D, order, ranges[0], krow, inv_s2, top[:n], memo_y, memo_rows, memo)
+    f = observe(W, ids, near, ranges[0], krow, inv_s2, top[:n], memo_y, memo_rows, memo)
     row = _option_row(store, slot, memo_rows, n, n_units, q_init)
     rng = gens[slot]
     hm[0] = 0  # start_episode
@@ -422,7 +423,7 @@ def _hc_run(wd, vel, task, gamma_nav, wv, trail, per, store, prm, window):
         st, cut = _watch_step(wd, vel[a], task, gamma_nav, wv, trail)
         if cut:
             return 1, t
-        f2 = observe(W, ids, D, order, ranges[0], krow, inv_s2, top[:n], memo_y, memo_rows, memo)
+        f2 = observe(W, ids, near, ranges[0], krow, inv_s2, top[:n], memo_y, memo_rows, memo)
         delta = f2 - f
         f = f2
         v = delta if signed else abs(delta)
@@ -804,14 +805,13 @@ class CompiledActions:
         return tf, (*hc, self.hc_params, self.hc_vel)
 
     def percept_args(self) -> tuple:
-        """``(W, ids, D, order, 1 / sigma^2, Top-n buffer, memo y, memo rows, memo)``: the
+        """``(W, ids, near, 1 / sigma^2, Top-n buffer, memo y, memo rows, memo)``: the
         percept's arrays as ``options.observe`` takes them (its memo is shared)."""
         p = self.percept
         return (
             p.W,
             p.ids,
-            p._D,
-            p._order,
+            p.near,
             p.inv_sigma2,
             self.top,
             p._memo_y,

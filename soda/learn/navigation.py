@@ -556,7 +556,13 @@ class NavigationAgent:
         self.params = params if params is not None else NavParams()
         self.percept = as_percept(features)
         fm = self.percept.features
-        self._units = (fm.weights, fm.unit_distances, np.zeros(1, np.int64))
+        self._units = (
+            fm.weights,
+            fm.unit_distances,
+            fm.unit_segments,
+            np.empty(fm.n_segments),
+            np.zeros(1, np.int64),
+        )
         seeds = agent_seeds(self.seed)
         self.world = BatchWorld(grid, 1, seeds["world"])
         self._vel = self.world.motor.velocities(A0)[:, None, :]  # (4, 1, 2) v m/s, w rad/s

@@ -205,8 +205,7 @@ def run_to_end(stepper: Callable[..., OptionSteps]) -> Callable[..., OptionResul
 def observe(
     W: np.ndarray,
     ids: np.ndarray,
-    D: np.ndarray,
-    order: np.ndarray,
+    near: tuple[np.ndarray, np.ndarray, tuple[np.ndarray, float], np.ndarray, np.ndarray],
     y: np.ndarray,
     jrow: int,
     inv_sigma2: float,
@@ -218,7 +217,9 @@ def observe(
     """Top-n ids of ``y`` into ``top_ids`` (n = its length) and ``f`` of row ``jrow``.
 
     ``top_ids[0]`` is the winner. Top-n is ``features.top_n_near``'s (exactly
-    ``top_n_indices``'), guessing the last winner; the memo (``memo_y`` the last scan,
+    ``top_n_indices``'), guessing the last winner, with ``near = (D, order, seg, sy, dist)``
+    its pruning data and buffers (``Percept.near``; ``dist`` holds the memo's distances);
+    the memo (``memo_y`` the last scan,
     ``memo_rows`` its Top-``memo[0]`` rows, ``memo[1]`` its winner's row) answers a scan equal
     to the last one, component for component, without a scan (an option's start reads the
     scan the decision before it read).
@@ -231,12 +232,17 @@ def observe(
                 hit = False
                 break
     if not hit:
-        top_n_near(W, ids, D, order, y, n, memo[1], memo_rows[:n])
+        D, order, seg, sy, dist = near
+        top_n_near(W, ids, D, order, seg, y, n, memo[1], memo_rows[:n], sy, dist)
         memo[0] = n
         memo[1] = memo_rows[0]
         memo_y[:] = y
     for k in range(n):
         top_ids[k] = ids[memo_rows[k]]
+    dist = near[4]
+    for k in range(memo[0]):  # f of a Top-n unit: its distance is known, to the bit
+        if memo_rows[k] == jrow:
+            return math.exp(-dist[k] * inv_sigma2)
     return math.exp(-sqdist(W[jrow], y) * inv_sigma2)
 
 
@@ -265,7 +271,15 @@ class Percept:
         self.inv_sigma2 = 1.0 / (fm.sigma * fm.sigma)
         self._row = {int(u): k for k, u in enumerate(fm.ids.tolist())}
         self._bufs: dict[int, np.ndarray] = {}
-        self._D, self._order = fm.unit_distances, fm.unit_order  # ``top_n_near``'s
+        self.near = (
+            fm.unit_distances,
+            fm.unit_order,
+            fm.unit_segments,
+            np.empty(fm.n_segments),
+            np.empty(fm.n_units),
+        )
+        """``observe``'s ``near``: ``top_n_near``'s pruning data, its segment buffer and the
+        memo's distances."""
         self._memo_y = np.full(fm.dim, np.nan)  # NaN equals nothing: the first scan misses
         self._memo_rows = np.zeros(fm.n_units, np.int64)
         self._memo = np.zeros(2, np.int64)
@@ -293,8 +307,7 @@ class Percept:
         f = observe(
             self.W,
             self.ids,
-            self._D,
-            self._order,
+            self.near,
             y,
             jrow,
             self.inv_sigma2,
