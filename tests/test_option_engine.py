@@ -17,6 +17,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from soda_lab.models import NavigateParams
 from soda_lab.runs.navigate import NavigateRun, navigation_task
 
@@ -219,6 +221,38 @@ def test_action_stats_by_hand():
     assert s["hc_winner_change_rate"] == pytest.approx(1 / 3)
     again = ActionStats.from_json(json.loads(json.dumps(st.to_json())))
     assert again.summary() == s
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000), n_rows=st.integers(0, 40), with_hc=st.booleans())
+def test_action_rows_add_as_one_action_at_a_time(seed, n_rows, with_hc):
+    """``add_rows`` (a compiled episode's actions, vectorised) is ``add`` row by row and
+    ``end_episode`` at each cut-off row, to the bit: counts, pairs across chunks, the groups
+    in order of first action and every sum."""
+    rng = np.random.default_rng(seed)
+    rows = np.zeros((n_rows, 11))
+    rows[:, 0] = rng.integers(0, 4, n_rows)  # few winners: repeats, pairs, ping-pongs
+    rows[:, 1] = rng.integers(0, 3, n_rows)
+    rows[:, 2] = rng.integers(0, 2, n_rows)
+    rows[:, 3] = rng.integers(0, 4, n_rows)
+    rows[:, 4:8] = rng.normal(0.0, 3.0, (n_rows, 4))
+    rows[:, 8:10] = rng.integers(0, 3, (n_rows, 2))
+    rows[:, 10] = rng.random(n_rows) < 0.85
+    one, many = ActionStats(), ActionStats()
+    one.add(1, 0, 0, 2, (0.5, 0.25), (0.1, 0.2))  # a carried last action and an old group
+    many.add(1, 0, 0, 2, (0.5, 0.25), (0.1, 0.2))
+    for w0, a, c, w1, ex, ey, tx, ty, hu, hl, done in rows.tolist():
+        if not done:
+            one.end_episode()
+            continue
+        hc = (int(hu), int(hl)) if with_hc else None
+        one.add(int(w0), int(a), int(c), int(w1), (ex, ey), (tx, ty), hc)
+    cut = int(rng.integers(0, n_rows + 1))
+    many.add_rows(rows[:cut], with_hc)
+    many.add_rows(rows[cut:], with_hc)
+    assert many.to_json() == one.to_json()
+    assert many.summary() == one.summary()
+    assert many._last == one._last
 
 
 def _ends(st, key, xs, tf_xs=None):

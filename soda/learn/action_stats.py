@@ -36,6 +36,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 STAT_DEFINITIONS = {
     "end_spread_m": "over groups (start winner, action, start compass) with >= 2 finished "
     "A1/TF actions, the group-size-weighted mean of the RMS distance (m) of the actions' end "
@@ -50,30 +52,25 @@ STAT_DEFINITIONS = {
 }
 
 
-@dataclass
-class _Spread:
-    """Sums of end points of one group: n, sum x, sum y, sum (x^2 + y^2)."""
+def _rms(n: int, sx: float, sy: float, sq: float) -> float:
+    """RMS distance of ``n`` points from their mean, from their sums."""
+    mx, my = sx / n, sy / n
+    return math.sqrt(max(sq / n - mx * mx - my * my, 0.0))
 
-    n: int = 0
-    sx: float = 0.0
-    sy: float = 0.0
-    sq: float = 0.0
 
-    def add(self, x: float, y: float) -> None:
-        self.n += 1
-        self.sx += x
-        self.sy += y
-        self.sq += x * x + y * y
-
-    def rms(self) -> float:
-        mx, my = self.sx / self.n, self.sy / self.n
-        return math.sqrt(max(self.sq / self.n - mx * mx - my * my, 0.0))
+_END, _TF_END = 0, 3
+"""Columns of ``ActionStats``'s sums: (sum x, sum y, sum x^2 + y^2) of the ends, then of
+the TF-part ends."""
 
 
 @dataclass
 class ActionStats:
     """The funnelling statistics of one agent (module docstring); ``add`` each finished
-    action, ``end_episode`` between episodes."""
+    action, ``end_episode`` between episodes.
+
+    The groups' sums are rows of arrays (``_n``, ``_sums``), in order of each group's first
+    action (``_rows``: group -> row), so that a compiled episode's actions are added in one
+    vectorised call (``add_rows``) with the same additions, in the same order, as ``add``."""
 
     actions: int = 0
     null_actions: int = 0
@@ -81,9 +78,21 @@ class ActionStats:
     ping_pongs: int = 0
     hc_runs: int = 0
     hc_winner_changes: int = 0
-    end: dict[tuple[int, int, int], _Spread] = field(default_factory=dict)
-    tf_end: dict[tuple[int, int, int], _Spread] = field(default_factory=dict)
+    _rows: dict[tuple[int, int, int], int] = field(default_factory=dict)
+    _n: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    _sums: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
     _last: tuple[int, int] | None = None  # (w0, w1) of the episode's previous action
+
+    def _row(self, key: tuple[int, int, int]) -> int:
+        """The row of group ``key``, added (zero sums) if new."""
+        r = self._rows.get(key)
+        if r is None:
+            r = self._rows[key] = len(self._rows)
+            if r == self._n.shape[0]:  # grow by doubling
+                cap = max(8, 2 * r)
+                self._n = np.concatenate([self._n, np.zeros(cap - r, np.int64)])
+                self._sums = np.concatenate([self._sums, np.zeros((cap - r, 6))])
+        return r
 
     def add(
         self,
@@ -103,74 +112,98 @@ class ActionStats:
             self.pairs += 1
             self.ping_pongs += int(w1 == self._last[0] and w0 != w1)
         self._last = (w0, w1)
-        key = (int(w0), int(action), int(compass))
-        self.end.setdefault(key, _Spread()).add(*end_xy)
-        self.tf_end.setdefault(key, _Spread()).add(*tf_end_xy)
+        r = self._row((int(w0), int(action), int(compass)))
+        self._n[r] += 1
+        sums = self._sums[r]
+        for col, (x, y) in ((_END, end_xy), (_TF_END, tf_end_xy)):
+            sums[col] += x
+            sums[col + 1] += y
+            sums[col + 2] += x * x + y * y
         if hc is not None:
             self.hc_runs += 1
             self.hc_winner_changes += int(hc[0] != hc[1])
 
+    def groups(self) -> list[tuple[tuple[int, int, int], int, np.ndarray]]:
+        """``(group, n, sums)`` of every group, in order of its first action."""
+        return [(k, int(self._n[r]), self._sums[r]) for k, r in self._rows.items()]
+
     def group_spreads(self) -> list[list[float]]:
         """``[w0, action, compass, n, rms of the ends, rms of the TF-part ends]`` of every
         group with ``n >= 2`` (what ``shared_weight_spreads`` reads)."""
-        return [[*k, s.n, s.rms(), self.tf_end[k].rms()] for k, s in self.end.items() if s.n >= 2]
+        return [
+            [*k, n, _rms(n, *(float(v) for v in s[:3])), _rms(n, *(float(v) for v in s[3:]))]
+            for k, n, s in self.groups()
+            if n >= 2
+        ]
 
     def end_episode(self) -> None:
         """Consecutive pairs do not span episodes (nor an action cut off in between)."""
         self._last = None
 
-    def add_rows(self, rows: Iterable[Sequence[float]], with_hc: bool) -> None:
+    def add_rows(self, rows: np.ndarray, with_hc: bool) -> None:
         """``add`` for each finished action of a compiled episode, ``end_episode`` for each
-        one cut off, in order (plumbing: the same sums in the same order, one call). A row
-        is ``(w0, action, compass, w1, end x, end y, TF end x, TF end y, HC unit, HC's last
-        winner, finished)`` (``nav_kernels._options_episode``'s ``stats``)."""
-        end, tf_end = self.end, self.tf_end
-        last = self._last
-        n = nulls = pairs = pings = hc_changes = 0
-        for w0f, a, c, w1f, ex, ey, tx, ty, hc_unit, hc_last, done in rows:
-            if not done:
-                last = None
-                continue
-            w0, w1 = int(w0f), int(w1f)
-            n += 1
-            nulls += w1 == w0
-            if last is not None and last[1] == w0:
-                pairs += 1
-                pings += w1 == last[0] and w0 != w1
-            last = (w0, w1)
-            key = (w0, int(a), int(c))
-            for groups, x, y in ((end, ex, ey), (tf_end, tx, ty)):
-                sp = groups.get(key)
-                if sp is None:
-                    sp = groups[key] = _Spread()
-                sp.n += 1
-                sp.sx += x
-                sp.sy += y
-                sp.sq += x * x + y * y
-            hc_changes += hc_unit != hc_last
-        self._last = last
+        one cut off, in order, vectorised (plumbing: ``np.add.at`` adds each row's values to
+        its group in row order, so the sums are ``add``'s to the bit). A row is ``(w0,
+        action, compass, w1, end x, end y, TF end x, TF end y, HC unit, HC's last winner,
+        finished)`` (``nav_kernels._options_episode``'s ``stats``)."""
+        R = np.asarray(rows, np.float64).reshape(-1, 11)
+        if R.shape[0] == 0:
+            return
+        done = R[:, 10] != 0.0
+        w0, w1 = R[:, 0].astype(np.int64), R[:, 3].astype(np.int64)
+        # the action before each one, within a stretch of finished actions (or the carried one)
+        prev_ok = np.r_[self._last is not None, done[:-1]] & done
+        p0 = np.r_[self._last[0] if self._last else -1, w0[:-1]]
+        p1 = np.r_[self._last[1] if self._last else -1, w1[:-1]]
+        pair = prev_ok & (p1 == w0)
+        self.pairs += int(pair.sum())
+        self.ping_pongs += int((pair & (w1 == p0) & (w0 != w1)).sum())
+        self._last = (int(w0[-1]), int(w1[-1])) if done[-1] else None
+        F = R[done]
+        n = F.shape[0]
         self.actions += n
-        self.null_actions += nulls
-        self.pairs += pairs
-        self.ping_pongs += pings
+        self.null_actions += int((w1[done] == w0[done]).sum())
         if with_hc:
             self.hc_runs += n
-            self.hc_winner_changes += hc_changes
+            self.hc_winner_changes += int((F[:, 8] != F[:, 9]).sum())
+        if n == 0:
+            return
+        keys, first, inverse = np.unique(
+            F[:, :3].astype(np.int64), axis=0, return_index=True, return_inverse=True
+        )
+        row_of = np.empty(len(keys), np.int64)
+        for u in np.argsort(first, kind="stable"):  # new groups in order of first action
+            row_of[u] = self._row((int(keys[u, 0]), int(keys[u, 1]), int(keys[u, 2])))
+        rows_idx = row_of[inverse.reshape(-1)]
+        np.add.at(self._n, rows_idx, 1)
+        for col, cx, cy in ((_END, 4, 5), (_TF_END, 6, 7)):
+            x, y = F[:, cx], F[:, cy]
+            np.add.at(self._sums[:, col], rows_idx, x)
+            np.add.at(self._sums[:, col + 1], rows_idx, y)
+            np.add.at(self._sums[:, col + 2], rows_idx, x * x + y * y)
 
     def summary(self) -> dict[str, float | None]:
         """The rates and spreads (None where nothing was counted)."""
         return {
-            "end_spread_m": _weighted_spread(self.end),
-            "tf_end_spread_m": _weighted_spread(self.tf_end),
+            "end_spread_m": self._weighted_spread(_END),
+            "tf_end_spread_m": self._weighted_spread(_TF_END),
             "null_action_rate": _rate(self.null_actions, self.actions),
             "ping_pong_rate": _rate(self.ping_pongs, self.pairs),
             "hc_winner_change_rate": _rate(self.hc_winner_changes, self.hc_runs),
             "finished_actions": float(self.actions),
         }
 
+    def _weighted_spread(self, col: int) -> float | None:
+        num = den = 0.0
+        for _, n, s in self.groups():
+            if n >= 2:
+                num += n * _rms(n, *(float(v) for v in s[col : col + 3]))
+                den += n
+        return num / den if den else None
+
     def to_json(self) -> dict[str, Any]:
-        def groups(d: dict[tuple[int, int, int], _Spread]) -> list[list[float]]:
-            return [[*k, s.n, s.sx, s.sy, s.sq] for k, s in d.items()]
+        def groups(col: int) -> list[list[float]]:
+            return [[*k, n, *(float(v) for v in s[col : col + 3])] for k, n, s in self.groups()]
 
         return {
             "counts": [
@@ -181,31 +214,20 @@ class ActionStats:
                 self.hc_runs,
                 self.hc_winner_changes,
             ],
-            "end": groups(self.end),
-            "tf_end": groups(self.tf_end),
+            "end": groups(_END),
+            "tf_end": groups(_TF_END),
         }
 
     @classmethod
     def from_json(cls, d: Mapping[str, Any]) -> ActionStats:
-        def groups(rows: list[list[float]]) -> dict[tuple[int, int, int], _Spread]:
-            return {
-                (int(r[0]), int(r[1]), int(r[2])): _Spread(int(r[3]), r[4], r[5], r[6])
-                for r in rows
-            }
-
         out = cls(*(int(v) for v in d["counts"]))
-        out.end = groups(d["end"])
-        out.tf_end = groups(d["tf_end"])
+        tf_end = {(int(r[0]), int(r[1]), int(r[2])): r[4:7] for r in d["tf_end"]}
+        for r in d["end"]:
+            key = (int(r[0]), int(r[1]), int(r[2]))
+            g = out._row(key)
+            out._n[g] = int(r[3])
+            out._sums[g] = [*r[4:7], *tf_end[key]]
         return out
-
-
-def _weighted_spread(groups: Mapping[Any, _Spread]) -> float | None:
-    num = den = 0.0
-    for s in groups.values():
-        if s.n >= 2:
-            num += s.n * s.rms()
-            den += s.n
-    return num / den if den else None
 
 
 def _rate(k: int, n: int) -> float | None:

@@ -847,7 +847,7 @@ class NavigationAgent:
         compiled.dirty()
         self.current = None
         self.stats.end_episode()
-        self.stats.add_rows(stats[:n_dec].tolist(), compiled.use_hc)
+        self.stats.add_rows(stats[:n_dec], compiled.use_hc)
         steps = int(wv[0])
         trace = None
         if record:
