@@ -12,8 +12,8 @@ shares is the compiled call, so K agents cost one Python round trip per episode,
 Why no matrix product for the winners: the agents' GNGs differ, and a product
 ``||w||^2 - 2 w.y + ||y||^2`` would not round like ``gng.sqdist``, which would move ties.
 Each agent's winner comes from ``features.winner_near``, which computes exact ``sqdist``
-distances for only the units the triangle inequality cannot rule out (measured faster than
-a SIMD kernel over all units: docs/benchmarks.md).
+distances for only the units the triangle inequality and the segment bound cannot rule
+out (measured faster than a SIMD kernel over all units: docs/benchmarks.md).
 
 A1 and TF agents are not batched here: each of their episodes is one compiled call already
 (``nav_kernels._options_episode``), and a batch would save only one Python round trip per
