@@ -97,3 +97,32 @@ def test_compiled_and_python_episodes_mix_with_checkpoints(tmaze, grown, tmp_pat
     for _ in range(2):
         _assert_same_episodes(resumed.run_episode(), plain.run_episode(reference=True))
     _assert_same_agents(resumed, plain)
+
+
+@pytest.mark.parametrize("condition", ["A0", "A1"])
+def test_episode_arguments_are_typed_from_a_fingerprint(tmaze, grown, condition):
+    """What ``a0_episode`` and ``options_episode`` hand numba, apart from the objects they
+    pass on their own, is made of arrays and numbers only: numba types it in C from a cached
+    fingerprint instead of in Python, element by element, on every episode (plumbing; a
+    Generator or typed Dict put back into these tuples would fail here)."""
+    from numba import _dispatcher
+
+    from soda.learn.nav_kernels import _split_nav, _split_store
+
+    task = resolve_task(tmaze, start="top_left", goal="bottom", max_steps=300)
+    agent = NavigationAgent(tmaze, task, grown, condition, 4)
+    agent.run_episode()
+    ag = agent._a0_args(False)
+    nav0 = _split_nav(ag[3])[0]
+    parts = [ag[:3], nav0, ag[4:]]
+    if condition == "A1":
+        compiled = agent._compiled
+        tf, hc = compiled.args(task.max_steps)
+        for opts in (tf, hc):
+            store0 = _split_store(opts[0])[0]
+            parts += [store0, opts[1:]]
+        parts += [compiled.percept_args(), agent._world_args(), agent._task_args()]
+    for part in parts:
+        _dispatcher.compute_fingerprint(part)  # raises NotImplementedError otherwise
+    with pytest.raises(NotImplementedError):
+        _dispatcher.compute_fingerprint(ag[3])  # the learner's own tuple, with its Generator

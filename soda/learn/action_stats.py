@@ -168,12 +168,15 @@ class ActionStats:
             self.hc_winner_changes += int((F[:, 8] != F[:, 9]).sum())
         if n == 0:
             return
-        keys, first, inverse = np.unique(
-            F[:, :3].astype(np.int64), axis=0, return_index=True, return_inverse=True
-        )
-        row_of = np.empty(len(keys), np.int64)
+        k = F[:, :3].astype(np.int64)
+        lo = k.min(axis=0)
+        span = k.max(axis=0) - lo + 1
+        code = ((k[:, 0] - lo[0]) * span[1] + (k[:, 1] - lo[1])) * span[2] + (k[:, 2] - lo[2])
+        _, first, inverse = np.unique(code, return_index=True, return_inverse=True)
+        row_of = np.empty(len(first), np.int64)
         for u in np.argsort(first, kind="stable"):  # new groups in order of first action
-            row_of[u] = self._row((int(keys[u, 0]), int(keys[u, 1]), int(keys[u, 2])))
+            w0, a, c = k[first[u]].tolist()
+            row_of[u] = self._row((w0, a, c))
         rows_idx = row_of[inverse.reshape(-1)]
         np.add.at(self._n, rows_idx, 1)
         for col, cx, cy in ((_END, 4, 5), (_TF_END, 6, 7)):

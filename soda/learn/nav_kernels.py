@@ -554,6 +554,72 @@ def _options_episode(nav, wd, task, per, tf, hc, use_hc, window, wv, trail, log,
 
 
 # --------------------------------------------------------------------------------------------
+# Calls from Python (plumbing)
+# --------------------------------------------------------------------------------------------
+# numba types every argument of a call from Python. A tuple of arrays and numbers is typed in
+# C, from a fingerprint it has seen before; a tuple that holds a Generator, a typed Dict or a
+# typed List is typed in Python instead, element by element: 0.5 ms for the navigation
+# learner's tuple, 1.1 ms for an options episode's arguments, on every episode (measured).
+# So ``a0_episode`` and ``options_episode`` pass those few objects as arguments of their own,
+# and the kernels below put the tuples back together.
+
+
+def _split_nav(nav: tuple) -> tuple:
+    """``nav`` (``_a0_first``) without its Generator (7) and transition counts (14)."""
+    return nav[:7] + nav[8:14], nav[7], nav[14]
+
+
+def _split_store(store: tuple) -> tuple:
+    """An option store (``CompiledOptions.store``) without its typed Dict (4) and its List
+    of Generators (13)."""
+    return store[:4] + store[5:13], store[4], store[13]
+
+
+@njit(cache=True, inline="always")
+def _join_nav(nav0, rng, trans):
+    return (*nav0[:7], rng, *nav0[7:], trans)
+
+
+@njit(cache=True, inline="always")
+def _join_store(s0, index, gens):
+    return (*s0[:4], index, *s0[4:], gens)
+
+
+@njit(cache=True)
+def _a0_episode_parts(ag0, rng, trans):
+    world, vel, task, nav0, rec_poses, rec_winners, rec_actions = ag0
+    nav = _join_nav(nav0, rng, trans)
+    return _a0_episode((world, vel, task, nav, rec_poses, rec_winners, rec_actions))
+
+
+def a0_episode(ag: tuple) -> tuple:
+    """``_a0_episode(ag)``, called from Python without typing its Generator and Dict there."""
+    nav0, rng, trans = _split_nav(ag[3])
+    return _a0_episode_parts((*ag[:3], nav0, *ag[4:]), rng, trans)
+
+
+@njit(cache=True)
+def _options_episode_parts(nav0, rng, trans, tf0, tfd, tfg, hc0, hcd, hcg, rest):
+    nav = _join_nav(nav0, rng, trans)
+    tf = (_join_store(tf0[0], tfd, tfg), *tf0[1:])
+    hc = (_join_store(hc0[0], hcd, hcg), *hc0[1:])
+    wd, task, per, use_hc, window, wv, trail, log, stats = rest
+    return _options_episode(nav, wd, task, per, tf, hc, use_hc, window, wv, trail, log, stats)
+
+
+def options_episode(nav, wd, task, per, tf, hc, use_hc, window, wv, trail, log, stats) -> int:
+    """``_options_episode`` (same arguments), called from Python without typing its
+    Generators, Dicts and Lists there."""
+    nav0, rng, trans = _split_nav(nav)
+    tf0, tfd, tfg = _split_store(tf[0])
+    hc0, hcd, hcg = _split_store(hc[0])
+    rest = (wd, task, per, use_hc, window, wv, trail, log, stats)
+    return _options_episode_parts(
+        nav0, rng, trans, (tf0, *tf[1:]), tfd, tfg, (hc0, *hc[1:]), hcd, hcg, rest
+    )
+
+
+# --------------------------------------------------------------------------------------------
 # The option learners in the kernel's form
 # --------------------------------------------------------------------------------------------
 

@@ -102,8 +102,8 @@ from soda.learn.nav_kernels import (
     N_COMPASS,
     WATCH_SIZE,
     CompiledActions,
-    _a0_episode,
-    _options_episode,
+    a0_episode,
+    options_episode,
 )
 from soda.learn.options import Percept, as_percept, drive, learner_seed
 from soda.learn.sarsa import SarsaLambda, SarsaParams, smdp_return
@@ -840,7 +840,7 @@ class NavigationAgent:
         trail = np.zeros((n, 3))
         wd, task = self._world_args(), self._task_args()
         use_hc, window = compiled.use_hc, compiled.window
-        n_dec = _options_episode(nav, wd, task, per, tf, hc, use_hc, window, wv, trail, log, stats)
+        n_dec = options_episode(nav, wd, task, per, tf, hc, use_hc, window, wv, trail, log, stats)
         self.clock = int(nav[8][0])
         self.learner.steps = self.clock
         self._dense.dirty = True
@@ -862,7 +862,7 @@ class NavigationAgent:
 
     def _a0_compiled(self, record: bool) -> Episode:
         ag = self._a0_args(record)
-        return self._a0_result(ag, *_a0_episode(ag))
+        return self._a0_result(ag, *a0_episode(ag))
 
     def _a0_args(self, record: bool) -> tuple:
         """The compiled A0 episode's arguments (``_a0_first``), traces cleared (plumbing)."""
