@@ -575,12 +575,12 @@ def _split_store(store: tuple) -> tuple:
     return store[:4] + store[5:13], store[4], store[13]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _join_nav(nav0, rng, trans):
     return (*nav0[:7], rng, *nav0[7:], trans)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _join_store(s0, index, gens):
     return (*s0[:4], index, *s0[4:], gens)
 
