@@ -63,7 +63,7 @@ _END, _TF_END = 0, 3
 the TF-part ends."""
 
 
-@dataclass
+@dataclass(eq=False)  # arrays inside: compare ``to_json()``
 class ActionStats:
     """The funnelling statistics of one agent (module docstring); ``add`` each finished
     action, ``end_episode`` between episodes.
