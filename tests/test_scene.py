@@ -249,7 +249,13 @@ def test_laser_fan_ends_where_the_scan_says(x: float, y: float, th: float, r: np
     assert np.allclose(seg[:, 1, :2], ends, atol=1e-3)
 
 
-def test_node_names_stay_fixed_and_the_replay_buffer_bounded() -> None:
+def test_node_names_stay_fixed_and_the_replay_buffer_bounded(monkeypatch) -> None:
+    # The text panel and the curves are drawn at every frame here (a burst under their rate
+    # limits is test_the_last_snapshot_is_what_the_scene_shows): wait_idle then returns as
+    # soon as a frame is drawn, not 0.5 s later (260 frames took 131 s), and their nodes are
+    # in the count too.
+    monkeypatch.setattr("soda_lab.scene.scene.STATUS_HZ", 1e6)
+    monkeypatch.setattr("soda_lab.scene.scene.CURVES_HZ", 1e6)
     s = LabScene(max_hz=1000)
     try:
         s.set_map(load_map("tmaze"))
