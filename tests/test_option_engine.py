@@ -221,6 +221,10 @@ def test_action_stats_by_hand():
     assert s["hc_winner_change_rate"] == pytest.approx(1 / 3)
     again = ActionStats.from_json(json.loads(json.dumps(st.to_json())))
     assert again.summary() == s
+    doc = st.to_json()
+    doc["tf_end"] = doc["tf_end"][1:]  # a damaged checkpoint: a group in one list only
+    with pytest.raises(ValueError, match="same groups"):
+        ActionStats.from_json(doc)
 
 
 @settings(max_examples=60, deadline=None)

@@ -225,6 +225,12 @@ class ActionStats:
     def from_json(cls, d: Mapping[str, Any]) -> ActionStats:
         out = cls(*(int(v) for v in d["counts"]))
         tf_end = {(int(r[0]), int(r[1]), int(r[2])): r[4:7] for r in d["tf_end"]}
+        ends = [(int(r[0]), int(r[1]), int(r[2])) for r in d["end"]]
+        if set(ends) != set(tf_end):
+            raise ValueError(
+                "action_stats: 'end' and 'tf_end' must list the same groups (every finished "
+                f"action adds to both); they differ in {sorted(set(ends) ^ set(tf_end))[:5]}"
+            )
         for r in d["end"]:
             key = (int(r[0]), int(r[1]), int(r[2]))
             g = out._row(key)

@@ -218,11 +218,10 @@ def observe(
 
     ``top_ids[0]`` is the winner. Top-n is ``features.top_n_near``'s (exactly
     ``top_n_indices``'), guessing the last winner, with ``near = (D, order, seg, sy, dist)``
-    its pruning data and buffers (``Percept.near``; ``dist`` holds the memo's distances);
-    the memo (``memo_y`` the last scan,
-    ``memo_rows`` its Top-``memo[0]`` rows, ``memo[1]`` its winner's row) answers a scan equal
-    to the last one, component for component, without a scan (an option's start reads the
-    scan the decision before it read).
+    its pruning data and buffers (``Percept.near``; ``dist`` holds the memo's distances).
+    The memo (``memo_y`` the last scan, ``memo_rows`` its Top-``memo[0]`` rows, ``memo[1]``
+    its winner's row) answers a scan equal to the last one, component for component, without
+    a scan (an option's start reads the scan the decision before it read).
     """
     n = top_ids.shape[0]
     hit = memo[0] >= n
