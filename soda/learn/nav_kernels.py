@@ -30,6 +30,15 @@ and Generator. It converts exactly to and from the ``SarsaLambda`` of every opti
 navigation table. The eligibility traces are one buffer per collection: every option run
 starts by clearing its traces (``SarsaLambda.start_episode``), so only the running option's
 are ever live (they are not saved either).
+
+Why the per-step helpers (``_a0_step``, ``_watch_step``, ``_step_world``, ``_option_row``,
+``_select``, ``_epsilon``, ``_use``) are ``inline="always"``: numba passes a tuple argument
+to a compiled call member by member, every array as its several fields, and counts the
+references of the arrays it unpacks; an agent's tuples hold dozens of arrays, and these are
+called every primitive step. Inlined, those copies go. With the simulator's own inlining
+(docs/benchmarks.md, "Inlined calls"), an A0 step at 30 units went 7.2-7.4 -> 5.8-5.9 us
+and a TF step at 91 units 8.3-8.4 -> 7.2-7.6 us. Inlining the percept (``observe``) or the
+state code bought nothing measurable and is not done.
 """
 
 from __future__ import annotations
@@ -85,7 +94,7 @@ def _code_of(poses, stall, wrow, n_units, coding):
     return (((st * N_COMPASS + c) * nbx + bx) * nby + by) * n_units + wrow
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _select(q, row, rng, eps):
     """``SarsaLambda.select`` on row ``row`` of a dense table: the same draws, same ties."""
     n = q.shape[1]
@@ -123,7 +132,7 @@ def _mark(seen, order, n_order, code):
         n_order[0] += 1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _step_world(wd, vel):
     """``step_batch`` with commands ``vel`` (1, 2) on the world's arrays ``wd = (poses,
     steps, robot_ids, seed, motor_noise, laser_noise, robot, laser, cells, res, gx0, gy0,
@@ -181,7 +190,7 @@ def _a0_first(ag):
     return code, a
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _a0_step(ag, t, code, a):
     """Primitive step ``t`` (1-based) of an A0 episode: act ``a`` in state ``code``, learn,
     decide. Returns (next code, next action, reward, stalled, episode over, goal reached)."""
@@ -254,7 +263,7 @@ _W_STEPS, _W_STALLS, _W_REACHED, _W_RHO, _W_DISCOUNT, _W_SUM, _W_TOTAL = range(7
 WATCH_SIZE = 7
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _watch_step(wd, vel, task, gamma, wv, trail):
     """``GoalWatch.step``: one simulator step with commands ``vel`` (1, 2), its reward into
     the action's sums, the trail. Returns (stalled, cut: goal reached or budget spent)."""
@@ -282,7 +291,7 @@ def _watch_step(wd, vel, task, gamma, wv, trail):
     return st, reached or n >= budget
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _use(used, n_used, runs, slot):
     """Mark ``slot`` as run (its option object exists from its first run on, in this order):
     ``runs[slot] < 0`` until then (-1 - runs)."""
@@ -292,7 +301,7 @@ def _use(used, n_used, runs, slot):
         n_used[0] += 1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _option_row(store, slot, rows, n, n_units, q_init):
     """The Q row of option ``slot``'s Top-n state ``rows[:n]`` (feature rows), added with
     ``q_init`` if new (``SarsaLambda._row``)."""
@@ -318,7 +327,7 @@ def _option_row(store, slot, rows, n, n_units, q_init):
     return r
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _epsilon(eps0, eps_inf, half_life, t):
     """``SarsaLambda.epsilon(t)``."""
     return eps_inf + (eps0 - eps_inf) * 2.0 ** (-t / half_life)

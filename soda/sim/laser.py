@@ -142,7 +142,7 @@ def cell_is(grid, res, gx0, gy0, x, y, value):
     return grid[row, col] == value
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def cast_scan_buckets(x, y, theta, cos_b, sin_b, max_range, cells, res, gx0, gy0, walk, out):
     """The baseline kernel: every beam walks the buckets (``cast_ray``) on its own.
 
@@ -283,7 +283,7 @@ def _farthest(out):
     return max(max(m0, m1), max(m2, m3))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def cast_scan_segments(x, y, theta, cos_b, sin_b, max_range, cells, res, gx0, gy0, geo, out):
     """Segments first, into a polar depth buffer (``out``): exact, cheaper than the walk.
 
@@ -368,12 +368,20 @@ def cast_scan_segments(x, y, theta, cos_b, sin_b, max_range, cells, res, gx0, gy
                 bx += step
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def cast_scan(x, y, theta, cos_b, sin_b, max_range, cells, res, gx0, gy0, geo, out):
     """Noiseless ranges of every beam from pose (x, y, theta) into ``out`` (n_beams,).
 
     ``geo`` is ``WallGeometry.kernel_args()``; its last entry picks the kernel:
     segments-first (default) or the baseline bucket walk. Both give the same ranges.
+
+    This, both kernels and ``add_range_noise`` are ``inline="always"``: numba passes a
+    tuple argument member by member (``geo`` holds 17 arrays of several fields each) and
+    counts the references of the arrays it unpacks, twice per step through this dispatch.
+    Inlined into the step, the full T-Maze step went from 185-198k to 212-237k steps/s
+    (docs/benchmarks.md, "Inlined calls"), the ranges unchanged. Both kernels are inlined
+    alike, so the baseline of ``soda bench sim`` loses the same call costs as the kernel
+    it is set against.
     """
     if geo[3] == 0:
         cast_scan_segments(x, y, theta, cos_b, sin_b, max_range, cells, res, gx0, gy0, geo, out)
@@ -381,7 +389,7 @@ def cast_scan(x, y, theta, cos_b, sin_b, max_range, cells, res, gx0, gy0, geo, o
         cast_scan_buckets(x, y, theta, cos_b, sin_b, max_range, cells, res, gx0, gy0, geo[0], out)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def add_range_noise(ranges, max_range, sigma, quantum, key, scratch):
     """Stage's two-stage noise, in place; beam b uses normals 2b and 2b + 1 of ``key``.
 
