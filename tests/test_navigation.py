@@ -276,6 +276,27 @@ def test_resume_from_checkpoint_equals_uninterrupted(tmp_path, gng_file, conditi
     assert again == [5]  # a finished agent is read back
 
 
+def test_checkpoints_keep_their_minimum_spacing_in_seconds(tmp_path, gng_file):
+    """``checkpoint_s``: no checkpoint before that much wall time has passed; an agent
+    interrupted before its first one starts again from nothing, to the same result."""
+    whole = run_agent_task(_task(tmp_path / "a", gng_file, "TF", 5, 2, "agent"), lambda n: None)
+    task = {**_task(tmp_path / "b", gng_file, "TF", 5, 2, "agent"), "checkpoint_s": 3600.0}
+    done = []
+
+    def stop_after_three(n):
+        done.append(n)
+        if sum(done) == 3:
+            raise _Stop
+
+    with pytest.raises(_Stop):
+        run_agent_task(task, stop_after_three)
+    assert not (Path(task["dir"]) / "checkpoint").exists()
+    reports = []
+    resumed = run_agent_task(task, reports.append)
+    assert reports[0] == 1  # from the first episode
+    assert _comparable(resumed) == _comparable(whole)
+
+
 @pytest.mark.parametrize("condition", ["A0", "A1"])
 def test_a_finished_agent_extended_equals_a_longer_run(tmp_path, gng_file, condition):
     """A reduced-scale run resumed to more episodes gives what the longer run gives."""

@@ -7,8 +7,9 @@
 - **Agents**: one task per (route, condition, GNG, agent), seeded by
   ``runner.agent_seed(seed, route, condition, gng, agent)``, run by ``run_agent_task`` in
   its own folder ``OUT/agents/ROUTE/CONDITION/gK-aA/``: checkpoints every
-  ``checkpoint_every`` episodes (``NavigationAgent.save`` + the episode log), the final
-  learned tables in ``final/`` and the agent's result in ``result.json``. Run again with the
+  ``checkpoint_every`` episodes, at least ``checkpoint_s`` seconds apart
+  (``NavigationAgent.save`` + the episode log), the final learned tables in ``final/`` and
+  the agent's result in ``result.json``. Run again with the
   same arguments, a finished agent is read back and an unfinished one continues from its
   checkpoint (bit for bit the run it would have been).
 - **Metrics**, one formula each (``DEFINITIONS``, copied into ``results.json``):
@@ -130,6 +131,12 @@ class NavExperimentConfig:
     else the thesis's 10,000 (Sec. 6.1), as ``soda.sim.env.resolve_task`` reads them."""
     checkpoint_every: int = 100
     """Episodes between two checkpoints of an agent (plumbing)."""
+    checkpoint_s: float = 30.0
+    """And at least this many seconds of the agent's wall time between two checkpoints
+    (plumbing): a checkpoint of a TF agent at full scale cost about 1 s, with the rebuild
+    of its tables after it, against 2-3 s for its 250 episodes (docs/benchmarks.md, "E6.2
+    at the thesis's size"). An interrupted agent loses at most this long and
+    ``checkpoint_every`` episodes of work; its results do not depend on where it stopped."""
     record_last: int = 3
     """The last this-many episodes of every A1/TF agent are recorded (poses, decisions)."""
     record_last_a0: int = 1
@@ -326,16 +333,18 @@ def run_agent_task(task: dict[str, Any], report: Callable[[int], None]) -> dict[
         return e in record or (successes and log.success[e])
 
     every = int(task["checkpoint_every"])
-    t0 = time.perf_counter()
+    min_s = float(task.get("checkpoint_s", 0.0))
+    t0 = last_save = time.perf_counter()
     for e in range(len(log), n):
         ep = agent.run_episode(record=successes or e in record)
         log.append(ep)
         if ep.trace is not None and kept(e):
             traces[e] = ep.trace
         report(1)
-        if (e + 1) % every == 0 and e + 1 < n:
+        if (e + 1) % every == 0 and e + 1 < n and time.perf_counter() - last_save >= min_s:
             wall = wall_before + time.perf_counter() - t0
             agent.save(ckpt, extra={"run.json": _run_doc(sig, log, traces, wall)})
+            last_save = time.perf_counter()
     wall = wall_before + time.perf_counter() - t0
     # Only the last record_last episodes of *this* length are kept, as in an unbroken run
     # (and, with record_successes, every successful one).
@@ -427,6 +436,7 @@ def agent_tasks(
                             "record_last": min(last, cfg.episodes),
                             "record_successes": cfg.record_successes and cond != CONDITION_A0,
                             "checkpoint_every": cfg.checkpoint_every,
+                            "checkpoint_s": cfg.checkpoint_s,
                             "nav": asdict(cfg.nav),
                             "tf": asdict(cfg.tf),
                             "hc": asdict(cfg.hc),

@@ -36,7 +36,7 @@ Why the per-step helpers (``_a0_step``, ``_watch_step``, ``_step_world``, ``_opt
 to a compiled call member by member, every array as its several fields, and counts the
 references of the arrays it unpacks; an agent's tuples hold dozens of arrays, and these are
 called every primitive step. Inlined, those copies go. With the simulator's own inlining
-(docs/benchmarks.md, "Inlined calls"), an A0 step at 30 units went 7.2-7.4 -> 5.8-5.9 us
+(docs/benchmarks.md, "Inlined calls"), an A0 step at 30 units went 7.2-7.4 -> 5.9-6.0 us
 and a TF step at 91 units 8.3-8.4 -> 7.2-7.6 us. Inlining the percept (``observe``) or the
 state code bought nothing measurable and is not done.
 """
