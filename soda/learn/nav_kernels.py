@@ -899,12 +899,14 @@ class CompiledActions:
         for store in self._stores():
             store.dirty = True
 
-    def to_python(self) -> None:
-        """Bring the option objects up to date; they may be changed, so the kernel rebuilds
-        from them before it runs next."""
+    def to_python(self, *, stale: bool = True) -> None:
+        """Bring the option objects up to date. ``stale``: they may be changed, so the
+        kernel rebuilds from them before it runs next; False for a reader that does not
+        change them (a checkpoint), so the kernel's tables stay in use."""
         for store in self._stores():
             store.to_python()
-            store.stale = True
+            if stale:
+                store.stale = True
 
 
 def _learning(sp: SarsaParams) -> tuple:

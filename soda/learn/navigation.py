@@ -980,15 +980,24 @@ class NavigationAgent:
         return Path(folder)
 
     def _write(self, tmp: Path, extra: Mapping[str, Any] | None) -> None:
+        # Read-only syncs: a checkpoint changes nothing, so the compiled tables stay in use
+        # (marked stale, the next episode rebuilt them all from Python: 0.35 s a checkpoint
+        # for a TF agent at full scale, docs/benchmarks.md, "E6.2 at the thesis's size").
         (tmp / "options").mkdir()
-        self.navigation_learner.save(tmp / "navigation")
+        self._dense.to_python()
+        self.learner.save(tmp / "navigation")
+        if self._compiled is not None:
+            self._compiled.to_python(stale=False)
+        actions = self._actions
+        tf = actions.tf if actions is not None else None
+        hc = actions.hc if actions is not None else None
         opts: dict[str, int] = {}
-        if self.tf is not None:
-            for (i, j), opt in self.tf.items():
+        if tf is not None:
+            for (i, j), opt in tf.items():
                 opt.learner.save(tmp / "options" / f"tf_{i}_{j}")
                 opts[f"tf_{i}_{j}"] = opt.episodes
-        if self.hc is not None:
-            for i, opt in self.hc.items():
+        if hc is not None:
+            for i, opt in hc.items():
                 opt.learner.save(tmp / "options" / f"hc_{i}")
                 opts[f"hc_{i}"] = opt.episodes
         doc = {
