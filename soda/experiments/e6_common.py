@@ -133,10 +133,10 @@ class NavExperimentConfig:
     """Episodes between two checkpoints of an agent (plumbing)."""
     checkpoint_s: float = 30.0
     """And at least this many seconds of the agent's wall time between two checkpoints
-    (plumbing): a checkpoint of a TF agent at full scale cost about 1 s, with the rebuild
-    of its tables after it, against 2-3 s for its 250 episodes (docs/benchmarks.md, "E6.2
-    at the thesis's size"). An interrupted agent loses at most this long and
-    ``checkpoint_every`` episodes of work; its results do not depend on where it stopped."""
+    (plumbing): a checkpoint of a TF agent at full scale costs about 0.6 s, against 2-3 s
+    for its 250 episodes (docs/benchmarks.md, "E6.2 at the thesis's size"). An interrupted
+    agent loses at most this long and ``checkpoint_every`` episodes of work; its results
+    do not depend on where it stopped."""
     record_last: int = 3
     """The last this-many episodes of every A1/TF agent are recorded (poses, decisions)."""
     record_last_a0: int = 1
