@@ -1,6 +1,8 @@
-"""A2 options over A1 and the A2 navigation agent (soda.learn.a2)."""
+"""A2 options over A1 (and re-learned over A0) and the A2 navigation agent (soda.learn.a2)."""
 
 from __future__ import annotations
+
+import itertools
 
 import numpy as np
 import pytest
@@ -19,11 +21,13 @@ from soda.learn.a2 import (
     A2Params,
 )
 from soda.learn.explore import ExploreConfig, explore
-from soda.learn.navigation import NavigationAgent
-from soda.learn.options import Percept
+from soda.learn.navigation import NavigationAgent, RecordedDecision
+from soda.learn.options import Percept, drive
 from soda.learn.places import END, PATH, PLACE, build_abstraction
+from soda.learn.trajectory_following import tf_actions
 from soda.sim.env import resolve_task
 from soda.sim.mapio import load_map
+from soda.sim.motor import A0
 from tests.test_places import ACTIONS, LENGTHS, make_trace
 
 
@@ -197,7 +201,6 @@ def _q(learner, s):
     ],
 )
 def test_gateway_option_terminations_and_backups_by_hand(setup, path, status, n):
-    from soda.learn.options import drive
 
     agent, u = fresh(setup, seed=3, max_a1=2)
     o = agent.options[1]  # place 1 -> gateway u4
@@ -256,7 +259,6 @@ def test_recorded_decisions_rebuild_what_the_learner_saw(setup):
     """A trace's decisions rebuilt (``recorded_decisions``) are the states, rewards and next
     states the learner met while the episode ran: stall bits from repeated poses included."""
     from soda.learn.navigation import DecisionLog, GoalWatch
-    from soda.learn.options import drive
 
     grid, percept, task, _u, _tr = setup
     nav = NavigationAgent(grid, task, percept, "A1", 5)
@@ -352,3 +354,167 @@ def test_state_nodes_cover_every_state_and_drive_the_options(setup):
     assert ep.decisions >= 1
     for k, o in enumerate(ep.trace.decision_actions.tolist()):
         assert agent.options[o] in agent.available(decision_node(ep.trace, k, nav.coding))
+
+
+# -- options re-learned over A0 (Sec. 7.2.2's last paragraph; a2, "Options over A0") ----
+def test_a2_params_name_the_option_level():
+    assert A2Params().option_level == "A1"
+    with pytest.raises(ValueError, match="option_level"):
+        A2Params(option_level="A3")
+    with pytest.raises(ValueError, match="max_a0"):
+        A2Params(max_a0=0)
+
+
+def test_primitive_of_names_the_a0_action_of_a_command(setup):
+    """Each A0 action's commands name it; a TF option's corrected actions (eq. 3.7,
+    ``a_i + c_tf a_k``) name their progress action ``a_i``."""
+    agent, _u = fresh(setup)
+    nav = agent.nav
+    motor = nav.world.motor
+    for i in range(len(A0)):
+        assert nav.primitive_of(motor.velocities(A0[i])[None, :]) == i
+        for u in tf_actions(i):
+            assert nav.primitive_of(motor.velocities(u)[None, :]) == i
+
+
+class _ScriptedA0:
+    """Stands in for ``NavigationAgent.primitive_steps`` / ``state``: every primitive step
+    has reward -1 and lands in the next scripted state."""
+
+    def __init__(self, agent, states):
+        self.states = list(states)
+        self.k = 0
+        agent.nav.state = lambda: self.states[self.k]
+        agent.nav.primitive_steps = self.primitive_steps
+        self.actions = []
+
+    def primitive_steps(self, a, watch):
+        self.actions.append(a)
+        watch.rewards = [-1.0]
+        yield None
+        self.k += 1
+
+
+@pytest.mark.parametrize(
+    ("path", "status", "n"),
+    [
+        ("reach", REACHED, 2),  # u3 -> u3 -> u4 (the target)
+        ("leave", LEFT, 1),  # u3 -> u5 (path 1's interior: outside place 1)
+        ("cap", CAP, 2),  # u3 -> u2 -> u3, cap 2 primitive steps
+    ],
+)
+def test_an_option_over_a0_ends_and_backs_up_per_primitive_step_by_hand(setup, path, status, n):
+    agent, u = fresh(setup, seed=3, option_level="A0", max_a0=2, max_a1=1)
+    o = agent.options[1]  # place 1 -> gateway u4
+    st = {
+        "reach": [(0, 0, u[3]), (0, 1, u[3]), (0, 2, u[4])],
+        "leave": [(0, 0, u[3]), (0, 1, u[5])],
+        "cap": [(0, 0, u[3]), (0, 1, u[2]), (0, 2, u[3])],
+    }[path]
+    sc = _ScriptedA0(agent, st)
+    out = drive(agent.option_steps(o, _Watch(), learn=True))
+    # the cap counts primitive steps (max_a0), not A1 actions (max_a1 = 1 would end at 1)
+    assert (out.status, out.a1_actions, out.steps) == (status, 0, n)
+    assert agent.clock == n and out.a1_starts == []
+    L = agent.option_learners[o]
+    assert L.n_actions == len(A0)
+    a0 = sc.actions[0]
+    # alpha 0.1, r = -1 per step, gamma 1, lambda 0.9, Q = 0 at first
+    if path == "reach":
+        # Q(s0,a0) = 0.1 (-1); then the terminal backup, target -1, e(s0,a0) = 0.9
+        assert L.q(st[1])[sc.actions[1]] == pytest.approx(-0.1)
+        assert L.q(st[0])[a0] == pytest.approx(-0.1 - 0.09)
+    elif path == "leave":
+        assert L.q(st[0])[a0] == pytest.approx(0.1 * (-1 - 100))
+    else:  # truncated: the last backup bootstraps, no fail reward
+        assert L.q(st[0])[a0] == pytest.approx(-0.1 - 0.09)
+
+
+def test_recording_primitive_steps_changes_nothing_and_chains(setup):
+    """Two agents of one seed, one recording its primitive steps: the same episodes and
+    tables. The record has one decision per primitive step, in A0, with the step rewards
+    of the episode, each next state the following one's state."""
+    a, _ = fresh(setup, seed=6)
+    b, _ = fresh(setup, seed=6)
+    for _ in range(2):
+        ea = a.run_episode(record=True)
+        eb = b.run_episode(record=True, primitive=True)
+        assert ea.primitive is None
+        assert (ea.steps, ea.decisions, ea.reward, ea.a1_decisions) == (
+            eb.steps,
+            eb.decisions,
+            eb.reward,
+            eb.a1_decisions,
+        )
+        assert np.array_equal(ea.trace.poses, eb.trace.poses)
+        rec = eb.primitive
+        assert len(rec) == eb.steps
+        assert sum(r for d in rec for r in d.rewards) == pytest.approx(eb.reward)
+        assert all(d.action in range(len(A0)) and len(d.rewards) == 1 for d in rec)
+        for d, d2 in itertools.pairwise(rec):
+            assert d.next_state == d2.state
+        assert rec[-1].next_state is None and rec[-1].reached == eb.success
+        assert rec[0].state[-1] == int(eb.trace.decision_winners[0])
+    s = a.nav.state()
+    assert np.array_equal(a.learner.q(s), b.learner.q(s))
+    for o in a.option_learners:
+        assert a.option_learners[o].table().keys() == b.option_learners[o].table().keys()
+
+
+def test_relearn_over_a0_seeds_certainty_equivalent_values_by_hand(setup):
+    """Recorded primitive steps u3 -a0-> u3 -a0-> u4 (in place 1) and u3 -a1-> u5: the
+    gateway option to u4 gets Q(s1, 0) = -1 (reached), Q(s0, 0) = -2, Q(s0, 1) = -101
+    (left); every other action and state below the lowest by the leave penalty."""
+    agent, u = fresh(setup, seed=3)
+    agent.clock = 777
+    s0, s1, s4, s5 = (0, 0, u[3]), (0, 1, u[3]), (0, 2, u[4]), (0, 3, u[5])
+    episodes = [
+        [
+            RecordedDecision(s0, 0, [-1.0], s1, False),
+            RecordedDecision(s1, 0, [-1.0], s4, False),
+        ],
+        [RecordedDecision(s0, 1, [-1.0], s5, False)],
+    ]
+    learner_before = agent.learner
+    assert agent.relearn_options_over_a0(episodes) == 3
+    assert agent.params.option_level == "A0"
+    assert agent.learner is learner_before and agent.clock == 777
+    G = agent.option_learners[agent.options[1]]
+    assert G.n_actions == len(A0)
+    assert list(G.q(s1)) == [-1.0, -101.0 - 100.0, -201.0, -201.0]
+    assert list(G.q(s0)) == [-2.0, -101.0, -201.0, -201.0]
+    assert G.params.q_init == -201.0
+    with pytest.raises(ValueError, match="over A0 already"):
+        agent.relearn_options_over_a0(episodes)
+    with pytest.raises(ValueError, match="bootstrap"):
+        agent.bootstrap([setup[4]])
+
+
+def test_a2_over_a0_runs_saves_and_goes_on_exactly(setup, tmp_path):
+    """An agent switched to options over A0 runs episodes of primitive options; saved and
+    restored into an agent over A0, it goes on exactly; an agent over A1 refuses it."""
+    a, _ = fresh(setup, seed=8)
+    ep = a.run_episode(primitive=True)
+    a.relearn_options_over_a0([ep.primitive])
+    e1 = a.run_episode(record=True)
+    assert e1.a1_decisions <= e1.decisions  # A1 actions only where no option can start
+    a.save(tmp_path / "ck")
+    b, _ = fresh(setup, seed=8, option_level="A0")
+    b.restore(tmp_path / "ck")
+    ea, eb = a.run_episode(record=True), b.run_episode(record=True)
+    assert (ea.steps, ea.decisions, ea.reward) == (eb.steps, eb.decisions, eb.reward)
+    assert np.array_equal(ea.trace.poses, eb.trace.poses)
+    c, _ = fresh(setup, seed=8)
+    with pytest.raises(ValueError, match="over A0, this agent's over A1"):
+        c.restore(tmp_path / "ck")
+
+
+def test_an_a0_navigation_agent_cannot_carry_a2(setup):
+    grid, percept, task, _u, tr = setup
+    with pytest.raises(ValueError, match="over A1 actions"):
+        A2Agent(
+            NavigationAgent(grid, task, percept, "A0", 0),
+            build_abstraction([tr]),
+            0,
+            A2Params(option_level="A0"),
+        )

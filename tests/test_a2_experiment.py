@@ -62,10 +62,13 @@ def test_a2_joins_the_experiment_parser():
     assert all({"quick", "full"} <= set(v) for v in SCALES.values())
     flags = ["--scale", "full", "--phase1-episodes", "300", "--episodes", "1200", "--gngs", "1"]
     flags += ["--path-options", "direction", "--bootstrap", "--record-successes"]
-    flags += ["--nodes", "state"]
+    flags += ["--nodes", "state", "--a0-options"]
     args = parser.parse_args(["experiment", "a2", "--map", "aces4", "--out", "x", *flags])
     cfg = nav_commands.a2_config(args)
     full = SCALES["aces4"]["full"]
+    assert cfg.a0_options and not full.a0_options and cfg.a0_trace_episodes == 50
+    with pytest.raises(ValueError, match="a0_trace_episodes"):
+        replace(full, a0_trace_episodes=0)
     assert (cfg.phase1.episodes, cfg.episodes, cfg.phase1.gngs) == (300, 1200, 1)
     assert cfg.a2.path_options == "direction" and cfg.a2.bootstrap
     assert cfg.phase1.record_successes and not full.phase1.record_successes
@@ -122,6 +125,25 @@ def test_tiny_a2_command_writes_results_and_reads_back(tmp_path, capsys):
         assert len(g["node"]) == 2 and g["node"][1] == g["winner"] and 0 <= g["node"][0] < 8
     for f in (out / "a2" / "agents").glob("*A2*/result.json"):  # re-run, not read back
         assert json.loads(f.read_text())["task"]["nodes"] == "state"
+    # --a0-options: phase 2 as without it (recording its primitive steps changes nothing),
+    # then phase 3: the A2 agents over A1 and over A0, as many episodes again
+    assert nav_commands.main([*argv, "--a0-options"]) == 0
+    a0 = json.loads((out / "results.json").read_text())
+
+    def timeless(row):
+        return {k: v for k, v in row.items() if k != "agent_wall_s_total"}
+
+    assert [timeless(r) for r in a0["summary"]] == [timeless(r) for r in res["summary"]]
+    p3 = {r["condition"]: r for r in a0["phase3_summary"]}
+    assert set(p3) == {"A2", "A2/A0"}
+    n2 = SCALES["tmaze"]["tiny"].episodes
+    assert all(r["episodes"] == n2 and KEYS <= set(r) for r in p3.values())
+    for f in (out / "a2" / "agents").glob("*A2*/result.json"):
+        part = json.loads(f.read_text())["phase3"]
+        assert part["A2"]["a0_seed_samples"] is None
+        assert part["A2/A0"]["a0_seed_samples"] >= 0
+        assert part["A2/A0"]["a0_trace_episodes"] == n2
+        assert not (f.parent / "phase2").exists()
 
 
 def _route_trace(points, winners, actions):

@@ -165,6 +165,14 @@ def _add_options(p: argparse.ArgumentParser) -> None:
         "nothing",
     )
     add(
+        "--a0-options",
+        action="store_true",
+        help="a2: after phase 2, a phase 3 of --episodes more episodes of each A2 agent over "
+        "A1 and of a copy whose options are re-learned over A0, bootstrapped from the "
+        "primitive steps of its last phase-2 episodes (Sec. 7.2.2's last paragraph); "
+        "results.json's phase3_summary",
+    )
+    add(
         "--nodes",
         choices=("winner", "state"),
         default=None,
@@ -339,6 +347,7 @@ def a2_config(args: argparse.Namespace) -> Any:
         log_lengths=bool(getattr(args, "log_lengths", False)),
         moving_lengths=bool(getattr(args, "moving_lengths", False)),
         nodes=getattr(args, "nodes", None) or "winner",
+        a0_options=bool(getattr(args, "a0_options", False)),
     )
 
 
@@ -353,7 +362,6 @@ def cmd_navigation(args: argparse.Namespace) -> int:
         TimeElapsedColumn,
         TimeRemainingColumn,
     )
-    from rich.table import Table
 
     console = Console(stderr=True)
     columns = (
@@ -377,7 +385,6 @@ def cmd_navigation(args: argparse.Namespace) -> int:
         f"{res['experiment']}, scale {args.scale} ({c['gngs']} GNGs x {c['agents']} agents x "
         f"{c['episodes']} episodes), seed {args.seed}"
     )
-    table = Table(title=title)
     cols = [
         "route",
         "condition",
@@ -391,17 +398,26 @@ def cmd_navigation(args: argparse.Namespace) -> int:
         "visited_states",
     ]
     cols += [k for k in ("a1_actions_per_success", "episodes_to_90") if k in res["summary"][0]]
-    for c in cols:
-        table.add_column(c, justify="left" if c in ("route", "condition") else "right")
-    for row in res["summary"]:
-        table.add_row(*(_fmt(row.get(c)) for c in cols))
-    out.print(table)
+    out.print(_table(title, cols, res["summary"]))
+    if res.get("phase3_summary"):
+        out.print(_table("phase 3: A2 over A1 and over A0", cols, res["phase3_summary"]))
     out.print(f"must-show: {json.dumps(res['must_show'])}")
     out.print(
         f"{res['wall_s']:.0f} s; wrote {args.out}/results.json, episodes.csv and "
         f"{', '.join(res['figures'])}"
     )
     return 0
+
+
+def _table(title: str, cols: list[str], rows: list[dict[str, Any]]) -> Any:
+    from rich.table import Table
+
+    table = Table(title=title)
+    for c in cols:
+        table.add_column(c, justify="left" if c in ("route", "condition") else "right")
+    for row in rows:
+        table.add_row(*(_fmt(row.get(c)) for c in cols))
+    return table
 
 
 def _fmt(v: Any) -> str:

@@ -428,6 +428,8 @@ class GoalWatch:
         self.reached = False
         self.cut = False
         self.rewards: list[float] = []  # of the action in progress
+        self.command: np.ndarray | None = None
+        """The commands of the last step (``NavigationAgent.primitive_of`` names its A0 action)."""
         self.trail: list[np.ndarray] | None = [world.poses[0].copy()] if record else None
 
     def __getattr__(self, name: str) -> Any:
@@ -435,6 +437,7 @@ class GoalWatch:
 
     def step(self, commands: np.ndarray) -> Any:
         res = self._world.step(commands)
+        self.command = commands
         self.n_steps += 1
         p = res.poses
         x, y = p[0, :2].tolist()
@@ -784,6 +787,20 @@ class NavigationAgent:
         elif learn:
             self.stats.end_episode()
         return Decision(s, int(a), s2, watch.rewards, watch.reached, outcome, prog)
+
+    def primitive_steps(self, a: int, watch: GoalWatch) -> Generator[Any, None, None]:
+        """One primitive action ``a`` of A0 over ``watch`` (its ``rewards`` reset first), whatever
+        this agent's condition: what an A0 agent's decision does, for callers that act below
+        the A1 actions (``a2``'s options over A0)."""
+        watch.rewards = []
+        yield watch.step(self._vel[a])
+
+    def primitive_of(self, commands: np.ndarray) -> int:
+        """The A0 action a step's ``commands`` (1, 2) stand for: ``argmax_i a_i . u`` over the
+        primitive motor vectors ``a_i``, ``u`` the commands' motor vector (**Decision**: a TF
+        option's corrected action ``a_i + c_tf a_k`` counts as its progress action ``a_i``)."""
+        u = np.asarray(commands, np.float64).reshape(-1)[:2] / self._vel[:, 0, :].max(axis=0)
+        return int(np.argmax(A0 @ u))
 
     def _options_episode_steps(self, record: bool) -> Generator[Any, None, Episode]:
         """An A1 or TF episode: decisions are options, each one SMDP step (eq. 2.9-2.10)."""
