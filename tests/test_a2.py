@@ -104,6 +104,17 @@ def test_episode_counts_and_trace(setup):
     assert agent.learner.n_states() >= 1
 
 
+def _same_episode(ea, eb):
+    """Two recorded A2 episodes are the same: counts, reward, poses."""
+    assert (ea.steps, ea.decisions, ea.reward, ea.a1_decisions) == (
+        eb.steps,
+        eb.decisions,
+        eb.reward,
+        eb.a1_decisions,
+    )
+    assert np.array_equal(ea.trace.poses, eb.trace.poses)
+
+
 @pytest.mark.parametrize("bootstrap", [False, True])
 def test_a_saved_a2_agent_goes_on_exactly(setup, tmp_path, bootstrap):
     """``save`` then ``restore`` into a fresh agent: the next episode is the one the first
@@ -119,13 +130,7 @@ def test_a_saved_a2_agent_goes_on_exactly(setup, tmp_path, bootstrap):
     assert b.learner.params == a.learner.params
     assert (b.clock, b.episodes) == (a.clock, a.episodes)
     ea, eb = a.run_episode(record=True), b.run_episode(record=True)
-    assert (ea.steps, ea.decisions, ea.reward, ea.a1_decisions) == (
-        eb.steps,
-        eb.decisions,
-        eb.reward,
-        eb.a1_decisions,
-    )
-    assert np.array_equal(ea.trace.poses, eb.trace.poses)
+    _same_episode(ea, eb)
     s = a.nav.state()
     assert np.array_equal(a.learner.q(s), b.learner.q(s))
     other, _ = fresh(setup, seed=5)
@@ -163,15 +168,23 @@ def test_a2_needs_options_and_valid_params(setup):
 
 
 class _Scripted:
-    """Stands in for ``NavigationAgent.act_steps`` / ``state``: every A1 action takes 5 steps
-    of reward -1 and lands in the next scripted state."""
+    """Stands in for ``NavigationAgent.act_steps`` / ``primitive_steps`` / ``state``: every A1
+    action takes 5 steps of reward -1, every primitive step has reward -1, and each lands in
+    the next scripted state."""
 
     def __init__(self, agent, states):
         self.states = list(states)
         self.k = 0
         agent.nav.state = lambda: self.states[self.k]
         agent.nav.act_steps = self.act_steps
+        agent.nav.primitive_steps = self.primitive_steps
         self.actions = []
+
+    def primitive_steps(self, a, watch):
+        self.actions.append(a)
+        watch.rewards = [-1.0]
+        yield None
+        self.k += 1
 
     def act_steps(self, a, watch, *, learn=True):
         from soda.learn.navigation import Decision
@@ -192,6 +205,16 @@ def _q(learner, s):
     return learner.q(s)
 
 
+def _scripted_states(u, path):
+    """From u3 in place 1, towards its exit gateway u4: reach it, leave (u5, path 1's
+    interior), or stay until the cap (u3 -> u2 -> u3)."""
+    return {
+        "reach": [(0, 0, u[3]), (0, 1, u[3]), (0, 2, u[4])],
+        "leave": [(0, 0, u[3]), (0, 1, u[5])],
+        "cap": [(0, 0, u[3]), (0, 1, u[2]), (0, 2, u[3])],
+    }[path]
+
+
 @pytest.mark.parametrize(
     ("path", "status", "n"),
     [
@@ -201,14 +224,9 @@ def _q(learner, s):
     ],
 )
 def test_gateway_option_terminations_and_backups_by_hand(setup, path, status, n):
-
     agent, u = fresh(setup, seed=3, max_a1=2)
     o = agent.options[1]  # place 1 -> gateway u4
-    st = {
-        "reach": [(0, 0, u[3]), (0, 1, u[3]), (0, 2, u[4])],
-        "leave": [(0, 0, u[3]), (0, 1, u[5])],
-        "cap": [(0, 0, u[3]), (0, 1, u[2]), (0, 2, u[3])],
-    }[path]
+    st = _scripted_states(u, path)
     sc = _Scripted(agent, st)
     out = drive(agent.option_steps(o, _Watch(), learn=True))
     assert (out.status, out.a1_actions, out.steps) == (status, n, 5 * n)
@@ -377,24 +395,6 @@ def test_primitive_of_names_the_a0_action_of_a_command(setup):
             assert nav.primitive_of(motor.velocities(u)[None, :]) == i
 
 
-class _ScriptedA0:
-    """Stands in for ``NavigationAgent.primitive_steps`` / ``state``: every primitive step
-    has reward -1 and lands in the next scripted state."""
-
-    def __init__(self, agent, states):
-        self.states = list(states)
-        self.k = 0
-        agent.nav.state = lambda: self.states[self.k]
-        agent.nav.primitive_steps = self.primitive_steps
-        self.actions = []
-
-    def primitive_steps(self, a, watch):
-        self.actions.append(a)
-        watch.rewards = [-1.0]
-        yield None
-        self.k += 1
-
-
 @pytest.mark.parametrize(
     ("path", "status", "n"),
     [
@@ -406,12 +406,8 @@ class _ScriptedA0:
 def test_an_option_over_a0_ends_and_backs_up_per_primitive_step_by_hand(setup, path, status, n):
     agent, u = fresh(setup, seed=3, option_level="A0", max_a0=2, max_a1=1)
     o = agent.options[1]  # place 1 -> gateway u4
-    st = {
-        "reach": [(0, 0, u[3]), (0, 1, u[3]), (0, 2, u[4])],
-        "leave": [(0, 0, u[3]), (0, 1, u[5])],
-        "cap": [(0, 0, u[3]), (0, 1, u[2]), (0, 2, u[3])],
-    }[path]
-    sc = _ScriptedA0(agent, st)
+    st = _scripted_states(u, path)
+    sc = _Scripted(agent, st)
     out = drive(agent.option_steps(o, _Watch(), learn=True))
     # the cap counts primitive steps (max_a0), not A1 actions (max_a1 = 1 would end at 1)
     assert (out.status, out.a1_actions, out.steps) == (status, 0, n)
@@ -440,13 +436,7 @@ def test_recording_primitive_steps_changes_nothing_and_chains(setup):
         ea = a.run_episode(record=True)
         eb = b.run_episode(record=True, primitive=True)
         assert ea.primitive is None
-        assert (ea.steps, ea.decisions, ea.reward, ea.a1_decisions) == (
-            eb.steps,
-            eb.decisions,
-            eb.reward,
-            eb.a1_decisions,
-        )
-        assert np.array_equal(ea.trace.poses, eb.trace.poses)
+        _same_episode(ea, eb)
         rec = eb.primitive
         assert len(rec) == eb.steps
         assert sum(r for d in rec for r in d.rewards) == pytest.approx(eb.reward)
@@ -501,9 +491,7 @@ def test_a2_over_a0_runs_saves_and_goes_on_exactly(setup, tmp_path):
     a.save(tmp_path / "ck")
     b, _ = fresh(setup, seed=8, option_level="A0")
     b.restore(tmp_path / "ck")
-    ea, eb = a.run_episode(record=True), b.run_episode(record=True)
-    assert (ea.steps, ea.decisions, ea.reward) == (eb.steps, eb.decisions, eb.reward)
-    assert np.array_equal(ea.trace.poses, eb.trace.poses)
+    _same_episode(a.run_episode(record=True), b.run_episode(record=True))
     c, _ = fresh(setup, seed=8)
     with pytest.raises(ValueError, match="over A0, this agent's over A1"):
         c.restore(tmp_path / "ck")

@@ -10,7 +10,13 @@ from dataclasses import replace
 import pytest
 
 from soda.experiments import commands, nav_commands
-from soda.experiments.a2_places import CONDITION_A2, SCALES, first_to_90, must_show
+from soda.experiments.a2_places import (
+    CONDITION_A2,
+    CONDITION_A2_A0,
+    SCALES,
+    first_to_90,
+    must_show,
+)
 from soda.experiments.e6_common import CONDITION_COLOURS, CONDITION_LABELS
 
 KEYS = {
@@ -35,7 +41,8 @@ def test_first_to_90_by_hand():
 def test_the_a2_curve_has_its_own_colour_and_label():
     """Fig. 7.2 draws A2 beside A1: without an entry of its own, matplotlib's default blue
     made the two curves look alike."""
-    assert CONDITION_A2 in CONDITION_COLOURS and CONDITION_A2 in CONDITION_LABELS
+    for cond in (CONDITION_A2, CONDITION_A2_A0):
+        assert cond in CONDITION_COLOURS and cond in CONDITION_LABELS
     assert len(set(CONDITION_COLOURS.values())) == len(CONDITION_COLOURS)
 
 
@@ -135,6 +142,7 @@ def test_tiny_a2_command_writes_results_and_reads_back(tmp_path, capsys):
 
     assert [timeless(r) for r in a0["summary"]] == [timeless(r) for r in res["summary"]]
     p3 = {r["condition"]: r for r in a0["phase3_summary"]}
+    assert "fig7_3_options_over_a0.png" in a0["figures"]
     assert set(p3) == {"A2", "A2/A0"}
     n2 = SCALES["tmaze"]["tiny"].episodes
     assert all(r["episodes"] == n2 and KEYS <= set(r) for r in p3.values())

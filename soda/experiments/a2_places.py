@@ -59,7 +59,6 @@ import numpy as np
 
 from soda.experiments.e5_common import rounded, write_json
 from soda.experiments.e6_common import (
-    CONDITION_COLOURS,
     DEFINITIONS,
     NavExperimentConfig,
     _figure,
@@ -81,7 +80,6 @@ RESULTS_FORMAT = "soda-a2-places"
 CONDITION_A2 = "A2"
 CONDITION_A2_A0 = "A2/A0"
 """Phase 3's A2 agents whose options were re-learned over A0 (Sec. 7.2.2's last paragraph)."""
-CONDITION_COLOURS_A2 = {**CONDITION_COLOURS, CONDITION_A2: "#e67e22"}
 
 THESIS = {
     "claim": "an A2 layer of places, paths and gateways would reduce the T-Maze task's "
@@ -695,6 +693,7 @@ def run_a2_experiment(
             {d["gng"]: d["successful_traces"] for d in abstraction_docs},
             phase2,
             out,
+            phase3,
         )
     results["wall_s"] = time.perf_counter() - t0
     write_json(out / "results.json", results)
@@ -866,6 +865,7 @@ def make_figures(
     ok: dict[int, int],
     phase2: list[dict[str, Any]],
     out: Path,
+    phase3: list[dict[str, Any]] | None = None,
 ) -> list[str]:
     from soda.sim.mapio import load_map
 
@@ -898,4 +898,15 @@ def make_figures(
             timeout=p1.timeout(),
         ).name
     )
+    if phase3:
+        figs.append(
+            plot_learning_curves(
+                phase3,
+                out / "fig7_3_options_over_a0.png",
+                smooth=p1.smooth,
+                title=f"A2 options over A1 vs re-learned over A0, {route_name(p1.routes[0])}: "
+                f"phase 3 ({cfg.episodes} episodes after phase 2)",
+                timeout=p1.timeout(),
+            ).name
+        )
     return figs

@@ -68,6 +68,7 @@ CONDITION_LABELS = {
     "TF": "TF only (no HC)",
     "A1-oracle": "A1 with the sampling climber (oracle HC)",
     "A2": "A2 (options over A1, Sec. 7.2.2)",
+    "A2/A0": "A2, options re-learned over A0",
 }
 CONDITION_COLOURS = {
     "A0": "#c0392b",
@@ -75,6 +76,7 @@ CONDITION_COLOURS = {
     "TF": "#27ae60",
     "A1-oracle": "#8e44ad",
     "A2": "#e67e22",
+    "A2/A0": "#7f8c8d",
 }
 HC_STOP_LABELS = {"signed": "net progress (signed mean delta f)", "abs": "eq. 3.12 mean |delta f|"}
 """How the HC step of A1 stops (``HCParams.stop``); shown in the summary rows."""
