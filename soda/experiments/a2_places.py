@@ -106,6 +106,8 @@ A2_DEFINITIONS = {
     "1; A2 agents inherit their A1 agent's phase 1) after which the success rate over the "
     "trailing success_window_90 episodes is >= 0.9; null if never (or not for every agent)",
     "phase1_episodes": "A1 episodes before the abstraction is built (A2 and A1 rows share them)",
+    "phase3_summary": "--a0-options: the same rows over phase 3's episodes, for the A2 agents "
+    "going on over A1 (A2) and for their copies whose options were re-learned over A0 (A2/A0)",
 }
 
 
