@@ -890,25 +890,27 @@ def make_figures(
                 f"{sp.long_centre:.0f})",
             ).name
         )
-    figs.append(
-        plot_learning_curves(
+    route = route_name(p1.routes[0])
+    curves = [
+        (
             phase2,
-            out / "fig7_2_learning_curves.png",
-            smooth=p1.smooth,
-            title=f"A2 vs A1, {route_name(p1.routes[0])}: phase 2 ({cfg.episodes} episodes after "
-            f"{p1.episodes} A1 episodes)",
-            timeout=p1.timeout(),
-        ).name
-    )
+            "fig7_2_learning_curves.png",
+            f"A2 vs A1, {route}: phase 2 ({cfg.episodes} episodes after {p1.episodes} A1 episodes)",
+        )
+    ]
     if phase3:
+        curves.append(
+            (
+                phase3,
+                "fig7_3_options_over_a0.png",
+                f"A2 options over A1 vs re-learned over A0, {route}: phase 3 ({cfg.episodes} "
+                "episodes after phase 2)",
+            )
+        )
+    for results, name, title in curves:
         figs.append(
             plot_learning_curves(
-                phase3,
-                out / "fig7_3_options_over_a0.png",
-                smooth=p1.smooth,
-                title=f"A2 options over A1 vs re-learned over A0, {route_name(p1.routes[0])}: "
-                f"phase 3 ({cfg.episodes} episodes after phase 2)",
-                timeout=p1.timeout(),
+                results, out / name, smooth=p1.smooth, title=title, timeout=p1.timeout()
             ).name
         )
     return figs
