@@ -393,11 +393,12 @@ def cast_scan(x, y, theta, cos_b, sin_b, max_range, cells, res, gx0, gy0, geo, o
 def add_range_noise(ranges, max_range, sigma, quantum, key, scratch):
     """Stage's two-stage noise, in place; beam b uses normals 2b and 2b + 1 of ``key``.
 
-    ``scratch`` is any float64 buffer of at least 2 n_beams values (the normals).
+    ``scratch`` is any float64 buffer of at least 4 n_beams values (the normals, and
+    ``fill_normals``'s list of draws to redo).
     """
     n = ranges.shape[0]
     z = scratch[: 2 * n]
-    fill_normals(key, z)
+    fill_normals(key, z, scratch[2 * n : 4 * n])
     inv_q = 1.0 / quantum
     for b in range(n):  # a select, not a jump, so that the loop vectorises
         r = ranges[b]

@@ -13,7 +13,7 @@ full avalanche, which is how counter-based generators are built (Salmon et al. 2
 with ``G = 0x9E3779B97F4A7C15`` (the golden-ratio increment).
 
 Normals use Marsaglia & Tsang's ziggurat (2000; the 128-layer double-precision table of
-Doornik 2005): normal j of a stream reads hashes ``j * 256 + attempt`` and, 99 % of the
+Doornik 2005): normal j of a stream reads hashes ``j * 256 + attempt`` and, about 97 % of the
 time, returns after one hash and one comparison. It replaced Box-Muller (a log, a square
 root, a sine and a cosine per pair), which was half the cost of a whole simulator step
 (measured 6.0 us of 11.5 us for the 360 range-noise normals per step).
@@ -80,6 +80,50 @@ _ZIG_R = 3.442619855899
 _LOW7 = np.uint64(0x7F)
 
 
+_WEDGE_MARGIN = 1e-9
+"""How far from 1 the bounds of ``wedge_accepts`` must put its sum to decide without ``exp``:
+six orders of magnitude above the rounding of the sum and of libm's ``exp`` (1e-15)."""
+
+
+@njit(cache=True, inline="always")
+def _exp_bounds(a: float) -> tuple[float, float]:
+    """``lo <= exp(a) <= hi`` for ``|a| <= 0.75``, from Taylor's partial sums ``T_n`` (their
+    terms shrink for ``|a| < 1``): for ``a <= 0`` the series alternates, so ``T_3 <= e^a <=
+    T_2``; for ``a >= 0`` every term is positive, so ``T_3 <= e^a <= T_3 + e^a a^4 / 24 <=
+    T_3 + 0.1 a^4`` (``e^0.75 / 24 = 0.088``). Their own rounding is about 1e-16."""
+    t2 = 1.0 + a * (1.0 + 0.5 * a)
+    t3 = t2 + a * a * a * (1.0 / 6.0)
+    if a <= 0.0:
+        return t3, t2
+    return t3, t3 + 0.1 * (a * a) * (a * a)
+
+
+@njit(cache=True, inline="always")
+def wedge_accepts(a0: float, a1: float, w: float) -> bool:
+    """The ziggurat's wedge test ``f1 + w (f0 - f1) < 1`` with ``f0 = exp(a0)``, ``f1 =
+    exp(a1)`` and ``w`` in (0, 1), exactly as computed with ``math.exp``, mostly without it.
+
+    The sum is ``(1 - w) f1 + w f0``, increasing in both, so bounds on ``f0`` and ``f1``
+    (``_exp_bounds``) bound it; where they put it farther than ``_WEDGE_MARGIN`` from 1, the
+    computed sum (within about 1e-15 of the exact one) falls on the same side, and the
+    answer is the same. Otherwise, and for ``|a| > 0.75`` (never: the widest layer's
+    exponents stay within 0.732), it calls ``exp``. Two ``exp`` calls were most of a
+    rejected fast-path draw's cost, and a step's 360 range normals have about ten of them
+    (docs/benchmarks.md). ``tests/test_rng.py`` pins this to the ``exp`` test near the
+    boundary.
+    """
+    if abs(a0) <= 0.75 and abs(a1) <= 0.75:
+        lo0, hi0 = _exp_bounds(a0)
+        lo1, hi1 = _exp_bounds(a1)
+        if (1.0 - w) * hi1 + w * hi0 < 1.0 - _WEDGE_MARGIN:
+            return True
+        if (1.0 - w) * lo1 + w * lo0 > 1.0 + _WEDGE_MARGIN:
+            return False
+    f0 = math.exp(a0)
+    f1 = math.exp(a1)
+    return f1 + w * (f0 - f1) < 1.0
+
+
 @njit(cache=True)
 def _normal_slow(key, base, i, u):
     """The ziggurat's rare paths: the tail (layer 0) and the wedge rejection test."""
@@ -95,10 +139,10 @@ def _normal_slow(key, base, i, u):
                 if -2.0 * yt >= xt * xt:
                     return xt - _ZIG_R if u < 0.0 else _ZIG_R - xt
         x = u * x_tab[i]
-        f0 = math.exp(-0.5 * (x_tab[i] * x_tab[i] - x * x))
-        f1 = math.exp(-0.5 * (x_tab[i + 1] * x_tab[i + 1] - x * x))
+        a0 = -0.5 * (x_tab[i] * x_tab[i] - x * x)
+        a1 = -0.5 * (x_tab[i + 1] * x_tab[i + 1] - x * x)
         attempt += 1
-        if f1 + uniform(key, base + attempt) * (f0 - f1) < 1.0:
+        if wedge_accepts(a0, a1, uniform(key, base + attempt)):
             return x
         # Rejected: draw a fresh layer and uniform, as the fast path would.
         attempt += 1
@@ -122,29 +166,32 @@ def normal(key: np.uint64, j: int) -> float:
 
 
 @njit(cache=True)
-def fill_normals(key: np.uint64, out: np.ndarray) -> None:
+def fill_normals(key: np.uint64, out: np.ndarray, redo: np.ndarray) -> None:
     """Normals 0..len(out) - 1 of a stream into ``out``: exactly ``normal(key, j)`` each.
 
-    Two passes so that the first, the fast path of every draw, has no branch and
-    vectorises (SIMD 64-bit multiplies and table gathers where the CPU has them); the
-    rare draws it cannot accept (about 1 %) are marked NaN and redone one by one.
+    Two passes so that the first, the fast path of every draw, has no branch: the indices
+    of the rare draws it cannot accept (about 3 % of them) go into ``redo`` (any float64
+    buffer of at least ``len(out)`` values), and only those are redone one by one.
     """
     n = out.shape[0]
+    n_redo = 0
     for j in range(n):
         h = mix64(key + np.uint64(j * 256 + 1) * GOLDEN)
         i = h & _LOW7
         u = 2.0 * ((float(h >> _S11) + 0.5) * _INV53) - 1.0
-        out[j] = u * _ZIG_X[i] if abs(u) < _ZIG_RATIO[i] else np.nan
-    for j in range(n):
-        if out[j] != out[j]:
-            out[j] = normal(key, j)
+        out[j] = u * _ZIG_X[i]
+        redo[n_redo] = j
+        n_redo += 0 if abs(u) < _ZIG_RATIO[i] else 1
+    for k in range(n_redo):
+        j = int(redo[k])
+        out[j] = normal(key, j)
 
 
 @njit(cache=True)
 def normals(seed: int, robot: int, step: int, stream: int, n: int) -> np.ndarray:
     """n standard normals of one stream (convenience for tests and Python callers)."""
     out = np.empty(n)
-    fill_normals(stream_key(seed, robot, step, stream), out)
+    fill_normals(stream_key(seed, robot, step, stream), out, np.empty(n))
     return out
 
 
