@@ -5,9 +5,11 @@ alone, and the triangle inequality with the segment bound (``features.segment_su
 
 Prototypes: distinct scans of a random A0 walk on the T-Maze (as ``soda bench agent
 --units``); inputs: the scans of a second walk, in order (each search starts from the last
-winner, as the agents' do). Checks that all three give the same winners and Top-n, then
+scan's answer, as the agents' do). Checks that all three give the same winners and Top-n, then
 prints us per search, best of three, side by side in one process. "Triangle only" is the
-same kernel given no segments (a bound of 0, which never rules a unit out).
+same kernel given no segments (a bound of 0, which never rules a unit out). Top-n is timed
+twice: its search seeded with the last scan's winner alone, and with its whole Top-n (as
+``options.observe`` seeds it).
 """
 
 from __future__ import annotations
@@ -35,12 +37,17 @@ def _walk_near(W, ids, D, seg, sy, Y, out):
 
 
 @njit(cache=True)
-def _walk_top_near(W, ids, D, order, seg, sy, Y, out):
-    g = 0
+def _walk_top_near(W, ids, D, order, seg, sy, Y, out, seeded):
+    """Top-n of each scan in turn from the last scan's winner, or (``seeded``) from its
+    whole Top-n, as ``options.observe`` does."""
     dist = np.empty(out.shape[1])
+    out[0, 0] = 0
     for t in range(Y.shape[0]):
-        top_n_near(W, ids, D, order, seg, Y[t], out.shape[1], g, out[t], sy, dist)
-        g = out[t, 0]
+        n_seed = 1
+        if t > 0:
+            out[t] = out[t - 1]
+            n_seed = out.shape[1] if seeded else 1
+        top_n_near(W, ids, D, order, seg, Y[t], out.shape[1], n_seed, out[t], sy, dist)
 
 
 @njit(cache=True)
@@ -87,21 +94,26 @@ def main() -> None:
             want = np.zeros((len(Y), m), np.int64)
             _walk_plain(W, ids, Y, want)
             t = {"plain": _best_of_three(_walk_plain, W, ids, Y, want)}
-            for name, (seg, sy) in kinds.items():
-                got = np.zeros((len(Y), m), np.int64)
-                if n == 1:
-                    run = (_walk_near, W, ids, D, seg, sy, Y, got)
-                else:
-                    run = (_walk_top_near, W, ids, D, order, seg, sy, Y, got)
-                run[0](*run[1:])
-                assert np.array_equal(got, want), f"{name} pruning disagrees with the full scan"
-                t[name] = _best_of_three(*run)
-            us = 1e6 / len(Y)
-            label = "winner" if n == 1 else f"Top-{n}"
-            print(
-                f"| {units} | {label} | {t['plain'] * us:.2f} | {t['triangle'] * us:.2f} | "
-                f"{t['segments'] * us:.2f} | {t['triangle'] / t['segments']:.2f} |"
-            )
+            for seeded in (False, True) if n > 1 else (False,):
+                for name, (seg, sy) in kinds.items():
+                    got = np.zeros((len(Y), m), np.int64)
+                    if n == 1:
+                        run = (_walk_near, W, ids, D, seg, sy, Y, got)
+                    else:
+                        run = (_walk_top_near, W, ids, D, order, seg, sy, Y, got, seeded)
+                    run[0](*run[1:])
+                    assert np.array_equal(got, want), f"{name} pruning disagrees with the full scan"
+                    t[name] = _best_of_three(*run)
+                us = 1e6 / len(Y)
+                label = (
+                    "winner"
+                    if n == 1
+                    else f"Top-{n}, from the last " + (f"Top-{n}" if seeded else "winner")
+                )
+                print(
+                    f"| {units} | {label} | {t['plain'] * us:.2f} | {t['triangle'] * us:.2f} | "
+                    f"{t['segments'] * us:.2f} | {t['triangle'] / t['segments']:.2f} |"
+                )
 
 
 if __name__ == "__main__":

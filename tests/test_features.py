@@ -204,9 +204,10 @@ def test_bounded_distance_is_sqdist_or_a_partial_sum_above_the_bound(seed, dim):
     dim=st.sampled_from([1, 3, 4, 7, 180]),
     n=st.integers(1, 8),
 )
-def test_pruned_top_n_is_the_full_scan_from_any_guess(seed, n_units, dim, n):
+def test_pruned_top_n_is_the_full_scan_from_any_seeds(seed, n_units, dim, n):
     """``top_n_near`` (triangle-inequality pruning against the n-th best) is
-    ``top_n_indices`` from any guess, exact ties and duplicate prototypes included."""
+    ``top_n_indices`` from any guess and any set of seed rows (the answer itself, in either
+    order, or distinct rows drawn at random), exact ties and duplicate prototypes included."""
     rng = np.random.default_rng(seed)
     W = rng.integers(0, 4, (n_units, dim)).astype(np.float64) * 0.5  # many exact ties
     W[: n_units // 3] = rng.random((n_units // 3, dim)) * 8.0
@@ -219,10 +220,13 @@ def test_pruned_top_n_is_the_full_scan_from_any_guess(seed, n_units, dim, n):
         if trial % 4 == 3:
             y = rng.integers(0, 4, dim).astype(np.float64) * 0.5
         want = top_n_indices(fm.weights, fm.ids, y, n).tolist()
-        for guess in {0, n_units - 1, int(rng.integers(n_units)), want[0]}:
+        drawn = rng.permutation(n_units)[: int(rng.integers(1, len(out) + 1))].tolist()
+        starts = [[g] for g in {0, n_units - 1, int(rng.integers(n_units)), want[0]}]
+        for seeds in [*starts, want, want[::-1], drawn]:
             out[:] = -1
+            out[: len(seeds)] = seeds
             D, order = fm.unit_distances, fm.unit_order
-            top_n_near(fm.weights, fm.ids, D, order, seg, y, n, guess, out, sy, dist)
+            top_n_near(fm.weights, fm.ids, D, order, seg, y, n, len(seeds), out, sy, dist)
             assert dist[: len(want)].tolist() == [sqdist(fm.weights[i], y) for i in want]
             assert out.tolist() == want
 
@@ -292,7 +296,8 @@ def test_pruned_search_is_exact_on_large_near_equal_components(seed, n_units, di
         for guess in (0, n_units - 1, want[0]):
             assert winner_near(fm.weights, fm.ids, fm.unit_distances, seg, y, guess, sy) == want[0]
             D, order = fm.unit_distances, fm.unit_order
-            top_n_near(fm.weights, fm.ids, D, order, seg, y, n, guess, out, sy, np.empty(n))
+            out[0] = guess
+            top_n_near(fm.weights, fm.ids, D, order, seg, y, n, 1, out, sy, np.empty(n))
             assert out.tolist() == want
 
 
@@ -308,5 +313,6 @@ def test_an_exact_tie_at_the_segment_bound_still_goes_to_the_smaller_id():
     for guess in (0, 1):
         assert winner_near(fm.weights, fm.ids, fm.unit_distances, seg, y, guess, sy) == 1
         D, order = fm.unit_distances, fm.unit_order
-        top_n_near(fm.weights, fm.ids, D, order, seg, y, 2, guess, out, sy, np.empty(2))
+        out[:] = [guess, 1 - guess]
+        top_n_near(fm.weights, fm.ids, D, order, seg, y, 2, 1 + guess, out, sy, np.empty(2))
         assert out.tolist() == [1, 0]

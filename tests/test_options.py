@@ -115,6 +115,27 @@ def test_percept_memo_answers_only_the_same_scan(percept, tmaze):
     assert changed  # a memo that answered y2 with y's Top-4 would fail
 
 
+def test_percept_searches_as_deep_as_its_memo(percept, tmaze):
+    """After a Top-3, a winner asked for of a new scan is searched as Top-3 (seeded with the
+    last Top-3), so the Top-3 of that scan that follows is the memo's: one search a
+    decision. A deeper Top-n deepens the searches after it. The answers are the full
+    scan's throughout."""
+    fm = percept.features
+    percept = Percept(fm)  # a memo of its own
+    world = BatchWorld(tmaze, seed=1)
+    poses = sample_free_poses(tmaze, 12, 0.3, seed=5)
+    percept(world.scan_at(tuple(poses[0])), 3, 0)
+    for k, pose in enumerate(poses[1:]):
+        y = world.scan_at(tuple(pose), noise=True, step=k)
+        assert percept.winner(y) == fm.winner(y)
+        depth = 3 if k < 6 else 5
+        assert percept._memo[0] == depth  # the winner's search went as deep as the memo
+        assert percept(y, 3, 0)[0] == fm.top_n(y, 3)
+        if k >= 5:  # from here on, five deep
+            assert percept(y, 5, 0)[0] == fm.top_n(y, 5)
+    assert percept._memo[0] == 5
+
+
 # -- trajectory following ----------------------------------------------------------------------
 
 

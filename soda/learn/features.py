@@ -28,7 +28,8 @@ can be called from other numba kernels (TF and HC options run one per primitive 
 Speed (plumbing): ``winner_near`` finds the same winner as ``winner_index`` while computing
 the distances of only the units the triangle inequality cannot rule out, starting from a
 guess (the previous step's winner); the compiled A0 episode uses it every primitive step.
-``top_n_near`` does the same for Top-n (the options' percept, ``options.Percept``). Both
+``top_n_near`` does the same for Top-n (the options' percept, ``options.Percept``),
+starting from the previous step's Top-n. Both
 also skip, before any distance, a unit whose *segment bound* (``segment_sums``) already
 exceeds the best distance so far.
 """
@@ -234,7 +235,7 @@ def top_n_near(
     seg: tuple[np.ndarray, float],
     y: np.ndarray,
     n: int,
-    guess: int,
+    n_seed: int,
     out: np.ndarray,
     sy: np.ndarray,
     dist: np.ndarray,
@@ -242,21 +243,25 @@ def top_n_near(
     """``top_n_indices(W, ids, y, n)``, exactly, into ``out`` (min(n, len(W)),), skipping
     units that cannot be among the n nearest.
 
-    ``D`` (n, n) holds the prototypes' distances (``FeatureMap.unit_distances``), ``order``
-    each row of ``D`` in increasing order (``FeatureMap.unit_order``); ``guess`` is a likely
-    winner (the previous step's), ``g``. The units are visited nearest to ``w_g`` first.
-    Once ``n`` are known, with ``d_n`` the n-th best distance so far, the triangle inequality
-    ``||y - w_i|| >= ||w_i - w_g|| - ||y - w_g||`` rules out every unit with ``||w_i - w_g||
-    > ||y - w_g|| + d_n``: it is strictly farther than the n-th best (which only gets
-    nearer), and so is every unit after it in ``order[g]``, so the scan stops there. The test
-    has ``winner_near``'s margin (``PRUNE_MARGIN``), far above rounding, so no unit that
-    could be in Top-n or tie with its last one is skipped. Of the units visited, most stop
-    part-way (``gng.sqdist_below`` against ``d_n^2``). Ties go to the smaller id, as in
-    ``top_n_of``: (distance, id) is a total order, so the order of the visits does not
-    matter. Before its distance, a unit whose segment bound is above ``d_n`` is skipped
-    (``winner_near``; ``seg``, ``sy`` as there). ``dist`` (at least n,) receives the Top-n's
-    squared distances, each ``sqdist``'s to the bit (a unit is kept only when its distance
-    was not cut short).
+    ``out[:n_seed]`` (``1 <= n_seed <= len(out)``) holds, on entry, distinct rows that are
+    likely in the answer: the last scan's Top-n (or only its winner), nearest first. Their
+    distances are computed first, so the n-th best distance ``d_n`` is tight from the
+    start; ``out[0]`` is the *guess* ``g``. ``D`` (n, n) holds the prototypes' distances
+    (``FeatureMap.unit_distances``), ``order`` each row of ``D`` in increasing order
+    (``FeatureMap.unit_order``). The other units are visited nearest to ``w_g`` first.
+    Once ``n`` are known, the triangle inequality ``||y - w_i|| >= ||w_i - w_g|| -
+    ||y - w_g||`` rules out every unit with ``||w_i - w_g|| > ||y - w_g|| + d_n``: it is
+    strictly farther than the n-th best (which only gets nearer), and so is every unit
+    after it in ``order[g]``, so the scan stops there. The test has ``winner_near``'s
+    margin (``PRUNE_MARGIN``), far above rounding, so no unit that could be in Top-n or tie
+    with its last one is skipped. Of the units visited, most stop part-way
+    (``gng.sqdist_below`` against ``d_n^2``). Ties go to the smaller id, as in
+    ``top_n_of``: (distance, id) is a total order, so neither the seeds nor the order of
+    the visits matters; a unit already in the buffer is not visited again, and a seed that
+    was pushed out cannot come back (the n-th best only gets nearer). Before its distance,
+    a unit whose segment bound is above ``d_n`` is skipped (``winner_near``; ``seg``,
+    ``sy`` as there). ``dist`` (at least n,) receives the Top-n's squared distances, each
+    ``sqdist``'s to the bit (a unit is kept only when its distance was not cut short).
     """
     S, w_top = seg
     top = max(segment_sums(y, sy), w_top)
@@ -265,15 +270,20 @@ def top_n_near(
     n = min(n, m)
     bd = dist
     bi = out
-    d_g = sqdist(W[guess], y)
-    bd[0] = d_g
-    bi[0] = guess
-    cnt = 1
-    r_g = math.sqrt(d_g)
+    guess = bi[0]
+    bd[0] = sqdist(W[guess], y)
+    r_g = math.sqrt(bd[0])
+    for k in range(1, n_seed):  # the other seeds, sorted in place (each distance in full)
+        i = bi[k]
+        _insert_ranked(bd, bi, k, sqdist(W[i], y), i, ids)
+    cnt = n_seed
     row = order[guess]
     for k in range(m):
         i = row[k]
-        if i == guess:
+        kept = False
+        for q in range(cnt):
+            kept = kept or bi[q] == i
+        if kept:
             continue
         if cnt == n:
             reach = (r_g + math.sqrt(bd[n - 1])) * (1.0 + PRUNE_MARGIN) + 1e-12

@@ -217,14 +217,17 @@ def observe(
     """Top-n ids of ``y`` into ``top_ids`` (n = its length) and ``f`` of row ``jrow``.
 
     ``top_ids[0]`` is the winner. Top-n is ``features.top_n_near``'s (exactly
-    ``top_n_indices``'), guessing the last winner, with ``near = (D, order, seg, sy, dist)``
-    its pruning data and buffers (``Percept.near``; ``dist`` holds the memo's distances).
-    The memo (``memo_y`` the last scan, ``memo_rows`` its Top-``memo[0]`` rows, ``memo[1]``
-    its winner's row) answers a scan equal to the last one, component for component, without
-    a scan (an option's start reads the scan the decision before it read).
+    ``top_n_indices``'), seeded with the last scan's Top-n, with ``near = (D, order, seg,
+    sy, dist)`` its pruning data and buffers (``Percept.near``; ``dist`` holds the memo's
+    distances). The memo (``memo_y`` the last scan, ``memo_rows`` its Top-``memo[0]``
+    rows) answers a scan equal to the last one, component for component, without a
+    search (an option's start reads the scan its decision read). A search goes as deep as
+    the memo already is, so a winner asked for before a Top-3 of the same scan (a
+    decision's state, then its option's start) costs one search, not two.
     """
     n = top_ids.shape[0]
-    hit = memo[0] >= n
+    depth = memo[0]
+    hit = depth >= n
     if hit:
         for b in range(y.shape[0]):
             if y[b] != memo_y[b]:
@@ -232,9 +235,9 @@ def observe(
                 break
     if not hit:
         D, order, seg, sy, dist = near
-        top_n_near(W, ids, D, order, seg, y, n, memo[1], memo_rows[:n], sy, dist)
-        memo[0] = n
-        memo[1] = memo_rows[0]
+        m = max(n, depth)
+        top_n_near(W, ids, D, order, seg, y, m, max(depth, 1), memo_rows[:m], sy, dist)
+        memo[0] = m
         memo_y[:] = y
     for k in range(n):
         top_ids[k] = ids[memo_rows[k]]
@@ -281,7 +284,7 @@ class Percept:
         memo's distances."""
         self._memo_y = np.full(fm.dim, np.nan)  # NaN equals nothing: the first scan misses
         self._memo_rows = np.zeros(fm.n_units, np.int64)
-        self._memo = np.zeros(2, np.int64)
+        self._memo = np.zeros(1, np.int64)  # the memo's depth; 0: none yet
 
     def row(self, unit_id: int) -> int:
         """Row of a unit id in the weights (KeyError naming the id if absent)."""
