@@ -313,6 +313,6 @@ def test_an_exact_tie_at_the_segment_bound_still_goes_to_the_smaller_id():
     for guess in (0, 1):
         assert winner_near(fm.weights, fm.ids, fm.unit_distances, seg, y, guess, sy) == 1
         D, order = fm.unit_distances, fm.unit_order
-        out[:] = [guess, 1 - guess]
+        out[:] = [guess, 1 - guess]  # seeded with row 0 alone, then with rows 1 and 0
         top_n_near(fm.weights, fm.ids, D, order, seg, y, 2, 1 + guess, out, sy, np.empty(2))
         assert out.tolist() == [1, 0]
