@@ -454,6 +454,26 @@ class A2RunParams(_Strict):
         "its stall bit (compass and, on ACES, the position bin, with the winner), so one unit "
         "seen facing two ways, or in two bins, is two states (soda.learn.places, 'Nodes').",
     )
+    a0_options: bool = Field(
+        False,
+        description="Sec. 7.2.2's last paragraph: after the episodes over A1, replace every "
+        "gateway and path option by one over the primitive actions, seeded from the primitive "
+        "steps of the last a0_trace_episodes episodes (soda.learn.a2.A2Agent."
+        "relearn_options_over_a0), and learn a0_episodes more episodes with them.",
+    )
+    a0_episodes: int = Field(
+        100,
+        ge=1,
+        le=100_000,
+        description="With a0_options: the episodes learned with the options over A0.",
+    )
+    a0_trace_episodes: int = Field(
+        20,
+        ge=1,
+        le=100_000,
+        description="With a0_options: how many of the last episodes over A1 have their "
+        "primitive steps recorded to seed the options over A0 (at most episodes).",
+    )
     chunk: int = Field(
         10_000,
         ge=1,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import json
 
 import numpy as np
 import pytest
@@ -21,7 +22,12 @@ from soda.learn.a2 import (
     A2Params,
 )
 from soda.learn.explore import ExploreConfig, explore
-from soda.learn.navigation import NavigationAgent, RecordedDecision
+from soda.learn.navigation import (
+    NavigationAgent,
+    RecordedDecision,
+    decisions_from_json,
+    decisions_to_json,
+)
 from soda.learn.options import Percept, drive
 from soda.learn.places import END, PATH, PLACE, build_abstraction
 from soda.learn.trajectory_following import tf_actions
@@ -449,6 +455,19 @@ def test_recording_primitive_steps_changes_nothing_and_chains(setup):
     assert np.array_equal(a.learner.q(s), b.learner.q(s))
     for o in a.option_learners:
         assert a.option_learners[o].table().keys() == b.option_learners[o].table().keys()
+
+
+def test_recorded_primitive_steps_read_back_from_json_equal(setup):
+    """The lab keeps an episode's primitive steps as JSON (``decisions_to_json``): read
+    back, every decision is the recorded one, the last one's missing next state included;
+    columns of unequal length are refused."""
+    a, _ = fresh(setup, seed=6)
+    rec = a.run_episode(primitive=True).primitive
+    doc = json.loads(json.dumps(decisions_to_json(rec)))
+    assert decisions_from_json(doc) == rec and rec[-1].next_state is None
+    doc["actions"].pop()
+    with pytest.raises(ValueError, match="one entry each"):
+        decisions_from_json(doc)
 
 
 def test_relearn_over_a0_seeds_certainty_equivalent_values_by_hand(setup):

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 from soda_lab.models import A2RunParams
 from soda_lab.runs.a2 import A2Run, a1_task
@@ -267,3 +268,98 @@ def test_a_bootstrapped_a2_run_is_the_librarys_bootstrapped_agent(lab, a1_run):
         (r["steps"], r["a2_actions"], r["reward"]) for r in run._records
     ]
     refused(lab, {"a1_run": a1_run, "bootstrap": "yes"}, "bootstrap")
+
+
+def test_an_a2_run_with_options_over_a0_is_the_librarys_relearned_agent(lab, a1_run):
+    """``a0_options``: the run records the primitive steps of its last
+    ``a0_trace_episodes`` episodes over A1 (kept, one file each), re-learns the options over
+    A0 from them and learns ``a0_episodes`` more, as the library alone does (same episodes,
+    bit for bit); resumed from a checkpoint inside the recorded episodes and from one after
+    the switch, it runs the same episodes again."""
+    grid = load_map("tmaze")
+    runs = lab.data / "runs"
+    params = A2RunParams(
+        a1_run=a1_run,
+        episodes=3,
+        a0_options=True,
+        a0_trace_episodes=2,
+        a0_episodes=2,
+        figures=False,
+    )
+
+    def key(run: A2Run) -> list[tuple]:
+        return [
+            (r["steps"], r["a2_actions"], r["a1_actions"], r["reward"], r["options_over_a0"])
+            for r in run._records
+        ]
+
+    a = A2Run("f" * 12, grid, 9, params, runs / ("f" * 12))
+    while not a.done():
+        a.step_chunk(400)
+    a.finish("finished")
+    assert [r["options_over_a0"] for r in a._records] == [False] * 3 + [True] * 2
+    d = runs / ("f" * 12)
+    assert sorted(p.name for p in (d / "a0_traces").iterdir()) == ["00002.json.gz", "00003.json.gz"]
+    doc = json.loads((d / "a2.json").read_text())
+    assert doc["options_over"] == "A0" and doc["episodes"] == 5
+    assert doc["a0_options"]["episodes_over_a1"] == 3 and doc["a0_options"]["episodes_over_a0"] == 2
+    assert doc["a0_options"]["a0_seed_samples"] > 0
+    assert doc["last_100"]["mean_steps"] == pytest.approx(np.mean([r["steps"] for r in a._records]))
+
+    # The library alone: the kept traces, the abstraction, three episodes over A1 (the last
+    # two recording primitive steps), the switch, two episodes over A0.
+    task, a1_seed = a1_task(grid, runs / a1_run)
+    nav = NavigationAgent(grid, task, Percept(HomeostaticGNG.load(d / "gng")), "A1", a1_seed)
+    nav.restore(runs / a1_run / "agent")
+    traces, ok = policy_traces(nav, params.greedy_episodes)
+    agent = A2Agent(nav, build_abstraction(traces, ok), 9)
+    eps = [agent.run_episode(primitive=k >= 1) for k in range(3)]
+    assert (
+        agent.relearn_options_over_a0([e.primitive for e in eps[1:]])
+        == doc["a0_options"]["a0_seed_samples"]
+    )
+    eps += [agent.run_episode() for _ in range(2)]
+    assert [(e.steps, e.decisions, e.a1_decisions, e.reward) for e in eps] == [
+        k[:4] for k in key(a)
+    ]
+
+    # Resumed from a checkpoint in the recorded episodes, and from one after the switch.
+    for n_steps in (a._records[1]["step"] + 5, a._records[3]["step"] + 5):
+        name = "g" if n_steps < a._records[2]["step"] else "h"
+        b = A2Run(name * 12, grid, 9, params, runs / (name * 12))
+        while b.steps < n_steps:
+            b.step_chunk(min(400, n_steps - b.steps))
+        write_checkpoint(b)
+        b.close()
+        folder, _ = latest_checkpoint(runs / (name * 12))
+        c = A2Run(name * 12, grid, 9, params, runs / (name * 12))
+        c.restore(folder)
+        assert c._level() == ("A1" if name == "g" else "A0")
+        while not c.done():
+            c.step_chunk(333)
+        c.finish("finished")
+        assert key(c) == key(a)
+
+
+def test_an_a2_run_over_a0_refuses_more_recorded_episodes_than_it_has(lab, a1_run):
+    params = {"a1_run": a1_run, "episodes": 2, "a0_options": True, "a0_trace_episodes": 3}
+    r = lab.post("/api/runs", json={"kind": "a2", "map": "tmaze", "params": params})
+    assert r.status_code == 422, r.text
+    d = r.json()["detail"][0]
+    assert d["loc"] == ["body", "params", "a0_trace_episodes"] and "at most episodes" in d["msg"]
+    refused(lab, {**params, "a0_trace_episodes": 1, "a0_episodes": 0}, "a0_episodes")
+
+
+def test_the_demo_steps_an_a2_policy_whose_options_act_over_a0(lab, a1_run):
+    params = {"a1_run": a1_run, "episodes": 1, "a0_options": True, "a0_trace_episodes": 1}
+    rid = create(lab, kind="a2", map="tmaze", seed=10, params={**params, "a0_episodes": 1})
+    row = wait_for(lab, rid, ended, timeout=180)
+    assert row["status"] == "finished" and row["progress"]["options_over"] == "A0", row
+    s = lab.post(f"/api/runs/{rid}/demo/policy/reset", json={}).json()
+    assert s["options_over"] == "A0" and s["episodes_learned"] == 2
+    step = lab.post(f"/api/runs/{rid}/demo/policy/step", json={"session": s["session"]})
+    assert step.status_code == 200, step.text
+    body = step.json()
+    # at this seed the start offers a path option: it ran over primitive actions only
+    assert body["a2"]["kind"] != "a1" and body["a2"]["a1_actions"] == 0, body
+    assert "of primitive actions" in body["label"] and body["steps"] > 0

@@ -25,7 +25,7 @@ from soda_lab.demo.words import (
 from soda_lab.models import Pose
 from soda_lab.runs.a2 import a1_task
 
-from soda.learn.a2 import A2Agent
+from soda.learn.a2 import A1_ACTION, A2Agent, A2Params, saved_option_level
 from soda.learn.navigation import NavigationAgent
 from soda.learn.options import CAUSE_WINNER_CHANGED
 from soda.learn.places import END, node_json
@@ -82,7 +82,8 @@ def _a2_session(d: RunDemo) -> dict[str, Any]:
         a1_dir = d.run_dir.parent / str(d.config["a1_run"])
         _, a1_seed = a1_task(d.grid, a1_dir)
         nav = NavigationAgent(d.grid, task, d.percept, "A1", a1_seed)
-        a2 = A2Agent(nav, d.a2_abstraction()[0], d.seed)
+        level = saved_option_level(d.agent_dir)  # over A0 after a0_options
+        a2 = A2Agent(nav, d.a2_abstraction()[0], d.seed, A2Params(option_level=level))
         a2.restore(d.agent_dir)
     except (ValueError, OSError, KeyError) as exc:
         raise DemoError(
@@ -106,6 +107,7 @@ def session_start(sid: str, sess: dict[str, Any]) -> dict[str, Any]:
         "goal_radius": sess["task"].goal_radius,
         "max_steps": sess["task"].max_steps,
         "episodes_learned": a2.episodes if a2 is not None else agent.episodes,
+        **({"options_over": a2.params.option_level} if a2 is not None else {}),
     }
 
 
@@ -158,10 +160,13 @@ def _a2_decision(sess: dict[str, Any]) -> dict[str, Any]:
     out, watch = a2.act(o, budget=task.max_steps - sess["steps"], record=True)
     common = _account(sess, out.steps, float(sum(out.rewards)), watch)
     del common["index"]
-    label = (
-        f"{o.name}: {out.a1_actions} A1 action{'' if out.a1_actions == 1 else 's'}, "
-        f"{steps_text(out.steps)} ({out.status})"
-    )
+    if o.kind != A1_ACTION and a2.params.option_level == "A0":
+        label = f"{o.name}: {steps_text(out.steps)} of primitive actions ({out.status})"
+    else:
+        label = (
+            f"{o.name}: {out.a1_actions} A1 action{'' if out.a1_actions == 1 else 's'}, "
+            f"{steps_text(out.steps)} ({out.status})"
+        )
     return {
         **common,
         "state": list(s),

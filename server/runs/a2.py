@@ -11,6 +11,13 @@ its options and learner first seeded from those traces: ``A2Agent.bootstrap``), 
 primitive step at a time through the ``StepDriver`` (pause, step and speed work as for
 navigate runs).
 
+With ``a0_options`` (Sec. 7.2.2's last paragraph), the primitive steps of the last
+``a0_trace_episodes`` of those episodes are recorded (which changes nothing the agent learns)
+and kept in ``a0_traces/``, one gzipped file per episode; after the ``episodes``, every
+gateway and path option is replaced by one over the primitive actions seeded from them
+(``A2Agent.relearn_options_over_a0``), and the agent learns ``a0_episodes`` more episodes
+with those, its A2 navigation learner and clock going on.
+
 Checkpoints hold the state at the end of the last finished episode: the agent is saved to
 ``a2_last/`` at every episode end (``A2Agent.save``: the A1 agent, whose options go on
 learning, the A2 learners, the clock and the world's noise counter) and a checkpoint copies
@@ -20,9 +27,11 @@ the learned A2 agent (the teaching demo steps it) and ``places.json`` the abstra
 
 from __future__ import annotations
 
+import gzip
 import json
 import shutil
 from collections.abc import Generator, Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -34,12 +43,15 @@ from soda_lab.runs.base import write_state_json as _write_state_json
 from soda_lab.runs.options import GNGPhaseRun as _GNGPhaseRun
 from soda_lab.runs.options import gng_run_problem as _gng_run_problem
 
-from soda.learn.a2 import A2Agent, A2Params
+from soda.learn.a2 import A2Agent, A2Params, saved_option_level
 from soda.learn.navigation import (
     EPISODE_DEFINITIONS,
     EpisodeTrace,
     NavigationAgent,
+    RecordedDecision,
     StateCoding,
+    decisions_from_json,
+    decisions_to_json,
 )
 from soda.learn.options import Percept
 from soda.learn.places import Abstraction, build_abstraction, node_json, policy_traces
@@ -49,6 +61,8 @@ from soda.sim.grid import OccupancyGrid
 RECORD_KEYS = ("steps", "a2_actions", "a1_actions", "reward", "success", "stalls")
 TRACES_FILE = "a2_traces.json"
 """The greedy A1 episodes an a2 run built its abstraction from (kept in its folder)."""
+A0_TRACES = "a0_traces"
+"""With ``a0_options``: the recorded primitive steps, ``A0_TRACES/EEEEE.json.gz`` for episode E."""
 
 
 def kept_abstraction(
@@ -79,6 +93,18 @@ def a1_task(grid: OccupancyGrid, a1_dir: Path) -> tuple[NavTask, int]:
     return task, int(doc["seed"])
 
 
+def _last_100(records: list[dict[str, Any]]) -> dict[str, float] | None:
+    """Means over the last 100 of these episode records (None without any)."""
+    last = records[-100:]
+    if not last:
+        return None
+    return {
+        "mean_steps": float(np.mean([r["steps"] for r in last])),
+        "mean_a2_actions": float(np.mean([r["a2_actions"] for r in last])),
+        "success_rate": float(np.mean([r["success"] for r in last])),
+    }
+
+
 class A2Run(_GNGPhaseRun):
     """``a2``: an ``A2Agent`` learning the A1 run's task over A2 options (module docstring)."""
 
@@ -93,12 +119,16 @@ class A2Run(_GNGPhaseRun):
         "reward": EPISODE_DEFINITIONS["reward"],
         "success": EPISODE_DEFINITIONS["success"],
         "stalls": EPISODE_DEFINITIONS["stalls"],
+        "options_over_a0": "1 where the episode's gateway and path options acted with "
+        "primitive actions (a0_options, after the episodes over A1), 0 where with A1 actions",
     }
 
     def __init__(self, run_id, grid, seed, params, run_dir):
         super().__init__(run_id, grid, seed, params, run_dir)
         p: A2RunParams = params
-        self.n_episodes = int(p.episodes)
+        self.n_episodes = int(p.episodes) + (int(p.a0_episodes) if p.a0_options else 0)
+        self._a0_traces: list[list[RecordedDecision]] = []
+        self._a0_samples: int | None = None
         self.a1_dir = Path(self.run_dir).parent / str(p.a1_run)
         self.task, self.a1_seed = a1_task(grid, self.a1_dir)
         self._metrics: list[dict[str, Any]] = []
@@ -128,6 +158,13 @@ class A2Run(_GNGPhaseRun):
             a1_task(load_grid(), Path(folder))
         except ValueError as exc:
             return loc, str(exc)
+        if params.a0_options and params.a0_trace_episodes > params.episodes:
+            return (
+                ["params", "a0_trace_episodes"],
+                f"a0_trace_episodes ({params.a0_trace_episodes}) must be at most episodes "
+                f"({params.episodes}): the options over A0 are seeded from the last episodes "
+                "over A1",
+            )
         return None
 
     # -- the learning phase -----------------------------------------------------------------
@@ -164,9 +201,24 @@ class A2Run(_GNGPhaseRun):
         self.steps += 1
 
     def _episodes(self) -> Generator[Any, None, None]:
+        p = self.params
         while self.episodes < self.n_episodes:
-            ep = yield from self.a2.episode_steps()
+            if p.a0_options and self.episodes == p.episodes and self._level() == "A1":
+                self._a0_samples = self.a2.relearn_options_over_a0(self._a0_traces)
+            ep = yield from self.a2.episode_steps(primitive=self._records_primitive())
             self._end_episode(ep)
+
+    def _level(self) -> str:
+        """What the A2 agent's gateway and path options act with now: "A1" or "A0"."""
+        return self.a2.params.option_level
+
+    def _records_primitive(self) -> bool:
+        """Whether the next episode's primitive steps seed the options over A0."""
+        p = self.params
+        return p.a0_options and p.episodes - p.a0_trace_episodes <= self.episodes < p.episodes
+
+    def _a0_trace_file(self, episode: int) -> Path:
+        return self.run_dir / A0_TRACES / f"{episode:05d}.json.gz"
 
     def _end_episode(self, ep: Any) -> None:
         self.episodes += 1
@@ -179,10 +231,17 @@ class A2Run(_GNGPhaseRun):
             "reward": float(ep.reward),
             "success": bool(ep.success),
             "stalls": int(ep.stalls),
+            "options_over_a0": self._level() == "A0",
         }
+        if ep.primitive is not None:
+            self._a0_traces.append(ep.primitive)
+            path = self._a0_trace_file(self.episodes)
+            path.parent.mkdir(exist_ok=True)
+            path.write_bytes(gzip.compress(json.dumps(decisions_to_json(ep.primitive)).encode()))
         self._records.append(rec)
         self._add_metrics(
             {"episode_steps" if k == "steps" else k: float(rec[k]) for k in RECORD_KEYS}
+            | {"options_over_a0": float(rec["options_over_a0"])}
         )
         self._save_last()
 
@@ -203,6 +262,7 @@ class A2Run(_GNGPhaseRun):
         if self.a2 is not None:
             out["gateways"] = len(self.abstraction.gateways)
             out["a2_options"] = len(self.a2.options)
+            out["options_over"] = self._level()
         return out
 
     def snapshot(self) -> dict[str, Any]:
@@ -214,15 +274,35 @@ class A2Run(_GNGPhaseRun):
         shutil.copytree(self.run_dir / "a2_last", folder / "a2")
         k = m["episodes"]
         (folder / "episodes.json").write_text(json.dumps(self._records[:k]) + "\n")
-        extra = {"phase": self.learn_phase, "gng_steps": self.gng_steps}
+        extra = {
+            "phase": self.learn_phase,
+            "gng_steps": self.gng_steps,
+            "a0_seed_samples": self._a0_samples,
+        }
         _write_state_json(folder, self, extra, steps=m["steps"], episodes=k)
 
     def restore(self, folder: Path) -> None:
         st = _read_state_json(folder, self.kind)
         self.wall_s = st["wall_s"]
+        level = saved_option_level(folder / "a2")
+        if level != self._level():  # saved after the switch to options over A0
+            a2 = self.a2
+            self.a2 = A2Agent(
+                a2.nav, self.abstraction, self.seed, replace(a2.params, option_level=level)
+            )
         self.a2.restore(folder / "a2")
         self._records = json.loads((folder / "episodes.json").read_text())
         self.steps, self.episodes = int(st["steps"]), int(st["episodes"])
+        self._a0_samples = st["extra"].get("a0_seed_samples")
+        p = self.params
+        if p.a0_options and self._level() == "A1":  # the recorded episodes so far
+            first = p.episodes - p.a0_trace_episodes + 1
+            self._a0_traces = [
+                decisions_from_json(
+                    json.loads(gzip.decompress(self._a0_trace_file(e).read_bytes()))
+                )
+                for e in range(first, self.episodes + 1)
+            ]
         self._metrics = []
         self._save_last()
 
@@ -240,6 +320,7 @@ class A2Run(_GNGPhaseRun):
             "episodes_requested": self.n_episodes,
             "steps": self.steps,
             "greedy_episodes": self.params.greedy_episodes,
+            "options_over": self._level(),
             "nodes": self.abstraction.nodes,
             "gateways": [node_json(g) for g in self.abstraction.gateways],
             "a2_options": [o.name for o in a2.options],
@@ -247,16 +328,20 @@ class A2Run(_GNGPhaseRun):
             "definitions": dict(self.definitions),
         }
         if self._records:
-            last = self._records[-100:]
-            summary["last_100"] = {
-                "mean_steps": float(np.mean([r["steps"] for r in last])),
-                "mean_a2_actions": float(np.mean([r["a2_actions"] for r in last])),
-                "success_rate": float(np.mean([r["success"] for r in last])),
+            summary["last_100"] = _last_100(self._records)
+        if self.params.a0_options:
+            over_a1 = [r for r in self._records if not r.get("options_over_a0")]
+            summary["a0_options"] = {
+                "episodes_over_a1": len(over_a1),
+                "episodes_over_a0": len(self._records) - len(over_a1),
+                "a0_trace_episodes": self.params.a0_trace_episodes,
+                "a0_seed_samples": self._a0_samples,
+                "last_100_over_a1": _last_100(over_a1),
             }
         a2.save(self.run_dir / "agent")
         (self.run_dir / "places.json").write_text(json.dumps(self.abstraction.summary()) + "\n")
         (self.run_dir / "a2.json").write_text(json.dumps(summary, indent=2) + "\n")
-        self._write_records_csv(["episode", "step", *RECORD_KEYS])
+        self._write_records_csv(["episode", "step", *RECORD_KEYS, "options_over_a0"])
         if self.params.figures and self._records:
             self._draw(status)
 
@@ -269,6 +354,12 @@ class A2Run(_GNGPhaseRun):
         FigureCanvasAgg(fig)
         ax = fig.add_subplot(1, 1, 1)
         self._plot_learning_curve(ax, status)
+        switch = next((r["episode"] for r in self._records if r.get("options_over_a0")), None)
+        if switch is not None:
+            ax.axvline(switch - 0.5, color="#b3402a", lw=1, ls="--")
+            ax.text(
+                switch, ax.get_ylim()[1], " options over A0", color="#b3402a", fontsize=8, va="top"
+            )
         ab = self.abstraction
         fig.suptitle(
             f"{self.grid.name}: A2 over {len(ab.gateways)} gateways, {len(ab.paths)} path "

@@ -707,6 +707,17 @@ class A2Agent:
         return drive(self.option_steps(o, watch, learn=learn)), watch
 
 
+def saved_option_level(folder: str | Path) -> str:
+    """The level (``OPTION_LEVELS``) the options of the A2 agent saved in ``folder`` act
+    at, so that the agent restoring it is built at that level (``A2Agent.restore`` refuses
+    another)."""
+    doc = json.loads((Path(folder) / "a2.json").read_text())
+    level = doc.get("option_level", "A1")
+    if level not in OPTION_LEVELS:
+        raise ValueError(f"{folder}: unknown option level {level!r}")
+    return level
+
+
 def _seed(
     learner: SarsaLambda,
     samples: Sequence[tuple[Any, tuple[int, ...], float, float, Any]],

@@ -506,6 +506,35 @@ class RecordedDecision:
     """The goal was reached during it (the last decision of a successful episode)."""
 
 
+def decisions_to_json(decisions: Sequence[RecordedDecision]) -> dict[str, list[Any]]:
+    """A recorded episode's decisions as JSON columns (``decisions_from_json`` reads them)."""
+    return {
+        "states": [list(d.state) for d in decisions],
+        "actions": [int(d.action) for d in decisions],
+        "rewards": [[float(r) for r in d.rewards] for d in decisions],
+        "next_states": [None if d.next_state is None else list(d.next_state) for d in decisions],
+        "reached": [bool(d.reached) for d in decisions],
+    }
+
+
+def decisions_from_json(doc: Mapping[str, Sequence[Any]]) -> list[RecordedDecision]:
+    """The decisions ``decisions_to_json`` wrote, equal to the originals."""
+    cols = ("states", "actions", "rewards", "next_states", "reached")
+    n = len(doc["states"])
+    if any(len(doc[c]) != n for c in cols):
+        raise ValueError(f"recorded decisions: columns {cols} must have one entry each")
+    return [
+        RecordedDecision(
+            tuple(int(v) for v in st),
+            int(a),
+            [float(r) for r in rs],
+            None if s2 is None else tuple(int(v) for v in s2),
+            bool(ok),
+        )
+        for st, a, rs, s2, ok in zip(*(doc[c] for c in cols))
+    ]
+
+
 # --------------------------------------------------------------------------------------------
 # The agent (a thin stateful shell)
 # --------------------------------------------------------------------------------------------

@@ -316,5 +316,29 @@ def test_demo_page(browser: object, lab_url: str) -> None:
         text = " ".join(seen).lower()
         for idea in ("senses", "prototype", "distinctive state", "high-level actions"):
             assert idea in text, seen
+
+        # -- an A2 policy whose options were re-learned over A0 (Sec. 7.2.2, last paragraph) --
+        body = {"a1_run": navigate, "episodes": 1, "a0_options": True, "a0_trace_episodes": 1}
+        r = _post(
+            url,
+            "/api/runs",
+            {"kind": "a2", "map": "tmaze", "seed": 3, "params": {**body, "a0_episodes": 1}},
+        )
+        assert r.status_code == 201, r.text
+        a2 = r.json()["id"]
+        _finish(url, a2, timeout=180)
+        page.goto(f"{url}/demo.html?run={a2}")  # the page lists the runs when it loads
+        page.wait_for_function("id => demoState.ready && demoState.runId === id", arg=a2)
+        page.click("#policy-reset")
+        page.wait_for_function("() => demoState.policy.session && !demoState.animating")
+        assert "with primitive actions" in page.text_content("#policy-hint")
+        page.click("#policy-step")
+        page.wait_for_function("() => demoState.policy.rows.length === 1 && !demoState.animating")
+        row = page.evaluate("() => demoState.policy.rows[0]")
+        if row["a2"]["kind"] != "a1":  # a gateway or path option: no A1 action inside
+            assert "of primitive actions" in row["label"] and row["a2"]["a1_actions"] == 0, row
+        page.wait_for_function("() => document.querySelectorAll('#policy-table tbody tr').length")
+        assert row["label"] in page.text_content("#policy-table")
+        shot(page, "demo-07-a2-over-a0.png")
     finally:
         page.close()

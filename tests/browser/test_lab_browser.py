@@ -344,10 +344,10 @@ def test_lab_start_pause_resume_step_stop(browser: object, lab_url: str) -> None
 
 
 def test_the_a2_form_sends_its_bootstrap_choice_as_a_boolean(browser: object, lab_url: str) -> None:
-    """An a2 run's form shows the A1-run, length-split, bootstrap and node fields; the
-    bootstrap choice reaches ``POST /api/runs`` as a JSON boolean (the strict params refuse
-    a string), the node choice as its name, and the missing A1 run is named beside its
-    field."""
+    """An a2 run's form shows the A1-run, length-split, bootstrap, node and options-over-A0
+    fields; the bootstrap and options-over-A0 choices reach ``POST /api/runs`` as JSON
+    booleans (the strict params refuse a string), the node choice as its name, the episode
+    counts as integers, and the missing A1 run is named beside its field."""
     page = browser.new_page(viewport={"width": 1440, "height": 1000})  # type: ignore[attr-defined]
     sent: list[dict] = []
     try:
@@ -355,10 +355,13 @@ def test_the_a2_form_sends_its_bootstrap_choice_as_a_boolean(browser: object, la
         page.wait_for_selector("#health.ok", timeout=30_000)
         page.wait_for_function("() => document.querySelector('#f-kind option[value=a2]')")
         page.select_option("#f-kind", "a2")
-        for field in ("#f-a1-run", "#f-lengths", "#f-bootstrap", "#f-nodes"):
+        fields = ("#f-a1-run", "#f-lengths", "#f-bootstrap", "#f-nodes", "#f-a0-options")
+        for field in (*fields, "#f-a0-episodes", "#f-a0-trace-episodes"):
             assert page.is_visible(field), field
         page.select_option("#f-bootstrap", "true")
         page.select_option("#f-nodes", "state")
+        page.select_option("#f-a0-options", "true")
+        page.fill("#f-a0-episodes", "40")
         page.on(
             "request",
             lambda req: (
@@ -373,6 +376,11 @@ def test_the_a2_form_sends_its_bootstrap_choice_as_a_boolean(browser: object, la
         )
         assert sent and sent[-1]["params"]["bootstrap"] is True, sent
         assert sent[-1]["params"]["nodes"] == "state", sent
+        assert sent[-1]["params"]["a0_options"] is True, sent
+        assert (sent[-1]["params"]["a0_episodes"], sent[-1]["params"]["a0_trace_episodes"]) == (
+            40,
+            20,
+        )
         assert "a1_run" in page.text_content(".field-error[data-field=a1_run]")
         shot(page, "lab-a2-form.png")
     finally:
