@@ -19,6 +19,7 @@ from soda.learn.a2 import (
     REACHED,
     SEGMENT,
     A2Agent,
+    A2Option,
     A2Params,
 )
 from soda.learn.explore import ExploreConfig, explore
@@ -430,6 +431,25 @@ def test_an_option_over_a0_ends_and_backs_up_per_primitive_step_by_hand(setup, p
         assert L.q(st[0])[a0] == pytest.approx(0.1 * (-1 - 100))
     else:  # truncated: the last backup bootstraps, no fail reward
         assert L.q(st[0])[a0] == pytest.approx(-0.1 - 0.09)
+
+
+@pytest.mark.parametrize("level", ["A1", "A0"])
+def test_a_loop_segment_is_reached_only_on_coming_back_to_its_start(setup, level):
+    """A segment option whose target is its own start gateway u0 (a loop; its interior
+    u1): a step that stays on u0 goes on, the step from u1 back to u0 reaches it (3 steps,
+    where the start's own step used to end it), over A1 and over A0 alike."""
+    agent, u = fresh(setup, seed=3, option_level=level)
+    o = A2Option(SEGMENT, 0, u[0], u[0], (0,), (u[0],))
+    agent.option_learners[o] = agent.option_learners[agent.options[2]]  # a learner to run it
+    st = [(0, 0, u[0]), (0, 1, u[0]), (0, 2, u[1]), (0, 3, u[0])]
+    _Scripted(agent, st)
+    out = drive(agent.option_steps(o, _Watch(), learn=True))
+    assert (out.status, out.steps) == (REACHED, 3 if level == "A0" else 15)
+    # the one rule, by hand: on the start -> stays; from the interior -> reached
+    assert agent._status(o, False, False, u[0], u[0], 1) is None
+    assert agent._status(o, False, False, u[1], u[0], 2) == REACHED
+    plain = agent.options[2]  # path 0, u0 -> u2: not a loop, reached on arrival as before
+    assert agent._status(plain, False, False, u[2], u[2], 1) == REACHED
 
 
 def test_recording_primitive_steps_changes_nothing_and_chains(setup):

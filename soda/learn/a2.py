@@ -29,7 +29,14 @@ bit; ``node(s)`` below.
   each a one-A1-action "option" (``A1(i)``), so an A2 agent can always act.
 
 Termination ``beta`` after every A1 action: *reached* when the node is the target gateway
-(for ``END``: the navigation goal was reached); *left* when the new state is outside ``I``
+(for ``END``: the navigation goal was reached), except that a segment or direction option
+whose targets include its own start gateway (a loop: its recorded long actions came back to
+where they began) reaches that gateway only from another node (**Decision**, 2026-12-24:
+else such an option over A0 ended after its first primitive step, the robot still on the
+gateway, as the lab's demo showed; at T-Maze full scale with state nodes, 3 of GNG 0's 10
+direction options and 2 of GNG 1's 14 are loops; the rule is Markov in the step's two
+nodes, because a running option that had left and come back would have ended on arrival);
+*left* when the new state is outside ``I``
 and is not the target; *cap* after ``A2Params.max_a1`` A1 actions (a truncation, **Decision**:
 the thesis states no cap; 30 A1 actions is more than the whole T-Maze route takes); and the
 navigation goal or the episode's step budget cut any option off (the engine's cut-off,
@@ -358,18 +365,22 @@ class A2Agent:
         learner.steps = self.clock
         return learner.select(s, greedy=greedy, advance_clock=False)
 
-    def _status(self, o: A2Option, reached: bool, cut: bool, w2: Node, n: int) -> str | None:
-        """How option ``o`` ends after its ``n``-th A1 action ended in node ``w2`` (None:
-        it goes on): the goal, the step budget, the target, leaving ``I``, the cap, in this
-        order (module docstring). The one rule for running options and for the recorded
-        experience that seeds them (``bootstrap``)."""
+    def _status(
+        self, o: A2Option, reached: bool, cut: bool, w1: Node, w2: Node, n: int
+    ) -> str | None:
+        """How option ``o`` ends after its ``n``-th A1 action went from node ``w1`` to
+        ``w2`` (None: it goes on): the goal, the step budget, the target, leaving ``I``, the
+        cap, in this order (module docstring; a loop's start gateway is reached only from
+        elsewhere). The one rule for running options and for the recorded experience that
+        seeds them (``bootstrap``)."""
         if reached:
             return GOAL
         if cut:
             return BUDGET
         if o.kind == A1_ACTION:
             return DONE
-        if w2 == o.target or (o.kind == SEGMENT and w2 in o.targets):
+        loop_start = o.kind == SEGMENT and w1 == w2 == o.start
+        if not loop_start and (w2 == o.target or (o.kind == SEGMENT and w2 in o.targets)):
             return REACHED
         if not self.in_initiation(o, w2):
             return LEFT
@@ -449,7 +460,7 @@ class A2Agent:
             rewards.extend(step_rewards)
             self.clock += len(step_rewards)
             rho, discount = smdp_return(step_rewards, gamma)
-            status = self._status(o, watch.reached, watch.cut, self.node(s2), n)
+            status = self._status(o, watch.reached, watch.cut, self.node(s), self.node(s2), n)
             if status is None:
                 a2 = self._select(L, s2)
                 if learn:
@@ -582,7 +593,8 @@ class A2Agent:
         (the last decision, without a next state, was cut by the goal or the time-out)."""
         s2 = d.next_state
         cut = s2 is None and not d.reached
-        return self._status(o, d.reached, cut, END if s2 is None else self.node(s2), n)
+        w2 = END if s2 is None else self.node(s2)
+        return self._status(o, d.reached, cut, self.node(d.state), w2, n)
 
     # -- episodes ---------------------------------------------------------------------
 
