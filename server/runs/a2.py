@@ -296,7 +296,7 @@ class A2Run(_GNGPhaseRun):
         self._a0_samples = st["extra"].get("a0_seed_samples")
         p = self.params
         if p.a0_options and self._level() == "A1":  # the recorded episodes so far
-            first = p.episodes - p.a0_trace_episodes + 1
+            first = max(1, p.episodes - p.a0_trace_episodes + 1)
             self._a0_traces = [
                 decisions_from_json(
                     json.loads(gzip.decompress(self._a0_trace_file(e).read_bytes()))
