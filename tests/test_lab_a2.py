@@ -9,7 +9,7 @@ import json
 
 import numpy as np
 import pytest
-from soda_lab.models import A2RunParams
+from soda_lab.params import A2RunParams
 from soda_lab.runs.a2 import A2Run, a1_task
 from soda_lab.runs.worker import latest_checkpoint, write_checkpoint
 from test_lab_kinds import _artifacts, create, ended, live_lab, wait_for

@@ -17,7 +17,7 @@ import time
 import pytest
 from fastapi.testclient import TestClient
 from soda_lab.app import create_app
-from soda_lab.models import EXPERIMENT_MAPS, EXPERIMENTS, OptionsParams
+from soda_lab.params import EXPERIMENT_MAPS, EXPERIMENTS, OptionsParams
 from soda_lab.runs.worker import OptionsRun, latest_checkpoint, write_checkpoint
 
 from soda.sim.mapio import load_map

@@ -12,7 +12,7 @@ import math
 import time
 
 import pytest
-from soda_lab.models import NavigateParams
+from soda_lab.params import NavigateParams
 from soda_lab.runs.worker import NavigateRun, latest_checkpoint, navigation_task, write_checkpoint
 from test_lab_kinds import (
     STEP_M,

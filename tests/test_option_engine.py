@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from soda_lab.models import NavigateParams
+from soda_lab.params import NavigateParams
 from soda_lab.runs.navigate import NavigateRun, navigation_task
 
 from soda.experiments import e5_1_trajectory_following as e51

@@ -22,7 +22,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
-from soda_lab.models import ExploreParams, WalkParams
+from soda_lab.params import ExploreParams, WalkParams
 from soda_lab.runs.worker import ExploreRun, WalkRun, latest_checkpoint, write_checkpoint
 from soda_lab.store import Store
 

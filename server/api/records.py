@@ -46,6 +46,7 @@ import numpy as np
 from fastapi import APIRouter, Body, Query
 from fastapi.responses import Response
 from soda_lab import models as m
+from soda_lab import params as prm
 from soda_lab.api.deps import ManagerDep, MapsDep, StoreDep
 from soda_lab.api.runs import END_STATUSES, run_or_404, run_out, unique
 from soda_lab.errors import ApiError, unprocessable
@@ -216,7 +217,7 @@ def greedy_episode(row: dict[str, Any], run_dir: Any, grid: Any) -> dict[str, An
     from soda.learn.navigation import NavigationAgent
     from soda.learn.options import Percept
 
-    params = m.NavigateParams(**row["config"])
+    params = prm.NavigateParams(**row["config"])
     task = navigation_task(grid, params)
     percept = Percept(HomeostaticGNG.load(run_dir / "gng"))
     agent = NavigationAgent(grid, task, percept, params.condition, int(row["seed"]))

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 from soda_lab.errors import ApiError
-from soda_lab.models import NavigateParams
+from soda_lab.params import NavigateParams
 from soda_lab.runs.a2 import a1_task, kept_abstraction
 from soda_lab.runs.base import latest_checkpoint
 from soda_lab.runs.navigate import navigation_task

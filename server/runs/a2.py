@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
-from soda_lab.models import A2RunParams
+from soda_lab.params import A2RunParams
 from soda_lab.runs.base import StepDriver
 from soda_lab.runs.base import read_state_json as _read_state_json
 from soda_lab.runs.base import write_state_json as _write_state_json

@@ -11,10 +11,7 @@ import traceback
 from pathlib import Path
 from typing import Any, ClassVar
 
-from soda_lab.models import (
-    EXPERIMENT_MAPS,
-    ExperimentParams,
-)
+from soda_lab.params import EXPERIMENT_MAPS, ExperimentParams
 from soda_lab.runs.base import (
     TARGET_CHUNK_S,
     LabRun,

@@ -18,6 +18,7 @@ from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, Field, create_model
 from soda_lab import models as m
+from soda_lab import params as prm
 from soda_lab.runs.a2 import A2Run
 from soda_lab.runs.base import LabRun
 from soda_lab.runs.experiment import ExperimentRun
@@ -108,7 +109,7 @@ KINDS: dict[str, KindSpec] = {
     for s in (
         KindSpec(
             "explore",
-            m.ExploreParams,
+            prm.ExploreParams,
             ExploreRun,
             "max",
             label="Explore: random walk that trains the feature map (GNG)",
@@ -123,7 +124,7 @@ KINDS: dict[str, KindSpec] = {
         ),
         KindSpec(
             "walk",
-            m.WalkParams,
+            prm.WalkParams,
             WalkRun,
             "x1",
             label="Walk: random walk only, no learning (a quick demo)",
@@ -133,7 +134,7 @@ KINDS: dict[str, KindSpec] = {
         ),
         KindSpec(
             "options",
-            m.OptionsParams,
+            prm.OptionsParams,
             OptionsRun,
             "max",
             label="Options: learn to follow trajectories / climb to distinctive states",
@@ -146,7 +147,7 @@ KINDS: dict[str, KindSpec] = {
         ),
         KindSpec(
             "navigate",
-            m.NavigateParams,
+            prm.NavigateParams,
             NavigateRun,
             "max",
             label="Navigate: learn to reach a goal with A1, TF-only or primitive actions",
@@ -158,7 +159,7 @@ KINDS: dict[str, KindSpec] = {
         ),
         KindSpec(
             "a2",
-            m.A2RunParams,
+            prm.A2RunParams,
             A2Run,
             "max",
             label="A2: learn the task over places, paths and gateways (on an A1 run)",
@@ -170,7 +171,7 @@ KINDS: dict[str, KindSpec] = {
         ),
         KindSpec(
             "experiment",
-            m.ExperimentParams,
+            prm.ExperimentParams,
             ExperimentRun,
             "max",
             label="Experiment: one of the thesis's experiments (soda experiment)",

@@ -10,9 +10,7 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
-from soda_lab.models import (
-    NavigateParams,
-)
+from soda_lab.params import NavigateParams
 from soda_lab.runs.base import TOP_N, StepDriver
 from soda_lab.runs.base import finite as _finite
 from soda_lab.runs.base import read_state_json as _read_state_json

@@ -16,10 +16,7 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
-from soda_lab.models import (
-    ExploreParams,
-    OptionsParams,
-)
+from soda_lab.params import ExploreParams, OptionsParams
 from soda_lab.runs.base import (
     TOP_N,
     LabRun,

@@ -9,10 +9,7 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
-from soda_lab.models import (
-    ExploreParams,
-    WalkParams,
-)
+from soda_lab.params import ExploreParams, WalkParams
 from soda_lab.runs.base import (
     TOP_N,
     LabRun,

@@ -75,9 +75,7 @@ from collections import deque
 from pathlib import Path
 from typing import Any
 
-from soda_lab.models import (
-    SPEED_STEPS_PER_S,
-)
+from soda_lab.models import SPEED_STEPS_PER_S
 from soda_lab.runs.base import (
     PROGRESS_HZ,
     PROTOTYPES_EVERY_S,
