@@ -448,6 +448,7 @@ class A2Agent:
         L = self.option_learners[o]
         L.start_episode()
         s = nav.state()
+        w = self.node(s)
         a = self._select(L, s)
         n = 0
         while True:
@@ -460,12 +461,13 @@ class A2Agent:
             rewards.extend(step_rewards)
             self.clock += len(step_rewards)
             rho, discount = smdp_return(step_rewards, gamma)
-            status = self._status(o, watch.reached, watch.cut, self.node(s), self.node(s2), n)
+            w2 = self.node(s2)
+            status = self._status(o, watch.reached, watch.cut, w, w2, n)
             if status is None:
                 a2 = self._select(L, s2)
                 if learn:
                     L.update(s, a, rho, s2, a2, discount=discount)
-                s, a = s2, a2
+                s, a, w = s2, a2, w2
                 continue
             if not learn or status == BUDGET:
                 break
@@ -506,7 +508,7 @@ class A2Agent:
                 for idx, o in enumerate(avail):
                     if o.kind == A1_ACTION and d.action != o.target:
                         continue
-                    last, status = self._ends(o, ds, k, consistent=True)
+                    last, status = self._ends(o, ds, ns, k, consistent=True)
                     if status is None:  # the seeded option would have chosen otherwise
                         continue
                     if status == BUDGET or (
@@ -541,7 +543,7 @@ class A2Agent:
                 for d, v in zip(ds, ns):
                     if not self.in_initiation(o, v):
                         continue
-                    status = self._recorded_status(o, d, 1)
+                    status = self._recorded_status(o, d, v, 1)
                     if status == BUDGET or (status == GOAL and not o.to_goal):
                         continue  # cut: no backup, as when running
                     rho, discount = smdp_return(d.rewards, gamma)
@@ -570,10 +572,17 @@ class A2Agent:
         return self._seed_options(episodes, nodes)
 
     def _ends(
-        self, o: A2Option, ds: Sequence[RecordedDecision], k: int, *, consistent: bool = False
+        self,
+        o: A2Option,
+        ds: Sequence[RecordedDecision],
+        ns: Sequence[Node],
+        k: int,
+        *,
+        consistent: bool = False,
     ) -> tuple[int, str | None]:
         """Where option ``o`` started at recorded decision ``k`` would have ended had it
-        chosen the recorded A1 actions: the index of its last decision, and how (``_status``).
+        chosen the recorded A1 actions: the index of its last decision, and how (``_status``;
+        ``ns[j]`` names decision ``j``'s state).
         ``consistent``: only if its policy, greedy on its table, would have chosen each of
         them (else status None): intra-option learning's condition."""
         learner = self.option_learners.get(o)
@@ -583,18 +592,18 @@ class A2Agent:
                 q = learner.q(d.state)
                 if q[d.action] < q.max():
                     return j, None
-            status = self._recorded_status(o, d, j - k + 1)
+            status = self._recorded_status(o, d, ns[j], j - k + 1)
             if status is not None:
                 return j, status
         raise AssertionError("a recorded episode ends in a decision without a next state")
 
-    def _recorded_status(self, o: A2Option, d: RecordedDecision, n: int) -> str | None:
-        """``_status`` of option ``o`` after recorded decision ``d``, its ``n``-th A1 action
-        (the last decision, without a next state, was cut by the goal or the time-out)."""
+    def _recorded_status(self, o: A2Option, d: RecordedDecision, w1: Node, n: int) -> str | None:
+        """``_status`` of option ``o`` after recorded decision ``d`` (from node ``w1``), its
+        ``n``-th A1 action (the last decision, without a next state, was cut by the goal or
+        the time-out)."""
         s2 = d.next_state
         cut = s2 is None and not d.reached
-        w2 = END if s2 is None else self.node(s2)
-        return self._status(o, d.reached, cut, self.node(d.state), w2, n)
+        return self._status(o, d.reached, cut, w1, END if s2 is None else self.node(s2), n)
 
     # -- episodes ---------------------------------------------------------------------
 
