@@ -395,9 +395,11 @@ class A2RunParams(Strict):
     a0_trace_episodes: int = Field(
         20,
         ge=1,
-        le=100_000,
+        le=100,
         description="With a0_options: how many of the last episodes over A1 have their "
-        "primitive steps recorded to seed the options over A0 (at most episodes).",
+        "primitive steps recorded to seed the options over A0 (at most episodes, and at most "
+        "100: every recorded step is held in memory until the switch, up to 30,000 an episode "
+        "on ACES).",
     )
     chunk: int = Field(
         10_000,

@@ -348,6 +348,7 @@ def test_an_a2_run_over_a0_refuses_more_recorded_episodes_than_it_has(lab, a1_ru
     d = r.json()["detail"][0]
     assert d["loc"] == ["body", "params", "a0_trace_episodes"] and "at most episodes" in d["msg"]
     refused(lab, {**params, "a0_trace_episodes": 1, "a0_episodes": 0}, "a0_episodes")
+    refused(lab, {**params, "episodes": 500, "a0_trace_episodes": 101}, "a0_trace_episodes")
 
 
 def test_the_demo_steps_an_a2_policy_whose_options_act_over_a0(lab, a1_run):
