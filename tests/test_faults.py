@@ -182,3 +182,55 @@ def test_resuming_a_run_whose_folder_was_deleted_is_refused(lab):
     r = lab.post(f"/api/runs/{run_id}/resume")
     assert r.status_code == 409 and "deleted" in r.json()["detail"]
     assert lab.get(f"/api/runs/{run_id}").json()["status"] == "interrupted"
+
+
+# -- a stop or a shutdown while a worker is being spawned -----------------------------------------
+
+
+def _held_spawn(manager, monkeypatch):
+    """Hold every spawn between taking the run off the queue and starting its worker (under
+    load a spawn takes seconds): the moment a stop or a shutdown once slipped through."""
+    import threading
+
+    entered, release = threading.Event(), threading.Event()
+    real = manager._spawn
+
+    def held(*args, **kwargs):
+        entered.set()
+        release.wait(30)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(manager, "_spawn", held)
+    return entered, release
+
+
+def test_a_run_stopped_while_its_worker_starts_leaves_no_worker(lab, monkeypatch):
+    import threading
+
+    entered, release = _held_spawn(lab.manager, monkeypatch)
+    run_id = lab.post("/api/runs", json={**WALK, "paused": True}).json()["id"]
+    assert entered.wait(30)  # off the queue, no worker yet
+    answer: dict = {}
+    stopper = threading.Thread(
+        target=lambda: answer.update(lab.post(f"/api/runs/{run_id}/stop").json())
+    )
+    stopper.start()
+    time.sleep(0.3)
+    release.set()
+    stopper.join(60)
+    assert answer.get("status") == "stopped", answer
+    time.sleep(1.0)  # a worker spawned after the stop would be alive by now
+    assert lab.manager.live_pids() == []
+    assert lab.get(f"/api/runs/{run_id}").json()["status"] == "stopped"
+
+
+def test_a_shutdown_while_a_worker_starts_leaves_no_worker(lab, monkeypatch):
+    import threading
+
+    entered, release = _held_spawn(lab.manager, monkeypatch)
+    run_id = lab.post("/api/runs", json=WALK).json()["id"]
+    assert entered.wait(30)
+    threading.Timer(0.3, release.set).start()
+    lab.manager.shutdown()
+    assert lab.manager.live_pids() == []
+    assert lab.get(f"/api/runs/{run_id}").json()["status"] == "interrupted"

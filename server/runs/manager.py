@@ -115,10 +115,14 @@ class RunManager:
         self._cond = threading.Condition(self._lock)
         self._workers: dict[str, _Worker] = {}
         self._pending: deque[tuple[str, bool]] = deque()  # (run id, resume)
+        # Runs taken off the queue whose worker is being spawned: neither queued nor in
+        # _workers yet. A stop or a shutdown waits for them, or the worker would outlive it.
+        self._starting: set[str] = set()
         self._acks: dict[tuple[str, int], dict[str, Any]] = {}
         self._live: dict[str, dict[str, Any]] = {}  # run id -> {"status", "progress", ...}
         self._seq = itertools.count(1)
         self._closed = False
+        self._closing = False  # shutdown has begun: nothing more is started
         self.last_started: str | None = None
         self.recovered = store.recover()
         self._log = RateLimitedLog(log, LOG_EVERY_S)
@@ -151,7 +155,7 @@ class RunManager:
 
     def active_count(self) -> int:
         with self._lock:
-            return len(self._workers) + len(self._pending)
+            return len(self._workers) + len(self._pending) + len(self._starting)
 
     def snapshot_source(self, run_id: str) -> SnapshotReceiver | None:
         """The live run's snapshot channel (its newest snapshot: ``.latest()``), or None
@@ -180,7 +184,7 @@ class RunManager:
         if kind not in KINDS:
             kinds = ", ".join(KINDS)
             raise RunError(422, f"unknown kind {kind!r}: the kinds are {kinds}")
-        if self._closed:
+        if self._closing:
             raise RunError(503, "the server is shutting down")
         run_id = secrets.token_hex(6)
         speed = speed or KINDS[kind].default_speed
@@ -209,7 +213,11 @@ class RunManager:
             row = self.get(run_id)
             if row is None:
                 raise RunError(404, f"no run with id {run_id!r}")
-            live = run_id in self._workers or any(r == run_id for r, _ in self._pending)
+            live = (
+                run_id in self._workers
+                or run_id in self._starting
+                or any(r == run_id for r, _ in self._pending)
+            )
             if live or row["status"] not in (*TERMINAL_STATUSES, *RESUMABLE_STATUSES):
                 raise RunError(409, f"run {run_id} is {row['status']}: stop it before deleting it")
             self.store.delete_run(run_id)
@@ -218,6 +226,7 @@ class RunManager:
 
     def control(self, run_id: str, cmd: str, speed: str | None = None) -> dict[str, Any]:
         """Apply pause | resume | step | speed | stop; returns the run row after it."""
+        self._await_start(run_id)
         row = self.get(run_id)
         if row is None:
             raise RunError(404, f"no run with id {run_id!r}")
@@ -262,6 +271,14 @@ class RunManager:
         if cmd == "stop":
             self._wait_exit(w)
         return self.get(run_id)  # type: ignore[return-value]
+
+    def _await_start(self, run_id: str, timeout: float = 60.0) -> None:
+        """Wait while the run's worker is being spawned (a few seconds under load), so a
+        control meets either the queue or the worker, never the moment between them."""
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while run_id in self._starting and time.monotonic() < deadline:
+                self._cond.wait(0.05)
 
     def _control_queued(self, run_id: str, cmd: str, speed: str | None) -> dict[str, Any]:
         with self._lock:
@@ -498,15 +515,21 @@ class RunManager:
     def _start_pending(self) -> None:
         while True:
             with self._lock:
-                if self._closed or not self._pending or len(self._workers) >= self.max_concurrent:
+                busy = len(self._workers) + len(self._starting)
+                if self._closing or not self._pending or busy >= self.max_concurrent:
                     return
                 run_id, resume = self._pending.popleft()
                 live = self._live.get(run_id, {})
+                self._starting.add(run_id)
             try:
                 self._spawn(run_id, resume, live)
             except Exception as exc:  # a bad map file, an unloadable kind...
                 log.exception("starting run %s", run_id)
                 self._finalise(run_id, "failed", f"could not start: {type(exc).__name__}: {exc}")
+            finally:
+                with self._cond:
+                    self._starting.discard(run_id)
+                    self._cond.notify_all()
 
     def _spawn(self, run_id: str, resume: bool, live: dict[str, Any]) -> None:
         from soda_lab.runs import worker
@@ -559,7 +582,11 @@ class RunManager:
         """Checkpoint every live run and end it ``interrupted``; queued runs stay resumable."""
         if self._closed:
             return
-        with self._lock:
+        with self._cond:
+            self._closing = True
+            wait_until = time.monotonic() + timeout
+            while self._starting and time.monotonic() < wait_until:
+                self._cond.wait(0.05)
             workers = list(self._workers.values())
             pending = list(self._pending)
             self._pending.clear()
