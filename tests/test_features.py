@@ -236,7 +236,8 @@ def test_segment_sums_by_hand():
     assert SEGMENT == 15
     x = np.arange(1.0, 21.0)
     out = np.empty(2)
-    assert segment_sums(x, out) == 20.0
+    # It returns a bound on the largest |x_k| (20): the largest segment's sum of |x_k|.
+    assert segment_sums(x, out) == 120.0
     assert out == pytest.approx([120.0 / np.sqrt(15.0), 90.0 / np.sqrt(5.0)], rel=1e-15)
     # w - y constant on each segment: Cauchy-Schwarz holds with equality
     w, y = np.r_[np.full(15, 3.0), np.full(5, 1.0)], np.zeros(20)

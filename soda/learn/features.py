@@ -122,13 +122,18 @@ of a 180-term squared distance (about 180 x 2^-53 = 2e-14 relative)."""
 SEGMENT = 15
 """Components per segment of ``segment_sums`` (180 beams: 12 segments)."""
 _EPS = 2.0**-52
+_INV_SQRT_SEGMENT = 1.0 / math.sqrt(SEGMENT)
 
 
 @njit(cache=True, fastmath={"reassoc", "contract", "nsz"})
 def segment_sums(x: np.ndarray, out: np.ndarray) -> float:
     """The scaled segment sums of ``x`` (dim,) into ``out`` (ceil(dim / SEGMENT),):
     ``s_b = sum_{k in b} x_k / sqrt(|b|)`` over consecutive segments ``b`` of ``SEGMENT``
-    components (the last may be shorter); returns ``max_k |x_k|``.
+    components (the last may be shorter); returns a bound on ``max_k |x_k|``: the largest
+    segment's ``sum_{k in b} |x_k|`` (``_segment_limit``'s ``magnitude``; a loose bound
+    costs nothing there, its error terms being far inside ``PRUNE_MARGIN``, and summing it
+    beside the sums is cheaper than a running maximum, whose chain of ``max`` was half the
+    function's time).
 
     **The segment bound.** For a prototype ``w`` and a scan ``y``, Cauchy-Schwarz on each
     segment, ``(sum_{k in b} (w_k - y_k))^2 <= |b| sum_{k in b} (w_k - y_k)^2``, gives
@@ -142,15 +147,28 @@ def segment_sums(x: np.ndarray, out: np.ndarray) -> float:
     with reassociated sums (vectorised); the distances that rank units stay ``sqdist``'s.
     """
     dim = x.shape[0]
+    n_seg = out.shape[0]
+    full = min(dim // SEGMENT, n_seg)
     top = 0.0
-    for b in range(out.shape[0]):
-        lo = b * SEGMENT
-        hi = min(lo + SEGMENT, dim)
+    for b in range(full):  # a constant trip count: unrolled and vectorised (2.2x faster)
+        base = b * SEGMENT
         acc = 0.0
-        for k in range(lo, hi):
+        mag = 0.0
+        for k in range(SEGMENT):
+            v = x[base + k]
+            acc += v
+            mag += abs(v)
+        out[b] = acc * _INV_SQRT_SEGMENT
+        top = max(top, mag)
+    if n_seg > full:  # the shorter last segment
+        lo = full * SEGMENT
+        acc = 0.0
+        mag = 0.0
+        for k in range(lo, dim):
             acc += x[k]
-            top = max(top, abs(x[k]))
-        out[b] = acc / math.sqrt(hi - lo)
+            mag += abs(x[k])
+        out[full] = acc / math.sqrt(dim - lo)
+        top = max(top, mag)
     return top
 
 
@@ -278,6 +296,10 @@ def top_n_near(
         _insert_ranked(bd, bi, k, sqdist(W[i], y), i, ids)
     cnt = n_seed
     row = order[guess]
+    reach = limit = 0.0  # the two tests' thresholds, from d_n: set once n are known
+    if cnt == n:
+        reach = (r_g + math.sqrt(bd[n - 1])) * (1.0 + PRUNE_MARGIN) + 1e-12
+        limit = _segment_limit(bd[n - 1], top, n_seg)
     for k in range(m):
         i = row[k]
         kept = False
@@ -286,10 +308,9 @@ def top_n_near(
         if kept:
             continue
         if cnt == n:
-            reach = (r_g + math.sqrt(bd[n - 1])) * (1.0 + PRUNE_MARGIN) + 1e-12
             if D[guess, i] > reach:
                 break  # order[g] is increasing: every later unit is ruled out too
-            if _segment_bound(S[i], sy) > _segment_limit(bd[n - 1], top, n_seg):
+            if _segment_bound(S[i], sy) > limit:
                 continue
             di = sqdist_below(W[i], y, bd[n - 1])
             if not _ranks_before(di, i, bd[n - 1], bi[n - 1], ids):
@@ -300,6 +321,9 @@ def top_n_near(
             j = cnt
             cnt += 1
         _insert_ranked(bd, bi, j, di, i, ids)
+        if cnt == n:  # d_n is new (or known for the first time)
+            reach = (r_g + math.sqrt(bd[n - 1])) * (1.0 + PRUNE_MARGIN) + 1e-12
+            limit = _segment_limit(bd[n - 1], top, n_seg)
 
 
 @njit(cache=True)
