@@ -339,6 +339,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_compile(args: argparse.Namespace) -> int:
+    from soda.precompile import cache_dir, precompile
+
+    t0 = time.perf_counter()
+    parts = precompile(args.workers)
+    took = ", ".join(f"{name} {s:.0f} s" for name, s in parts.items())
+    print(f"compiled into {cache_dir()} in {time.perf_counter() - t0:.0f} s ({took})")
+    return 0
+
+
 # -- parser ----------------------------------------------------------------------------------
 
 
@@ -387,6 +397,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     _add_map_options(p)
     p.set_defaults(func=cmd_bench_sim)
+
+    p = sub.add_parser(
+        "compile",
+        help="compile the kernels into numba's cache now, so that first runs and tests do not",
+    )
+    p.add_argument("--workers", type=positive_int, default=2, help="processes (default: 2)")
+    p.set_defaults(func=cmd_compile)
 
     p = sub.add_parser("demo", help="headless demo: a random walk with primitive actions, drawn")
     p.add_argument("--map", default="tmaze")

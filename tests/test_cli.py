@@ -29,6 +29,18 @@ def test_help_lists_every_experiment():
         assert f"{which} (" in line, line
 
 
+def test_compile_fills_the_cache_with_every_part():
+    """``soda compile`` (``.ci/setup`` ran it, so the cache is warm and this takes seconds):
+    both parts run, and the cache it names holds the simulator's, the A0 and the options
+    kernels (numba's index files, one per source file)."""
+    out = soda("compile", "--workers", "2").stdout
+    assert "simulator, exploration and A0" in out and "options (TF, HC, A1)" in out, out
+    cache = Path(out.split("compiled into ", 1)[1].split(" in ", 1)[0])
+    names = {p.name.split(".", 1)[0] for p in cache.rglob("*.nbi")}
+    assert {"world", "nav_kernels", "gng", "options", "batch"} <= names, sorted(names)
+    assert soda("compile", "--workers", "0", ok=False).returncode == 2
+
+
 def test_maps_list_names_the_builtin_maps():
     out = soda("maps", "list").stdout
     assert "tmaze" in out and "aces4" in out and "10 x 6" in out
