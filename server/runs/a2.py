@@ -37,7 +37,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 from soda_lab.params import A2RunParams
-from soda_lab.runs.base import StepDriver
+from soda_lab.runs.base import StepDriver, last_100
 from soda_lab.runs.base import read_state_json as _read_state_json
 from soda_lab.runs.base import write_state_json as _write_state_json
 from soda_lab.runs.options import GNGPhaseRun as _GNGPhaseRun
@@ -93,16 +93,8 @@ def a1_task(grid: OccupancyGrid, a1_dir: Path) -> tuple[NavTask, int]:
     return task, int(doc["seed"])
 
 
-def _last_100(records: list[dict[str, Any]]) -> dict[str, float] | None:
-    """Means over the last 100 of these episode records (None without any)."""
-    last = records[-100:]
-    if not last:
-        return None
-    return {
-        "mean_steps": float(np.mean([r["steps"] for r in last])),
-        "mean_a2_actions": float(np.mean([r["a2_actions"] for r in last])),
-        "success_rate": float(np.mean([r["success"] for r in last])),
-    }
+A2_LAST_100 = {"mean_steps": "steps", "mean_a2_actions": "a2_actions", "success_rate": "success"}
+"""``last_100``'s fields in ``a2.json`` (``base.last_100``)."""
 
 
 class A2Run(_GNGPhaseRun):
@@ -328,7 +320,7 @@ class A2Run(_GNGPhaseRun):
             "definitions": dict(self.definitions),
         }
         if self._records:
-            summary["last_100"] = _last_100(self._records)
+            summary["last_100"] = last_100(self._records, A2_LAST_100)
         if self.params.a0_options:
             over_a1 = [r for r in self._records if not r.get("options_over_a0")]
             summary["a0_options"] = {
@@ -336,7 +328,7 @@ class A2Run(_GNGPhaseRun):
                 "episodes_over_a0": len(self._records) - len(over_a1),
                 "a0_trace_episodes": self.params.a0_trace_episodes,
                 "a0_seed_samples": self._a0_samples,
-                "last_100_over_a1": _last_100(over_a1),
+                "last_100_over_a1": last_100(over_a1, A2_LAST_100),
             }
         a2.save(self.run_dir / "agent")
         (self.run_dir / "places.json").write_text(json.dumps(self.abstraction.summary()) + "\n")

@@ -161,6 +161,15 @@ def finite(x: float | None) -> float | None:
     return float(x) if x is not None and np.isfinite(x) else None
 
 
+def last_100(records: list[dict[str, Any]], fields: dict[str, str]) -> dict[str, float] | None:
+    """The means over the last 100 episode records of a run's summary (``last_100`` in its
+    JSON): ``fields`` maps each output name to the record key it averages (None: no records)."""
+    last = records[-100:]
+    if not last:
+        return None
+    return {name: float(np.mean([r[key] for r in last])) for name, key in fields.items()}
+
+
 def write_state_json(
     folder: Path,
     run: LabRun,

@@ -11,7 +11,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 from soda_lab.params import NavigateParams
-from soda_lab.runs.base import TOP_N, StepDriver
+from soda_lab.runs.base import TOP_N, StepDriver, last_100
 from soda_lab.runs.base import finite as _finite
 from soda_lab.runs.base import read_state_json as _read_state_json
 from soda_lab.runs.base import write_state_json as _write_state_json
@@ -317,12 +317,10 @@ class NavigateRun(_GNGPhaseRun):
                 "options": 0 if a.tf is None else len(a.tf) + (len(a.hc) if a.hc else 0),
             }
             if self._records:
-                last = self._records[-100:]
-                summary["last_100"] = {
-                    "mean_steps": float(np.mean([r["steps"] for r in last])),
-                    "mean_reward": float(np.mean([r["reward"] for r in last])),
-                    "success_rate": float(np.mean([r["success"] for r in last])),
-                }
+                summary["last_100"] = last_100(
+                    self._records,
+                    {"mean_steps": "steps", "mean_reward": "reward", "success_rate": "success"},
+                )
             a.save(self.run_dir / "agent")  # the agent as it stands (mid-episode if stopped)
             self._write_episodes_csv()
         (self.run_dir / "navigate.json").write_text(json.dumps(summary, indent=2) + "\n")

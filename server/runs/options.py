@@ -21,6 +21,7 @@ from soda_lab.runs.base import (
     TOP_N,
     LabRun,
     StepDriver,
+    last_100,
     on_phase,
 )
 from soda_lab.runs.base import read_state_json as _read_state_json
@@ -595,12 +596,14 @@ class OptionsRun(_GNGPhaseRun):
         }
         if self.phase == "options":
             if self._records:
-                last = self._records[-100:]
-                summary["last_100"] = {
-                    "mean_steps": float(np.mean([r["steps"] for r in last])),
-                    "mean_pseudo_return": float(np.mean([r["pseudo_return"] for r in last])),
-                    "mean_final_activation": float(np.mean([r["final_activation"] for r in last])),
-                }
+                summary["last_100"] = last_100(
+                    self._records,
+                    {
+                        "mean_steps": "steps",
+                        "mean_pseudo_return": "pseudo_return",
+                        "mean_final_activation": "final_activation",
+                    },
+                )
             summary["options"] = self._save_qtables()
             self._write_episodes_csv()
         (self.run_dir / "options.json").write_text(json.dumps(summary, indent=2) + "\n")
