@@ -180,19 +180,12 @@ def cmd_bench_sim(args: argparse.Namespace) -> int:
 
 def cmd_explore(args: argparse.Namespace) -> int:
     """Feature learning (E4): random A0 walk(s) training Homeostatic-GNG(s), with figures."""
-    from rich.console import Console
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
+    from rich.progress import TextColumn
 
     from soda.experiments.e4_features import run_explore, run_many
     from soda.learn.explore import ExploreConfig, map_walk
     from soda.learn.gng import GNGCapacityError, GNGParams
+    from soda.progress import progress_bar
 
     grid = _load(args.map, args)  # fails early, with one line, on a bad map
     config = ExploreConfig(
@@ -209,33 +202,24 @@ def cmd_explore(args: argparse.Namespace) -> int:
         "thicken_m": args.thicken,
         "close_gaps_m": args.close_gaps,
     }
-    columns = (
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn(
-            "units {task.fields[units]:>4}  edges {task.fields[edges]:>4}  "
-            "mean error {task.fields[err]}"
-        ),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
+    network = TextColumn(
+        "units {task.fields[units]:>4}  edges {task.fields[edges]:>4}  "
+        "mean error {task.fields[err]}"
     )
-    console = Console(stderr=True)
     try:
-        with Progress(*columns, console=console, transient=not console.is_terminal) as bar:
+        with progress_bar(network) as bar:
+
+            def show(task, p):
+                err = f"{p.quantisation_error:.3f}"
+                bar.update(task, completed=p.step, units=p.units, edges=p.edges, err=err)
+
             if args.runs == 1:
                 task = bar.add_task(
                     f"explore {grid.name}", total=args.steps, units=2, edges=0, err="-"
                 )
 
                 def one(p):
-                    bar.update(
-                        task,
-                        completed=p.step,
-                        units=p.units,
-                        edges=p.edges,
-                        err=f"{p.quantisation_error:.3f}",
-                    )
+                    show(task, p)
 
                 s = run_explore(args.map, load_options, config, args.out, one, not args.no_figure)
                 runs = [s]
@@ -252,13 +236,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
                 ]
 
                 def many(k, p):
-                    bar.update(
-                        tasks[k],
-                        completed=p.step,
-                        units=p.units,
-                        edges=p.edges,
-                        err=f"{p.quantisation_error:.3f}",
-                    )
+                    show(tasks[k], p)
 
                 doc = run_many(
                     args.map,

@@ -84,63 +84,26 @@ def add_experiment_parser(subparsers: Any) -> argparse.ArgumentParser:
     return configure(p)
 
 
-class _Bar:
-    """Adapter from the experiments' progress protocol to a rich progress bar (plumbing)."""
-
-    def __init__(self, bar: Any, label: str) -> None:
-        self.bar = bar
-        self.label = label
-        self.gng_task = None
-        self.task = None
-
-    def gng(self, step: int, total: int) -> None:
-        if self.gng_task is None:
-            self.gng_task = self.bar.add_task("GNG exploration (steps)", total=total)
-        self.bar.update(self.gng_task, completed=step)
-
-    def start(self, total: int) -> None:
-        self.task = self.bar.add_task(f"{self.label} (episodes)", total=total)
-
-    def advance(self, n: int) -> None:
-        if self.task is not None:
-            self.bar.update(self.task, advance=n)
-
-
 def cmd_experiment(args: argparse.Namespace) -> int:
     """Run E5.1 or E5.2 at the requested scale; print the summary."""
     from dataclasses import replace
 
     from rich.console import Console
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
     from rich.table import Table
 
     from soda.experiments import e5_1_trajectory_following as e51
     from soda.experiments import e5_2_hill_climbing as e52
+    from soda.progress import ExperimentBar, progress_bar
 
-    console = Console(stderr=True)
-    columns = (
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-    )
     if args.which == "coverage":
         return _cmd_coverage(args)
     if args.which == "funnel":
         return _cmd_funnel(args)
     kw = {"seed": args.seed, "workers": args.workers, "gng_path": args.gng, "scale": args.scale}
-    with Progress(*columns, console=console, transient=not console.is_terminal) as bar:
+    with progress_bar() as bar:
         if args.which == "tf":
             res = e51.run_tf_experiment(
-                e51.SCALES[args.scale], args.out, progress=_Bar(bar, "E5.1 TF"), **kw
+                e51.SCALES[args.scale], args.out, progress=ExperimentBar(bar, "E5.1 TF"), **kw
             )
         else:
             cfg = e52.SCALES[args.scale]
@@ -149,7 +112,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
             res = e52.run_hc_experiment(
                 cfg,
                 args.out,
-                progress=_Bar(bar, "E5.2 HC"),
+                progress=ExperimentBar(bar, "E5.2 HC"),
                 log=lambda s: bar.console.print(s, highlight=False),
                 **kw,
             )

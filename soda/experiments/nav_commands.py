@@ -256,22 +256,6 @@ def add_navigation_parser(subparsers: Any) -> argparse.ArgumentParser:
 # -- the command ---------------------------------------------------------------------------------
 
 
-class _Bar:
-    """Adapter from the experiments' progress protocol to a rich progress bar (plumbing)."""
-
-    def __init__(self, bar: Any, label: str) -> None:
-        self.bar = bar
-        self.label = label
-        self.task = None
-
-    def start(self, total: int) -> None:
-        self.task = self.bar.add_task(f"{self.label} (episodes)", total=total)
-
-    def advance(self, n: int) -> None:
-        if self.task is not None:
-            self.bar.update(self.task, advance=n)
-
-
 def run_experiment(args: argparse.Namespace, progress: Any = None) -> dict[str, Any]:
     """Run the experiment ``args`` names (no printing); returns its results."""
     from dataclasses import replace
@@ -354,31 +338,17 @@ def a2_config(args: argparse.Namespace) -> Any:
 def cmd_navigation(args: argparse.Namespace) -> int:
     """Run E6.1, E6.2 or E6.3; print the summary table."""
     from rich.console import Console
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
 
-    console = Console(stderr=True)
-    columns = (
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-    )
+    from soda.progress import ExperimentBar, progress_bar
+
     label = {
         "tmaze": "E6.1 T-Maze",
         "ablation": "E6.2 ablation",
         "aces": "E6.3 ACES",
         "a2": "A2 over A1",
     }[args.which]
-    with Progress(*columns, console=console, transient=not console.is_terminal) as bar:
-        res = run_experiment(args, _Bar(bar, label))
+    with progress_bar() as bar:
+        res = run_experiment(args, ExperimentBar(bar, label))
     out = Console(width=max(Console().width, 160))
     c = res["config"].get("phase1", res["config"])
     title = (

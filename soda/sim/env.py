@@ -259,6 +259,12 @@ def _observe(world: BatchWorld, task: NavTask) -> dict[str, np.ndarray]:
     return obs
 
 
+def _check_start(world: BatchWorld, task: NavTask) -> None:
+    """A clear error where the task's start pose puts the robot in a wall or off the map."""
+    if world.overlaps(np.array(task.start[:2]))[0]:
+        raise ValueError(f"start pose {task.start} overlaps a wall or leaves the map")
+
+
 def _motor_vectors(actions: np.ndarray, continuous: bool) -> np.ndarray:
     """(K,) A0 indices or (K, 2) motor vectors -> (K, 2) motor vectors."""
     if continuous:
@@ -293,8 +299,7 @@ def _retask(
         rewards=task.rewards,
         robot_radius=world.robot.radius,
     )
-    if world.overlaps(np.array(new.start[:2]))[0]:
-        raise ValueError(f"start pose {new.start} overlaps a wall or leaves the map")
+    _check_start(world, new)
     return new
 
 
@@ -533,8 +538,7 @@ class SodaNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | int]):
             rewards=rewards,
             robot_radius=self.world.robot.radius,
         )
-        if self.world.overlaps(np.array(self.task.start[:2]))[0]:
-            raise ValueError(f"start pose {self.task.start} overlaps a wall or leaves the map")
+        _check_start(self.world, self.task)
         self.continuous_actions = bool(continuous_actions)
         self.action_space = nav_action_space(self.continuous_actions)
         self.observation_space = nav_observation_space(
@@ -710,8 +714,7 @@ class SodaNavVectorEnv(VectorEnv):
             rewards=rewards,
             robot_radius=self.world.robot.radius,
         )
-        if self.world.overlaps(np.array(self.task.start[:2]))[0]:
-            raise ValueError(f"start pose {self.task.start} overlaps a wall or leaves the map")
+        _check_start(self.world, self.task)
         self.continuous_actions = bool(continuous_actions)
         self.single_action_space = nav_action_space(self.continuous_actions)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
