@@ -206,3 +206,17 @@ def test_bench_agent_with_built_units_and_lockstep_agents():
     assert doc["steps"] >= 1000 and doc["episodes"] % 3 == 0
     err = soda("bench", "agent", "--units", "1", ok=False)
     assert err.returncode != 0 and "units must be at least 2" in err.stderr
+
+
+def test_bench_agent_with_a_saved_gng(tmp_path):
+    soda("explore", "--steps", "3000", "--no-figure", "--out", str(tmp_path / "ex"))
+    saved = str(tmp_path / "ex" / "gng.npz")
+    units = json.loads((tmp_path / "ex" / "gng.json").read_text())
+    argv = ("bench", "agent", "--kind", "TF", "--gng", saved, "--steps", "500", "--json")
+    doc = json.loads(soda(*argv).stdout)
+    assert doc["gng"] == f"loaded: {saved}" and doc["path"] == "compiled"
+    assert doc["units"] == units["n_units"] and doc["steps_per_s"] > 0
+    both = soda("bench", "agent", "--gng", saved, "--units", "12", ok=False)
+    assert both.returncode != 0 and "either units" in both.stderr
+    gone = soda("bench", "agent", "--gng", str(tmp_path / "none.npz"), ok=False)
+    assert gone.returncode != 0 and "file not found" in gone.stderr

@@ -410,6 +410,7 @@ def bench_agent(
     reference: bool = False,
     units: int | None = None,
     agents: int = 1,
+    gng: str | None = None,
 ) -> dict[str, Any]:
     """Primitive steps per second of learning navigation agents (episodes from the map's
     first task, learning on, options untrained at the start) and, in the same process, of
@@ -419,7 +420,10 @@ def bench_agent(
     ``units=None`` grows the GNG on the map (``explore``, ``gng_steps`` steps); ``units=N``
     builds an N-unit feature map for the benchmark instead: N distinct scans of a random
     A0 walk as prototypes (a homeostatic GNG on a small map stops growing far below the
-    thesis's 66-91 units). ``agents=K`` runs K agents (seeds ``seed .. seed + K - 1``) on
+    thesis's 66-91 units). ``gng=PATH`` loads a saved GNG instead (``soda explore``'s
+    ``gng.npz``; e.g. ``--error-threshold 0.00125`` grows 91 units on the T-Maze, spread
+    over the whole map where the built prototypes all lie within the first few metres of
+    one corridor). ``agents=K`` runs K agents (seeds ``seed .. seed + K - 1``) on
     that GNG: A0 agents in lockstep (``batch.run_a0_lockstep``, one compiled call per
     episode round), A1 and TF agents one after the other (one compiled call per episode,
     ``nav_kernels._options_episode``). ``steps`` counts all agents' primitive steps
@@ -440,8 +444,15 @@ def bench_agent(
 
     if agents < 1:
         raise ValueError(f"agents must be at least 1, got {agents}")
+    if gng is not None and units is not None:
+        raise ValueError("give either units (a feature map built for the benchmark) or gng")
     grid = load_map(map_name)
-    if units is None:
+    if gng is not None:
+        from soda.learn.gng import HomeostaticGNG
+
+        percept = Percept(HomeostaticGNG.load(gng))
+        gng_source = f"loaded: {gng}"
+    elif units is None:
         percept = Percept(explore(grid, ExploreConfig(steps=gng_steps, seed=seed)).gng)
         gng_source = f"grown: Homeostatic-GNG after {gng_steps} exploration steps"
     else:
@@ -535,7 +546,8 @@ def _benchmark_features(grid: Any, units: int, seed: int) -> Any:
 
 
 def add_bench_agent_parser(bench_subparsers: Any) -> argparse.ArgumentParser:
-    """``soda bench agent --kind A0|A1|TF [--map M] [--steps N] [--units N] [--agents K] [--json]``."""
+    """``soda bench agent --kind A0|A1|TF [--map M] [--steps N] [--units N | --gng PATH]
+    [--agents K] [--json]``."""
     p = bench_subparsers.add_parser(
         "agent", help="navigation agent speed (steps/s) vs the simulator"
     )
@@ -548,6 +560,12 @@ def add_bench_agent_parser(bench_subparsers: Any) -> argparse.ArgumentParser:
         type=positive_int,
         default=None,
         help="a feature map of N units built for the benchmark (default: grow a GNG)",
+    )
+    p.add_argument(
+        "--gng",
+        default=None,
+        metavar="PATH",
+        help="a saved GNG (soda explore's gng.npz) instead of growing or building one",
     )
     p.add_argument(
         "--agents",
@@ -574,6 +592,7 @@ def cmd_bench_agent(args: argparse.Namespace) -> int:
         reference=args.reference,
         units=args.units,
         agents=args.agents,
+        gng=args.gng,
     )
     if args.json:
         print(json.dumps(r))
