@@ -87,6 +87,40 @@ def test_options_and_initiation_sets(setup):
     assert agent.n_labels == max(len(agent.available(w)) for w in setup[1].ids.tolist())
 
 
+def test_a1_actions_everywhere_join_every_option_set(setup, tmp_path):
+    """``a1_actions``: the four A1 actions follow the options in every ``O(s)`` (and stay
+    alone where no option can start); the labels grow with them; a bootstrap seeds the A2
+    learner's A1-action labels from the recorded A1 actions; a checkpoint says which."""
+    plain, u = fresh(setup)
+    agent, _ = fresh(setup, a1_actions=True)
+    a1 = [o for o in agent.options if o.kind == A1_ACTION]
+    most = 0
+    for w in setup[1].ids.tolist():
+        here = [o for o in plain.available(w) if o.kind != A1_ACTION]
+        assert agent.available(w) == here + a1
+        most = max(most, len(here))
+    assert [o.name for o in agent.available(u[2])] == [
+        f"place 1 -> gateway {u[4]}",
+        *(f"A1 action {i}" for i in range(4)),
+    ]
+    assert agent.n_labels == most + 4
+    seeded = agent.bootstrap([setup[4]])
+    assert (
+        seeded["executions"] > fresh(setup, bootstrap=True)[0].bootstrap([setup[4]])["executions"]
+    )
+    s0 = agent.nav.recorded_decisions(setup[4], True)[0]
+    q = agent.learner.q(s0.state)
+    avail = agent.available(agent.node(s0.state))
+    label = avail.index(a1[s0.action])  # the recorded A1 action, now an A2 action there
+    assert (
+        q[label]
+        > q[[k for k, o in enumerate(avail) if o.kind == A1_ACTION and o != a1[s0.action]]].max()
+    )
+    agent.save(tmp_path / "ck")
+    with pytest.raises(ValueError, match="A1 actions"):
+        plain.restore(tmp_path / "ck")
+
+
 def test_label_names_option_modulo(setup):
     agent, u = fresh(setup)
     s = (0, 0, u[2])

@@ -338,6 +338,8 @@ def _a2_signature(task: dict[str, Any]) -> dict[str, Any]:
         "moving_lengths",
     )
     sig = {k: task[k] for k in keys}
+    if not sig["a2"].get("a1_actions"):  # named only when on: results saved before it match
+        sig["a2"] = {k: v for k, v in sig["a2"].items() if k != "a1_actions"}
     if task.get("record_successes"):  # the abstraction was built from more traces
         sig["record_successes"] = True
     if task.get("nodes", "winner") != "winner":
@@ -394,6 +396,7 @@ def run_a2_task(task: dict[str, Any], report: Callable[[int], None]) -> dict[str
         nav=NavParams(**task["a2"]["nav"]),
         path_options=task["a2"]["path_options"],
         bootstrap=task["a2"].get("bootstrap", False),
+        a1_actions=task["a2"].get("a1_actions", False),
     )
     agent = A2Agent(nav, ab, task["seed"], params)
     seeded = agent.bootstrap(sources, ok) if params.bootstrap else {}

@@ -165,6 +165,12 @@ def _add_options(p: argparse.ArgumentParser) -> None:
         "nothing",
     )
     add(
+        "--a1-actions",
+        action="store_true",
+        help="a2: the four A1 actions are A2 actions in every state, beside the gateway and "
+        "path options (default: only where no option can start)",
+    )
+    add(
         "--a0-options",
         action="store_true",
         help="a2: after phase 2, a phase 3 of --episodes more episodes of each A2 agent over "
@@ -325,6 +331,8 @@ def a2_config(args: argparse.Namespace) -> Any:
         cfg = replace(cfg, a2=replace(cfg.a2, path_options=args.path_options))
     if getattr(args, "bootstrap", False):
         cfg = replace(cfg, a2=replace(cfg.a2, bootstrap=True))
+    if getattr(args, "a1_actions", False):
+        cfg = replace(cfg, a2=replace(cfg.a2, a1_actions=True))
     return replace(
         cfg,
         a0="A0" in conds,

@@ -27,6 +27,13 @@ bit; ``node(s)`` below.
 - **Decision (no option there):** in a state where no gateway or path option can start (a
   place without exits, e.g. the goal's), the A2 actions are the four A1 actions themselves,
   each a one-A1-action "option" (``A1(i)``), so an A2 agent can always act.
+- *A1 actions everywhere* (``A2Params.a1_actions``, an option, not the thesis's text): the
+  four ``A1(i)`` are in every ``O(s)``, beside the gateway and path options, as the options
+  framework keeps the primitive actions beside the options (Sutton, Precup & Singh 1999).
+  Measured cause: where the recorded routes cross a stretch only in short actions (the
+  T-Maze's stem on some GNGs), no gateway or path option leads through it, and the A2 agent
+  reaches the goal only by chance inside another option. Each A1 action taken counts as an
+  A2 action.
 
 Termination ``beta`` after every A1 action: *reached* when the node is the target gateway
 (for ``END``: the navigation goal was reached), except that a segment or direction option
@@ -188,6 +195,9 @@ class A2Params:
     max_a0: int = 900
     """Primitive steps after which an option over A0 is truncated (**Decision**: ``max_a1``
     A1 actions of about 30 primitive steps each; E6.2's A1 actions take 28)."""
+    a1_actions: bool = False
+    """The four A1 actions in every state's ``O(s)`` beside the options (module docstring);
+    False: only where no gateway or path option can start."""
 
     def __post_init__(self) -> None:
         if self.path_options not in ("segment", "direction"):
@@ -350,7 +360,9 @@ class A2Agent:
 
     def _options_at(self, node: Node) -> list[A2Option]:
         here = [o for o in self.options if o.kind != A1_ACTION and self.in_initiation(o, node)]
-        return here or [o for o in self.options if o.kind == A1_ACTION]
+        if here and not self.params.a1_actions:
+            return here
+        return here + [o for o in self.options if o.kind == A1_ACTION]
 
     def available(self, node: Node) -> list[A2Option]:
         """``O(s)``: the options that can start in a state of this node."""
@@ -686,6 +698,7 @@ class A2Agent:
             "episodes": self.episodes,
             "options": [o.name for o in self.options],
             "option_level": self.params.option_level,
+            "a1_actions": self.params.a1_actions,
         }
         (tmp / "a2.json").write_text(json.dumps(doc) + "\n")
 
@@ -702,6 +715,11 @@ class A2Agent:
             raise ValueError(
                 f"{folder}: its options are over {level}, this agent's over "
                 f"{self.params.option_level}"
+            )
+        if doc.get("a1_actions", False) != self.params.a1_actions:
+            raise ValueError(
+                f"{folder}: its A2 actions {'include' if doc.get('a1_actions') else 'leave out'}"
+                " the A1 actions where options can start, this agent's do not"
             )
         self.nav.restore(folder / "a1")
         self.learner = SarsaLambda.load(folder / "a2_navigation")
