@@ -14,6 +14,7 @@ from soda.experiments.a2_places import (
     CONDITION_A2,
     CONDITION_A2_A0,
     SCALES,
+    _a2_signature,
     first_to_90,
     must_show,
 )
@@ -152,6 +153,25 @@ def test_tiny_a2_command_writes_results_and_reads_back(tmp_path, capsys):
         assert part["A2/A0"]["a0_seed_samples"] >= 0
         assert part["A2/A0"]["a0_trace_episodes"] == n2
         assert not (f.parent / "phase2").exists()
+    # --a1-actions: the A1 rows read back, the A2 agents re-run with the four A1 actions
+    # beside their options in every state (so more than four labels)
+    assert nav_commands.main([*argv, "--a1-actions"]) == 0
+    a1x = json.loads((out / "results.json").read_text())
+    assert {r["condition"]: r for r in a1x["summary"]}["A1"] == rows["A1"]
+    for f in (out / "a2" / "agents").glob("*A2*/result.json"):
+        done = json.loads(f.read_text())
+        assert done["task"]["a2"]["a1_actions"] is True and done["n_labels"] > 4
+
+
+def test_a2_signature_names_a1_actions_only_when_on():
+    """Results saved before ``a1_actions`` existed have no such key: with it off, the
+    signature leaves it out, so they still read back; with it on, it is there."""
+    task = {k: 0 for k in ("map", "start", "goal", "max_steps", "seed", "a1_seed", "gng_sha1")}
+    task |= {"nav": {}, "tf": {}, "hc": {}, "record_last": 1, "trace_sources": []}
+    task |= {"log_lengths": False, "moving_lengths": False}
+    off = _a2_signature(task | {"a2": {"max_a1": 30, "a1_actions": False}})
+    on = _a2_signature(task | {"a2": {"max_a1": 30, "a1_actions": True}})
+    assert off["a2"] == {"max_a1": 30} and on["a2"] == {"max_a1": 30, "a1_actions": True}
 
 
 def _route_trace(points, winners, actions):
