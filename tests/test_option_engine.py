@@ -228,16 +228,24 @@ def test_action_stats_by_hand():
 
 
 @settings(max_examples=60, deadline=None)
-@given(seed=st.integers(0, 10_000), n_rows=st.integers(0, 40), with_hc=st.booleans())
-def test_action_rows_add_as_one_action_at_a_time(seed, n_rows, with_hc):
+@given(
+    seed=st.integers(0, 10_000),
+    n_rows=st.integers(0, 40),
+    with_hc=st.booleans(),
+    far=st.sampled_from([0, 300]),
+    wide=st.booleans(),
+)
+def test_action_rows_add_as_one_action_at_a_time(seed, n_rows, with_hc, far, wide):
     """``add_rows`` (a compiled episode's actions, vectorised) is ``add`` row by row and
     ``end_episode`` at each cut-off row, to the bit: counts, pairs across chunks, the groups
-    in order of first action and every sum."""
+    in order of first action and every sum; also with winner ids far apart (``far``: the
+    lookup table grows), a compass outside its table (``wide``: the one-at-a-time path) and
+    an ``add`` between two chunks."""
     rng = np.random.default_rng(seed)
     rows = np.zeros((n_rows, 11))
-    rows[:, 0] = rng.integers(0, 4, n_rows)  # few winners: repeats, pairs, ping-pongs
+    rows[:, 0] = rng.integers(0, 4, n_rows) + far * rng.integers(0, 2, n_rows)  # repeats
     rows[:, 1] = rng.integers(0, 3, n_rows)
-    rows[:, 2] = rng.integers(0, 2, n_rows)
+    rows[:, 2] = rng.integers(0, 20 if wide else 2, n_rows)
     rows[:, 3] = rng.integers(0, 4, n_rows)
     rows[:, 4:8] = rng.normal(0.0, 3.0, (n_rows, 4))
     rows[:, 8:10] = rng.integers(0, 3, (n_rows, 2))
@@ -245,14 +253,20 @@ def test_action_rows_add_as_one_action_at_a_time(seed, n_rows, with_hc):
     one, many = ActionStats(), ActionStats()
     one.add(1, 0, 0, 2, (0.5, 0.25), (0.1, 0.2))  # a carried last action and an old group
     many.add(1, 0, 0, 2, (0.5, 0.25), (0.1, 0.2))
-    for w0, a, c, w1, ex, ey, tx, ty, hu, hl, done in rows.tolist():
+    cut = int(rng.integers(0, n_rows + 1))
+    between = (7, 1, 1, 3, (0.5, 0.5), (0.0, 1.0))  # a new group, added in between
+    for k, (w0, a, c, w1, ex, ey, tx, ty, hu, hl, done) in enumerate(rows.tolist()):
+        if k == cut:
+            one.add(*between)
         if not done:
             one.end_episode()
             continue
         hc = (int(hu), int(hl)) if with_hc else None
         one.add(int(w0), int(a), int(c), int(w1), (ex, ey), (tx, ty), hc)
-    cut = int(rng.integers(0, n_rows + 1))
+    if cut == n_rows:
+        one.add(*between)
     many.add_rows(rows[:cut], with_hc)
+    many.add(*between)
     many.add_rows(rows[cut:], with_hc)
     assert many.to_json() == one.to_json()
     assert many.summary() == one.summary()
