@@ -238,9 +238,8 @@ def test_action_stats_by_hand():
 def test_action_rows_add_as_one_action_at_a_time(seed, n_rows, with_hc, far, wide):
     """``add_rows`` (a compiled episode's actions, vectorised) is ``add`` row by row and
     ``end_episode`` at each cut-off row, to the bit: counts, pairs across chunks, the groups
-    in order of first action and every sum; also with winner ids far apart (``far``: the
-    lookup table grows), a compass outside its table (``wide``: the one-at-a-time path) and
-    an ``add`` between two chunks."""
+    in order of first action and every sum; also with winner ids far apart (``far``), many
+    compass values (``wide``) and an ``add`` between two chunks."""
     rng = np.random.default_rng(seed)
     rows = np.zeros((n_rows, 11))
     rows[:, 0] = rng.integers(0, 4, n_rows) + far * rng.integers(0, 2, n_rows)  # repeats
