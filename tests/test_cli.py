@@ -220,3 +220,10 @@ def test_bench_agent_with_a_saved_gng(tmp_path):
     assert both.returncode != 0 and "either units" in both.stderr
     gone = soda("bench", "agent", "--gng", str(tmp_path / "none.npz"), ok=False)
     assert gone.returncode != 0 and "file not found" in gone.stderr
+    from soda.learn.gng import HomeostaticGNG
+
+    other = HomeostaticGNG(10, seed=0)  # another robot's 10-beam scans
+    other.train(np.random.default_rng(0).uniform(0.0, 1.0, (3000, 10)))
+    other.save(tmp_path / "other")
+    bad = soda("bench", "agent", "--gng", str(tmp_path / "other.npz"), ok=False)
+    assert bad.returncode != 0 and "10 components but the laser gives 180" in bad.stderr

@@ -168,6 +168,18 @@ def test_the_gng_cache_tells_the_walks_apart(tmp_path) -> None:
     assert E63["quick"].explore_walk() == "tf" and E63["quick"].to_dict()["walk"] == "tf"
 
 
+def test_a_given_gng_of_another_robot_is_refused_by_name(tmp_path) -> None:
+    """A saved network whose prototypes are not 180-beam scans: one line naming both sizes,
+    before any experiment starts (not numba's slice error from deep inside an option)."""
+    from soda.learn.gng import HomeostaticGNG
+
+    other = HomeostaticGNG(10, seed=0)
+    other.train(np.random.default_rng(0).uniform(0.0, 1.0, (3000, 10)))
+    other.save(tmp_path / "other")
+    with pytest.raises(ValueError, match="10 components but the laser gives 180 ranges"):
+        provide_gng(tmp_path / "out", steps=3000, seed=0, gng_path=tmp_path / "other.npz")
+
+
 def _check_results(out: Path, row_keys: set[str], figures: list[str]) -> dict:
     doc = json.loads((out / "results.json").read_text())
     assert RESULT_KEYS <= set(doc)

@@ -171,11 +171,14 @@ def provide_gng(
     Sec. 4.3); the cache key includes both.
     """
     from soda.learn.explore import ExploreConfig, explore
+    from soda.learn.features import check_fits_laser
     from soda.learn.gng import GNGParams, HomeostaticGNG
+    from soda.sim.laser import LaserParams
     from soda.sim.mapio import load_map
 
     if gng_path is not None:
         gng = HomeostaticGNG.load(gng_path)
+        check_fits_laser(gng.dim, LaserParams().n_beams)  # the experiments' robot
         base = Path(gng_path)
         base = base.with_suffix("") if base.suffix in (".npz", ".json") else base
         npz = base.with_name(base.name + ".npz")

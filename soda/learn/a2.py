@@ -716,10 +716,11 @@ class A2Agent:
                 f"{folder}: its options are over {level}, this agent's over "
                 f"{self.params.option_level}"
             )
-        if doc.get("a1_actions", False) != self.params.a1_actions:
+        saved = bool(doc.get("a1_actions", False))
+        if saved != self.params.a1_actions:
             raise ValueError(
-                f"{folder}: its A2 actions {'include' if doc.get('a1_actions') else 'leave out'}"
-                " the A1 actions where options can start, this agent's do not"
+                f"{folder}: saved with a1_actions={saved}, this agent has a1_actions="
+                f"{self.params.a1_actions} (the A1 actions beside the options)"
             )
         self.nav.restore(folder / "a1")
         self.learner = SarsaLambda.load(folder / "a2_navigation")

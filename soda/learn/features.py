@@ -470,6 +470,16 @@ class FeatureMap:
         return _winners(self.weights, self.ids, self._input(Y, True))
 
 
+def check_fits_laser(dim: int, n_beams: int) -> None:
+    """A clear error where a feature map's prototypes (``dim`` components) cannot be
+    compared with the laser's scans (``n_beams`` ranges): a network saved for another robot."""
+    if dim != n_beams:
+        raise ValueError(
+            f"the GNG's prototypes have {dim} components but the laser gives {n_beams} "
+            "ranges: a network trained on another robot's scans"
+        )
+
+
 def feature_map(gng: HomeostaticGNG | FeatureMap) -> FeatureMap:
     """``FeatureMap.from_gng(gng)``, or ``gng`` itself if already a snapshot."""
     return gng if isinstance(gng, FeatureMap) else FeatureMap.from_gng(gng)

@@ -88,7 +88,7 @@ from numba import types
 from numba.typed import Dict as NumbaDict
 
 from soda.learn.action_stats import ActionStats
-from soda.learn.features import FeatureMap
+from soda.learn.features import FeatureMap, check_fits_laser
 from soda.learn.gng import HomeostaticGNG
 from soda.learn.high_level import (
     HC_LEARNED,
@@ -597,6 +597,7 @@ class NavigationAgent:
         )
         seeds = agent_seeds(self.seed)
         self.world = BatchWorld(grid, 1, seeds["world"])
+        check_fits_laser(fm.dim, self.world.laser.n_beams)
         self._vel = self.world.motor.velocities(A0)[:, None, :]  # (4, 1, 2) v m/s, w rad/s
         self.learner = SarsaLambda(len(A0), self.params.sarsa_params(), seed=seeds["navigation"])
         self._actions: HighLevelActions | None = None
