@@ -385,3 +385,11 @@ def test_funnel_command_tiny(tmp_path):
     none = doc["climbers"]["none"]
     assert none["hc_moved_m"] == 0.0 and none["f_gain"] == 0.0  # TF alone: no climb
     assert doc["climbers"]["sampling"]["mean_steps"] > none["mean_steps"]
+
+
+def test_counts_most_frequent_first_ties_in_order_of_first_occurrence():
+    from soda.experiments.e5_common import counts
+
+    got = counts(["b", "a", "b", 3, "a", "c", 3, 3])
+    assert list(got.items()) == [("3", 3), ("b", 2), ("a", 2), ("c", 1)]
+    assert counts([]) == {}

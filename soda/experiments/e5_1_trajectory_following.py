@@ -47,6 +47,7 @@ from soda.experiments.e5_common import (
     STAT_DEFINITIONS,
     ProgressFn,
     condition_seed,
+    counts,
     mean_sd_sem,
     moving_average,
     pairwise_spread,
@@ -337,8 +338,8 @@ def analyse(
                 "steps": steps.tolist(),
                 "end_points": ends.tolist(),
                 "last_path": src["last_path"],
-                "start_features": _counts(feats),
-                "causes": _counts(causes),
+                "start_features": counts(feats),
+                "causes": counts(causes),
             }
         curves = {}
         final_main = np.array(ln["steps"][-n_eval:])
@@ -358,7 +359,7 @@ def analyse(
                 "reach_episode": reach_episode(ma, float(final.mean())),
                 "p_value_vs_top" + str(main_n): p_vs_main,
                 "options": r["options"],
-                "start_features": _counts(r["feature"]),
+                "start_features": counts(r["feature"]),
             }
         entry["top_n"] = curves
         per_start[name] = entry
@@ -410,13 +411,6 @@ def must_show(summary: list[dict[str, Any]]) -> dict[str, Any]:
         "learned mean_endpoint_spread_m < open_loop's (reported per start; holds_tighter "
         "asks it from every start)",
     }
-
-
-def _counts(values: list[Any]) -> dict[str, int]:
-    out: dict[str, int] = {}
-    for v in values:
-        out[str(v)] = out.get(str(v), 0) + 1
-    return dict(sorted(out.items(), key=lambda kv: -kv[1]))
 
 
 def _config_dict(config: TFExperimentConfig) -> dict[str, Any]:

@@ -63,6 +63,7 @@ from soda.experiments.e5_common import (
     STAT_DEFINITIONS,
     ProgressFn,
     condition_seed,
+    counts,
     mean_sd_sem,
     moving_average,
     provide_gng,
@@ -560,7 +561,7 @@ def analyse(
                 "mean_steps_to_max": float(s["steps_to_max"].mean()),
                 "timeout_rate": float(np.mean(np.array(r["cause"])[sl] == "timeout")),
                 "start_winner_rate": float(np.mean(r["start_winner_ok"])),
-                "causes": _counts(
+                "causes": counts(
                     r["cause"][-n_eval:] if name.startswith("learned") else r["cause"]
                 ),
                 "wall_s": r["wall_s"],
@@ -622,13 +623,6 @@ def must_show(summary: list[dict[str, Any]], learned: str = "learned_top4") -> d
         "same on the means over the features; cheaper_on_most_features: step_ratio > 1 on more "
         "than half of the features",
     }
-
-
-def _counts(values: list[Any]) -> dict[str, int]:
-    out: dict[str, int] = {}
-    for v in values:
-        out[str(v)] = out.get(str(v), 0) + 1
-    return dict(sorted(out.items(), key=lambda kv: -kv[1]))
 
 
 def _config_dict(config: HCExperimentConfig) -> dict[str, Any]:

@@ -30,7 +30,8 @@ import hashlib
 import json
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections import Counter
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -119,6 +120,12 @@ def moving_average(x: Sequence[float] | np.ndarray, w: int) -> np.ndarray:
     idx = np.arange(1, a.size + 1)
     lo = np.maximum(0, idx - w)
     return (c[idx] - c[lo]) / (idx - lo)
+
+
+def counts(values: Iterable[Any]) -> dict[str, int]:
+    """How often each value occurs, keyed by its ``str``, most frequent first (ties in order
+    of first occurrence): the termination causes and start features of E5's rows."""
+    return dict(Counter(str(v) for v in values).most_common())
 
 
 def rounded(x: Any, digits: int = 6) -> Any:

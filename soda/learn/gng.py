@@ -57,10 +57,7 @@ so the two agree bit for bit by construction.
 
 from __future__ import annotations
 
-import json
-import zipfile
-import zlib
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -68,6 +65,7 @@ import numpy as np
 from numba import njit
 
 import soda
+from soda.learn.saved import read_pair, write_pair
 
 FORMAT_NAME = "soda-gng"
 FORMAT_VERSION = 1
@@ -841,12 +839,9 @@ class HomeostaticGNG:
         ``path`` is ``NAME``, ``NAME.npz`` or ``NAME.json``. ``provenance`` (JSON-serialisable:
         e.g. map, exploration seed, wall time) is stored as given. Returns the npz path.
         """
-        base = _base_path(path)
-        npz_path, json_path = _with_ext(base, ".npz"), _with_ext(base, ".json")
         meta = {
             "format": FORMAT_NAME,
             "format_version": FORMAT_VERSION,
-            "arrays": npz_path.name,
             "code_version": soda.__version__,
             "params": asdict(self.params),
             "dim": self.dim,
@@ -861,13 +856,9 @@ class HomeostaticGNG:
             "mean_edge_length": _json_float(self.mean_edge_length),
             "provenance": dict(provenance or {}),
         }
-        text = json.dumps(meta, indent=2)  # fails before any file is written
         arrays = self.state()
         arrays["format_version"] = np.int64(FORMAT_VERSION)
-        with open(npz_path, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
-        json_path.write_text(text + "\n")
-        return npz_path
+        return write_pair(path, meta, arrays, indent=2)
 
     @classmethod
     def load(cls, path: str | Path) -> HomeostaticGNG:
@@ -877,60 +868,22 @@ class HomeostaticGNG:
         another format or version, bad parameters, a corrupted npz, missing arrays, shapes or
         values that do not fit together.
         """
-        base = _base_path(path)
-        npz_path, json_path = _with_ext(base, ".npz"), _with_ext(base, ".json")
-        for p_ in (json_path, npz_path):
-            if not p_.is_file():
-                raise GNGFormatError(f"{p_}: file not found (a saved GNG is NAME.json + NAME.npz)")
-        try:
-            meta = json.loads(json_path.read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise GNGFormatError(f"{json_path}: not readable JSON ({exc})") from None
-        if not isinstance(meta, dict):
-            raise GNGFormatError(f"{json_path}: expected a JSON object, got {type(meta).__name__}")
-        if meta.get("format") != FORMAT_NAME:
-            raise GNGFormatError(
-                f"{json_path}: format is {meta.get('format')!r}, expected {FORMAT_NAME!r}"
-            )
-        if meta.get("format_version") != FORMAT_VERSION:
-            raise GNGFormatError(
-                f"{json_path}: format_version {meta.get('format_version')!r} is not supported "
-                f"(this code reads version {FORMAT_VERSION})"
-            )
-        for key in ("params", "dim", "seed", "steps", "n_units"):
-            if key not in meta:
-                raise GNGFormatError(f"{json_path}: missing key {key!r}")
-        raw = meta["params"]
-        known = {f.name for f in fields(GNGParams)}
-        if not isinstance(raw, dict) or set(raw) - known:
-            extra = sorted(set(raw) - known) if isinstance(raw, dict) else raw
-            raise GNGFormatError(f"{json_path}: params has unknown entries {extra!r}")
-        try:
-            params = GNGParams(**raw)
-        except (TypeError, ValueError) as exc:
-            raise GNGFormatError(f"{json_path}: bad params: {exc}") from None
+        json_path, npz_path, meta, params, arr = read_pair(
+            path,
+            what="a saved GNG",
+            error=GNGFormatError,
+            format_name=FORMAT_NAME,
+            version=FORMAT_VERSION,
+            keys=("dim", "seed", "steps", "n_units"),
+            params_type=GNGParams,
+            arrays=tuple(
+                "weights errors ids slots edges edge_ages steps next_id units_added "
+                "units_deleted last_growth_step".split()
+            ),
+        )
         dim = meta["dim"]
         if not isinstance(dim, int) or isinstance(dim, bool) or dim < 1:
             raise GNGFormatError(f"{json_path}: dim must be a positive integer, got {dim!r}")
-
-        required = (
-            "weights errors ids slots edges edge_ages steps next_id units_added "
-            "units_deleted last_growth_step format_version"
-        ).split()
-        try:
-            with np.load(npz_path, allow_pickle=False) as z:
-                missing = [k for k in required if k not in z.files]
-                if missing:
-                    raise GNGFormatError(f"{npz_path}: missing arrays {missing}")
-                arr = {k: z[k] for k in required}
-        except GNGFormatError:
-            raise
-        except (zipfile.BadZipFile, zlib.error, ValueError, OSError, EOFError, KeyError) as exc:
-            raise GNGFormatError(
-                f"{npz_path}: not a readable npz archive (corrupted or truncated?): {exc}"
-            ) from None
-        if int(np.asarray(arr.pop("format_version")).reshape(-1)[0]) != FORMAT_VERSION:
-            raise GNGFormatError(f"{npz_path}: array format_version differs from the JSON's")
         w = arr["weights"]
         if w.ndim != 2 or w.shape[1] != dim:
             raise GNGFormatError(
@@ -951,15 +904,6 @@ class HomeostaticGNG:
             )
         gng.init = str(meta.get("init", "loaded"))
         return gng
-
-
-def _base_path(path: str | Path) -> Path:
-    p = Path(path)
-    return p.with_suffix("") if p.suffix in (".npz", ".json") else p
-
-
-def _with_ext(base: Path, ext: str) -> Path:
-    return base.with_name(base.name + ext)
 
 
 def _json_float(x: float) -> float | None:

@@ -63,10 +63,7 @@ Implementation (plumbing, skippable):
 
 from __future__ import annotations
 
-import json
 import math
-import zipfile
-import zlib
 from collections.abc import Hashable, Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -76,6 +73,7 @@ import numpy as np
 from numba import njit
 
 import soda
+from soda.learn.saved import read_pair, write_pair
 
 FORMAT_NAME = "soda-sarsa"
 FORMAT_VERSION = 1
@@ -472,12 +470,9 @@ class SarsaLambda:
         (nested) tuples of them; anything else raises ``ValueError`` before a file is
         written. Traces are episode-local and not saved. Returns the npz path.
         """
-        base = _base_path(path)
-        npz_path, json_path = _with_ext(base, ".npz"), _with_ext(base, ".json")
         meta = {
             "format": FORMAT_NAME,
             "format_version": FORMAT_VERSION,
-            "arrays": npz_path.name,
             "code_version": soda.__version__,
             "params": asdict(self.params),
             "n_actions": self.n_actions,
@@ -488,13 +483,8 @@ class SarsaLambda:
             "rng_state": self._rng.bit_generator.state,
             "provenance": dict(provenance or {}),
         }
-        text = json.dumps(meta)  # fails before any file is written
-        with open(npz_path, "wb") as fh:
-            np.savez_compressed(
-                fh, q=self._q[: self.n_states()], format_version=np.int64(FORMAT_VERSION)
-            )
-        json_path.write_text(text + "\n")
-        return npz_path
+        arrays = {"q": self._q[: self.n_states()], "format_version": np.int64(FORMAT_VERSION)}
+        return write_pair(path, meta, arrays)
 
     @classmethod
     def load(cls, path: str | Path) -> SarsaLambda:
@@ -504,37 +494,17 @@ class SarsaLambda:
         unreadable JSON, another format or version, bad parameters or states, a corrupted
         npz, or a table whose shape or values do not fit the metadata.
         """
-        base = _base_path(path)
-        npz_path, json_path = _with_ext(base, ".npz"), _with_ext(base, ".json")
         bad = SarsaFormatError
-        for p_ in (json_path, npz_path):
-            if not p_.is_file():
-                raise bad(f"{p_}: file not found (a saved Sarsa table is NAME.json + NAME.npz)")
-        try:
-            meta = json.loads(json_path.read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise bad(f"{json_path}: not readable JSON ({exc})") from None
-        if not isinstance(meta, dict):
-            raise bad(f"{json_path}: expected a JSON object, got {type(meta).__name__}")
-        if meta.get("format") != FORMAT_NAME:
-            raise bad(f"{json_path}: format is {meta.get('format')!r}, expected {FORMAT_NAME!r}")
-        if meta.get("format_version") != FORMAT_VERSION:
-            raise bad(
-                f"{json_path}: format_version {meta.get('format_version')!r} is not supported "
-                f"(this code reads version {FORMAT_VERSION})"
-            )
-        for key in ("params", "n_actions", "seed", "steps", "n_states", "states", "rng_state"):
-            if key not in meta:
-                raise bad(f"{json_path}: missing key {key!r}")
-        raw = meta["params"]
-        known = {f.name for f in fields(SarsaParams)}
-        if not isinstance(raw, dict) or set(raw) - known:
-            extra = sorted(set(raw) - known) if isinstance(raw, dict) else raw
-            raise bad(f"{json_path}: params has unknown entries {extra!r}")
-        try:
-            params = SarsaParams(**raw)
-        except (TypeError, ValueError) as exc:
-            raise bad(f"{json_path}: bad params: {exc}") from None
+        json_path, npz_path, meta, params, arrays = read_pair(
+            path,
+            what="a saved Sarsa table",
+            error=bad,
+            format_name=FORMAT_NAME,
+            version=FORMAT_VERSION,
+            keys=("n_actions", "seed", "steps", "n_states", "states", "rng_state"),
+            params_type=SarsaParams,
+            arrays=("q",),
+        )
         for key in ("n_actions", "seed", "steps", "n_states"):
             v = meta[key]
             if (
@@ -553,21 +523,7 @@ class SarsaLambda:
         if len(set(states)) != len(states):
             raise bad(f"{json_path}: states has duplicates")
 
-        try:
-            with np.load(npz_path, allow_pickle=False) as z:
-                missing = [k for k in ("q", "format_version") if k not in z.files]
-                if missing:
-                    raise bad(f"{npz_path}: missing arrays {missing}")
-                q = z["q"]
-                version = z["format_version"]
-        except SarsaFormatError:
-            raise
-        except (zipfile.BadZipFile, zlib.error, ValueError, OSError, EOFError, KeyError) as exc:
-            raise bad(
-                f"{npz_path}: not a readable npz archive (corrupted or truncated?): {exc}"
-            ) from None
-        if int(np.asarray(version).reshape(-1)[0]) != FORMAT_VERSION:
-            raise bad(f"{npz_path}: array format_version differs from the JSON's")
+        q = arrays["q"]
         shape = (meta["n_states"], meta["n_actions"])
         if q.shape != shape or q.dtype.kind not in "fi":
             raise bad(
@@ -609,12 +565,3 @@ def _decode_state(obj: Any) -> Hashable:
     if isinstance(obj, str) or (isinstance(obj, int) and not isinstance(obj, bool)):
         return obj
     raise ValueError(f"bad state entry {obj!r}: expected an int, a string or a list")
-
-
-def _base_path(path: str | Path) -> Path:
-    p = Path(path)
-    return p.with_suffix("") if p.suffix in (".npz", ".json") else p
-
-
-def _with_ext(base: Path, ext: str) -> Path:
-    return base.with_name(base.name + ext)
