@@ -265,6 +265,36 @@ def _check_start(world: BatchWorld, task: NavTask) -> None:
         raise ValueError(f"start pose {task.start} overlaps a wall or leaves the map")
 
 
+def _world_and_task(
+    map: str | Path | OccupancyGrid,
+    n_robots: int,
+    robot_ids: np.ndarray,
+    *,
+    robot: RobotParams | None,
+    laser: LaserParams | None,
+    motor_noise: bool,
+    laser_noise: bool,
+    **task: Any,
+) -> tuple[OccupancyGrid, BatchWorld, NavTask]:
+    """The map, a world of ``n_robots`` robots on it (``robot_ids`` their ids, checked by
+    ``BatchWorld``) and the navigation task (``resolve_task(**task)`` with the world's robot
+    radius), its start pose checked: what both shells build first."""
+    grid = _grid_of(map)
+    world = BatchWorld(
+        grid,
+        n_robots,
+        0,
+        robot=robot,
+        laser=laser,
+        motor_noise=motor_noise,
+        laser_noise=laser_noise,
+        robot_ids=robot_ids,
+    )
+    nav_task = resolve_task(grid, **task, robot_radius=world.robot.radius)
+    _check_start(world, nav_task)
+    return grid, world, nav_task
+
+
 def _motor_vectors(actions: np.ndarray, continuous: bool) -> np.ndarray:
     """(K,) A0 indices or (K, 2) motor vectors -> (K, 2) motor vectors."""
     if continuous:
@@ -517,28 +547,21 @@ class SodaNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | int]):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
-        self.grid = _grid_of(map)
-        self.world = BatchWorld(
-            self.grid,
+        self.grid, self.world, self.task = _world_and_task(
+            map,
             1,
-            0,
+            np.array([int(robot_id)]),
             robot=robot,
             laser=laser,
             motor_noise=motor_noise,
             laser_noise=laser_noise,
-            robot_ids=np.array([int(robot_id)]),
-        )
-        self.task = resolve_task(
-            self.grid,
             start=start,
             goal=goal,
             goal_radius=goal_radius,
             max_steps=max_steps,
             xy_bin=xy_bin,
             rewards=rewards,
-            robot_radius=self.world.robot.radius,
         )
-        _check_start(self.world, self.task)
         self.continuous_actions = bool(continuous_actions)
         self.action_space = nav_action_space(self.continuous_actions)
         self.observation_space = nav_observation_space(
@@ -692,29 +715,22 @@ class SodaNavVectorEnv(VectorEnv):
             max_steps = max_episode_steps  # gymnasium.make_vec passes the spec's time-out
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
-        self.grid = _grid_of(map)
         ids = np.arange(self.num_envs) if robot_ids is None else np.asarray(robot_ids)
-        self.world = BatchWorld(
-            self.grid,
+        self.grid, self.world, self.task = _world_and_task(
+            map,
             self.num_envs,
-            0,
+            ids,
             robot=robot,
             laser=laser,
             motor_noise=motor_noise,
             laser_noise=laser_noise,
-            robot_ids=ids,
-        )
-        self.task = resolve_task(
-            self.grid,
             start=start,
             goal=goal,
             goal_radius=goal_radius,
             max_steps=max_steps,
             xy_bin=xy_bin,
             rewards=rewards,
-            robot_radius=self.world.robot.radius,
         )
-        _check_start(self.world, self.task)
         self.continuous_actions = bool(continuous_actions)
         self.single_action_space = nav_action_space(self.continuous_actions)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
