@@ -73,7 +73,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Generator, Iterator, Sequence
+from collections.abc import Generator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -92,13 +92,13 @@ from soda.learn.options import (
     KIND_HC_MODEL,
     KIND_HC_SAMPLING,
     MotorCommands,
+    OptionCollection,
     OptionResult,
     OptionSteps,
     Percept,
     as_percept,
     check_single_robot,
     drive,
-    learner_seed,
     run_to_end,
 )
 from soda.learn.sarsa import SarsaLambda, SarsaParams
@@ -368,7 +368,7 @@ class HillClimbing:
         )
 
 
-class HCOptions:
+class HCOptions(OptionCollection[int, HillClimbing]):
     """The collection ``{HC_i}``, created lazily on first use.
 
     Args:
@@ -385,20 +385,14 @@ class HCOptions:
         seed: int = 0,
         a0: np.ndarray = A0,
     ) -> None:
-        self.percept = as_percept(features)
-        self.params = params if params is not None else HCParams()
-        self.seed = int(seed)
-        self.a0 = np.asarray(a0, dtype=np.float64)
-        self._options: dict[int, HillClimbing] = {}
+        super().__init__(features, params if params is not None else HCParams(), seed, a0)
+
+    def _make(self, key: int, seed: int) -> HillClimbing:
+        return HillClimbing(key, self.percept, self.params, seed, self.a0)
 
     def option(self, i: int) -> HillClimbing:
         """HC_i, created on first use."""
-        opt = self._options.get(int(i))
-        if opt is None:
-            seed = learner_seed(self.seed, int(i))
-            opt = HillClimbing(int(i), self.percept, self.params, seed, self.a0)
-            self._options[int(i)] = opt
-        return opt
+        return self._get(int(i))
 
     def run(self, world: BatchWorld, **kwargs: bool) -> OptionResult:
         """Run HC_i with i the current winner; ``kwargs`` as ``HillClimbing.run``."""
@@ -408,18 +402,6 @@ class HCOptions:
         """The stepper of HC_i with i the winner of the world's scan when called."""
         i = self.percept.winner(world.ranges[0])
         return self.option(i).steps(world, **kwargs)
-
-    def __len__(self) -> int:
-        return len(self._options)
-
-    def __iter__(self) -> Iterator[int]:
-        return iter(self._options)
-
-    def __contains__(self, key: object) -> bool:
-        return key in self._options
-
-    def items(self) -> Iterator[tuple[int, HillClimbing]]:
-        return iter(self._options.items())
 
 
 # --------------------------------------------------------------------------------------------

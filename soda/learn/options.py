@@ -40,9 +40,9 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable, Generator
+from collections.abc import Callable, Generator, Hashable, Iterator
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 from numba import njit
@@ -355,3 +355,57 @@ def check_single_robot(world: BatchWorld) -> None:
 def learner_seed(seed: int, *keys: int) -> int:
     """A learner's seed from the collection's seed and its key, e.g. (seed, i, j) for TF_ij."""
     return int(np.random.SeedSequence([int(seed), *map(int, keys)]).generate_state(1)[0])
+
+
+KeyT = TypeVar("KeyT", bound=Hashable)
+OptionT = TypeVar("OptionT")
+
+
+class OptionCollection(Generic[KeyT, OptionT]):
+    """A family of options over one frozen feature set (``TFOptions``: TF_ij keyed by
+    ``(i, j)``; ``HCOptions``: HC_i keyed by ``i``), each option created the first time it is
+    asked for (``_make``, with the learner seed ``learner_seed(seed, *key)``), and iterated
+    in that order.
+
+    Args:
+        features: the frozen features, shared by every option.
+        params: the options' parameters, shared by every option.
+        seed: the collection's seed.
+        a0: the primitive actions.
+    """
+
+    def __init__(
+        self,
+        features: Percept | FeatureMap | HomeostaticGNG,
+        params: Any,
+        seed: int,
+        a0: np.ndarray,
+    ) -> None:
+        self.percept = as_percept(features)
+        self.params = params
+        self.seed = int(seed)
+        self.a0 = np.asarray(a0, dtype=np.float64)
+        self._options: dict[KeyT, OptionT] = {}
+
+    def _make(self, key: KeyT, seed: int) -> OptionT:
+        """The option of ``key``, new, with learner seed ``seed``."""
+        raise NotImplementedError
+
+    def _get(self, key: KeyT) -> OptionT:
+        opt = self._options.get(key)
+        if opt is None:
+            keys = key if isinstance(key, tuple) else (key,)
+            opt = self._options[key] = self._make(key, learner_seed(self.seed, *keys))
+        return opt
+
+    def __len__(self) -> int:
+        return len(self._options)
+
+    def __iter__(self) -> Iterator[KeyT]:
+        return iter(self._options)
+
+    def __contains__(self, key: object) -> bool:
+        return key in self._options
+
+    def items(self) -> Iterator[tuple[KeyT, OptionT]]:
+        return iter(self._options.items())

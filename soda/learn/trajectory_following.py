@@ -40,7 +40,6 @@ one ``update``; see ``OptionResult`` for what it reports.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,13 +54,13 @@ from soda.learn.options import (
     KIND_TF,
     KIND_TF_MACRO,
     MotorCommands,
+    OptionCollection,
     OptionResult,
     OptionSteps,
     Percept,
     as_percept,
     check_single_robot,
     drive,
-    learner_seed,
     run_to_end,
 )
 from soda.learn.sarsa import SarsaLambda, SarsaParams
@@ -306,7 +305,7 @@ class TrajectoryFollowing:
         )
 
 
-class TFOptions:
+class TFOptions(OptionCollection[tuple[int, int], TrajectoryFollowing]):
     """The collection ``{TF_ij}``, created lazily the first time a pair (i, j) is run.
 
     Args:
@@ -323,22 +322,14 @@ class TFOptions:
         seed: int = 0,
         a0: np.ndarray = A0,
     ) -> None:
-        self.percept = as_percept(features)
-        self.params = params if params is not None else TFParams()
-        self.seed = int(seed)
-        self.a0 = np.asarray(a0, dtype=np.float64)
-        self._options: dict[tuple[int, int], TrajectoryFollowing] = {}
+        super().__init__(features, params if params is not None else TFParams(), seed, a0)
+
+    def _make(self, key: tuple[int, int], seed: int) -> TrajectoryFollowing:
+        return TrajectoryFollowing(key[0], key[1], self.percept, self.params, seed, self.a0)
 
     def option(self, i: int, j: int) -> TrajectoryFollowing:
         """TF_ij, created on first use."""
-        key = (int(i), int(j))
-        opt = self._options.get(key)
-        if opt is None:
-            opt = TrajectoryFollowing(
-                key[0], key[1], self.percept, self.params, learner_seed(self.seed, *key), self.a0
-            )
-            self._options[key] = opt
-        return opt
+        return self._get((int(i), int(j)))
 
     def run(self, world: BatchWorld, i: int, **kwargs: bool) -> OptionResult:
         """Run TF_ij with j the current winner (always initiable); ``kwargs`` as
@@ -349,18 +340,6 @@ class TFOptions:
         """The stepper of TF_ij with j the winner of the world's scan when called."""
         j = self.percept.winner(world.ranges[0])
         return self.option(i, j).steps(world, **kwargs)
-
-    def __len__(self) -> int:
-        return len(self._options)
-
-    def __iter__(self) -> Iterator[tuple[int, int]]:
-        return iter(self._options)
-
-    def __contains__(self, key: object) -> bool:
-        return key in self._options
-
-    def items(self) -> Iterator[tuple[tuple[int, int], TrajectoryFollowing]]:
-        return iter(self._options.items())
 
 
 def open_loop_tf_steps(
