@@ -90,6 +90,28 @@ class LabRun:
     def snapshot(self) -> dict[str, Any]:
         raise NotImplementedError
 
+    def scene_snapshot(self, world: Any = None, **fields: Any) -> dict[str, Any]:
+        """The scene snapshot every kind sends (the one place its keys are listed): the run,
+        its counters, the robot of ``world`` (a ``BatchWorld``; None: no robot), and
+        ``fields`` over the defaults of the rest (nothing learned to show)."""
+        return {
+            "run_id": self.run_id,
+            "kind": self.kind,
+            "map": self.grid.name,
+            "steps": self.steps,
+            "episodes": self.episodes,
+            "pose": None if world is None else [float(v) for v in world.poses[0]],
+            "ranges": [] if world is None else world.ranges[0].tolist(),
+            "stall": False if world is None else bool(world.stall[0]),
+            "winner": None,
+            "top_n": [],
+            "gng": None,
+            "curves": None,
+            "option": None,
+            "dstates": [],
+            **fields,
+        }
+
     def checkpoint(self, folder: Path) -> None:
         raise NotImplementedError
 

@@ -170,22 +170,7 @@ class ExperimentRun(LabRun):
         }
 
     def snapshot(self) -> dict[str, Any]:
-        return {
-            "run_id": self.run_id,
-            "kind": self.kind,
-            "map": self.grid.name,
-            "steps": self.steps,
-            "episodes": self.episodes,
-            "pose": None,
-            "ranges": [],
-            "stall": False,
-            "winner": None,
-            "top_n": [],
-            "gng": None,
-            "curves": None,
-            "option": None,
-            "dstates": [],
-        }
+        return self.scene_snapshot()  # no robot: the experiment's agents run in its pool
 
     def checkpoint(self, folder: Path) -> None:
         write_state_json(folder, self, {"restarts": self.restarts, "phase": self._progress.phase})

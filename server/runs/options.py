@@ -275,28 +275,21 @@ class _GNGPhaseRun(LabRun):
         if recs and recs[-1] is not self._records[-1]:
             recs.append(self._records[-1])
         cur = self._current
-        return {
-            "run_id": self.run_id,
-            "kind": self.kind,
-            "map": self.grid.name,
-            "steps": self.steps,
-            "episodes": self.episodes,
-            "pose": [float(v) for v in w.poses[0]],
-            "ranges": w.ranges[0].tolist(),
-            "stall": bool(w.stall[0]),
-            "winner": int(ids[0]),
-            "top_n": [int(u) for u in ids],
-            "gng": {"units": self.gng.n_units, "edges": self.gng.n_edges, "error": None},
-            "curves": {
+        return self.scene_snapshot(
+            w,
+            winner=int(ids[0]),
+            top_n=[int(u) for u in ids],
+            gng={"units": self.gng.n_units, "edges": self.gng.n_edges, "error": None},
+            curves={
                 "x": [r["episode"] for r in recs],
                 "episode_length": [r["steps"] for r in recs],
                 "reward": [r[reward_key] for r in recs],
             }
             if recs
             else None,
-            "option": None if cur is None else {"kind": cur["kind"], "poses": list(cur["poses"])},
-            "dstates": list(self._dstates[-DSTATE_POINTS:]),
-        }
+            option=None if cur is None else {"kind": cur["kind"], "poses": list(cur["poses"])},
+            dstates=list(self._dstates[-DSTATE_POINTS:]),
+        )
 
     def checkpoint_step(self) -> int:
         # Learning-phase checkpoints hold the state at the last finished episode (``_memo``).

@@ -121,25 +121,6 @@ class _RandomWalk(LabRun):
                 {"step": self.steps, "episode": self.episodes, "key": key, "value": value}
             )
 
-    def _base_snapshot(self) -> dict[str, Any]:
-        w = self.world
-        return {
-            "run_id": self.run_id,
-            "kind": self.kind,
-            "map": self.grid.name,
-            "steps": self.steps,
-            "episodes": self.episodes,
-            "pose": [float(v) for v in w.poses[0]],
-            "ranges": w.ranges[0].tolist(),
-            "stall": bool(w.stall[0]),
-            "winner": None,
-            "top_n": [],
-            "gng": None,
-            "curves": None,
-            "option": None,
-            "dstates": [],
-        }
-
     def _world_state(self) -> dict[str, np.ndarray]:
         w = self.world
         return {
@@ -220,7 +201,7 @@ class WalkRun(_RandomWalk):
         return {**super().progress(), "stalls": self.stalls}
 
     def snapshot(self) -> dict[str, Any]:
-        return self._base_snapshot()
+        return self.scene_snapshot(self.world)
 
     def checkpoint(self, folder: Path) -> None:
         np.savez(folder / "state.npz", **self._world_state())
@@ -323,7 +304,7 @@ class ExploreRun(_RandomWalk):
         }
 
     def snapshot(self) -> dict[str, Any]:
-        snap = self._base_snapshot()
+        snap = self.scene_snapshot(self.world)
         g = self.gng
         if g is not None:
             W = g.weights_of_alive

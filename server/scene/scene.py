@@ -37,7 +37,8 @@ only what changed. ``set_map`` and ``set_prototypes`` compute their arrays in th
 thread and hand them to the same writer. GUI callbacks only enqueue a command; a small
 dispatcher thread passes it to ``on_control(run_id, command, value)``.
 
-The snapshot contract (pushed by the run manager)::
+The snapshot contract (pushed by the run manager; every kind builds it with
+``runs.base.LabRun.scene_snapshot``)::
 
     {"run_id": str, "kind": str, "map": str, "steps": int, "episodes": int,
      "pose": [x, y, theta_rad], "ranges": [180 floats], "stall": bool,
