@@ -180,16 +180,15 @@ def provide_gng(
     from soda.learn.explore import ExploreConfig, explore
     from soda.learn.features import check_fits_laser
     from soda.learn.gng import GNGParams, HomeostaticGNG
+    from soda.learn.saved import pair_paths
     from soda.sim.laser import LaserParams
     from soda.sim.mapio import load_map
 
     if gng_path is not None:
         gng = HomeostaticGNG.load(gng_path)
         check_fits_laser(gng.dim, LaserParams().n_beams)  # the experiments' robot
-        base = Path(gng_path)
-        base = base.with_suffix("") if base.suffix in (".npz", ".json") else base
-        npz = base.with_name(base.name + ".npz")
-        meta = json.loads(base.with_name(base.name + ".json").read_text())
+        json_path, npz = pair_paths(gng_path)
+        meta = json.loads(json_path.read_text())
         prov = {
             "source": "given",
             "path": str(npz.resolve()),
