@@ -30,6 +30,7 @@ from numba.typed import List
 
 from soda.learn.nav_kernels import _a0_first, _a0_step
 from soda.learn.navigation import CONDITION_A0, Episode, NavigationAgent
+from soda.sim.borrowed import borrowed
 
 ROUND_STEPS = 32
 """Primitive steps each agent takes per lockstep round: enough to keep one agent's table
@@ -56,7 +57,7 @@ def _a0_lockstep(agents, results):
         for k in range(k_agents):
             if not active[k]:
                 continue
-            ag = agents[k]
+            ag = borrowed(agents[k])
             for _ in range(ROUND_STEPS):
                 t[k] += 1
                 code[k], action[k], r, stalled, done, success = _a0_step(

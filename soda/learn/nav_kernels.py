@@ -39,6 +39,13 @@ called every primitive step. Inlined, those copies go. With the simulator's own 
 (docs/benchmarks.md, "Inlined calls"), an A0 step at 30 units went 7.2-7.4 -> 5.9-6.0 us
 and a TF step at 91 units 8.3-8.4 -> 7.2-7.6 us. Inlining the percept (``observe``) or the
 state code bought nothing measurable and is not done.
+
+Inlining moves the counting, it does not remove it: an inlined call copies its array
+arguments, and those copies are counted too. What removes it is ``sim.borrowed``: the
+Python-facing entries (``_a0_episode_parts``, ``_options_episode_parts``, and
+``batch._a0_lockstep`` per round) hand the kernels uncounted views of all their arrays, so
+the counts, atomic operations that were 18 % of a TF agent's time at 91 units, become calls
+that return at once (docs/benchmarks.md, "Uncounted array views").
 """
 
 from __future__ import annotations
@@ -56,6 +63,7 @@ from soda.learn.hill_climbing import HCOptions
 from soda.learn.options import learner_seed, observe
 from soda.learn.sarsa import SarsaParams, backup
 from soda.learn.trajectory_following import TFOptions, tf_actions
+from soda.sim.borrowed import borrowed
 from soda.sim.motor import MotorBasis
 from soda.sim.world import step_batch
 
@@ -598,7 +606,7 @@ def _join_store(s0, index, gens):
 def _a0_episode_parts(ag0, rng, trans):
     world, vel, task, nav0, rec_poses, rec_winners, rec_actions = ag0
     nav = _join_nav(nav0, rng, trans)
-    return _a0_episode((world, vel, task, nav, rec_poses, rec_winners, rec_actions))
+    return _a0_episode(borrowed((world, vel, task, nav, rec_poses, rec_winners, rec_actions)))
 
 
 def a0_episode(ag: tuple) -> tuple:
@@ -609,10 +617,10 @@ def a0_episode(ag: tuple) -> tuple:
 
 @njit(cache=True)
 def _options_episode_parts(nav0, rng, trans, tf0, tfd, tfg, hc0, hcd, hcg, rest):
-    nav = _join_nav(nav0, rng, trans)
-    tf = (_join_store(tf0[0], tfd, tfg), *tf0[1:])
-    hc = (_join_store(hc0[0], hcd, hcg), *hc0[1:])
-    wd, task, per, use_hc, window, wv, trail, log, stats = rest
+    nav = borrowed(_join_nav(nav0, rng, trans))
+    tf = borrowed((_join_store(tf0[0], tfd, tfg), *tf0[1:]))
+    hc = borrowed((_join_store(hc0[0], hcd, hcg), *hc0[1:]))
+    wd, task, per, use_hc, window, wv, trail, log, stats = borrowed(rest)
     return _options_episode(nav, wd, task, per, tf, hc, use_hc, window, wv, trail, log, stats)
 
 

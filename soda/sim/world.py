@@ -23,6 +23,7 @@ import numpy as np
 from numba import njit, types
 from numba.experimental import structref
 
+from soda.sim.borrowed import borrowed
 from soda.sim.geometry import WallGeometry, default_scan_kernel, wall_geometry
 from soda.sim.grid import OccupancyGrid
 from soda.sim.laser import LaserParams, add_range_noise, cast_scan
@@ -411,6 +412,10 @@ def rollout_batch(
     feature learning in chunks); pass a (0, 0, 0) array to keep only the last scan.
     """
     keep = record.shape[0] == velocities.shape[0]
+    # Uncounted views for the loop (``borrowed``; 2-3 % faster here, docs/benchmarks.md).
+    poses, steps, robot_ids, velocities, laser, cells, geo, ranges_out, stall_out = borrowed(
+        (poses, steps, robot_ids, velocities, laser, cells, geo, ranges_out, stall_out)
+    )
     for t in range(velocities.shape[0]):
         step_batch(
             poses,
