@@ -66,6 +66,7 @@ from numba import njit
 
 import soda
 from soda.learn.saved import read_pair, write_pair
+from soda.sim.borrowed import borrowed
 
 FORMAT_NAME = "soda-gng"
 FORMAT_VERSION = 1
@@ -264,6 +265,8 @@ def _train_kernel(
     normalize: bool,
 ) -> tuple[int, int]:
     """Apply steps (iii)-(x) for every row of ``Y``; returns (status, rows consumed)."""
+    # Uncounted views: each W[i] of the loops below would otherwise count a reference.
+    Y, W, E, alive, ages, ids, counters = borrowed((Y, W, E, alive, ages, ids, counters))
     n_rows, dim = Y.shape
     cap = W.shape[0]
     hwm = counters[_HWM]  # slots [hwm, cap) are free; slot hwm - 1 is alive
@@ -393,6 +396,7 @@ def _train_kernel(
 @njit(cache=True)
 def _nearest_kernel(Y: np.ndarray, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """For each row of Y (N, dim): (index of nearest row of W, its squared distance)."""
+    Y, W = borrowed((Y, W))  # uncounted views, as in ``_train_kernel``
     n = Y.shape[0]
     idx = np.empty(n, np.int64)
     d2 = np.empty(n, np.float64)
