@@ -20,6 +20,7 @@ import bisect
 import collections
 import os
 import re
+import shutil
 import struct
 import subprocess
 import sys
@@ -171,6 +172,9 @@ def main() -> None:
     print(f"\nreference counting by caller ({total} samples):")
     for caller, n in counts.most_common(8):
         print(f"{n:6d}  {caller}")
+    # The temporary cache (compiled kernels, perf.data) and the symbol map go with the run.
+    shutil.rmtree(os.environ["NUMBA_CACHE_DIR"], ignore_errors=True)
+    os.remove(f"/tmp/perf-{os.getpid()}.map")
 
 
 if __name__ == "__main__":
