@@ -9,8 +9,11 @@ file ``perf report`` reads for code it cannot name) from every compiled function
 episode kernels, then runs ``perf record`` on itself while the agents of ``soda bench agent
 --units N --agents K`` run their episodes. It prints each function's share of the samples,
 and who called numba's reference counting (``NRT_incref``/``NRT_decref``, leaf functions:
-the caller is the return address on the sampled stack). Needs ``perf`` (Debian's
-``linux-perf``); not part of the tests.
+the caller is the return address on the sampled stack). ``--annotate NAME`` also prints
+the machine code of the compiled function NAME (a printed name, e.g.
+``soda.learn.features.top_n_near``) with each instruction's samples, its hottest stretches
+first (read from the process's memory and disassembled by ``objdump``). Needs ``perf``
+(Debian's ``linux-perf``); not part of the tests.
 """
 
 from __future__ import annotations
@@ -97,12 +100,65 @@ def _callers(data_path: str, syms: list[tuple[int, int, str]]) -> collections.Co
     return out
 
 
+def _annotate(data_path: str, syms: list[tuple[int, int, str]], name: str) -> None:
+    """Print function ``name``'s instructions with their samples: the 12 hottest windows of
+    24 instructions, hottest first (from the live code bytes, disassembled by objdump)."""
+    import ctypes
+
+    found = [s for s in syms if s[2] == name]
+    if not found:
+        print(f"\nno compiled function named {name}")
+        return
+    addr, size, _ = max(found, key=lambda s: s[1])
+    size = min(size, 65536)
+    code = os.path.join(os.environ["NUMBA_CACHE_DIR"], "code.bin")
+    with open(code, "wb") as fh:
+        fh.write(ctypes.string_at(addr, size))
+    asm = subprocess.run(
+        ["objdump", "-D", "-b", "binary", "-mi386:x86-64", f"--adjust-vma={addr:#x}", code],
+        capture_output=True,
+        text=True,
+    ).stdout
+    lines = []
+    for line in asm.splitlines():
+        m = re.match(r"\s*([0-9a-f]+):\s+(?:[0-9a-f]{2} )+\s*(.*)", line)
+        if m:
+            lines.append((int(m.group(1), 16), m.group(2).strip()))
+    ips = subprocess.run(
+        ["perf", "script", "-i", data_path, "-F", "ip", "--hide-call-graph"],
+        capture_output=True,
+        text=True,
+    ).stdout.split()
+    hits: collections.Counter = collections.Counter()
+    for ip in ips:
+        v = int(ip, 16) if re.fullmatch("[0-9a-f]+", ip) else -1
+        if addr <= v < addr + size:
+            hits[v] += 1
+    total = sum(hits.values())
+    print(f"\n{name}: {total} samples at {addr:#x}")
+    counts = [hits.get(a, 0) for a, _ in lines]
+    window = 24
+    sums = [sum(counts[i : i + window]) for i in range(len(lines))]
+    shown: set[int] = set()
+    for _ in range(12):
+        i = max(
+            (k for k in range(len(lines)) if k not in shown), key=lambda k: sums[k], default=None
+        )
+        if i is None or sums[i] == 0:
+            break
+        print(f"--- {sums[i]} samples ({100 * sums[i] / max(total, 1):.1f} %)")
+        for k in range(i, min(i + window, len(lines))):
+            print(f"{counts[k]:6d}  {lines[k][0] - addr:6x}  {lines[k][1]}")
+        shown.update(range(max(0, i - window + 1), i + window))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--kind", default="TF", choices=("TF", "A1", "A0"))
     ap.add_argument("--units", type=int, default=91)
     ap.add_argument("--agents", type=int, default=16)
     ap.add_argument("--seconds", type=float, default=4.0)
+    ap.add_argument("--annotate", metavar="NAME", help="a compiled function to annotate")
     args = ap.parse_args()
 
     from soda.experiments.nav_commands import _benchmark_features
@@ -172,6 +228,8 @@ def main() -> None:
     print(f"\nreference counting by caller ({total} samples):")
     for caller, n in counts.most_common(8):
         print(f"{n:6d}  {caller}")
+    if args.annotate:
+        _annotate(data, syms, args.annotate)
     # The temporary cache (compiled kernels, perf.data) and the symbol map go with the run.
     shutil.rmtree(os.environ["NUMBA_CACHE_DIR"], ignore_errors=True)
     os.remove(f"/tmp/perf-{os.getpid()}.map")

@@ -1,5 +1,6 @@
 """The winner and Top-n searches at thesis GNG sizes: a full scan, the triangle inequality
-alone, and the triangle inequality with the segment bound (``features.segment_sums``).
+alone, the triangle inequality with the segment bound (``features.segment_sums``), and
+(Top-n) those with the drift bounds carried from scan to scan (``features.top_n_near``).
 
     .venv/bin/python benchmarks/winner_speed.py [--units 30,66,91] [--scans 20000] [--n 3]
 
@@ -9,7 +10,8 @@ scan's answer, as the agents' do). Checks that all three give the same winners a
 prints us per search, best of three, side by side in one process. "Triangle only" is the
 same kernel given no segments (a bound of 0, which never rules a unit out). Top-n is timed
 twice: its search seeded with the last scan's winner alone, and with its whole Top-n (as
-``options.observe`` seeds it).
+``options.observe`` seeds it). Without drift bounds each search is told there is no
+previous scan (its bounds are dropped, a fill of one value per unit).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import numpy as np
 from numba import njit
 
 from soda.experiments.nav_commands import _benchmark_features
-from soda.learn.features import top_n_indices, top_n_near, winner_index, winner_near
+from soda.learn.features import drift, top_n_indices, top_n_near, winner_index, winner_near
 from soda.sim.mapio import load_map
 from soda.sim.motor import A0
 from soda.sim.poses import default_start
@@ -37,17 +39,24 @@ def _walk_near(W, ids, D, seg, sy, Y, out):
 
 
 @njit(cache=True)
-def _walk_top_near(W, ids, D, order, seg, sy, Y, out, seeded):
+def _walk_top_near(W, ids, D, order, seg, sy, Y, out, seeded, drifting):
     """Top-n of each scan in turn from the last scan's winner, or (``seeded``) from its
-    whole Top-n, as ``options.observe`` does."""
+    whole Top-n, as ``options.observe`` does; with drift bounds from the last scan
+    (``drifting``) or none."""
     dist = np.empty(out.shape[1])
+    bounds = (np.full(W.shape[0], -np.inf), np.zeros(1))
     out[0, 0] = 0
     for t in range(Y.shape[0]):
         n_seed = 1
+        moved = np.inf
         if t > 0:
             out[t] = out[t - 1]
             n_seed = out.shape[1] if seeded else 1
-        top_n_near(W, ids, D, order, seg, Y[t], out.shape[1], n_seed, out[t], sy, dist)
+            if drifting:
+                moved = drift(Y[t], Y[t - 1])
+        top_n_near(
+            W, ids, D, order, seg, Y[t], out.shape[1], n_seed, out[t], sy, dist, bounds, moved
+        )
 
 
 @njit(cache=True)
@@ -80,8 +89,11 @@ def main() -> None:
     rng = np.random.default_rng(1)
     u = world.motor.velocities(A0)[rng.integers(0, 4, (args.scans, 1))]
     Y = world.rollout(u, record=True)[:, 0].astype(np.float64)
-    print("| units | search | full scan us | triangle only us | with segments us | x triangle |")
-    print("|---|---|---|---|---|---|")
+    print(
+        "| units | search | full scan us | triangle only us | with segments us | x triangle "
+        "| with drift bounds us |"
+    )
+    print("|---|---|---|---|---|---|---|")
     for units in (int(v) for v in args.units.split(",")):
         fm = _benchmark_features(grid, units, 0)
         W, ids, D, order = fm.weights, fm.ids, fm.unit_distances, fm.unit_order
@@ -100,10 +112,18 @@ def main() -> None:
                     if n == 1:
                         run = (_walk_near, W, ids, D, seg, sy, Y, got)
                     else:
-                        run = (_walk_top_near, W, ids, D, order, seg, sy, Y, got, seeded)
+                        run = (_walk_top_near, W, ids, D, order, seg, sy, Y, got, seeded, False)
                     run[0](*run[1:])
                     assert np.array_equal(got, want), f"{name} pruning disagrees with the full scan"
                     t[name] = _best_of_three(*run)
+                drifting = "-"
+                if n > 1:
+                    seg, sy = kinds["segments"]
+                    got = np.zeros((len(Y), m), np.int64)
+                    run = (_walk_top_near, W, ids, D, order, seg, sy, Y, got, seeded, True)
+                    run[0](*run[1:])
+                    assert np.array_equal(got, want), "drift bounds disagree with the full scan"
+                    drifting = f"{_best_of_three(*run) * 1e6 / len(Y):.2f}"
                 us = 1e6 / len(Y)
                 label = (
                     "winner"
@@ -112,7 +132,7 @@ def main() -> None:
                 )
                 print(
                     f"| {units} | {label} | {t['plain'] * us:.2f} | {t['triangle'] * us:.2f} | "
-                    f"{t['segments'] * us:.2f} | {t['triangle'] / t['segments']:.2f} |"
+                    f"{t['segments'] * us:.2f} | {t['triangle'] / t['segments']:.2f} | {drifting} |"
                 )
 
 

@@ -8,12 +8,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from soda.learn.features import (
+    DRIFT_CAP,
     SEGMENT,
     FeatureMap,
     _segment_bound,
     _segment_limit,
     _sqdists,
     activations,
+    drift,
     feature_map,
     perceptual_neighbourhood,
     segment_sums,
@@ -38,6 +40,11 @@ def triangle() -> HomeostaticGNG:
         edges=np.array([[3, 7], [5, 7]]),
         edge_ages=np.array([0, 0]),
     )
+
+
+def no_bounds(fm: FeatureMap) -> tuple[tuple[np.ndarray, np.ndarray], float]:
+    """``top_n_near``'s drift bounds and move for a search with no previous scan."""
+    return (np.full(fm.n_units, -np.inf), np.zeros(1)), np.inf
 
 
 def trained_gng(seed: int = 0) -> tuple[HomeostaticGNG, np.ndarray]:
@@ -226,9 +233,106 @@ def test_pruned_top_n_is_the_full_scan_from_any_seeds(seed, n_units, dim, n):
             out[:] = -1
             out[: len(seeds)] = seeds
             D, order = fm.unit_distances, fm.unit_order
-            top_n_near(fm.weights, fm.ids, D, order, seg, y, n, len(seeds), out, sy, dist)
+            top_n_near(
+                fm.weights, fm.ids, D, order, seg, y, n, len(seeds), out, sy, dist, *no_bounds(fm)
+            )
             assert dist[: len(want)].tolist() == [sqdist(fm.weights[i], y) for i in want]
             assert out.tolist() == want
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    n_units=st.integers(1, 80),
+    dim=st.sampled_from([1, 4, 15, 180]),
+    n=st.integers(1, 5),
+    offset=st.sampled_from([0.0, 1e6]),
+)
+def test_drift_bounds_keep_top_n_exact_along_a_walk(seed, n_units, dim, n, offset):
+    """``top_n_near`` with drift bounds carried from scan to scan, seeded with the last
+    answer as ``observe`` seeds it, is ``top_n_indices`` at every step of a walk of small
+    moves, jumps onto prototypes or tie lattice points, and restarts with no previous scan
+    (``drift`` of a NaN scan): ties, duplicates and components about 1e6 included. The
+    total drift never passes ``DRIFT_CAP`` (the bounds are dropped first). ``Percept``,
+    which keeps its own bounds, gives the same Top-n."""
+    from soda.learn.options import Percept
+
+    rng = np.random.default_rng(seed)
+    W = offset + rng.integers(0, 4, (n_units, dim)).astype(np.float64) * 0.5
+    W[: n_units // 3] += rng.random((n_units // 3, dim)) * 8.0
+    ids = rng.permutation(10 * n_units)[:n_units].astype(np.int64)
+    fm = FeatureMap(W, ids, 1.0)
+    percept = Percept(fm)
+    D, order, seg = fm.unit_distances, fm.unit_order, fm.unit_segments
+    sy, dist = np.empty(fm.n_segments), np.empty(n_units)
+    (base, total), _ = no_bounds(fm)
+    out = np.zeros(min(n, n_units), np.int64)
+    y_prev = np.full(dim, np.nan)
+    y = W[rng.integers(n_units)].copy()
+    seeds = 1
+    for step in range(80):
+        kind = rng.integers(10)
+        if kind == 0:
+            y = W[rng.integers(n_units)].copy()
+        elif kind == 1:
+            y = offset + rng.integers(0, 4, dim).astype(np.float64) * 0.5
+        elif kind == 2:
+            y_prev = np.full(dim, np.nan)  # no previous scan: the bounds are dropped
+        else:
+            y = y + rng.normal(0.0, 10.0 ** rng.uniform(-6, 0), dim)
+        want = top_n_indices(fm.weights, fm.ids, y, n).tolist()
+        moved = drift(y, y_prev)
+        top_n_near(
+            fm.weights, fm.ids, D, order, seg, y, n, seeds, out, sy, dist, (base, total), moved
+        )
+        assert out.tolist() == want, step
+        assert dist[: len(want)].tolist() == [sqdist(fm.weights[i], y) for i in want]
+        assert 0.0 <= total[0] <= DRIFT_CAP
+        assert percept(y, n, 0)[0] == tuple(fm.ids[want].tolist())
+        y_prev, seeds = y.copy(), len(out)
+
+
+def test_drift_bounds_skip_a_unit_that_a_move_too_small_would_hide():
+    """The bounds are used: a unit seen at distance 10 is skipped when the caller claims
+    the scan did not move (a lie: it moved by 9), and found when it says how far it moved.
+    Units at 0 and 10 in one dimension; the first scan at 0, the second at 9."""
+    fm = FeatureMap(np.array([[0.0], [10.0]]), np.array([0, 1]), 1.0)
+    D, order, seg = fm.unit_distances, fm.unit_order, fm.unit_segments
+    for moved, want in ((0.0, 0), (drift(np.array([9.0]), np.array([0.0])), 1)):
+        (base, total), first = no_bounds(fm)
+        out, sy, dist = np.array([1]), np.empty(fm.n_segments), np.empty(2)
+        top_n_near(
+            fm.weights,
+            fm.ids,
+            D,
+            order,
+            seg,
+            np.array([0.0]),
+            1,
+            1,
+            out,
+            sy,
+            dist,
+            (base, total),
+            first,
+        )
+        assert out.tolist() == [0] and base[1] == pytest.approx(10.0)  # unit 1 was measured
+        top_n_near(
+            fm.weights,
+            fm.ids,
+            D,
+            order,
+            seg,
+            np.array([9.0]),
+            1,
+            1,
+            out,
+            sy,
+            dist,
+            (base, total),
+            moved,
+        )
+        assert out.tolist() == [want]
 
 
 def test_segment_sums_by_hand():
@@ -298,7 +402,9 @@ def test_pruned_search_is_exact_on_large_near_equal_components(seed, n_units, di
             assert winner_near(fm.weights, fm.ids, fm.unit_distances, seg, y, guess, sy) == want[0]
             D, order = fm.unit_distances, fm.unit_order
             out[0] = guess
-            top_n_near(fm.weights, fm.ids, D, order, seg, y, n, 1, out, sy, np.empty(n))
+            top_n_near(
+                fm.weights, fm.ids, D, order, seg, y, n, 1, out, sy, np.empty(n), *no_bounds(fm)
+            )
             assert out.tolist() == want
 
 
@@ -315,5 +421,7 @@ def test_an_exact_tie_at_the_segment_bound_still_goes_to_the_smaller_id():
         assert winner_near(fm.weights, fm.ids, fm.unit_distances, seg, y, guess, sy) == 1
         D, order = fm.unit_distances, fm.unit_order
         out[:] = [guess, 1 - guess]  # seeded with row 0 alone, then with rows 1 and 0
-        top_n_near(fm.weights, fm.ids, D, order, seg, y, 2, 1 + guess, out, sy, np.empty(2))
+        top_n_near(
+            fm.weights, fm.ids, D, order, seg, y, 2, 1 + guess, out, sy, np.empty(2), *no_bounds(fm)
+        )
         assert out.tolist() == [1, 0]

@@ -244,6 +244,38 @@ def winner_near(
     return bi
 
 
+DRIFT_CAP = 1e3
+"""Largest total drift ``top_n_near``'s bounds run up before they are dropped (reset):
+below it, each addition's rounding (at most ``DRIFT_CAP`` x 2^-53 = 1.1e-13) is inside
+the 1e-12 that ``drift`` adds to every step, and so is that of ``base - total``."""
+
+
+@njit(cache=True)
+def drift(y: np.ndarray, y_prev: np.ndarray) -> float:
+    """An upper bound on ``||y - y_prev||`` for ``top_n_near``'s ``moved`` (the computed
+    distance, raised by ``PRUNE_MARGIN`` and 1e-12); ``inf`` if ``y_prev`` is not finite
+    (no previous scan: the bounds are dropped)."""
+    d = sqdist(y, y_prev)
+    if not math.isfinite(d):
+        return math.inf
+    return math.sqrt(d) * (1.0 + PRUNE_MARGIN) + 1e-12
+
+
+@njit(cache=True, inline="always")
+def _lower(d2: float) -> float:
+    """A lower bound on a distance whose computed square (or segment bound, or partial
+    sum) is ``d2``, rounding included (``PRUNE_MARGIN`` and 1e-12 below ``sqrt(d2)``)."""
+    return math.sqrt(d2) * (1.0 - PRUNE_MARGIN) - 1e-12
+
+
+@njit(cache=True, inline="always")
+def _lower_segment(bound: float, magnitude: float, n_seg: int) -> float:
+    """A lower bound on a unit's distance from its computed segment bound ``L``: ``sqrt(L)``
+    less its rounding (``_segment_limit``'s ``sqrt(n_seg) e``), then as ``_lower``."""
+    e = 4.0 * SEGMENT**1.5 * _EPS * magnitude
+    return (math.sqrt(bound) - math.sqrt(n_seg) * e) * (1.0 - PRUNE_MARGIN) - 1e-12
+
+
 @njit(cache=True)
 def top_n_near(
     W: np.ndarray,
@@ -257,6 +289,8 @@ def top_n_near(
     out: np.ndarray,
     sy: np.ndarray,
     dist: np.ndarray,
+    bounds: tuple[np.ndarray, np.ndarray],
+    moved: float,
 ) -> None:
     """``top_n_indices(W, ids, y, n)``, exactly, into ``out`` (min(n, len(W)),), skipping
     units that cannot be among the n nearest.
@@ -280,50 +314,89 @@ def top_n_near(
     a unit whose segment bound is above ``d_n`` is skipped (``winner_near``; ``seg``,
     ``sy`` as there). ``dist`` (at least n,) receives the Top-n's squared distances, each
     ``sqdist``'s to the bit (a unit is kept only when its distance was not cut short).
+
+    **Drift bounds** (Elkan's and Hamerly's k-means bounds, carried from scan to scan).
+    ``bounds = (base, total)`` holds, for every unit, a lower bound ``l_i`` on its distance
+    to the scan of an earlier call, as ``base_i = l_i + T_s``, where ``total[0] = T`` sums
+    the scans' moves since the bounds were last dropped; ``moved`` (``drift``) bounds
+    ``||y - y'||`` from above, ``y'`` the scan of the last call with these bounds, or is
+    ``inf`` (unknown: every bound is dropped). Since ``||w_i - y|| >= l_i - sum of the moves
+    since``, a unit with ``base_i - T`` above ``sqrt(d_n)`` (with ``PRUNE_MARGIN``) is
+    strictly farther than the n-th best: skipped before its segment bound, one comparison.
+    Consecutive scans are close (a median move of 0.3 against ``d_n`` of about 18 on the
+    T-Maze), so most units stop there. Every distance, partial sum or segment bound this
+    call computes becomes its unit's new bound (``_lower``); the bounds are dropped when
+    ``T`` passes ``DRIFT_CAP``. Rounding: ``drift`` and ``_lower`` each give 1e-12 and
+    ``PRUNE_MARGIN`` away, far above the additions' own (``DRIFT_CAP``). The segment sums of
+    ``y`` are computed only once a unit passes the drift test.
     """
     S, w_top = seg
-    top = max(segment_sums(y, sy), w_top)
+    base, total = bounds
+    if not moved < DRIFT_CAP or total[0] + moved > DRIFT_CAP:
+        base[:] = -math.inf
+        total[0] = 0.0
+    else:
+        total[0] += moved
+    t_now = total[0]
     n_seg = sy.shape[0]
+    top = -1.0  # the segment sums of y: not yet computed
     m = W.shape[0]
     n = min(n, m)
     bd = dist
     bi = out
     guess = bi[0]
     bd[0] = sqdist(W[guess], y)
+    base[guess] = _lower(bd[0]) + t_now
     r_g = math.sqrt(bd[0])
     for k in range(1, n_seed):  # the other seeds, sorted in place (each distance in full)
         i = bi[k]
-        _insert_ranked(bd, bi, k, sqdist(W[i], y), i, ids)
+        di = sqdist(W[i], y)
+        base[i] = _lower(di) + t_now
+        _insert_ranked(bd, bi, k, di, i, ids)
     cnt = n_seed
     row = order[guess]
-    reach = limit = 0.0  # the two tests' thresholds, from d_n: set once n are known
+    reach = far = limit = 0.0  # the tests' thresholds, from d_n: set once n are known
     if cnt == n:
-        reach = (r_g + math.sqrt(bd[n - 1])) * (1.0 + PRUNE_MARGIN) + 1e-12
-        limit = _segment_limit(bd[n - 1], top, n_seg)
+        r_n = math.sqrt(bd[n - 1])
+        reach = (r_g + r_n) * (1.0 + PRUNE_MARGIN) + 1e-12
+        far = r_n * (1.0 + PRUNE_MARGIN) + 1e-12 + t_now
     for k in range(m):
         i = row[k]
+        if cnt == n:
+            if D[guess, i] > reach:
+                break  # order[g] is increasing: every later unit is ruled out too
+            if base[i] > far:
+                continue  # the drift bound: strictly farther than the n-th best
         kept = False
         for q in range(cnt):
             kept = kept or bi[q] == i
         if kept:
             continue
         if cnt == n:
-            if D[guess, i] > reach:
-                break  # order[g] is increasing: every later unit is ruled out too
-            if _segment_bound(S[i], sy) > limit:
+            if top < 0.0:
+                top = max(segment_sums(y, sy), w_top)
+                limit = _segment_limit(bd[n - 1], top, n_seg)
+            lb = _segment_bound(S[i], sy)
+            if lb > limit:
+                base[i] = max(base[i], _lower_segment(lb, top, n_seg) + t_now)
                 continue
             di = sqdist_below(W[i], y, bd[n - 1])
+            base[i] = _lower(di) + t_now
             if not _ranks_before(di, i, bd[n - 1], bi[n - 1], ids):
                 continue
             j = n - 1
         else:
             di = sqdist(W[i], y)
+            base[i] = _lower(di) + t_now
             j = cnt
             cnt += 1
         _insert_ranked(bd, bi, j, di, i, ids)
         if cnt == n:  # d_n is new (or known for the first time)
-            reach = (r_g + math.sqrt(bd[n - 1])) * (1.0 + PRUNE_MARGIN) + 1e-12
-            limit = _segment_limit(bd[n - 1], top, n_seg)
+            r_n = math.sqrt(bd[n - 1])
+            reach = (r_g + r_n) * (1.0 + PRUNE_MARGIN) + 1e-12
+            far = r_n * (1.0 + PRUNE_MARGIN) + 1e-12 + t_now
+            if top >= 0.0:
+                limit = _segment_limit(bd[n - 1], top, n_seg)
 
 
 @njit(cache=True)

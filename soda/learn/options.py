@@ -47,7 +47,7 @@ from typing import Any, Generic, TypeVar
 import numpy as np
 from numba import njit
 
-from soda.learn.features import FeatureMap, top_n_near
+from soda.learn.features import FeatureMap, drift, top_n_near
 from soda.learn.gng import HomeostaticGNG, sqdist
 from soda.sim.world import BatchWorld
 
@@ -205,7 +205,14 @@ def run_to_end(stepper: Callable[..., OptionSteps]) -> Callable[..., OptionResul
 def observe(
     W: np.ndarray,
     ids: np.ndarray,
-    near: tuple[np.ndarray, np.ndarray, tuple[np.ndarray, float], np.ndarray, np.ndarray],
+    near: tuple[
+        np.ndarray,
+        np.ndarray,
+        tuple[np.ndarray, float],
+        np.ndarray,
+        np.ndarray,
+        tuple[np.ndarray, np.ndarray],
+    ],
     y: np.ndarray,
     jrow: int,
     inv_sigma2: float,
@@ -218,10 +225,11 @@ def observe(
 
     ``top_ids[0]`` is the winner. Top-n is ``features.top_n_near``'s (exactly
     ``top_n_indices``'), seeded with the last scan's Top-n, with ``near = (D, order, seg,
-    sy, dist)`` its pruning data and buffers (``Percept.near``; ``dist`` holds the memo's
-    distances). The memo (``memo_y`` the last scan, ``memo_rows`` its Top-``memo[0]``
-    rows) answers a scan equal to the last one, component for component, without a
-    search (an option's start reads the scan its decision read). A search goes as deep as
+    sy, dist, bounds)`` its pruning data and buffers (``Percept.near``; ``dist`` holds the
+    memo's distances; ``bounds`` its drift bounds, which move from ``memo_y``, the scan of
+    the last search, to ``y``). The memo (``memo_y`` the last scan, ``memo_rows`` its
+    Top-``memo[0]`` rows) answers a scan equal to the last one, component for component,
+    without a search (an option's start reads the scan its decision read). A search goes as deep as
     the memo already is, so a winner asked for before a Top-3 of the same scan (a
     decision's state, then its option's start) costs one search, not two.
     """
@@ -234,9 +242,12 @@ def observe(
                 hit = False
                 break
     if not hit:
-        D, order, seg, sy, dist = near
+        D, order, seg, sy, dist, bounds = near
         m = max(n, depth)
-        top_n_near(W, ids, D, order, seg, y, m, max(depth, 1), memo_rows[:m], sy, dist)
+        moved = drift(y, memo_y)
+        top_n_near(
+            W, ids, D, order, seg, y, m, max(depth, 1), memo_rows[:m], sy, dist, bounds, moved
+        )
         memo[0] = m
         memo_y[:] = y
     for k in range(n):
@@ -279,9 +290,10 @@ class Percept:
             fm.unit_segments,
             np.empty(fm.n_segments),
             np.empty(fm.n_units),
+            (np.full(fm.n_units, -np.inf), np.zeros(1)),
         )
-        """``observe``'s ``near``: ``top_n_near``'s pruning data, its segment buffer and the
-        memo's distances."""
+        """``observe``'s ``near``: ``top_n_near``'s pruning data, its segment buffer, the
+        memo's distances and the drift bounds."""
         self._memo_y = np.full(fm.dim, np.nan)  # NaN equals nothing: the first scan misses
         self._memo_rows = np.zeros(fm.n_units, np.int64)
         self._memo = np.zeros(1, np.int64)  # the memo's depth; 0: none yet
