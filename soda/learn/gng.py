@@ -65,6 +65,7 @@ import numpy as np
 from numba import njit
 
 import soda
+from soda.learn.lanes import add_lanes
 from soda.learn.saved import read_pair, write_pair
 from soda.sim.borrowed import borrowed
 
@@ -156,31 +157,20 @@ class GNGParams:
 
 @njit(cache=True)
 def sqdist(w: np.ndarray, y: np.ndarray) -> float:
-    """``||w - y||^2`` with four independent accumulators (lets the CPU overlap the adds).
+    """``||w - y||^2`` with four independent accumulators (lets the CPU overlap the adds):
+    component ``k`` goes to accumulator ``k % 4``, the last ``dim % 4`` to the first, and
+    the result is ``(a0 + a1) + (a2 + a3)``; the four run as one SIMD vector
+    (``lanes.add_lanes``, the same arithmetic bit for bit).
 
     The one distance used everywhere (GNG search, winner, Top-n, activations), so a GNG's
     ``s1`` and ``features.winner`` agree to the last bit. Callable from other numba kernels.
     """
     dim = y.shape[0]
-    a0 = 0.0
-    a1 = 0.0
-    a2 = 0.0
-    a3 = 0.0
-    k = 0
-    while k + 4 <= dim:
-        d0 = w[k] - y[k]
-        d1 = w[k + 1] - y[k + 1]
-        d2 = w[k + 2] - y[k + 2]
-        d3 = w[k + 3] - y[k + 3]
-        a0 += d0 * d0
-        a1 += d1 * d1
-        a2 += d2 * d2
-        a3 += d3 * d3
-        k += 4
-    while k < dim:
+    top = dim - dim % 4
+    a0, a1, a2, a3 = add_lanes(w, y, 0, top, (0.0, 0.0, 0.0, 0.0))
+    for k in range(top, dim):
         d0 = w[k] - y[k]
         a0 += d0 * d0
-        k += 1
     return (a0 + a1) + (a2 + a3)
 
 
@@ -196,29 +186,19 @@ def sqdist_below(w: np.ndarray, y: np.ndarray, bound: float) -> float:
     for a distance that is above it (``features.winner_near`` drops such units).
     """
     dim = y.shape[0]
-    a0 = 0.0
-    a1 = 0.0
-    a2 = 0.0
-    a3 = 0.0
+    top = dim - dim % 4
+    acc = (0.0, 0.0, 0.0, 0.0)
     k = 0
-    while k + 4 <= dim:
-        d0 = w[k] - y[k]
-        d1 = w[k + 1] - y[k + 1]
-        d2 = w[k + 2] - y[k + 2]
-        d3 = w[k + 3] - y[k + 3]
-        a0 += d0 * d0
-        a1 += d1 * d1
-        a2 += d2 * d2
-        a3 += d3 * d3
-        k += 4
-        if k % 16 == 0:
-            partial = (a0 + a1) + (a2 + a3)
-            if partial > bound:
-                return partial
-    while k < dim:
+    while k + 16 <= top:
+        acc = add_lanes(w, y, k, k + 16, acc)
+        k += 16
+        partial = (acc[0] + acc[1]) + (acc[2] + acc[3])
+        if partial > bound:
+            return partial
+    a0, a1, a2, a3 = add_lanes(w, y, k, top, acc)
+    for k in range(top, dim):
         d0 = w[k] - y[k]
         a0 += d0 * d0
-        k += 1
     return (a0 + a1) + (a2 + a3)
 
 
