@@ -20,7 +20,12 @@ import argparse
 import time
 
 import numpy as np
+
+# isort: off
+import soda  # noqa: F401 (before numba: numba's cache then goes to soda's source-keyed folder)
 from numba import njit
+
+# isort: on
 
 from soda.experiments.nav_commands import _benchmark_features
 from soda.learn.features import drift, top_n_indices, top_n_near, winner_index, winner_near

@@ -31,7 +31,9 @@ guess (the previous step's winner); the compiled A0 episode uses it every primit
 ``top_n_near`` does the same for Top-n (the options' percept, ``options.Percept``),
 starting from the previous step's Top-n. Both
 also skip, before any distance, a unit whose *segment bound* (``segment_sums``) already
-exceeds the best distance so far.
+exceeds the best distance so far; ``top_n_near`` first skips, with one comparison, a unit
+whose *drift bound* (its last known distance less how far the scans have moved since,
+``drift``) does.
 """
 
 from __future__ import annotations
