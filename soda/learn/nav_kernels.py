@@ -364,10 +364,11 @@ def _tf_run(i, jrow, wd, vel_i, task, gamma_nav, wv, trail, per, store, prm):
     n_units = W.shape[0]
     n_a = q.shape[1]
     qf = q.reshape(-1)
-    ranges = wd[13]
+    y = wd[13][0]  # the scan, rewritten in place by every step; one view for the run
+    tn = top[:n]
     slot = i * n_units + jrow
     _use(used, n_used, runs, slot)
-    observe(W, ids, near, ranges[0], jrow, inv_s2, top[:n], memo_y, memo_rows, memo)
+    observe(W, ids, near, y, jrow, inv_s2, tn, memo_y, memo_rows, memo)
     if memo_rows[0] != jrow:
         return 2, 0
     row = _option_row(store, slot, memo_rows, n, n_units, q_init)
@@ -386,7 +387,7 @@ def _tf_run(i, jrow, wd, vel_i, task, gamma_nav, wv, trail, per, store, prm):
         st, cut = _watch_step(wd, vel_i[a], task, gamma_nav, wv, trail)
         if cut:
             return 1, t
-        f = observe(W, ids, near, ranges[0], jrow, inv_s2, top[:n], memo_y, memo_rows, memo)
+        f = observe(W, ids, near, y, jrow, inv_s2, tn, memo_y, memo_rows, memo)
         run_of_stalls = run_of_stalls + 1 if st else 0
         k = row * n_a + a
         if memo_rows[0] != jrow or (stall_limit > 0 and run_of_stalls >= stall_limit):
@@ -421,9 +422,11 @@ def _hc_run(wd, vel, task, gamma_nav, wv, trail, per, store, prm, window):
     qf = q.reshape(-1)
     ranges = wd[13]
     krow = _winner(per, ranges)
+    y = ranges[0]  # the scan, rewritten in place by every step; one view for the run
+    tn = top[:n]
     slot = krow
     _use(used, n_used, runs, slot)
-    f = observe(W, ids, near, ranges[0], krow, inv_s2, top[:n], memo_y, memo_rows, memo)
+    f = observe(W, ids, near, y, krow, inv_s2, tn, memo_y, memo_rows, memo)
     row = _option_row(store, slot, memo_rows, n, n_units, q_init)
     rng = gens[slot]
     hm[0] = 0  # start_episode
@@ -440,7 +443,7 @@ def _hc_run(wd, vel, task, gamma_nav, wv, trail, per, store, prm, window):
         st, cut = _watch_step(wd, vel[a], task, gamma_nav, wv, trail)
         if cut:
             return 1, t
-        f2 = observe(W, ids, near, ranges[0], krow, inv_s2, top[:n], memo_y, memo_rows, memo)
+        f2 = observe(W, ids, near, y, krow, inv_s2, tn, memo_y, memo_rows, memo)
         delta = f2 - f
         f = f2
         v = delta if signed else abs(delta)
@@ -449,12 +452,14 @@ def _hc_run(wd, vel, task, gamma_nav, wv, trail, per, store, prm, window):
             count += 1
         else:
             window[head] = v
-            head = (head + 1) % c_w
+            head = head + 1 if head + 1 < c_w else 0
         stop = False
         if (stall_ok or not st) and count >= c_w:  # hill_climbing.k_markov_stop
-            total = 0.0
-            for p in range(c_w):
-                total += window[(head + p) % c_w]
+            total = 0.0  # oldest to newest, as the deque sums: from head to the end, then 0..
+            for p in range(head, c_w):
+                total += window[p]
+            for p in range(head):
+                total += window[p]
             stop = total / c_w < c_stop
         k = row * n_a + a
         if stop or (end_on_exit and memo_rows[0] != krow):
