@@ -310,13 +310,17 @@ def _use(used, n_used, runs, slot):
 
 
 @njit(cache=True, inline="always")
-def _option_row(store, slot, rows, n, n_units, q_init):
+def _option_row(store, slot, rows, n, n_units, q_init, hint):
     """The Q row of option ``slot``'s Top-n state ``rows[:n]`` (feature rows), added with
-    ``q_init`` if new (``SarsaLambda._row``)."""
+    ``q_init`` if new (``SarsaLambda._row``). ``hint``: a row to try first (the last
+    step's; -1 for none): consecutive scans mostly share their Top-n, and a row is one
+    (slot, code) pair, so a match is the answer without the dict's two lookups."""
     q, row_slot, row_code, n_rows, index = store[:5]
     code = 0
     for k in range(n):
         code = code * n_units + rows[k]
+    if hint >= 0 and row_code[hint] == code and row_slot[hint] == slot:
+        return hint
     span = 1
     for _ in range(n):
         span *= n_units
@@ -371,7 +375,7 @@ def _tf_run(i, jrow, wd, vel_i, task, gamma_nav, wv, trail, per, store, prm):
     observe(W, ids, near, y, jrow, inv_s2, tn, memo_y, memo_rows, memo)
     if memo_rows[0] != jrow:
         return 2, 0
-    row = _option_row(store, slot, memo_rows, n, n_units, q_init)
+    row = _option_row(store, slot, memo_rows, n, n_units, q_init, -1)
     rng = gens[slot]
     hm[0] = 0  # start_episode
     hm[1] = 0
@@ -393,7 +397,7 @@ def _tf_run(i, jrow, wd, vel_i, task, gamma_nav, wv, trail, per, store, prm):
         if memo_rows[0] != jrow or (stall_limit > 0 and run_of_stalls >= stall_limit):
             backup(qf, k, 0.0, True, d, alpha, thr, replacing, tk, tu, hm, sc)  # eq. 3.6
             break
-        row2 = _option_row(store, slot, memo_rows, n, n_units, q_init)
+        row2 = _option_row(store, slot, memo_rows, n, n_units, q_init, row)
         if t == max_steps:  # truncation: bootstrap from the greedy action
             a2 = _select(q, row2, rng, 0.0)
             backup(qf, k, f + gamma * q[row2, a2], False, d, alpha, thr, replacing, tk, tu, hm, sc)
@@ -427,7 +431,7 @@ def _hc_run(wd, vel, task, gamma_nav, wv, trail, per, store, prm, window):
     slot = krow
     _use(used, n_used, runs, slot)
     f = observe(W, ids, near, y, krow, inv_s2, tn, memo_y, memo_rows, memo)
-    row = _option_row(store, slot, memo_rows, n, n_units, q_init)
+    row = _option_row(store, slot, memo_rows, n, n_units, q_init, -1)
     rng = gens[slot]
     hm[0] = 0  # start_episode
     hm[1] = 0
@@ -466,7 +470,7 @@ def _hc_run(wd, vel, task, gamma_nav, wv, trail, per, store, prm, window):
             backup(qf, k, f2, True, d, alpha, thr, replacing, tk, tu, hm, sc)  # eq. 3.15
             break
         r = c_r1 * delta - c_r2
-        row2 = _option_row(store, slot, memo_rows, n, n_units, q_init)
+        row2 = _option_row(store, slot, memo_rows, n, n_units, q_init, row)
         clocks[slot] += 1
         a2 = _select(q, row2, rng, 0.0)
         backup(qf, k, r + gamma * q[row2, a2], False, d, alpha, thr, replacing, tk, tu, hm, sc)
