@@ -230,10 +230,12 @@ def main() -> None:
         print(f"{n:6d}  {caller}")
     if args.annotate:
         _annotate(data, syms, args.annotate)
-    # The temporary cache (compiled kernels, perf.data) and the symbol map go with the run.
-    shutil.rmtree(os.environ["NUMBA_CACHE_DIR"], ignore_errors=True)
-    os.remove(f"/tmp/perf-{os.getpid()}.map")
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    finally:  # the temporary cache (kernels, perf.data) and the symbol map go with the run
+        shutil.rmtree(os.environ["NUMBA_CACHE_DIR"], ignore_errors=True)
+        if os.path.exists(f"/tmp/perf-{os.getpid()}.map"):
+            os.remove(f"/tmp/perf-{os.getpid()}.map")
