@@ -121,14 +121,14 @@ def main() -> None:
                     run[0](*run[1:])
                     assert np.array_equal(got, want), f"{name} pruning disagrees with the full scan"
                     t[name] = _best_of_three(*run)
-                drifting = "-"
+                drift_us = "-"
                 if n > 1:
                     seg, sy = kinds["segments"]
                     got = np.zeros((len(Y), m), np.int64)
                     run = (_walk_top_near, W, ids, D, order, seg, sy, Y, got, seeded, True)
                     run[0](*run[1:])
                     assert np.array_equal(got, want), "drift bounds disagree with the full scan"
-                    drifting = f"{_best_of_three(*run) * 1e6 / len(Y):.2f}"
+                    drift_us = f"{_best_of_three(*run) * 1e6 / len(Y):.2f}"
                 us = 1e6 / len(Y)
                 label = (
                     "winner"
@@ -137,7 +137,7 @@ def main() -> None:
                 )
                 print(
                     f"| {units} | {label} | {t['plain'] * us:.2f} | {t['triangle'] * us:.2f} | "
-                    f"{t['segments'] * us:.2f} | {t['triangle'] / t['segments']:.2f} | {drifting} |"
+                    f"{t['segments'] * us:.2f} | {t['triangle'] / t['segments']:.2f} | {drift_us} |"
                 )
 
 

@@ -265,8 +265,9 @@ def drift(y: np.ndarray, y_prev: np.ndarray) -> float:
 
 @njit(cache=True, inline="always")
 def _lower(d2: float) -> float:
-    """A lower bound on a distance whose computed square (or segment bound, or partial
-    sum) is ``d2``, rounding included (``PRUNE_MARGIN`` and 1e-12 below ``sqrt(d2)``)."""
+    """A lower bound on a distance whose computed square (or a partial sum of it,
+    ``sqdist_below``'s) is ``d2``, rounding included (``PRUNE_MARGIN`` and 1e-12 below
+    ``sqrt(d2)``); a segment bound's is ``_lower_segment``."""
     return math.sqrt(d2) * (1.0 - PRUNE_MARGIN) - 1e-12
 
 

@@ -7,7 +7,7 @@ for them is 4 subtractions, 4 multiplications and 4 additions per four component
 time. ``add_lanes`` does the same arithmetic as one 4-wide vector operation each: lane ``j``
 of the vector is accumulator ``j``, every lane's subtraction, product and sum are the same
 IEEE operations in the same order (no fused multiply-add, no reassociation), so the result
-is bit for bit the scalar one. At 180 components it is 2-3x faster (docs/benchmarks.md,
+is bit for bit the scalar one. At 180 components it is about 3x faster (docs/benchmarks.md,
 "Four lanes as one vector"). No library does this: numba has no vector type, and a NumPy call
 per distance costs more than the distance.
 """

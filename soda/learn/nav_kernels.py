@@ -325,7 +325,7 @@ def _option_row(store, slot, rows, n, n_units, q_init, hint):
     for _ in range(n):
         span *= n_units
     key = slot * span + code
-    if key in index:
+    if key in index:  # (``index.get`` is typed Optional, which cannot index the table)
         return index[key]
     r = n_rows[0]
     if r == q.shape[0]:

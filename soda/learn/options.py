@@ -229,9 +229,9 @@ def observe(
     memo's distances; ``bounds`` its drift bounds, which move from ``memo_y``, the scan of
     the last search, to ``y``). The memo (``memo_y`` the last scan, ``memo_rows`` its
     Top-``memo[0]`` rows) answers a scan equal to the last one, component for component,
-    without a search (an option's start reads the scan its decision read). A search goes as deep as
-    the memo already is, so a winner asked for before a Top-3 of the same scan (a
-    decision's state, then its option's start) costs one search, not two.
+    without a search (an option's start reads the scan its decision read). A search goes
+    as deep as the memo already is, so a winner asked for before a Top-3 of the same scan
+    (a decision's state, then its option's start) costs one search, not two.
     """
     n = top_ids.shape[0]
     depth = memo[0]

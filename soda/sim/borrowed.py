@@ -8,8 +8,9 @@ simulator's step, and the percept's and the learners' arrays to theirs, so those
 were 18 % of a TF agent's time (``perf``, 91 units, 16 agents; docs/benchmarks.md). An
 array view whose meminfo is null is one numba does not count: ``NRT_incref(NULL)`` returns
 at once. ``borrowed`` makes such views, once per kernel call (an episode, a rollout, a GNG
-training chunk), of arrays the caller keeps alive for as long as the views are used (the kernel's own arguments: Python holds
-them until the call returns). The values are the same arrays, so results do not change.
+training chunk), of arrays the caller keeps alive for as long as the views are used (the
+kernel's own arguments: Python holds them until the call returns). The values are the same
+arrays, so results do not change.
 
 No numba API makes an uncounted view (``numba.carray`` needs a raw pointer, which a kernel
 cannot take from an array), hence this intrinsic. Never return a borrowed array to Python
