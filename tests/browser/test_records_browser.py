@@ -110,7 +110,11 @@ def test_name_tag_filter_and_edit(browser: object, lab_url: str, runs: dict[str,
         page.wait_for_function(
             "() => [...document.querySelectorAll('#runs li .title')].some(t => t.textContent === 'my first walk')"
         )
-        walk = page.evaluate("() => window.sodaLab.state.selected")
+        # The run's id from its row: the list can show it before the start's reply selects it.
+        walk = page.evaluate(
+            "() => [...document.querySelectorAll('#runs li')]"
+            ".find(li => li.querySelector('.title').textContent === 'my first walk').dataset.id"
+        )
         row = _call(lab_url, "GET", f"/api/runs/{walk}").json()
         assert row["name"] == "my first walk" and row["tags"] == ["demo", "week 1"]
         # The list's filters: tag, kind, status.
