@@ -335,6 +335,29 @@ def test_drift_bounds_skip_a_unit_that_a_move_too_small_would_hide():
         assert out.tolist() == [want]
 
 
+@settings(max_examples=200, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    dim=st.sampled_from([1, 3, 15, 180]),
+    scale=st.sampled_from([1e-300, 1e-6, 1.0, 1e6, 1e150]),
+)
+def test_drift_bounds_the_exact_move(seed, dim, scale):
+    """``drift`` (a reassociated, vectorised sum) is above the exact distance (summed in
+    exact rational arithmetic) and within ``PRUNE_MARGIN`` and 1e-12 of it; a NaN
+    ``y_prev`` gives inf."""
+    from fractions import Fraction
+
+    from soda.learn.features import PRUNE_MARGIN
+
+    rng = np.random.default_rng(seed)
+    y = rng.normal(0.0, scale, dim)
+    y_prev = y + rng.normal(0.0, scale, dim) * 10.0 ** rng.uniform(-8, 0)
+    exact = float(sum((Fraction(a) - Fraction(b)) ** 2 for a, b in zip(y, y_prev))) ** 0.5
+    bound = drift(y, y_prev)
+    assert exact <= bound <= exact * (1.0 + 2 * PRUNE_MARGIN) + 2e-12
+    assert drift(y, np.full(dim, np.nan)) == np.inf
+
+
 def test_segment_sums_by_hand():
     """20 components: one full segment of 15 and one of 5, each sum over sqrt(its length)."""
     assert SEGMENT == 15
