@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from numba import njit, types
 from numba.core import cgutils
+from numba.core.errors import TypingError
 from numba.extending import intrinsic
 from numba.typed import Dict
 
-from soda.sim.borrowed import borrowed
+from soda.sim.borrowed import borrowed, flat
 
 
 @intrinsic
@@ -38,6 +40,23 @@ def _sum_and_write(t):
 def _look_up(t):
     d, y = borrowed(t)
     return d[3] + y[1]
+
+
+@njit
+def _flat_write(q, k, v):
+    f = flat(q)
+    f[k] = v
+    return f.shape[0], f.strides[0], _counted(f), f.sum()
+
+
+def test_flat_is_an_uncounted_view_of_every_element_in_order():
+    q = np.arange(12.0).reshape(3, 4)
+    n, stride, counted, total = _flat_write(q, 6, 100.0)
+    assert (n, stride, counted) == (12, 8, False)
+    assert total == sum(range(12)) - 6 + 100.0
+    assert q[1, 2] == 100.0  # row-major: element 6 is (1, 2), in the caller's array
+    with pytest.raises(TypingError):  # not C-contiguous: no flat view of it
+        _flat_write(q.T, 0, 0.0)
 
 
 def test_borrowed_views_are_uncounted():

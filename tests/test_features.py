@@ -342,8 +342,9 @@ def test_drift_bounds_skip_a_unit_that_a_move_too_small_would_hide():
     scale=st.sampled_from([1e-300, 1e-6, 1.0, 1e6, 1e150]),
 )
 def test_drift_bounds_the_exact_move(seed, dim, scale):
-    """``drift`` is above the exact distance (summed in exact rational arithmetic) and
-    within ``PRUNE_MARGIN`` and 1e-12 of it; a NaN ``y_prev`` gives inf."""
+    """``drift`` (a reassociated, vectorised sum) is above the exact distance (summed in
+    exact rational arithmetic) and within ``PRUNE_MARGIN`` and 1e-12 of it; a NaN
+    ``y_prev`` gives inf."""
     from fractions import Fraction
 
     from soda.learn.features import PRUNE_MARGIN

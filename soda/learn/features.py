@@ -252,12 +252,17 @@ below it, each addition's rounding (at most ``DRIFT_CAP`` x 2^-53 = 1.1e-13) is 
 the 1e-12 that ``drift`` adds to every step, and so is that of ``base - total``."""
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"reassoc", "contract", "nsz"})
 def drift(y: np.ndarray, y_prev: np.ndarray) -> float:
     """An upper bound on ``||y - y_prev||`` for ``top_n_near``'s ``moved`` (the computed
     distance, raised by ``PRUNE_MARGIN`` and 1e-12); ``inf`` if ``y_prev`` is not finite
-    (no previous scan: the bounds are dropped)."""
-    d = sqdist(y, y_prev)
+    (no previous scan: the bounds are dropped). Only a bound, so the sum is reassociated
+    (vectorised; 27 against 35 ns at 180 components for ``sqdist``'s four lanes): its
+    rounding, at most ``dim`` x 2^-53 relative, is far inside ``PRUNE_MARGIN``."""
+    d = 0.0
+    for b in range(y.shape[0]):
+        e = y[b] - y_prev[b]
+        d += e * e
     if not math.isfinite(d):
         return math.inf
     return math.sqrt(d) * (1.0 + PRUNE_MARGIN) + 1e-12

@@ -31,7 +31,7 @@ navigation table. The eligibility traces are one buffer per collection: every op
 starts by clearing its traces (``SarsaLambda.start_episode``), so only the running option's
 are ever live (they are not saved either).
 
-Why the per-step helpers (``_a0_step``, ``_watch_step``, ``_step_world``, ``_option_row``,
+Why the per-step helpers (``_a0_step``, ``_watch``, ``_step_world``, ``_option_row``,
 ``_select``, ``_epsilon``, ``_use``) are ``inline="always"``: numba passes a tuple argument
 to a compiled call member by member, every array as its several fields, and counts the
 references of the arrays it unpacks; an agent's tuples hold dozens of arrays, and these are
@@ -45,7 +45,10 @@ arguments, and those copies are counted too. What removes it is ``sim.borrowed``
 Python-facing entries (``_a0_episode_parts``, ``_options_episode_parts``, and
 ``batch._a0_lockstep`` per round) hand the kernels uncounted views of all their arrays, so
 the counts, atomic operations that were 18 % of a TF agent's time at 91 units, become calls
-that return at once (docs/benchmarks.md, "Uncounted array views").
+that return at once (docs/benchmarks.md, "Uncounted array views"). Those calls still cost:
+every array taken out of a tuple is counted where it is taken, so the option runs
+(``_tf_run``, ``_hc_run``) take the world's and the store's arrays out once per run, not
+once per step in their loops (TF: 10.0 -> 7.5 % of a profile's samples in ``_tf_run``).
 """
 
 from __future__ import annotations
@@ -63,7 +66,7 @@ from soda.learn.hill_climbing import HCOptions
 from soda.learn.options import learner_seed, observe
 from soda.learn.sarsa import SarsaParams, backup
 from soda.learn.trajectory_following import TFOptions, tf_actions
-from soda.sim.borrowed import borrowed
+from soda.sim.borrowed import borrowed, flat
 from soda.sim.motor import MotorBasis
 from soda.sim.world import step_batch
 
@@ -210,7 +213,7 @@ def _a0_step(ag, t, code, a):
     alpha, gamma, lam, eps0, eps_inf, half_life, thr = learn
     n_a = q.shape[1]
     n_codes = q.shape[0]
-    qf = q.reshape(-1)
+    qf = flat(q)
     _step_world(wd, vel[a])
     reached = math.hypot(poses[0, 0] - gx, poses[0, 1] - gy) <= radius
     st = stall[0]
@@ -272,11 +275,10 @@ WATCH_SIZE = 7
 
 
 @njit(cache=True, inline="always")
-def _watch_step(wd, vel, task, gamma, wv, trail):
-    """``GoalWatch.step``: one simulator step with commands ``vel`` (1, 2), its reward into
-    the action's sums, the trail. Returns (stalled, cut: goal reached or budget spent)."""
-    poses, stall = wd[0], wd[14]
-    _step_world(wd, vel)
+def _watch(poses, stall, task, gamma, wv, trail):
+    """``GoalWatch.step`` after a simulator step (``poses``, ``stall`` the world's): its
+    reward into the action's sums, the trail. Returns (stalled, cut: goal reached or budget
+    spent)."""
     gx, gy, radius, budget, r_goal, r_step, r_stall = task
     n = wv[_W_STEPS] + 1.0
     wv[_W_STEPS] = n
@@ -310,12 +312,12 @@ def _use(used, n_used, runs, slot):
 
 
 @njit(cache=True, inline="always")
-def _option_row(store, slot, rows, n, n_units, q_init, hint):
+def _option_row(q, row_slot, row_code, n_rows, index, slot, rows, n, n_units, q_init, hint):
     """The Q row of option ``slot``'s Top-n state ``rows[:n]`` (feature rows), added with
-    ``q_init`` if new (``SarsaLambda._row``). ``hint``: a row to try first (the last
-    step's; -1 for none): consecutive scans mostly share their Top-n, and a row is one
-    (slot, code) pair, so a match is the answer without the dict's two lookups."""
-    q, row_slot, row_code, n_rows, index = store[:5]
+    ``q_init`` if new (``SarsaLambda._row``); the first five arguments are the option
+    store's (``CompiledOptions.store``). ``hint``: a row to try first (the last step's; -1
+    for none): consecutive scans mostly share their Top-n, and a row is one (slot, code)
+    pair, so a match is the answer without the dict's two lookups."""
     code = 0
     for k in range(n):
         code = code * n_units + rows[k]
@@ -362,20 +364,22 @@ def _tf_run(i, jrow, wd, vel_i, task, gamma_nav, wv, trail, per, store, prm):
     by the goal watch after its last step (no backup for it), 2 not initiated (0 steps).
     """
     W, ids, near, inv_s2, top, memo_y, memo_rows, memo = per
-    q, _, _, _, _, clocks, runs, used, n_used, tk, tu, hm, sc, gens = store
+    q, row_slot, row_code, n_rows, index, clocks, runs, used, n_used, tk, tu, hm, sc, gens = store
     alpha, gamma, lam, eps0, eps_inf, half_life, thr, replacing, q_init = prm[:9]
     max_steps, stall_limit, n = prm[9:]
     n_units = W.shape[0]
     n_a = q.shape[1]
-    qf = q.reshape(-1)
-    y = wd[13][0]  # the scan, rewritten in place by every step; one view for the run
+    qf = flat(q)
+    poses, steps, robot_ids, seed, motor_noise, laser_noise, robot, laser = wd[:8]
+    cells, res, gx0, gy0, geo, ranges, stall = wd[8:]  # once: in the loop, counted per step
+    y = ranges[0]  # the scan, rewritten in place by every step; one view for the run
     tn = top[:n]
     slot = i * n_units + jrow
     _use(used, n_used, runs, slot)
     observe(W, ids, near, y, jrow, inv_s2, tn, memo_y, memo_rows, memo)
     if memo_rows[0] != jrow:
         return 2, 0
-    row = _option_row(store, slot, memo_rows, n, n_units, q_init, -1)
+    row = _option_row(q, row_slot, row_code, n_rows, index, slot, memo_rows, n, n_units, q_init, -1)
     rng = gens[slot]
     hm[0] = 0  # start_episode
     hm[1] = 0
@@ -388,7 +392,25 @@ def _tf_run(i, jrow, wd, vel_i, task, gamma_nav, wv, trail, per, store, prm):
     t = 0
     while t < max_steps:
         t += 1
-        st, cut = _watch_step(wd, vel_i[a], task, gamma_nav, wv, trail)
+        step_batch(
+            poses,
+            steps,
+            robot_ids,
+            seed,
+            vel_i[a],
+            motor_noise,
+            laser_noise,
+            robot,
+            laser,
+            cells,
+            res,
+            gx0,
+            gy0,
+            geo,
+            ranges,
+            stall,
+        )
+        st, cut = _watch(poses, stall, task, gamma_nav, wv, trail)
         if cut:
             return 1, t
         f = observe(W, ids, near, y, jrow, inv_s2, tn, memo_y, memo_rows, memo)
@@ -397,7 +419,9 @@ def _tf_run(i, jrow, wd, vel_i, task, gamma_nav, wv, trail, per, store, prm):
         if memo_rows[0] != jrow or (stall_limit > 0 and run_of_stalls >= stall_limit):
             backup(qf, k, 0.0, True, d, alpha, thr, replacing, tk, tu, hm, sc)  # eq. 3.6
             break
-        row2 = _option_row(store, slot, memo_rows, n, n_units, q_init, row)
+        row2 = _option_row(
+            q, row_slot, row_code, n_rows, index, slot, memo_rows, n, n_units, q_init, row
+        )
         if t == max_steps:  # truncation: bootstrap from the greedy action
             a2 = _select(q, row2, rng, 0.0)
             backup(qf, k, f + gamma * q[row2, a2], False, d, alpha, thr, replacing, tk, tu, hm, sc)
@@ -418,20 +442,21 @@ def _hc_run(wd, vel, task, gamma_nav, wv, trail, per, store, prm, window):
     ``window`` (c_w,) is the k-Markov test's buffer. Returns (status, steps) as ``_tf_run``.
     """
     W, ids, near, inv_s2, top, memo_y, memo_rows, memo = per
-    q, _, _, _, _, clocks, runs, used, n_used, tk, tu, hm, sc, gens = store
+    q, row_slot, row_code, n_rows, index, clocks, runs, used, n_used, tk, tu, hm, sc, gens = store
     alpha, gamma, lam, _, _, _, thr, replacing, q_init = prm[:9]
     max_steps, n, c_w, c_stop, c_r1, c_r2, signed, end_on_exit, stall_ok = prm[9:]
     n_units = W.shape[0]
     n_a = q.shape[1]
-    qf = q.reshape(-1)
-    ranges = wd[13]
+    qf = flat(q)
+    poses, steps, robot_ids, seed, motor_noise, laser_noise, robot, laser = wd[:8]
+    cells, res, gx0, gy0, geo, ranges, stall = wd[8:]  # once: in the loop, counted per step
     krow = _winner(per, ranges)
     y = ranges[0]  # the scan, rewritten in place by every step; one view for the run
     tn = top[:n]
     slot = krow
     _use(used, n_used, runs, slot)
     f = observe(W, ids, near, y, krow, inv_s2, tn, memo_y, memo_rows, memo)
-    row = _option_row(store, slot, memo_rows, n, n_units, q_init, -1)
+    row = _option_row(q, row_slot, row_code, n_rows, index, slot, memo_rows, n, n_units, q_init, -1)
     rng = gens[slot]
     hm[0] = 0  # start_episode
     hm[1] = 0
@@ -444,7 +469,25 @@ def _hc_run(wd, vel, task, gamma_nav, wv, trail, per, store, prm, window):
     t = 0
     while t < max_steps:
         t += 1
-        st, cut = _watch_step(wd, vel[a], task, gamma_nav, wv, trail)
+        step_batch(
+            poses,
+            steps,
+            robot_ids,
+            seed,
+            vel[a],
+            motor_noise,
+            laser_noise,
+            robot,
+            laser,
+            cells,
+            res,
+            gx0,
+            gy0,
+            geo,
+            ranges,
+            stall,
+        )
+        st, cut = _watch(poses, stall, task, gamma_nav, wv, trail)
         if cut:
             return 1, t
         f2 = observe(W, ids, near, y, krow, inv_s2, tn, memo_y, memo_rows, memo)
@@ -470,7 +513,9 @@ def _hc_run(wd, vel, task, gamma_nav, wv, trail, per, store, prm, window):
             backup(qf, k, f2, True, d, alpha, thr, replacing, tk, tu, hm, sc)  # eq. 3.15
             break
         r = c_r1 * delta - c_r2
-        row2 = _option_row(store, slot, memo_rows, n, n_units, q_init, row)
+        row2 = _option_row(
+            q, row_slot, row_code, n_rows, index, slot, memo_rows, n, n_units, q_init, row
+        )
         clocks[slot] += 1
         a2 = _select(q, row2, rng, 0.0)
         backup(qf, k, r + gamma * q[row2, a2], False, d, alpha, thr, replacing, tk, tu, hm, sc)
@@ -504,7 +549,7 @@ def _options_episode(nav, wd, task, per, tf, hc, use_hc, window, wv, trail, log,
     hc_store, hc_prm, hc_vel = hc
     n_a = qn.shape[1]
     n_codes = qn.shape[0]
-    qfn = qn.reshape(-1)
+    qfn = flat(qn)
     recording = trail.shape[0] > 0
     if recording:
         for c in range(3):

@@ -12,6 +12,10 @@ training chunk), of arrays the caller keeps alive for as long as the views are u
 kernel's own arguments: Python holds them until the call returns). The values are the same
 arrays, so results do not change.
 
+``flat(a)`` is the same for a C-contiguous array's flat view (``a.reshape(-1)``, which
+numba computes through a C helper on every call: 0.5 % of an A1 agent's time when the option
+runs took their Q tables' flat views so).
+
 No numba API makes an uncounted view (``numba.carray`` needs a raw pointer, which a kernel
 cannot take from an array), hence this intrinsic. Never return a borrowed array to Python
 or keep it beyond the call that made it: nothing keeps its memory alive.
@@ -22,6 +26,7 @@ from __future__ import annotations
 from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
+from numba.np.arrayobj import populate_array
 
 
 def _borrow(context, builder, ty, val):
@@ -52,3 +57,27 @@ def borrowed(typingctx, x):
         return _borrow(context, builder, sig.args[0], args[0])
 
     return x(x), codegen
+
+
+@intrinsic
+def flat(typingctx, a):
+    """The C-contiguous array ``a`` as an uncounted 1-D view of all its elements (``a.
+    reshape(-1)``, computed without a call); as ``borrowed``, for the call that made it."""
+    if not (isinstance(a, types.Array) and a.layout == "C"):
+        return None
+    out = a.copy(ndim=1, layout="C")
+
+    def codegen(context, builder, sig, args):
+        src = context.make_array(sig.args[0])(context, builder, value=args[0])
+        dst = context.make_array(sig.return_type)(context, builder)
+        populate_array(
+            dst,
+            data=src.data,
+            shape=[src.nitems],
+            strides=[src.itemsize],
+            itemsize=src.itemsize,
+            meminfo=None,
+        )
+        return dst._getvalue()
+
+    return out(a), codegen
