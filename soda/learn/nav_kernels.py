@@ -392,7 +392,7 @@ def _tf_run(i, jrow, wd, vel_i, task, gamma_nav, wv, trail, per, store, prm):
     t = 0
     while t < max_steps:
         t += 1
-        step_batch(
+        step_batch(  # not _step_world: it would take the arrays out of wd every step
             poses,
             steps,
             robot_ids,
@@ -469,7 +469,7 @@ def _hc_run(wd, vel, task, gamma_nav, wv, trail, per, store, prm, window):
     t = 0
     while t < max_steps:
         t += 1
-        step_batch(
+        step_batch(  # not _step_world: it would take the arrays out of wd every step
             poses,
             steps,
             robot_ids,
