@@ -408,6 +408,11 @@ def _fmt(v: Any) -> str:
 
 # -- soda bench agent ------------------------------------------------------------------------------
 
+SIM_CHUNK = 2_000
+"""Steps of one simulator run between the agents' episodes in ``bench_agent``: 6-9 ms, so
+both halves see the vCPU's speed of the same moment; a call from Python costs about 5 us
+(0.1 % of a run)."""
+
 
 def bench_agent(
     kind: str = "A0",
@@ -423,7 +428,14 @@ def bench_agent(
     """Primitive steps per second of learning navigation agents (episodes from the map's
     first task, learning on, options untrained at the start) and, in the same process, of
     the simulator alone (``BatchWorld.rollout`` of random A0 actions, a quarter as many
-    steps, run between the agents' episode rounds).
+    steps, in runs of ``SIM_CHUNK`` steps after every agent's episode, or every lockstep
+    round of A0 agents).
+
+    The two are interleaved that finely because this VM's vCPU changes speed within a
+    second or two (a pinned simulator loop: 2.4 to 4.7 us a step over 15 s): timed in
+    blocks of a whole round of agents and then 20,000 simulator steps, the same command
+    twice gave ``ratio_to_sim`` 0.84 and 0.52 (docs/benchmarks.md, "The bench agent's
+    two halves, interleaved").
 
     ``units=None`` grows the GNG on the map (``explore``, ``gng_steps`` steps); ``units=N``
     builds an N-unit feature map for the benchmark instead: N distinct scans of a random
@@ -470,12 +482,10 @@ def bench_agent(
     team = [NavigationAgent(grid, task, percept, kind, seed + i) for i in range(agents)]
     lockstep = kind == "A0" and not reference
 
-    def episode_round() -> None:
-        if lockstep:
-            run_a0_lockstep(team)
-        else:
-            for agent in team:
-                agent.run_episode(reference=reference)
+    if lockstep:
+        blocks = [lambda: run_a0_lockstep(team)]
+    else:
+        blocks = [lambda a=agent: a.run_episode(reference=reference) for agent in team]
 
     def clock() -> int:
         return sum(agent.clock for agent in team)
@@ -484,25 +494,29 @@ def bench_agent(
     world.reset(np.array([task.start]))
     rng = np.random.default_rng(seed)
     vel = world.motor.velocities(A0)[rng.integers(0, 4, size=(20_000,))][:, None, :]
+    chunks = [np.ascontiguousarray(vel[i : i + SIM_CHUNK]) for i in range(0, len(vel), SIM_CHUNK)]
     world.rollout(vel[:100])
-    episode_round()  # compiles the kernels (cached on disk)
-    # Agent rounds and simulator runs alternate, so drifting load hits both rates alike.
+    for block in blocks:  # compiles the kernels (cached on disk)
+        block()
+    # Agent episodes and simulator runs alternate, so the vCPU's changing speed and
+    # drifting load hit both rates alike.
     cpu = wall = sim_cpu = 0.0
     s0 = clock()
-    rounds = sim_runs = 0
+    rounds = sim_steps = 0
     while clock() - s0 < steps:
-        c0, w0 = time.process_time(), time.perf_counter()
-        episode_round()
-        cpu += time.process_time() - c0
-        wall += time.perf_counter() - w0
+        for block in blocks:
+            c0, w0 = time.process_time(), time.perf_counter()
+            block()
+            cpu += time.process_time() - c0
+            wall += time.perf_counter() - w0
+            while sim_steps < (clock() - s0) // 4:  # a quarter of the agents' steps
+                chunk = chunks[(sim_steps // SIM_CHUNK) % len(chunks)]
+                c1 = time.process_time()
+                world.rollout(chunk)
+                sim_cpu += time.process_time() - c1
+                sim_steps += len(chunk)
         rounds += 1
-        while sim_runs * len(vel) < (clock() - s0) // 4:  # a quarter of the agents' steps
-            c1 = time.process_time()
-            world.rollout(vel)
-            sim_cpu += time.process_time() - c1
-            sim_runs += 1
     done = clock() - s0
-    sim_steps = sim_runs * len(vel)
     if reference:
         path = "python reference" if kind == "A0" else "python options"
     elif kind == "A0":
