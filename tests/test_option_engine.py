@@ -272,6 +272,36 @@ def test_action_rows_add_as_one_action_at_a_time(seed, n_rows, with_hc, far, wid
     assert many._last == one._last
 
 
+def test_action_rows_find_their_groups_as_units_and_compass_values_grow():
+    """``add_rows``'s dense table of the groups' rows grows when a later chunk brings a unit
+    id, action or compass value beyond it: groups in order of first action, counts by hand."""
+
+    def chunk(groups):
+        rows = np.zeros((len(groups), 11))
+        rows[:, :3] = groups
+        rows[:, 3] = 5
+        rows[:, 4] = np.arange(len(groups))  # end x: 0, 1, 2, ...
+        rows[:, 10] = 1.0
+        return rows
+
+    st = ActionStats()
+    st.add_rows(chunk([(0, 0, 0), (1, 0, 0), (0, 0, 0)]), False)
+    st.add_rows(chunk([(1, 0, 0), (40, 3, 9), (0, 0, 0), (40, 3, 9)]), False)
+    st.add_rows(chunk([(2, 1, 1), (1000, 0, 0), (40, 3, 9)]), False)
+    got = [(k, n, s[0]) for k, n, s in st.groups()]
+    assert got == [
+        ((0, 0, 0), 3, 0.0 + 2.0 + 2.0),
+        ((1, 0, 0), 2, 1.0 + 0.0),
+        ((40, 3, 9), 3, 1.0 + 3.0 + 2.0),
+        ((2, 1, 1), 1, 0.0),
+        ((1000, 0, 0), 1, 1.0),
+    ]
+    before = st.to_json()
+    with pytest.raises(ValueError, match="negative"):
+        st.add_rows(chunk([(3, 0, 0), (-1, 0, 0)]), False)
+    assert st.to_json() == before  # nothing counted
+
+
 def _ends(st, key, xs, tf_xs=None):
     """Actions of group ``key`` ending at (x, 0) for x in ``xs`` (TF parts at ``tf_xs``)."""
     for x, t in zip(xs, tf_xs or xs, strict=True):

@@ -82,17 +82,28 @@ class ActionStats:
     _n: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     _sums: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
     _last: tuple[int, int] | None = None  # (w0, w1) of the episode's previous action
+    # ``add_rows``'s index of ``_rows``: a dense table of the groups' rows (-1: none) over
+    # its span of units x actions x compass sectors, and how many groups it covers
+    # (plumbing: a lookup per action without a Python loop)
+    _index: tuple[np.ndarray, np.ndarray, int] = field(
+        default_factory=lambda: (np.full(1, -1, np.int32), np.ones(3, np.int64), 0)
+    )
 
     def _row(self, key: tuple[int, int, int]) -> int:
         """The row of group ``key``, added (zero sums) if new."""
         r = self._rows.get(key)
         if r is None:
             r = self._rows[key] = len(self._rows)
-            if r == self._n.shape[0]:  # grow by doubling
-                cap = max(8, 2 * r)
-                self._n = np.concatenate([self._n, np.zeros(cap - r, np.int64)])
-                self._sums = np.concatenate([self._sums, np.zeros((cap - r, 6))])
+            self._reserve(r + 1)
         return r
+
+    def _reserve(self, n: int) -> None:
+        """Room for ``n`` groups' sums (capacity grows by doubling)."""
+        have = self._n.shape[0]
+        if n > have:
+            cap = max(8, 2 * have, n)
+            self._n = np.concatenate([self._n, np.zeros(cap - have, np.int64)])
+            self._sums = np.concatenate([self._sums, np.zeros((cap - have, 6))])
 
     def add(
         self,
@@ -149,6 +160,9 @@ class ActionStats:
         R = np.asarray(rows, np.float64).reshape(-1, 11)
         if R.shape[0] == 0:
             return
+        if (R[:, :3] < 0).any():  # before anything is counted
+            bad = R[(R[:, :3] < 0).any(axis=1)][0, :3].tolist()
+            raise ValueError(f"action_stats: a negative unit, action or compass in {bad}")
         done = R[:, 10] != 0.0
         w0, w1 = R[:, 0].astype(np.int64), R[:, 3].astype(np.int64)
         # the action before each one, within a stretch of finished actions (or the carried one)
@@ -169,21 +183,41 @@ class ActionStats:
         if n == 0:
             return
         k = F[:, :3].astype(np.int64)
-        lo = k.min(axis=0)
-        span = k.max(axis=0) - lo + 1
-        code = ((k[:, 0] - lo[0]) * span[1] + (k[:, 1] - lo[1])) * span[2] + (k[:, 2] - lo[2])
-        _, first, inverse = np.unique(code, return_index=True, return_inverse=True)
-        row_of = np.empty(len(first), np.int64)
-        for u in np.argsort(first, kind="stable"):  # new groups in order of first action
-            w0, a, c = k[first[u]].tolist()
-            row_of[u] = self._row((w0, a, c))
-        rows_idx = row_of[inverse.reshape(-1)]
+        rows_idx = self._rows_of(k)
         np.add.at(self._n, rows_idx, 1)
         for col, cx, cy in ((_END, 4, 5), (_TF_END, 6, 7)):
             x, y = F[:, cx], F[:, cy]
             np.add.at(self._sums[:, col], rows_idx, x)
             np.add.at(self._sums[:, col + 1], rows_idx, y)
             np.add.at(self._sums[:, col + 2], rows_idx, x * x + y * y)
+
+    def _rows_of(self, k: np.ndarray) -> np.ndarray:
+        """The rows of groups ``k`` (m, 3), the new ones added in order of first action, as
+        ``_row`` one action at a time would add them, through a dense table of the groups'
+        rows (``_index``), rebuilt from ``_rows`` when ``_row`` added groups since or ``k``
+        lies outside it."""
+        lut, span, covered = self._index
+        top = k.max(axis=0) + 1
+        if covered != len(self._rows) or (top > span).any():
+            known = np.array(list(self._rows), np.int64).reshape(-1, 3)
+            span = np.maximum(top, known.max(axis=0, initial=0) + 1)
+            span[0] = max(8, 1 << int(span[0] - 1).bit_length())  # units: room to grow
+            lut = np.full(int(np.prod(span)), -1, np.int32)
+            lut[_code(known, span)] = np.fromiter(self._rows.values(), np.int64, len(known))
+        code = _code(k, span)
+        out = lut[code]
+        miss = out < 0
+        if miss.any():
+            new_codes, first = np.unique(code[miss], return_index=True)
+            order = np.argsort(first, kind="stable")  # the new groups in order of first action
+            start = len(self._rows)
+            lut[new_codes[order]] = np.arange(start, start + order.shape[0])
+            keys = k[miss][first[order]].tolist()
+            self._rows.update(zip(map(tuple, keys), range(start, start + len(keys))))
+            self._reserve(len(self._rows))
+            out[miss] = lut[code[miss]]
+        self._index = (lut, span, len(self._rows))
+        return out
 
     def summary(self) -> dict[str, float | None]:
         """The rates and spreads (None where nothing was counted)."""
@@ -237,6 +271,12 @@ class ActionStats:
             out._n[g] = int(r[3])
             out._sums[g] = [*r[4:7], *tf_end[key]]
         return out
+
+
+def _code(k: np.ndarray, span: np.ndarray) -> np.ndarray:
+    """The index of each group ``(w0, action, compass)`` (rows of ``k``) in a dense table of
+    ``span`` (3,) units x actions x compass sectors."""
+    return (k[:, 0] * span[1] + k[:, 1]) * span[2] + k[:, 2]
 
 
 def _rate(k: int, n: int) -> float | None:
