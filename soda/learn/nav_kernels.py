@@ -37,8 +37,10 @@ to a compiled call member by member, every array as its several fields, and coun
 references of the arrays it unpacks; an agent's tuples hold dozens of arrays, and these are
 called every primitive step. Inlined, those copies go. With the simulator's own inlining
 (docs/benchmarks.md, "Inlined calls"), an A0 step at 30 units went 7.2-7.4 -> 5.9-6.0 us
-and a TF step at 91 units 8.3-8.4 -> 7.2-7.6 us. Inlining the percept (``observe``) or the
-state code bought nothing measurable and is not done.
+and a TF step at 91 units 8.3-8.4 -> 7.2-7.6 us. The option runs (``_tf_run``, ``_hc_run``)
+are inlined into the episode, their one caller, for the same reason: 2 % of a TF step, in
+either order of ``benchmarks/ab_trees.py`` (0.980 both ways). Inlining the percept
+(``observe``) or the state code bought nothing measurable and is not done.
 
 Inlining moves the counting, it does not remove it: an inlined call copies its array
 arguments, and those copies are counted too. What removes it is ``sim.borrowed``: the
@@ -356,7 +358,7 @@ def _winner(per, ranges):
     return memo_rows[0]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _tf_run(i, jrow, wd, vel_i, task, gamma_nav, wv, trail, per, store, prm):
     """TF_ij from the current scan (``TrajectoryFollowing.steps`` with ``learn=True``).
 
@@ -436,7 +438,7 @@ def _tf_run(i, jrow, wd, vel_i, task, gamma_nav, wv, trail, per, store, prm):
     return 0, t
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _hc_run(wd, vel, task, gamma_nav, wv, trail, per, store, prm, window):
     """HC_k, k the winner of the current scan (``HillClimbing.steps`` with ``learn=True``);
     ``window`` (c_w,) is the k-Markov test's buffer. Returns (status, steps) as ``_tf_run``.
