@@ -17,6 +17,12 @@ of each tree, A first in even rounds and B first in odd ones, and sums each tree
 time (``time.process_time``). Trees whose agents are bit-identical take the same steps,
 which it checks and prints. The same tree twice differs by about 2 % (where each copy's
 code lies): smaller differences cannot be told apart. Not part of the tests.
+
+It is not the last word: inlining the option runs into the options episode measured 2 %
+here and 15-18 % in ``soda bench agent`` (which since interleaves the simulator alone with
+every episode) run in alternating processes of the two trees, consistently over eight pairs
+(docs/benchmarks.md, "The bench agent's two halves, interleaved"). Check a change to the
+kernels with both.
 """
 
 from __future__ import annotations
