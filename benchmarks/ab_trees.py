@@ -18,11 +18,13 @@ time (``time.process_time``). Trees whose agents are bit-identical take the same
 which it checks and prints. The same tree twice differs by about 2 % (where each copy's
 code lies): smaller differences cannot be told apart. Not part of the tests.
 
-It is not the last word: inlining the option runs into the options episode measured 2 %
-here and 15-18 % in ``soda bench agent`` (which since interleaves the simulator alone with
-every episode) run in alternating processes of the two trees, consistently over eight pairs
-(docs/benchmarks.md, "The bench agent's two halves, interleaved"). Check a change to the
-kernels with both.
+The kernels are compiled into the temporary cache by a first process, and this one loads
+them from it, as ``soda bench agent`` and every run load theirs from ``soda compile``'s
+cache. Compiled in the measuring process itself (``--in-process``, the only way before
+2026-12-24 night) the same code can run faster: the tree before the option runs were
+inlined ran TF agents at 4.05-4.11 us a step compiled in-process and at 4.60-4.72 loaded
+from its cache, so ``--in-process`` saw that inlining as 2 % where the bench saw 15-18 %
+(docs/benchmarks.md, "The bench agent's two halves, interleaved").
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ import importlib
 import os
 import re
 import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -72,18 +75,31 @@ def main() -> None:
     ap.add_argument("--units", type=int, default=91)
     ap.add_argument("--agents", type=int, default=16)
     ap.add_argument("--rounds", type=int, default=12)
+    ap.add_argument(
+        "--in-process",
+        action="store_true",
+        help="time the kernels as compiled in this process (before 2026-12-24 the only way); "
+        "by default a first process compiles them into the cache and this one loads them, "
+        "as `soda bench agent` and every run do",
+    )
+    ap.add_argument("--prepared", type=Path, help=argparse.SUPPRESS)  # the compiling process
     args = ap.parse_args()
-    tmp = Path(tempfile.mkdtemp(prefix="soda-ab-trees-"))
+    tmp = args.prepared or Path(tempfile.mkdtemp(prefix="soda-ab-trees-"))
     os.environ["NUMBA_CACHE_DIR"] = str(tmp / "numba")  # before either package loads numba
     os.environ.setdefault("SODA_MAPS_DIR", str(args.trees[0].resolve() / "maps"))
+    names = ("soda_a", "soda_b")
     try:
-        names = ("soda_a", "soda_b")
-        for tree, name in zip(args.trees, names):
-            _copy_as(tree.resolve(), name, tmp)
+        if args.prepared is None:
+            for tree, name in zip(args.trees, names):
+                _copy_as(tree.resolve(), name, tmp)
+            if not args.in_process:  # compile into the cache in a process of its own
+                subprocess.run([sys.executable, *sys.argv, "--prepared", str(tmp)], check=True)
         sys.path.insert(0, str(tmp))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # each copy registers the same Gymnasium ids
             teams = [_team(name, args.kind, args.units, args.agents) for name in names]
+        if args.prepared is not None:
+            return
         cpu, steps = [0.0, 0.0], [0, 0]
         for r in range(args.rounds):
             for k in (0, 1) if r % 2 == 0 else (1, 0):
@@ -98,7 +114,8 @@ def main() -> None:
             print(f"{tree}: {args.kind}, {s:,} steps, {u:.3f} us a step")
         print(f"B / A time a step: {us[1] / us[0]:.4f}; the same steps: {steps[0] == steps[1]}")
     finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+        if args.prepared is None:
+            shutil.rmtree(tmp, ignore_errors=True)
 
 
 if __name__ == "__main__":
