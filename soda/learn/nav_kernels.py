@@ -38,8 +38,9 @@ references of the arrays it unpacks; an agent's tuples hold dozens of arrays, an
 called every primitive step. Inlined, those copies go. With the simulator's own inlining
 (docs/benchmarks.md, "Inlined calls"), an A0 step at 30 units went 7.2-7.4 -> 5.9-6.0 us
 and a TF step at 91 units 8.3-8.4 -> 7.2-7.6 us. The option runs (``_tf_run``, ``_hc_run``)
-are inlined into the episode, their one caller, for the same reason: 2 % of a TF step, in
-either order of ``benchmarks/ab_trees.py`` (0.980 both ways). Inlining the percept
+are inlined into the episode, their one caller, for the same reason: a TF step 15-18 %
+cheaper in ``soda bench agent`` (its kernels loaded from the cache; 2 % when compiled in
+the measuring process, docs/benchmarks.md, "The bench agent's two halves"). Inlining the percept
 (``observe``) or the state code bought nothing measurable and is not done.
 
 Inlining moves the counting, it does not remove it: an inlined call copies its array
