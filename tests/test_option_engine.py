@@ -299,7 +299,13 @@ def test_action_rows_find_their_groups_as_units_and_compass_values_grow():
     before = st.to_json()
     with pytest.raises(ValueError, match="negative"):
         st.add_rows(chunk([(3, 0, 0), (-1, 0, 0)]), False)
+    with pytest.raises(ValueError, match="table of"):  # 2**40 units: no table that size
+        st.add_rows(chunk([(3, 0, 0), (1 << 40, 0, 0)]), False)
     assert st.to_json() == before  # nothing counted
+    bad = st.to_json()
+    bad["end"][0][0] = bad["tf_end"][0][0] = -4
+    with pytest.raises(ValueError, match="must not be negative"):
+        ActionStats.from_json(bad)
 
 
 def _ends(st, key, xs, tf_xs=None):

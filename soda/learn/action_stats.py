@@ -164,6 +164,9 @@ class ActionStats:
             bad = R[(R[:, :3] < 0).any(axis=1)][0, :3].tolist()
             raise ValueError(f"action_stats: a negative unit, action or compass in {bad}")
         done = R[:, 10] != 0.0
+        F = R[done]
+        n = F.shape[0]
+        rows_idx = self._rows_of(F[:, :3].astype(np.int64)) if n else None  # may refuse
         w0, w1 = R[:, 0].astype(np.int64), R[:, 3].astype(np.int64)
         # the action before each one, within a stretch of finished actions (or the carried one)
         prev_ok = np.r_[self._last is not None, done[:-1]] & done
@@ -173,8 +176,6 @@ class ActionStats:
         self.pairs += int(pair.sum())
         self.ping_pongs += int((pair & (w1 == p0) & (w0 != w1)).sum())
         self._last = (int(w0[-1]), int(w1[-1])) if done[-1] else None
-        F = R[done]
-        n = F.shape[0]
         self.actions += n
         self.null_actions += int((w1[done] == w0[done]).sum())
         if with_hc:
@@ -182,8 +183,6 @@ class ActionStats:
             self.hc_winner_changes += int((F[:, 8] != F[:, 9]).sum())
         if n == 0:
             return
-        k = F[:, :3].astype(np.int64)
-        rows_idx = self._rows_of(k)
         np.add.at(self._n, rows_idx, 1)
         for col, cx, cy in ((_END, 4, 5), (_TF_END, 6, 7)):
             x, y = F[:, cx], F[:, cy]
@@ -202,6 +201,12 @@ class ActionStats:
             known = np.array(list(self._rows), np.int64).reshape(-1, 3)
             span = np.maximum(top, known.max(axis=0, initial=0) + 1)
             span[0] = max(8, 1 << int(span[0] - 1).bit_length())  # units: room to grow
+            if int(np.prod(span)) > _TABLE_MAX:
+                raise ValueError(
+                    f"action_stats: groups up to unit {int(span[0]) - 1}, action "
+                    f"{int(span[1]) - 1}, compass {int(span[2]) - 1} need a table of "
+                    f"{int(np.prod(span)):,} rows, over the {_TABLE_MAX:,} allowed"
+                )
             lut = np.full(int(np.prod(span)), -1, np.int32)
             lut[_code(known, span)] = np.fromiter(self._rows.values(), np.int64, len(known))
         code = _code(k, span)
@@ -265,12 +270,22 @@ class ActionStats:
                 "action_stats: 'end' and 'tf_end' must list the same groups (every finished "
                 f"action adds to both); they differ in {sorted(set(ends) ^ set(tf_end))[:5]}"
             )
+        if any(v < 0 for key in ends for v in key):
+            raise ValueError(
+                "action_stats: a group's unit, action and compass must not be negative, got "
+                f"{next(key for key in ends if min(key) < 0)}"
+            )
         for r in d["end"]:
             key = (int(r[0]), int(r[1]), int(r[2]))
             g = out._row(key)
             out._n[g] = int(r[3])
             out._sums[g] = [*r[4:7], *tf_end[key]]
         return out
+
+
+_TABLE_MAX = 1 << 24
+"""Entries of ``ActionStats``'s group table at most (64 MB): unit ids below about 500,000
+with 4 actions and 8 compass sectors; a thesis-sized GNG's ids are in the hundreds."""
 
 
 def _code(k: np.ndarray, span: np.ndarray) -> np.ndarray:
