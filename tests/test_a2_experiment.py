@@ -86,6 +86,34 @@ def test_a2_joins_the_experiment_parser():
     assert (cfg.phase1.agents, cfg.phase1.max_steps) == (full.phase1.agents, full.phase1.max_steps)
 
 
+def test_a2_over_the_oracle_a1(tmp_path, capsys):
+    """``--conditions A1-oracle`` makes the oracle A1 the layer under A2: phase 1's one
+    condition, the row A2 is compared with, and named in an A2 agent's signature."""
+    parser = argparse.ArgumentParser(prog="soda")
+    nav_commands.add_navigation_parser(parser.add_subparsers(dest="command"))
+    base = ["experiment", "a2", "--out", "x", "--conditions"]
+    cfg = nav_commands.a2_config(parser.parse_args([*base, "A1-oracle,A0"]))
+    assert cfg.phase1.conditions == ("A1-oracle",) and cfg.a1_condition == "A1-oracle" and cfg.a0
+    assert SCALES["tmaze"]["full"].a1_condition == "A1"
+    with pytest.raises(ValueError, match="one A1 layer"):
+        nav_commands.a2_config(parser.parse_args([*base, "A1,A1-oracle"]))
+    with pytest.raises(ValueError, match="one A1 layer"):
+        replace(cfg, phase1=replace(cfg.phase1, conditions=("A1", "TF")))
+    rows = [
+        {"condition": "A1", "abstract_actions_per_success": 9.0, "episodes_to_90": None},
+        {"condition": "A1-oracle", "abstract_actions_per_success": 30.0, "episodes_to_90": 5},
+        {"condition": "A2", "abstract_actions_per_success": 9.0, "episodes_to_90": None},
+    ]
+    assert must_show("tmaze", "quick", rows)["a2_third_of_a1"] is False
+    m = must_show("tmaze", "quick", rows, "A1-oracle")
+    assert m["a2_third_of_a1"] is True and m["A1_actions_per_success"] == 30.0
+    task = {k: 0 for k in ("map", "start", "goal", "max_steps", "seed", "a1_seed", "gng_sha1")}
+    task |= {"nav": {}, "tf": {}, "hc": {}, "record_last": 1, "trace_sources": []}
+    task |= {"log_lengths": False, "moving_lengths": False, "a2": {}}
+    assert "a1_condition" not in _a2_signature(task | {"condition": "A1"})
+    assert _a2_signature(task | {"condition": "A1-oracle"})["a1_condition"] == "A1-oracle"
+
+
 def test_a2_rejects_other_conditions(tmp_path, capsys):
     rc = nav_commands.main(
         ["a2", "--scale", "tiny", "--conditions", "TF", "--out", str(tmp_path / "x")]
@@ -161,6 +189,17 @@ def test_tiny_a2_command_writes_results_and_reads_back(tmp_path, capsys):
     for f in (out / "a2" / "agents").glob("*A2*/result.json"):
         done = json.loads(f.read_text())
         assert done["task"]["a2"]["a1_actions"] is True and done["n_labels"] > 4
+    # --conditions A1-oracle: the same GNG (read back), the oracle A1 in phase 1 and under A2
+    assert nav_commands.main([*argv, "--conditions", "A1-oracle"]) == 0
+    orc = json.loads((out / "results.json").read_text())
+    assert {r["condition"] for r in orc["summary"]} == {"A1-oracle", "A2"}
+    assert [g["path"] for g in orc["gngs"]] == [g["path"] for g in res["gngs"]]
+    assert orc["gngs"][0]["source"] == "cached"
+    assert {r["condition"] for r in orc["phase1_summary"]} == {"A1-oracle"}
+    assert "a2_third_of_a1" in orc["must_show"]
+    a2_dirs = list((out / "a2" / "agents").glob("*A2*/result.json"))
+    oracle = [json.loads(f.read_text()) for f in a2_dirs]
+    assert [d["task"].get("a1_condition") for d in oracle].count("A1-oracle") == 1
 
 
 def test_a2_signature_names_a1_actions_only_when_on():

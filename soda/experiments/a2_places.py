@@ -7,7 +7,10 @@ navigation set-up):
 1. **A1 phase** (``phase1``, the E6 runner ``e6_common.run_navigation_experiment``): per GNG,
    ``agents`` A1 agents learn the route for ``phase1.episodes`` episodes with Sec. 6.1's
    protocol; their last ``phase1.record_last`` episodes are recorded (with
-   ``--record-successes``, every successful one too).
+   ``--record-successes``, every successful one too). With ``--conditions A1-oracle`` the
+   A1 layer is the oracle A1 (the sampling climber as its HC step, E6.2's settling
+   experiment) in phase 1, in the ``A1-oracle`` row and under the A2 agents: a diagnostic of
+   how much of A2 rests on distinctive states reached at a true local maximum.
 2. **Abstraction** (``soda.learn.places``): per GNG, from the recorded *successful*
    episodes of all its A1 agents (one feature set, so one set of distinctive states):
    the k-means split, the gateways, path segments and places. A GNG whose agents recorded
@@ -72,7 +75,7 @@ from soda.experiments.e6_common import (
 from soda.experiments.runner import run_agents
 from soda.learn.a2 import A2Params
 from soda.learn.hill_climbing import HCParams
-from soda.learn.navigation import CONDITION_A0, CONDITION_A1, NavParams
+from soda.learn.navigation import CONDITION_A0, CONDITION_A1, CONDITION_A1_ORACLE, NavParams
 from soda.learn.places import NODES, node_json, node_name
 from soda.learn.trajectory_following import TFParams
 
@@ -140,10 +143,21 @@ class A2ExperimentConfig:
     A1 episodes the abstraction is built from)."""
 
     def __post_init__(self) -> None:
+        if self.phase1.conditions not in ((CONDITION_A1,), (CONDITION_A1_ORACLE,)):
+            raise ValueError(
+                "the A2 layer is built on one A1 layer: phase 1's conditions are "
+                f"({CONDITION_A1!r},) or ({CONDITION_A1_ORACLE!r},), got {self.phase1.conditions}"
+            )
         if self.nodes not in NODES:
             raise ValueError(f"nodes must be one of {NODES}, got {self.nodes!r}")
         if self.a0_trace_episodes < 1:
             raise ValueError(f"a0_trace_episodes must be >= 1, got {self.a0_trace_episodes}")
+
+    @property
+    def a1_condition(self) -> str:
+        """The A1 layer under A2: ``A1`` (the learned HC), or ``A1-oracle`` (the sampling
+        climber as its HC step, ``--conditions A1-oracle``): phase 1's one condition."""
+        return self.phase1.conditions[0]
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -346,11 +360,14 @@ def _a2_signature(task: dict[str, Any]) -> dict[str, Any]:
         sig["nodes"] = task["nodes"]
     if task.get("a0_options"):
         sig["a0_trace_episodes"] = task["a0_trace_episodes"]
+    if task.get("condition", CONDITION_A1) != CONDITION_A1:  # named only when not A1: results
+        sig["a1_condition"] = task["condition"]  # saved before it existed still match
     return rounded(sig)
 
 
 def _nav_of(task: dict[str, Any]) -> Any:
-    """A fresh A1 agent of a task's map, route, GNG, seed and parameters."""
+    """A fresh A1 (or A1-oracle: the task's A1 condition) agent of a task's map, route, GNG,
+    seed and parameters."""
     from soda.learn.gng import HomeostaticGNG
     from soda.learn.navigation import NavigationAgent
     from soda.learn.options import Percept
@@ -365,7 +382,7 @@ def _nav_of(task: dict[str, Any]) -> Any:
         grid,
         nav_task,
         Percept(HomeostaticGNG.load(task["gng"])),
-        CONDITION_A1,
+        task["condition"],
         task["a1_seed"],
         NavParams(**task["nav"]),
         TFParams(**task["tf"]),
@@ -528,6 +545,7 @@ def run_a2_experiment(
     t0 = time.perf_counter()
     out = Path(out_dir)
     p1 = cfg.phase1
+    a1c = cfg.a1_condition
     n1, n2 = p1.episodes, cfg.episodes
     run1 = run_navigation_experiment(
         p1, out, seed=seed, workers=workers, backend=backend, address=address
@@ -577,7 +595,7 @@ def run_a2_experiment(
             t | {"dir": str(a1dir), "episodes": n1 + n2, "units": n2, "cost": float(n2)}
         )
         if t["gng_index"] in abstractions:
-            key = t["key"].replace(f"/{CONDITION_A1}/", f"/{CONDITION_A2}/")
+            key = t["key"].replace(f"/{a1c}/", f"/{CONDITION_A2}/")
             a2_tasks.append(
                 t
                 | {
@@ -627,7 +645,7 @@ def run_a2_experiment(
     full_logs = {r["key"]: r["log"]["success"] for r in res_a1}
     for t in a2_tasks:
         ra2 = next(r for r in res_a2 if r["key"] == t["key"])
-        base = by_key[t["key"].replace(f"/{CONDITION_A2}/", f"/{CONDITION_A1}/")]
+        base = by_key[t["key"].replace(f"/{CONDITION_A2}/", f"/{a1c}/")]
         full_logs[t["key"]] = base["log"]["success"][:n1] + ra2["log"]["success"]
     for row in summary:
         agents = [r for r in phase2 if r["condition"] == row["condition"]]
@@ -662,7 +680,7 @@ def run_a2_experiment(
             row["episodes_to_90"] = _median_to_90(
                 [full_logs[a["key"]] for a in agents], cfg.success_window_90
             )
-    shown = must_show(p1.map_name, scale, summary)
+    shown = must_show(p1.map_name, scale, summary, a1c)
     if p1.map_name == "tmaze":
         grid = load_map(p1.map_name)
         shown["junction_gateways"] = {
@@ -770,9 +788,16 @@ def junction_gateways(ab: Any, grid: Any, margin: float = 0.5) -> dict[str, Any]
     }
 
 
-def must_show(map_name: str, scale: str | None, summary: list[dict[str, Any]]) -> dict[str, Any]:
+def must_show(
+    map_name: str,
+    scale: str | None,
+    summary: list[dict[str, Any]],
+    a1_condition: str = CONDITION_A1,
+) -> dict[str, Any]:
+    """The issue's comparisons of the A2 row against the row of the A1 layer under it
+    (``a1_condition``: ``A1``, or ``A1-oracle``; the keys say A1 for either)."""
     rows = {r["condition"]: r for r in summary}
-    a1, a2 = rows.get(CONDITION_A1), rows.get(CONDITION_A2)
+    a1, a2 = rows.get(a1_condition), rows.get(CONDITION_A2)
     out: dict[str, Any] = {}
     if a1 is None or a2 is None:
         out["a2_ran"] = False

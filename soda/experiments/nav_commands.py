@@ -12,8 +12,8 @@
 
 ``tmaze`` is E6.1 (``e6_1_tmaze``), ``ablation`` E6.2 (``e6_2_ablation``), ``aces`` E6.3
 (``e6_3_aces``), ``a2`` the A2 layer of places, paths and gateways (``a2_places``; there
-``--gngs/--agents`` set phase 1's A1 agents, ``--episodes`` phase 2's, and ``--conditions``
-with A0 adds A0 agents). ``--scale full`` is the thesis's size, ``quick`` a few minutes on two cores
+``--gngs/--agents`` set phase 1's A1 agents, ``--episodes`` phase 2's, ``--conditions``
+with A0 adds A0 agents, and with A1-oracle builds A2 on the oracle A1 instead of A1). ``--scale full`` is the thesis's size, ``quick`` a few minutes on two cores
 (what CI runs). The GNGs are trained from the seed and cached in ``DIR/gngs``; every agent
 checkpoints in ``DIR/agents``, so the same command run again resumes an interrupted run
 (finished agents are read back, unfinished ones continue from their last checkpoint).
@@ -118,7 +118,8 @@ def _add_options(p: argparse.ArgumentParser) -> None:
         default=None,
         metavar="A0,A1,TF",
         help="navigation experiments: run these conditions instead of the experiment's "
-        "(A1-oracle: A1 with the sampling climber as its HC step)",
+        "(A1-oracle: A1 with the sampling climber as its HC step; a2: A1-oracle is the A1 "
+        "layer under A2, A0 adds A0 agents)",
     )
     for flag, what in (
         ("--gngs", "GNGs (feature sets)"),
@@ -325,8 +326,14 @@ def a2_config(args: argparse.Namespace) -> Any:
     if getattr(args, "episodes", None):
         cfg = replace(cfg, episodes=args.episodes)
     conds = getattr(args, "conditions", None) or ()
-    if conds and not set(conds) <= {"A0", "A1", "A2"}:
-        raise ValueError(f"a2 runs A2 and A1 (and A0 if asked), not {', '.join(conds)}")
+    if conds and not set(conds) <= {"A0", "A1", "A1-oracle", "A2"}:
+        raise ValueError(
+            f"a2 runs A2 and A1 or A1-oracle (and A0 if asked), not {', '.join(conds)}"
+        )
+    if {"A1", "A1-oracle"} <= set(conds):
+        raise ValueError("a2 builds on one A1 layer: give A1 or A1-oracle, not both")
+    if "A1-oracle" in conds:  # phase 1, the A1 row and the A2 agents' A1 layer
+        cfg = replace(cfg, phase1=replace(cfg.phase1, conditions=("A1-oracle",)))
     if getattr(args, "path_options", None):
         cfg = replace(cfg, a2=replace(cfg.a2, path_options=args.path_options))
     if getattr(args, "bootstrap", False):

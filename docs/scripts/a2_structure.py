@@ -1,0 +1,63 @@
+"""What the recorded A1 routes of a T-Maze A2 run are made of (docs/a2.md, issue 17).
+
+    python docs/scripts/a2_structure.py RUN [RUN ...]
+
+``RUN`` is the folder of a finished ``soda experiment a2 --map tmaze`` run. For each GNG,
+its abstraction is built again exactly as the run built it (``a2_places._abstraction_of``
+on one of its A2 agents' task, so the same traces and flags), and one line is printed:
+
+- the successful recorded episodes and their A1 actions per episode;
+- the long/short split (what was clustered, the threshold, the share of long actions)
+  and the mean A1 actions per run of long actions;
+- gateways, path segments, places and the largest place's states;
+- where the short actions are: the share that began inside the junction (the square of
+  ``junction_gateways``, widened by its 0.5 m margin); the rest began in a corridor, and
+  each of those is a short-action edge that can join a corridor's states into a place.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from soda.experiments.a2_places import _abstraction_of
+from soda.sim.mapio import load_map
+
+
+def main(run: Path) -> None:
+    tasks = {}
+    for f in sorted((run / "a2/agents").glob("*_A2_*/result.json")):
+        r = json.loads(f.read_text())
+        tasks.setdefault(r["gng"], r["task"])
+    for g, task in sorted(tasks.items()):
+        grid = load_map(task["map"])
+        meta = grid.meta
+        cx, cy = meta["targets"]["junction"][:2]
+        hx = 0.5 * float(meta["corridor_widths_m"]["stem"]) + 0.5
+        hy = 0.5 * float(meta["corridor_widths_m"]["top"]) + 0.5
+        ab, traces, ok = _abstraction_of(task)
+        sp = ab.split
+        inst = [a for a in ab.instances if not a.cut]
+        size = [a.moving if ab.lengths == "moving" else a.length for a in inst]
+        short = [a for a, n in zip(inst, size) if not sp.is_long(n)]
+        at_junction = sum(
+            abs(a.start_pose[0] - cx) <= hx and abs(a.start_pose[1] - cy) <= hy for a in short
+        )
+        per_run = np.mean([len(r.instances) for r in ab.runs]) if ab.runs else 0.0
+        largest = max((len(p.states) for p in ab.places), default=0)
+        print(
+            f"{run.name} GNG {g}: {sum(ok)} successful episodes, "
+            f"{len(ab.instances) / max(1, len(traces)):.1f} A1 actions each; "
+            f"long = {ab.lengths} > {sp.threshold:.0f} steps: {100 * (1 - len(short) / len(inst)):.1f} %, "
+            f"{per_run:.2f} actions per run; {len(ab.gateways)} gateways, {len(ab.paths)} path "
+            f"segments, {len(ab.places)} places (largest {largest} states); short actions begun "
+            f"at the junction {100 * at_junction / max(1, len(short)):.1f} % of {len(short)}"
+        )
+
+
+if __name__ == "__main__":
+    for arg in sys.argv[1:]:
+        main(Path(arg))
