@@ -12,7 +12,9 @@ on one of its A2 agents' task, so the same traces and flags), and one line is pr
 - gateways, path segments, places and the largest place's states;
 - where the short actions are: the share that began inside the junction (the square of
   ``junction_gateways``, widened by its 0.5 m margin); the rest began in a corridor, and
-  each of those is a short-action edge that can join a corridor's states into a place.
+  each of those is a short-action edge that can join a corridor's states into a place;
+- what the GNG's A2 agents did in their last 100 phase-2 episodes, pooled: A2 actions per
+  successful episode and the success rate.
 """
 
 from __future__ import annotations
@@ -28,10 +30,14 @@ from soda.sim.mapio import load_map
 
 
 def main(run: Path) -> None:
-    tasks = {}
+    tasks, a2_actions, a2_success = {}, {}, {}
     for f in sorted((run / "a2/agents").glob("*_A2_*/result.json")):
         r = json.loads(f.read_text())
         tasks.setdefault(r["gng"], r["task"])
+        ok = np.asarray(r["log"]["success"][-100:], bool)
+        acts = np.asarray(r["log"]["decisions"][-100:], np.float64)
+        a2_actions.setdefault(r["gng"], []).extend(acts[ok].tolist())
+        a2_success.setdefault(r["gng"], []).extend(ok.tolist())
     for g, task in sorted(tasks.items()):
         grid = load_map(task["map"])
         meta = grid.meta
@@ -54,7 +60,9 @@ def main(run: Path) -> None:
             f"long = {ab.lengths} > {sp.threshold:.0f} steps: {100 * (1 - len(short) / len(inst)):.1f} %, "
             f"{per_run:.2f} actions per run; {len(ab.gateways)} gateways, {len(ab.paths)} path "
             f"segments, {len(ab.places)} places (largest {largest} states); short actions begun "
-            f"at the junction {100 * at_junction / max(1, len(short)):.1f} % of {len(short)}"
+            f"at the junction {100 * at_junction / max(1, len(short)):.1f} % of {len(short)}; "
+            f"A2: {np.mean(a2_actions[g]) if a2_actions[g] else float('nan'):.1f} actions per "
+            f"success at {100 * np.mean(a2_success[g]):.1f} %"
         )
 
 
