@@ -86,7 +86,7 @@ def test_a2_joins_the_experiment_parser():
     assert (cfg.phase1.agents, cfg.phase1.max_steps) == (full.phase1.agents, full.phase1.max_steps)
 
 
-def test_a2_over_the_oracle_a1(tmp_path, capsys):
+def test_a2_over_the_oracle_a1():
     """``--conditions A1-oracle`` makes the oracle A1 the layer under A2: phase 1's one
     condition, the row A2 is compared with, and named in an A2 agent's signature."""
     parser = argparse.ArgumentParser(prog="soda")
@@ -197,9 +197,8 @@ def test_tiny_a2_command_writes_results_and_reads_back(tmp_path, capsys):
     assert orc["gngs"][0]["source"] == "cached"
     assert {r["condition"] for r in orc["phase1_summary"]} == {"A1-oracle"}
     assert "a2_third_of_a1" in orc["must_show"]
-    a2_dirs = list((out / "a2" / "agents").glob("*A2*/result.json"))
-    oracle = [json.loads(f.read_text()) for f in a2_dirs]
-    assert [d["task"].get("a1_condition") for d in oracle].count("A1-oracle") == 1
+    a2_results = [json.loads(f.read_text()) for f in (out / "a2/agents").glob("*A2*/result.json")]
+    assert len(a2_results) == 1 and a2_results[0]["task"]["a1_condition"] == "A1-oracle"
 
 
 def test_a2_signature_names_a1_actions_only_when_on():

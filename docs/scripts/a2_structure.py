@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from soda.experiments.a2_places import _abstraction_of
+from soda.experiments.a2_places import _abstraction_of, in_junction
 from soda.sim.mapio import load_map
 
 
@@ -40,18 +40,11 @@ def main(run: Path) -> None:
         a2_success.setdefault(r["gng"], []).extend(ok.tolist())
     for g, task in sorted(tasks.items()):
         grid = load_map(task["map"])
-        meta = grid.meta
-        cx, cy = meta["targets"]["junction"][:2]
-        hx = 0.5 * float(meta["corridor_widths_m"]["stem"]) + 0.5
-        hy = 0.5 * float(meta["corridor_widths_m"]["top"]) + 0.5
         ab, traces, ok = _abstraction_of(task)
         sp = ab.split
         inst = [a for a in ab.instances if not a.cut]
-        size = [a.moving if ab.lengths == "moving" else a.length for a in inst]
-        short = [a for a, n in zip(inst, size) if not sp.is_long(n)]
-        at_junction = sum(
-            abs(a.start_pose[0] - cx) <= hx and abs(a.start_pose[1] - cy) <= hy for a in short
-        )
+        short = [a for a in inst if not ab.is_long(a)]
+        at_junction = sum(in_junction(grid, a.start_pose, 0.5) for a in short)
         per_run = np.mean([len(r.instances) for r in ab.runs]) if ab.runs else 0.0
         largest = max((len(p.states) for p in ab.places), default=0)
         print(

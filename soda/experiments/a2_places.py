@@ -754,31 +754,38 @@ def _a1_per_success(agents: list[dict[str, Any]], window: int) -> float | None:
     return float(np.mean(pooled)) if pooled else None
 
 
+def junction_square(grid: Any, margin: float = 0.0) -> list[float]:
+    """``[x0, x1, y0, y1]`` (m): the T-Maze's junction ``J``, the square where the top corridor
+    and the stem cross, centred on the map's ``targets.junction``, half-sides half the stem's
+    and the top corridor's widths (``corridor_widths_m``), widened by ``margin``."""
+    meta = grid.meta
+    cx, cy = meta["targets"]["junction"][:2]
+    hx = 0.5 * float(meta["corridor_widths_m"]["stem"]) + margin
+    hy = 0.5 * float(meta["corridor_widths_m"]["top"]) + margin
+    return [cx - hx, cx + hx, cy - hy, cy + hy]
+
+
+def in_junction(grid: Any, pose: Any, margin: float = 0.0) -> bool:
+    """Position ``pose[:2]`` lies in ``junction_square(grid, margin)``."""
+    x0, x1, y0, y1 = junction_square(grid, margin)
+    return x0 <= pose[0] <= x1 and y0 <= pose[1] <= y1
+
+
 def junction_gateways(ab: Any, grid: Any, margin: float = 0.5) -> dict[str, Any]:
     """The T-Maze's gateways entering and leaving the junction, judged from the map's geometry.
 
-    The junction ``J`` is the square where the top corridor and the stem cross: centred on the
-    map's ``targets.junction``, half-sides half the stem's and the top corridor's widths
-    (``corridor_widths_m``). A gateway *enters* the junction if a run ends in it within
+    The junction ``J`` is ``junction_square(grid)``. A gateway *enters* the junction if a run ends in it within
     ``margin`` m of ``J`` having begun outside ``J``; it *leaves* it if a run begins in it
     within ``margin`` of ``J`` and ends outside ``J``. ``holds`` says both exist; with
     aliased units (a winner seen all along a corridor) nearly every unit can be a gateway,
     so ``gateways`` and ``gateways_not_at_junction`` say how selective that is.
     """
-    meta = grid.meta
-    cx, cy = meta["targets"]["junction"][:2]
-    hx = 0.5 * float(meta["corridor_widths_m"]["stem"])
-    hy = 0.5 * float(meta["corridor_widths_m"]["top"])
-
-    def inside(p: Any, m: float) -> bool:
-        return abs(p[0] - cx) <= hx + m and abs(p[1] - cy) <= hy + m
-
     entering, leaving = set(), set()
     for ev in ab.gateway_events():
-        if inside(ev["pose"], margin) and not inside(ev["other_pose"], 0.0):
+        if in_junction(grid, ev["pose"], margin) and not in_junction(grid, ev["other_pose"]):
             (entering if ev["role"] == "end" else leaving).add(ev["node"])
     return {
-        "junction_m": [cx - hx, cx + hx, cy - hy, cy + hy],
+        "junction_m": junction_square(grid),
         "margin_m": margin,
         "entering": [node_json(v) for v in sorted(entering)],
         "leaving": [node_json(v) for v in sorted(leaving)],

@@ -13,8 +13,8 @@
 ``tmaze`` is E6.1 (``e6_1_tmaze``), ``ablation`` E6.2 (``e6_2_ablation``), ``aces`` E6.3
 (``e6_3_aces``), ``a2`` the A2 layer of places, paths and gateways (``a2_places``; there
 ``--gngs/--agents`` set phase 1's A1 agents, ``--episodes`` phase 2's, ``--conditions``
-with A0 adds A0 agents, and with A1-oracle builds A2 on the oracle A1 instead of A1). ``--scale full`` is the thesis's size, ``quick`` a few minutes on two cores
-(what CI runs). The GNGs are trained from the seed and cached in ``DIR/gngs``; every agent
+with A0 adds A0 agents, and with A1-oracle builds A2 on the oracle A1 instead of A1).
+``--scale full`` is the thesis's size, ``quick`` a few minutes on two cores (what CI runs). The GNGs are trained from the seed and cached in ``DIR/gngs``; every agent
 checkpoints in ``DIR/agents``, so the same command run again resumes an interrupted run
 (finished agents are read back, unfinished ones continue from their last checkpoint).
 ``--gngs/--agents/--episodes`` run a stated reduced scale; the same command with larger

@@ -146,6 +146,10 @@ class ActionInstance:
         """The episode ended inside it (its length is truncated)."""
         return self.end_node == END
 
+    def size(self, moving: bool) -> int:
+        """The length the k-means splits: ``m`` (``moving``) or ``tau``."""
+        return self.moving if moving else self.length
+
 
 def action_instances(
     traces: Sequence[EpisodeTrace],
@@ -301,7 +305,7 @@ def find_runs(
         prev = instances[cur[-1]] if cur else None
         if prev is not None and (inst.episode != prev.episode or inst.action != prev.action):
             close()
-        if split.is_long(inst.moving if moving else inst.length):
+        if split.is_long(inst.size(moving)):
             cur.append(k)
         else:
             close()
@@ -369,6 +373,10 @@ class Abstraction:
     def node(self, state: Sequence[int]) -> Node:
         """The node of the navigation state ``state`` (``node_of``)."""
         return node_of(state, self.coding)
+
+    def is_long(self, a: ActionInstance) -> bool:
+        """Instance ``a`` is long under this abstraction's split (and what it clustered)."""
+        return self.split.is_long(a.size(self.lengths == "moving"))
 
     def place_of(self, node: Node) -> Place | None:
         kind, k = self.element_of.get(node, (None, -1))
@@ -551,11 +559,7 @@ def build_abstraction(
     if not traces:
         raise ValueError("no recorded episodes to build places, paths and gateways from")
     inst = action_instances(traces, successful, coding)
-
-    def length(a: ActionInstance) -> int:
-        return a.moving if moving_lengths else a.length
-
-    lengths = [length(a) for a in inst if not a.cut]
+    lengths = [a.size(moving_lengths) for a in inst if not a.cut]
     if log_lengths:
         lengths = [n for n in lengths if n > 0]  # an action that never moved is short
     split = kmeans_split(lengths, log=log_lengths)
@@ -617,7 +621,7 @@ def build_abstraction(
         return w
 
     for a in inst:
-        if split.is_long(length(a)) or a.end_node == END:
+        if split.is_long(a.size(moving_lengths)) or a.end_node == END:
             continue
         u, v = a.start_node, a.end_node
         if u in parent and v in parent:
