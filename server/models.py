@@ -302,6 +302,10 @@ class KindInfo(BaseModel):
     speed_control: bool = Field(description="Takes speed changes.")
     chooses_map: bool = Field(description="The new-run form offers a map (else the kind's own).")
     gng_source: bool = Field(description="Its finished runs can be a later run's gng_run.")
+    a1_conditions: list[str] = Field(
+        default_factory=list,
+        description="The navigate conditions whose finished runs can be its a1_run.",
+    )
     headline: str = Field(
         description="What a run does, in a few words: a template over its config's keys, "
         "e.g. '{which} ({scale})'."

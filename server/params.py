@@ -239,12 +239,13 @@ class OptionsParams(Strict):
 class NavigateParams(Strict):
     """Navigation (``soda.learn.navigation.NavigationAgent``, Ch. 6): one Sarsa(lambda) agent
     learning to go from ``start`` to ``goal``, episode after episode (time-out, then back to
-    the start), over A1 actions (TF then HC), TF alone or A0, on a frozen GNG that comes from
-    a finished explore run (``gng_run``) or an exploration of ``gng_steps`` inside this run."""
+    the start), over A1 actions (TF then HC), the oracle A1, TF alone or A0, on a frozen GNG
+    that comes from a finished explore run (``gng_run``) or an exploration of ``gng_steps``
+    inside this run."""
 
-    condition: Literal["A1", "TF", "A0"] = Field(
+    condition: Literal["A1", "A1-oracle", "TF", "A0"] = Field(
         "A1",
-        description="'A1': SODA's high-level actions, TF_ij then HC on the new winner (Sec. 3.1 step 5, 6.1); 'TF': TF_ij alone, the ablation of Sec. 6.2; 'A0': the four primitive actions (the baseline of Sec. 6.1).",
+        description="'A1': SODA's high-level actions, TF_ij then HC on the new winner (Sec. 3.1 step 5, 6.1); 'A1-oracle': TF_ij then the sampling climber, which ends at a local maximum of f_k (not the thesis's: the oracle of E6.2 and of soda experiment a2 --conditions A1-oracle); 'TF': TF_ij alone, the ablation of Sec. 6.2; 'A0': the four primitive actions (the baseline of Sec. 6.1).",
     )
     start: str | None = Field(
         None,
@@ -349,7 +350,7 @@ class A2RunParams(Strict):
     a1_run: str | None = Field(
         None,
         pattern=RUN_ID_PATTERN,
-        description="Id of a finished A1 navigate run of this lab: its GNG, task and learned agent are the A2 agent's start (required).",
+        description="Id of a finished A1 (or A1-oracle) navigate run of this lab: its GNG, task and learned agent are the A2 agent's start, its condition the A1 layer the A2 options act through (required).",
     )
     episodes: int = Field(
         100, ge=1, le=100_000, description="A2 navigation episodes (the A1 run's task)."

@@ -383,7 +383,7 @@ def test_places_paths_and_gateways_of_an_a1_policy(client, runs):
     assert client.get(f"/api/runs/{rid}/demo/places").json() == doc  # kept, not rebuilt
     for other in ("explore", "options"):
         bad = client.get(f"/api/runs/{runs[other]}/demo/places")
-        assert bad.status_code == 409 and "A1 Navigate run" in bad.json()["message"]
+        assert bad.status_code == 409 and "A1 or A1-oracle Navigate run" in bad.json()["message"]
 
 
 # -- bad input --------------------------------------------------------------------------------

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 from fastapi.testclient import TestClient
 from pydantic import BaseModel, Field, TypeAdapter, ValidationError
@@ -20,16 +22,11 @@ def client(tmp_path_factory):
 def test_api_kinds_is_the_registry_in_order(client) -> None:
     got = client.get("/api/kinds").json()["kinds"]
     assert [k["kind"] for k in got] == list(KINDS)
-    for info in got:
+    for info in got:  # all of KindSpec.info: the response model drops no field
         spec = KINDS[info["kind"]]
-        assert info["label"] == spec.label and info["hint"] == spec.hint
-        assert info["default_speed"] == spec.default_speed
-        assert (info["pausable"], info["steppable"], info["speed_control"]) == (
-            spec.pausable,
-            spec.steppable,
-            spec.speed_control,
-        )
+        assert info == json.loads(json.dumps(spec.info()))
         assert info["defaults"] == spec.params_model().model_dump()
+    assert got[list(KINDS).index("a2")]["a1_conditions"] == ["A1", "A1-oracle"]
 
 
 def test_run_create_union_has_one_member_per_kind() -> None:

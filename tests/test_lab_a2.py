@@ -91,6 +91,39 @@ def test_the_demo_steps_a_learned_a2_policy_one_option_at_a_time(lab, a1_run):
     assert gates == set(json.loads((lab.data / "runs" / rid / "a2.json").read_text())["gateways"])
 
 
+def test_an_a2_run_builds_on_an_a1_oracle_run(lab, a1_run):
+    """A navigate run over the oracle A1 (TF then the sampling climber): the demo steps its
+    policy naming the climber, draws its places, and an a2 run's options act through it."""
+    params = {"gng_run": lab.gng_run, "condition": "A1-oracle", **TINY_NAV}
+    oracle = create(lab, kind="navigate", map="tmaze", seed=5, params=params)
+    assert wait_for(lab, oracle, ended, timeout=120)["status"] == "finished"
+    s = lab.post(f"/api/runs/{oracle}/demo/policy/reset", json={}).json()
+    assert s["condition"] == "A1-oracle"
+    climbs = []
+    for _ in range(8):
+        row = lab.post(f"/api/runs/{oracle}/demo/policy/step", json={"session": s["session"]})
+        assert row.status_code == 200, row.text
+        row = row.json()
+        if row["hc"] is not None:
+            climbs.append(row["hc"]["climber"])
+            assert f"then the sampling climber on unit {row['hc']['unit']}" in row["label"]
+        if row["done"]:
+            break
+    assert climbs and set(climbs) == {"sampling"}
+    assert lab.get(f"/api/runs/{oracle}/demo/places").status_code == 200
+    rid = create(lab, kind="a2", map="tmaze", seed=6, params={"a1_run": oracle, "episodes": 2})
+    assert wait_for(lab, rid, ended, timeout=180)["status"] == "finished"
+    doc = json.loads((lab.data / "runs" / rid / "a2.json").read_text())
+    assert doc["a1_run"] == oracle and doc["a1_condition"] == "A1-oracle"
+    assert (
+        json.loads((lab.data / "runs" / a1_run / "navigate.json").read_text())["condition"] == "A1"
+    )
+    sess = lab.post(f"/api/runs/{rid}/demo/policy/reset", json={})
+    assert sess.status_code == 200 and sess.json()["condition"] == "A2", sess.text
+    step = lab.post(f"/api/runs/{rid}/demo/policy/step", json={"session": sess.json()["session"]})
+    assert step.status_code == 200, step.text
+
+
 def test_an_a2_run_on_moving_lengths_and_its_places_use_that_split(lab, a1_run):
     """``lengths: "moving"``: the run's abstraction (and the demo's overlay of it, and the
     policy the demo steps) splits on the steps in which the robot moved, the library's

@@ -50,7 +50,7 @@ def test_navigate_kind_has_thesis_defaults(lab):
 @pytest.mark.parametrize(
     ("params", "field", "words"),
     [
-        ({"condition": "A2"}, ["body", "params", "condition"], "'A1', 'TF' or 'A0'"),
+        ({"condition": "A2"}, ["body", "params", "condition"], "'A1', 'A1-oracle', 'TF' or 'A0'"),
         ({"start": "nowhere"}, ["body", "params", "start"], "no start 'nowhere' (its starts:"),
         ({"goal": "nowhere"}, ["body", "params", "goal"], "no target 'nowhere' (its targets:"),
         ({"start": "top_left", "goal": "top_left"}, ["body", "params", "goal"], "within 0.5 m"),
@@ -156,7 +156,7 @@ def test_navigate_run_a1_single_steps_on_an_explore_run(lab):
 # -- in process: exact steps, bit-identical resume, the library's own episodes -----------------
 
 
-@pytest.mark.parametrize("condition", ["A1", "A0"])
+@pytest.mark.parametrize("condition", ["A1", "A1-oracle", "A0"])
 def test_navigate_run_resumes_bit_identically_and_matches_the_agent(tmp_path, condition):
     grid = load_map("tmaze")
     params = NavigateParams(
@@ -193,6 +193,7 @@ def test_navigate_run_resumes_bit_identically_and_matches_the_agent(tmp_path, co
         return [(r["steps"], r["a1_actions"], r["reward"], r["success"]) for r in run._records]
 
     assert key(a) == key(c) and a.steps == c.steps
+    assert (len(a._dstates) > 0) == (condition != "A0")  # the HC steps' ends, learned or sampled
 
     # The same agent run by the library alone (A0: its compiled kernel) does the same.
     d = tmp_path / "aaaaaaaaaaaa"

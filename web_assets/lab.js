@@ -21,6 +21,7 @@ import { scenePlaces } from "./sceneplaces.js"; // the scene's A2 overlay button
   };
   const CONDITION_HINTS = {
     A1: "A1: each action runs TF_ij, then HC on the feature where TF ended: |A1| = 4 in every state (Sec. 3.1 step 5, 6.1).",
+    "A1-oracle": "A1-oracle: TF_ij, then the sampling climber instead of the learned HC: it tries each move and keeps the best, so it ends at a local maximum of the feature (not the thesis's; the oracle of E6.2; an A2 run can build on it).",
     TF: "TF only: the same without the HC step, the ablation of Sec. 6.2.",
     A0: "A0: forward, backward, left, right, one primitive step each (the baseline of Sec. 6.1; slower here: a Python loop).",
   };
@@ -196,16 +197,18 @@ import { scenePlaces } from "./sceneplaces.js"; // the scene's A2 overlay button
       add(gsel, id, `explore run ${id}: ${fmt((r.progress || {}).steps)} steps${units ? ", " + units + " units" : ""}`);
     }
     gsel.value = [...gsel.options].some((o) => o.value === gkeep) ? gkeep : "";
-    // A2 runs build on a finished A1 navigation run of this map.
+    // A2 runs build on a finished navigation run of this map, of a condition the kind takes.
     const asel = $("#f-a1-run");
     const akeep = asel.value;
+    const layers = (KINDS[kindOf()] || {}).a1_conditions || [];
     asel.textContent = "";
-    add(asel, "", "pick a finished A1 Navigate run");
+    add(asel, "", `pick a finished ${layers.join(" or ") || "A1"} Navigate run`);
     for (const id of state.order) {
       const r = state.runs.get(id);
       if (!r || r.map !== $("#f-map").value || r.status !== "finished") continue;
-      if ((r.config || {}).condition !== "A1") continue;
-      add(asel, id, `${r.name || "A1 run"} ${id}: ${fmt((r.progress || {}).episodes)} episodes`);
+      const cond = (r.config || {}).condition; // navigate runs' configs have one
+      if (!layers.includes(cond)) continue;
+      add(asel, id, `${r.name || cond + " run"} ${id}: ${cond}, ${fmt((r.progress || {}).episodes)} episodes`);
     }
     asel.value = [...asel.options].some((o) => o.value === akeep) ? akeep : "";
     showKindFields();
@@ -224,6 +227,7 @@ import { scenePlaces } from "./sceneplaces.js"; // the scene's A2 overlay button
           props,
           chooses_map: info.chooses_map !== false,
           gng_source: !!info.gng_source,
+          a1_conditions: info.a1_conditions || [],
           headline: info.headline || "",
           label: info.label,
           hint: info.hint,

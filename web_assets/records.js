@@ -464,7 +464,7 @@ async function episodeMap(info, ep, colour, name) {
   fig.dataset.steps = String(ep.steps);
   const note = document.createElement("p");
   note.className = "hint";
-  note.textContent = every > 1 ? "Dots: every 10th decision (one per primitive step)." : name === "A1" ? "Dots: decision points (an A1 action starts: TF); rings: its HC climb starts." : "Dots: decision points.";
+  note.textContent = every > 1 ? "Dots: every 10th decision (one per primitive step)." : ep.hc_steps.some((k) => k >= 0) ? `Dots: decision points (an ${name} action starts: TF); rings: its HC climb starts.` : "Dots: decision points.";
   fig.appendChild(note);
   return fig;
 }

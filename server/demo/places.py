@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 from soda_lab.demo.runs import DemoError, DemoLab, RunDemo
 from soda_lab.models import Pose
+from soda_lab.runs.a2 import A1_LAYERS
 
 from soda.learn.navigation import EpisodeTrace
 from soda.learn.places import END, Abstraction, build_abstraction, node_json, policy_traces
@@ -44,12 +45,13 @@ def places_of(d: RunDemo, episodes: int = GREEDY_EPISODES) -> dict[str, Any]:
         ab, traces, ok = d.a2_abstraction()
         return _answer(d, traces, ok, ab)
     cond = d.config.get("condition", "A1")
-    if d.kind != "navigate" or cond != "A1":
+    if d.kind != "navigate" or cond not in A1_LAYERS:
         what = f"a {cond} navigate run" if d.kind == "navigate" else f"an {d.kind} run"
         raise DemoError(
             409,
             f"run {d.run_id} is {what}: places, paths and gateways are built from A1 "
-            "actions (TF then HC), so only an A1 Navigate run (or an A2 run on one) has them",
+            f"actions (TF then HC), so only an {' or '.join(A1_LAYERS)} Navigate run (or an "
+            "A2 run on one) has them",
         )
     agent, _ = d.saved_agent(cond)
     traces, ok = policy_traces(agent, episodes)

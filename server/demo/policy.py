@@ -1,9 +1,9 @@
 """Stepping a navigate run's learned policy, one high-level action at a time (no learning).
 
 A session is the run's saved ``NavigationAgent`` at its task's start. Each step is one greedy
-decision (``NavigationAgent.decide`` / ``act``: TF_ij, then, for A1, HC on the new winner),
-labelled with which options ran, whether they were ever trained, and how many primitive
-steps each took.
+decision (``NavigationAgent.decide`` / ``act``: TF_ij, then, for A1, HC on the new winner;
+for A1-oracle, the sampling climber on it), labelled with which options ran, whether they
+were ever trained, and how many primitive steps each took.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from soda_lab.demo.words import (
     thin,
 )
 from soda_lab.models import Pose
-from soda_lab.runs.a2 import a1_task
+from soda_lab.runs.a2 import a1_layer
 
 from soda.learn.a2 import A1_ACTION, A2Agent, A2Params, saved_option_level
 from soda.learn.navigation import NavigationAgent
@@ -80,8 +80,7 @@ def _a2_session(d: RunDemo) -> dict[str, Any]:
     try:
         task = d.task()
         a1_dir = d.run_dir.parent / str(d.config["a1_run"])
-        _, a1_seed = a1_task(d.grid, a1_dir)
-        nav = NavigationAgent(d.grid, task, d.percept, "A1", a1_seed)
+        nav = a1_layer(d.grid, a1_dir, d.percept, learned=False)  # a2.restore brings its own
         level = saved_option_level(d.agent_dir)  # over A0 after a0_options
         a2 = A2Agent(nav, d.a2_abstraction()[0], d.seed, A2Params(option_level=level))
         a2.restore(d.agent_dir)
@@ -199,7 +198,8 @@ def _decision(sess: dict[str, Any]) -> dict[str, Any]:
     hc_unit: int | None = None
     hc_learned = False
     tf_steps = d.steps if tf_res is None else tf_res.steps
-    if agent.hc is not None and prog is not None and prog.hc_start >= 0:
+    sampling = prog is not None and prog.option[0] == "hc_sampling"  # the oracle A1
+    if prog is not None and prog.hc_start >= 0:
         hc_unit = int(prog.option[1])
         hc_learned = hc_unit in sess["learned_hc"]
     steps = d.steps
@@ -215,7 +215,12 @@ def _decision(sess: dict[str, Any]) -> dict[str, Any]:
     else:
         label += f": cut after {steps_text(tf_steps)} ({'goal reached' if watch.reached else 'time-out'})"
     if hc_unit is not None:
-        label += f"; then HC_{hc_unit}{'' if hc_learned else ' (never trained)'}: {steps_text(steps - tf_steps)}"
+        climb = (
+            f"the sampling climber on unit {hc_unit}"
+            if sampling
+            else f"HC_{hc_unit}{'' if hc_learned else ' (never trained)'}"
+        )
+        label += f"; then {climb}: {steps_text(steps - tf_steps)}"
         if hc_res is not None:
             label += f" ({HC_STOP_WORDS.get(hc_res.cause, hc_res.cause)})"
         if hc_res is None:
@@ -238,6 +243,7 @@ def _decision(sess: dict[str, Any]) -> dict[str, Any]:
         else {
             "unit": hc_unit,
             "learned": hc_learned,
+            "climber": "sampling" if sampling else "learned",
             "steps": steps - tf_steps,
             "cause": None if hc_res is None else CAUSE_WORDS.get(hc_res.cause, hc_res.cause),
         },

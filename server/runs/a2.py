@@ -45,6 +45,8 @@ from soda_lab.runs.options import gng_run_problem as _gng_run_problem
 
 from soda.learn.a2 import A2Agent, A2Params, saved_option_level
 from soda.learn.navigation import (
+    CONDITION_A1,
+    CONDITION_A1_ORACLE,
     EPISODE_DEFINITIONS,
     EpisodeTrace,
     NavigationAgent,
@@ -81,16 +83,43 @@ def kept_abstraction(
     return build_abstraction(traces, ok, moving_lengths=moving, coding=coding), traces, ok
 
 
-def a1_task(grid: OccupancyGrid, a1_dir: Path) -> tuple[NavTask, int]:
-    """The A1 run's task and seed, from its ``navigate.json`` (ValueError if unreadable)."""
+A1_LAYERS = (CONDITION_A1, CONDITION_A1_ORACLE)
+"""The navigate conditions an a2 run builds on: A1 (TF then the learned HC), or A1-oracle
+(TF then the sampling climber, the ``--conditions A1-oracle`` of ``soda experiment a2``)."""
+
+
+def _navigate_doc(a1_dir: Path) -> dict[str, Any]:
     try:
-        doc = json.loads((a1_dir / "navigate.json").read_text())
+        return json.loads((a1_dir / "navigate.json").read_text())
     except (OSError, ValueError) as exc:
         raise ValueError(f"run {a1_dir.name} has no readable navigate.json: {exc}") from None
+
+
+def a1_task(grid: OccupancyGrid, a1_dir: Path) -> tuple[NavTask, int]:
+    """The A1 run's task and seed, from its ``navigate.json`` (ValueError if unreadable)."""
+    doc = _navigate_doc(a1_dir)
     task = resolve_task(
         grid, start=doc.get("start"), goal=doc.get("goal"), max_steps=doc.get("max_steps")
     )
     return task, int(doc["seed"])
+
+
+def a1_layer(
+    grid: OccupancyGrid, a1_dir: Path, percept: Percept, *, learned: bool = True
+) -> NavigationAgent:
+    """The A1 run's agent (its condition, task and seed from ``navigate.json``; with
+    ``learned``, its tables from ``agent/``, else fresh, for an ``A2Agent.restore`` that
+    brings its own): the A1 layer an a2 run's options act through. The one loader for the
+    run and the teaching demo's A2 policy (ValueError, OSError or KeyError when its files
+    do not load)."""
+    cond = _navigate_doc(a1_dir).get("condition", CONDITION_A1)
+    if cond not in A1_LAYERS:
+        raise ValueError(f"run {a1_dir.name} is a {cond} navigate run: A2 options run over A1")
+    task, seed = a1_task(grid, a1_dir)
+    nav = NavigationAgent(grid, task, percept, cond, seed)
+    if learned:
+        nav.restore(a1_dir / "agent")
+    return nav
 
 
 A2_LAST_100 = {"mean_steps": "steps", "mean_a2_actions": "a2_actions", "success_rate": "success"}
@@ -122,7 +151,7 @@ class A2Run(_GNGPhaseRun):
         self._a0_traces: list[list[RecordedDecision]] = []
         self._a0_samples: int | None = None
         self.a1_dir = Path(self.run_dir).parent / str(p.a1_run)
-        self.task, self.a1_seed = a1_task(grid, self.a1_dir)
+        self.task = a1_task(grid, self.a1_dir)[0]
         self._metrics: list[dict[str, Any]] = []
         self._records: list[dict[str, Any]] = []
         self._dstates: list[list[float]] = []  # the scene's markers (none for A2)
@@ -141,9 +170,12 @@ class A2Run(_GNGPhaseRun):
             return loc, problem[1]
         row, folder = lookup(params.a1_run)
         cond = (row.get("config") or {}).get("condition")
-        if row["kind"] != "navigate" or cond != "A1":
+        if row["kind"] != "navigate" or cond not in A1_LAYERS:
             what = f"a {cond} navigate run" if row["kind"] == "navigate" else f"a {row['kind']} run"
-            return loc, f"run {params.a1_run} is {what}: A2 options run over A1 actions"
+            return loc, (
+                f"run {params.a1_run} is {what}: A2 options run over A1 actions "
+                f"(an {' or '.join(A1_LAYERS)} navigate run)"
+            )
         if not (Path(folder) / "agent" / "agent.json").is_file():
             return loc, f"run {params.a1_run} has no saved agent (agent/agent.json)"
         try:
@@ -163,8 +195,7 @@ class A2Run(_GNGPhaseRun):
     def _enter_learning(self) -> None:
         self._load_gng()
         self.percept = Percept(self.gng)
-        nav = NavigationAgent(self.grid, self.task, self.percept, "A1", self.a1_seed)
-        nav.restore(self.a1_dir / "agent")
+        nav = a1_layer(self.grid, self.a1_dir, self.percept)
         traces_file = self.run_dir / TRACES_FILE
         if not traces_file.is_file():  # a fresh run (a resumed one reads the kept traces)
             traces, ok = policy_traces(nav, self.params.greedy_episodes)
@@ -308,6 +339,7 @@ class A2Run(_GNGPhaseRun):
             "seed": self.seed,
             "status": status,
             "a1_run": self.params.a1_run,
+            "a1_condition": a2.nav.condition,
             "episodes": self.episodes,
             "episodes_requested": self.n_episodes,
             "steps": self.steps,

@@ -19,7 +19,7 @@ from typing import Annotated, Any, Literal, Union
 from pydantic import BaseModel, Field, create_model
 from soda_lab import models as m
 from soda_lab import params as prm
-from soda_lab.runs.a2 import A2Run
+from soda_lab.runs.a2 import A1_LAYERS, A2Run
 from soda_lab.runs.base import LabRun
 from soda_lab.runs.experiment import ExperimentRun
 from soda_lab.runs.navigate import NavigateRun
@@ -48,6 +48,9 @@ class KindSpec:
     """Whether the new-run form offers a map (an experiment has its own)."""
     gng_source: bool = False
     """Whether its finished runs offer their GNG to a later run's ``gng_run``."""
+    a1_conditions: tuple[str, ...] = ()
+    """The navigate conditions whose finished runs it takes as its ``a1_run`` (the page
+    offers those)."""
     headline: str = ""
     """What the run does in a few words, from its config: a ``str.format`` template over the
     config's keys (the page's run list shows it beside the kind)."""
@@ -86,6 +89,7 @@ class KindSpec:
             "speed_control": self.speed_control,
             "chooses_map": self.chooses_map,
             "gng_source": self.gng_source,
+            "a1_conditions": list(self.a1_conditions),
             "headline": self.headline,
             "params_schema": self.params_model.model_json_schema(),
             "defaults": self.params_model().model_dump(),
@@ -166,8 +170,10 @@ KINDS: dict[str, KindSpec] = {
             hint="Beyond the thesis (Sec. 7.2.2): from a finished A1 Navigate run, the robot's "
             "distinctive states are grouped into places joined by path segments through "
             "gateways, and a new agent learns the same task over options that drive to a "
-            "gateway or along a path. Pick the A1 run; try 30 episodes.",
+            "gateway or along a path. Pick the A1 run (an A1-oracle run works too: its climbs "
+            "end at local maxima); try 30 episodes.",
             headline="on {a1_run}",
+            a1_conditions=A1_LAYERS,
         ),
         KindSpec(
             "experiment",

@@ -38,8 +38,8 @@ def navigation_task(grid: OccupancyGrid, params: NavigateParams) -> NavTask:
 
 class NavigateRun(_GNGPhaseRun):
     """``navigate``: one navigation agent (``soda.learn.navigation``, Ch. 6) learning a
-    start -> goal task on a frozen GNG: A1 (TF then HC, Sec. 3.1 step 5), TF alone (Sec. 6.2)
-    or A0 (Sec. 6.1), under one Sarsa(lambda) learner (thesis parameters, ``NavParams``),
+    start -> goal task on a frozen GNG: A1 (TF then HC, Sec. 3.1 step 5), A1-oracle (TF then
+    the sampling climber), TF alone (Sec. 6.2) or A0 (Sec. 6.1), under one Sarsa(lambda) learner (thesis parameters, ``NavParams``),
     the options learning along. The GNG phase is the options kind's (``_GNGPhaseRun``).
 
     The agent's own episodes (``NavigationAgent.episode_steps``, the stepper ``run_episode``
@@ -169,7 +169,7 @@ class NavigateRun(_GNGPhaseRun):
         path, the learners to bring to the shadow) and marking where every HC step ended (a
         distinctive state, also when the goal cut it off)."""
         agent, world = self.agent, self.world
-        seen: tuple[Any, tuple[Any, ...]] | None = None  # (action progress, option key)
+        seen: tuple[Any, tuple[Any, ...], str] | None = None  # (action progress, option key, phase)
         try:
             while True:
                 before = world.poses[0, :2].copy()
@@ -178,14 +178,14 @@ class NavigateRun(_GNGPhaseRun):
                 if prog is not None and (
                     seen is None or seen[0] is not prog or seen[1] != prog.option
                 ):
-                    if seen is not None and seen[1][0] == "hc":
+                    if seen is not None and seen[2] == "HC":  # learned, or the sampling climber
                         self._dstates.append([float(v) for v in before])
                     at = prog.tf.end_pose if prog.phase == "HC" else before
                     self._begin_option(prog.option, at)
-                    seen = (prog, prog.option)
+                    seen = (prog, prog.option, prog.phase)
                 yield res
         except StopIteration as stop:
-            if seen is not None and seen[1][0] == "hc":
+            if seen is not None and seen[2] == "HC":
                 self._dstates.append([float(v) for v in world.poses[0, :2]])
             return stop.value
         finally:

@@ -180,6 +180,48 @@ def test_link_restores_the_selection(browser: object, lab_url: str, runs: dict[s
         page.close()
 
 
+def _start_from_the_form(page: object) -> str:
+    """Press Start; the id of the run ``POST /api/runs`` created."""
+    with page.expect_response(  # type: ignore[attr-defined]
+        lambda r: r.request.method == "POST" and r.url.endswith("/api/runs")
+    ) as made:
+        page.click("#start-btn")  # type: ignore[attr-defined]
+    assert made.value.status == 201, made.value.text()
+    return made.value.json()["id"]
+
+
+def test_an_a2_run_over_the_oracle_a1_from_the_form(
+    browser: object, lab_url: str, runs: dict[str, str]
+) -> None:
+    """A navigate run over A1-oracle started from the form, then an A2 run on it: the A1-run
+    picker offers it by its condition, and the A2 agent's A1 layer is the oracle's."""
+    page = _page(browser, lab_url)
+    try:
+        page.wait_for_function("() => document.querySelector('#f-kind option[value=a2]')")
+        page.select_option("#f-kind", "navigate")
+        page.select_option("#f-condition", "A1-oracle")
+        assert "sampling climber" in page.text_content("#condition-hint")
+        page.select_option("#f-gng-run", runs["gng"])
+        page.fill("#f-episodes", "2")
+        page.fill("#f-max-steps", "300")
+        oracle = _start_from_the_form(page)
+        row = _wait(lab_url, oracle, ENDED)
+        assert row["status"] == "finished" and row["config"]["condition"] == "A1-oracle", row
+        page.select_option("#f-kind", "a2")
+        option = f"#f-a1-run option[value='{oracle}']"
+        page.wait_for_selector(option, state="attached")
+        assert "A1-oracle" in page.text_content(option)
+        page.select_option("#f-a1-run", oracle)
+        page.fill("#f-episodes", "1")
+        a2 = _start_from_the_form(page)
+        shot(page, "records-a2-over-the-oracle.png")
+        assert _wait(lab_url, a2, ENDED)["status"] == "finished"
+        doc = _call(lab_url, "GET", f"/api/runs/{a2}/artifacts/a2.json").json()
+        assert doc["a1_run"] == oracle and doc["a1_condition"] == "A1-oracle", doc
+    finally:
+        page.close()
+
+
 def test_delete_with_confirm_and_409_for_a_live_run(browser: object, lab_url: str) -> None:
     live = _create(
         lab_url, kind="walk", seed=5, speed="max", name="to delete", params={"steps": 10_000_000}
