@@ -120,6 +120,7 @@ def test_an_a2_run_builds_on_an_a1_oracle_run(lab, a1_run):
     )
     sess = lab.post(f"/api/runs/{rid}/demo/policy/reset", json={})
     assert sess.status_code == 200 and sess.json()["condition"] == "A2", sess.text
+    assert sess.json()["a1_condition"] == "A1-oracle"
     step = lab.post(f"/api/runs/{rid}/demo/policy/step", json={"session": sess.json()["session"]})
     assert step.status_code == 200, step.text
 

@@ -106,7 +106,11 @@ def session_start(sid: str, sess: dict[str, Any]) -> dict[str, Any]:
         "goal_radius": sess["task"].goal_radius,
         "max_steps": sess["task"].max_steps,
         "episodes_learned": a2.episodes if a2 is not None else agent.episodes,
-        **({"options_over": a2.params.option_level} if a2 is not None else {}),
+        **(
+            {"options_over": a2.params.option_level, "a1_condition": agent.condition}
+            if a2 is not None
+            else {}
+        ),
     }
 
 
