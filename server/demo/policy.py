@@ -26,7 +26,7 @@ from soda_lab.models import Pose
 from soda_lab.runs.a2 import a1_layer
 
 from soda.learn.a2 import A1_ACTION, A2Agent, A2Params, saved_option_level
-from soda.learn.navigation import NavigationAgent
+from soda.learn.navigation import CONDITION_A1_ORACLE, NavigationAgent
 from soda.learn.options import CAUSE_WINNER_CHANGED
 from soda.learn.places import END, node_json
 from soda.sim.motor import A0_NAMES
@@ -202,7 +202,7 @@ def _decision(sess: dict[str, Any]) -> dict[str, Any]:
     hc_unit: int | None = None
     hc_learned = False
     tf_steps = d.steps if tf_res is None else tf_res.steps
-    sampling = prog is not None and prog.option[0] == "hc_sampling"  # the oracle A1
+    sampling = agent.condition == CONDITION_A1_ORACLE  # its HC step: the sampling climber
     if prog is not None and prog.hc_start >= 0:
         hc_unit = int(prog.option[1])
         hc_learned = hc_unit in sess["learned_hc"]
