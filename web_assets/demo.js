@@ -967,17 +967,16 @@ import { places } from "./places.js"; // the A2 overlay: places, paths and gatew
   const A1_POLICY_HINT = $("#policy-hint").textContent;
   const ORACLE_POLICY_HINT =
     "A high-level action (the oracle A1) = follow a trajectory, then the sampling climber: it tries every move and keeps the best, so it ends at a local maximum of the feature (a diagnostic, not the thesis's learned hill-climbing). The robot decides only at the end of each.";
+  // What each A1 action under an A2 option does, by the A1 layer's condition.
+  const A1_ACTION_WORDS = { A1: "follow a trajectory, then hill-climb", "A1-oracle": "follow a trajectory, then the sampling climber: the oracle A1" };
   const A2_POLICY_HINTS = {
-    A1: "A high-level action (A2, Sec. 7.2.2) = drive to a gateway, or along a path segment, with A1 actions (each: follow a trajectory, then hill-climb). One decision runs several A1 actions.",
-    A0: "A high-level action (A2, Sec. 7.2.2) = drive to a gateway, or along a path segment, with primitive actions: this run re-learned its options over A0 (the section's last paragraph). One decision runs many 0.1 s steps.",
+    A1: (layer) => `A high-level action (A2, Sec. 7.2.2) = drive to a gateway, or along a path segment, with A1 actions (each: ${A1_ACTION_WORDS[layer] || A1_ACTION_WORDS.A1}). One decision runs several A1 actions.`,
+    A0: () => "A high-level action (A2, Sec. 7.2.2) = drive to a gateway, or along a path segment, with primitive actions: this run re-learned its options over A0 (the section's last paragraph). One decision runs many 0.1 s steps.",
   };
   async function policyReset() {
     try {
       const r = await api("POST", `/api/runs/${S.runId}/demo/policy/reset`, {});
-      const a2Hint = () => {
-        const hint = A2_POLICY_HINTS[r.options_over] || A2_POLICY_HINTS.A1;
-        return r.a1_condition === "A1-oracle" ? hint.replace("then hill-climb", "then the sampling climber: the oracle A1") : hint;
-      };
+      const a2Hint = () => (A2_POLICY_HINTS[r.options_over] || A2_POLICY_HINTS.A1)(r.a1_condition);
       $("#policy-hint").textContent = r.condition === "A2" ? a2Hint() : r.condition === "A1-oracle" ? ORACLE_POLICY_HINT : A1_POLICY_HINT;
       S.policy = { session: r.session, rows: [], done: false, start: r.pose, reset: r };
       S.path = null;

@@ -3,7 +3,7 @@
     python docs/scripts/a2_structure.py RUN [RUN ...]
 
 ``RUN`` is the folder of a finished ``soda experiment a2 --map tmaze`` run. For each GNG,
-its abstraction is built again exactly as the run built it (``a2_places._abstraction_of``
+its abstraction is built again exactly as the run built it (``a2_places.abstraction_of``
 on one of its A2 agents' task, so the same traces and flags), and one line is printed:
 
 - the successful recorded episodes and their A1 actions per episode;
@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from soda.experiments.a2_places import _abstraction_of, in_junction
+from soda.experiments.a2_places import abstraction_of, in_junction
 from soda.sim.mapio import load_map
 
 
@@ -40,7 +40,7 @@ def main(run: Path) -> None:
         a2_success.setdefault(r["gng"], []).extend(ok.tolist())
     for g, task in sorted(tasks.items()):
         grid = load_map(task["map"])
-        ab, traces, ok = _abstraction_of(task)
+        ab, traces, ok = abstraction_of(task)
         sp = ab.split
         inst = [a for a in ab.instances if not a.cut]
         short = [a for a in inst if not ab.is_long(a)]

@@ -286,8 +286,9 @@ goal); ``tiny`` the smoke tests'."""
 # --------------------------------------------------------------------------------------------
 
 
-def _abstraction_of(task: dict[str, Any]) -> tuple[Any, list[Any], list[bool]]:
-    """The abstraction of a task's GNG, and the traces and success flags it was built from."""
+def abstraction_of(task: dict[str, Any]) -> tuple[Any, list[Any], list[bool]]:
+    """The abstraction of a task's GNG, and the traces and success flags it was built from
+    (what an A2 agent of the task learns over; docs/scripts/a2_structure.py builds it again)."""
     from soda.learn.places import traces_of
 
     results = [json.loads(Path(p).read_text()) for p in task["trace_sources"]]
@@ -406,7 +407,7 @@ def run_a2_task(task: dict[str, Any], report: Callable[[int], None]) -> dict[str
     folder.mkdir(parents=True, exist_ok=True)
     nav = _nav_of(task)
     nav.restore(task["snapshot"])
-    ab, sources, ok = _abstraction_of(task)
+    ab, sources, ok = abstraction_of(task)
     params = A2Params(
         fail_reward=task["a2"]["fail_reward"],
         max_a1=task["a2"]["max_a1"],
