@@ -10,9 +10,9 @@ epsilon-greedily with ``EPSILON`` (1: uniformly at random, an exploration over A
 and HC options go on learning). With ``greedy``, the episodes are instead the trained
 agent's greedy episodes (``policy_traces``, as the lab's a2 runs take them: greedy A1
 choices and greedy options, nothing learned). Each GNG's abstraction is then built from
-those episodes as the experiment builds it with ``--moving-lengths --nodes state`` (``build_abstraction``),
-and one line per GNG is printed: episodes, A1 actions, the long/short split, runs,
-gateways, path segments and the places' sizes.
+those episodes as the experiment builds it with ``--moving-lengths --nodes state``
+(``build_abstraction``), and one line per GNG is printed: episodes, A1 actions, the
+long/short split, runs, gateways, path segments and the places' sizes.
 """
 
 from __future__ import annotations

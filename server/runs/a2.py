@@ -95,13 +95,16 @@ def _navigate_doc(a1_dir: Path) -> dict[str, Any]:
         raise ValueError(f"run {a1_dir.name} has no readable navigate.json: {exc}") from None
 
 
-def a1_task(grid: OccupancyGrid, a1_dir: Path) -> tuple[NavTask, int]:
-    """The A1 run's task and seed, from its ``navigate.json`` (ValueError if unreadable)."""
-    doc = _navigate_doc(a1_dir)
+def _task_of(grid: OccupancyGrid, doc: dict[str, Any]) -> tuple[NavTask, int]:
     task = resolve_task(
         grid, start=doc.get("start"), goal=doc.get("goal"), max_steps=doc.get("max_steps")
     )
     return task, int(doc["seed"])
+
+
+def a1_task(grid: OccupancyGrid, a1_dir: Path) -> tuple[NavTask, int]:
+    """The A1 run's task and seed, from its ``navigate.json`` (ValueError if unreadable)."""
+    return _task_of(grid, _navigate_doc(a1_dir))
 
 
 def a1_layer(
@@ -112,10 +115,11 @@ def a1_layer(
     brings its own): the A1 layer an a2 run's options act through. The one loader for the
     run and the teaching demo's A2 policy (ValueError, OSError or KeyError when its files
     do not load)."""
-    cond = _navigate_doc(a1_dir).get("condition", CONDITION_A1)
+    doc = _navigate_doc(a1_dir)
+    cond = doc.get("condition", CONDITION_A1)
     if cond not in A1_LAYERS:
         raise ValueError(f"run {a1_dir.name} is a {cond} navigate run: A2 options run over A1")
-    task, seed = a1_task(grid, a1_dir)
+    task, seed = _task_of(grid, doc)
     nav = NavigationAgent(grid, task, percept, cond, seed)
     if learned:
         nav.restore(a1_dir / "agent")

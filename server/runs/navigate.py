@@ -40,7 +40,8 @@ class NavigateRun(_GNGPhaseRun):
     """``navigate``: one navigation agent (``soda.learn.navigation``, Ch. 6) learning a
     start -> goal task on a frozen GNG: A1 (TF then HC, Sec. 3.1 step 5), A1-oracle (TF then
     the sampling climber), TF alone (Sec. 6.2) or A0 (Sec. 6.1), under one Sarsa(lambda)
-    learner (thesis parameters, ``NavParams``), the options learning along. The GNG phase is the options kind's (``_GNGPhaseRun``).
+    learner (thesis parameters, ``NavParams``), the options learning along. The GNG phase is
+    the options kind's (``_GNGPhaseRun``).
 
     The agent's own episodes (``NavigationAgent.episode_steps``, the stepper ``run_episode``
     drives) are taken a granted number of primitive steps at a time (``StepDriver``), so
