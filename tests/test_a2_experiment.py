@@ -70,7 +70,7 @@ def test_a2_joins_the_experiment_parser():
     assert all({"quick", "full"} <= set(v) for v in SCALES.values())
     flags = ["--scale", "full", "--phase1-episodes", "300", "--episodes", "1200", "--gngs", "1"]
     flags += ["--path-options", "direction", "--bootstrap", "--record-successes"]
-    flags += ["--nodes", "state", "--a0-options"]
+    flags += ["--nodes", "state", "--a0-options", "--abstraction-from", "agent"]
     args = parser.parse_args(["experiment", "a2", "--map", "aces4", "--out", "x", *flags])
     cfg = nav_commands.a2_config(args)
     full = SCALES["aces4"]["full"]
@@ -83,6 +83,9 @@ def test_a2_joins_the_experiment_parser():
     assert cfg.nodes == "state" and full.nodes == "winner"
     with pytest.raises(ValueError, match="nodes must be one of"):
         replace(full, nodes="unit")
+    assert cfg.abstraction_from == "agent" and full.abstraction_from == "gng"
+    with pytest.raises(ValueError, match="abstraction_from must be one of"):
+        replace(full, abstraction_from="episode")
     assert (cfg.phase1.agents, cfg.phase1.max_steps) == (full.phase1.agents, full.phase1.max_steps)
 
 
@@ -199,6 +202,38 @@ def test_tiny_a2_command_writes_results_and_reads_back(tmp_path, capsys):
     assert "a2_third_of_a1" in orc["must_show"]
     a2_results = [json.loads(f.read_text()) for f in (out / "a2/agents").glob("*A2*/result.json")]
     assert len(a2_results) == 1 and a2_results[0]["task"]["a1_condition"] == "A1-oracle"
+
+
+@pytest.mark.slow
+def test_tiny_a2_abstraction_from_each_agent(tmp_path):
+    """``--abstraction-from agent``: each A2 agent learns over the abstraction of its own A1
+    agent's recorded episodes, written beside the GNG's and judged at the junction."""
+    from soda.experiments.a2_places import abstraction_of
+
+    out = tmp_path / "a2"
+    argv = ["a2", "--scale", "tiny", "--agents", "2", "--out", str(out), "--nodes", "state"]
+    assert nav_commands.main([*argv, "--abstraction-from", "agent"]) == 0
+    res = json.loads((out / "results.json").read_text())
+    docs = {(d["gng"], d["agent"]): d for d in res["agent_abstractions"]}
+    assert set(docs) == {(0, 0), (0, 1)}
+    assert set(res["must_show"]["junction_gateways_per_agent"]) == {"0/a0", "0/a1"}
+    a2 = [json.loads(f.read_text()) for f in sorted((out / "a2/agents").glob("*A2*/result.json"))]
+    assert [r["agent"] for r in a2] == [0, 1]
+    for r in a2:
+        (src,) = r["task"]["trace_sources"]  # its own A1 agent's, and only that
+        assert src.endswith(f"g0-a{r['agent']}/result.json")
+        ab, traces, _ = abstraction_of(r["task"])
+        doc = json.loads((out / f"abstraction-g0-a{r['agent']}.json").read_text())
+        assert doc == docs[(0, r["agent"])] and doc["traces"] == len(traces)
+        assert len(doc["gateways"]) == len(ab.gateways)
+    # the pooled default: one abstraction of both agents' episodes under both A2 agents
+    assert nav_commands.main(argv) == 0
+    pooled = json.loads((out / "results.json").read_text())
+    assert "agent_abstractions" not in pooled
+    ok = sum(d["successful_traces"] for d in docs.values())  # or, if none, every time-out
+    assert pooled["abstraction"][0]["traces"] == (ok or sum(d["traces"] for d in docs.values()))
+    for f in (out / "a2/agents").glob("*A2*/result.json"):
+        assert len(json.loads(f.read_text())["task"]["trace_sources"]) == 2
 
 
 def test_a2_signature_names_a1_actions_only_when_on():

@@ -15,7 +15,14 @@ navigation set-up):
    episodes of all its A1 agents (one feature set, so one set of distinctive states):
    the k-means split, the gateways, path segments and places. A GNG whose agents recorded
    no successful episode uses their recorded time-outs instead (``from_timeouts`` in
-   ``results.json``; ``places.traces_of``).
+   ``results.json``; ``places.traces_of``). With ``--abstraction-from agent`` (an option)
+   each A2 agent learns over the abstraction of its *own* A1 agent's recorded episodes
+   instead (the issue's "a trained agent's trace", and what the lab's ``a2`` run does over
+   its one A1 run); **Decision** as to the default: the GNG's, because its agents share its
+   distinctive states, and one abstraction per GNG is what the figure draws. Cause for the
+   option: the agents of one GNG learn their own TF and HC options and their own routes, so
+   an action that is long for one may be short for another, and the pooled gateways are the
+   union of three routes' (``abstraction-gG-aA.json``, ``junction_gateways_per_agent``).
 3. **Phase 2**, ``episodes`` more episodes from each A1 agent's state at the end of phase 1
    (its snapshot ``OUT/a2/snapshots/KEY``):
    - ``A1``: the A1 agent goes on learning (the E6 runner resumes it to ``phase1.episodes +
@@ -80,6 +87,9 @@ from soda.learn.places import NODES, node_json, node_name
 from soda.learn.trajectory_following import TFParams
 
 RESULTS_FORMAT = "soda-a2-places"
+ABSTRACTION_FROM = ("gng", "agent")
+"""``A2ExperimentConfig.abstraction_from``: whose recorded episodes an A2 agent's
+abstraction is built from."""
 CONDITION_A2 = "A2"
 CONDITION_A2_A0 = "A2/A0"
 """Phase 3's A2 agents whose options were re-learned over A0 (Sec. 7.2.2's last paragraph)."""
@@ -135,6 +145,9 @@ class A2ExperimentConfig:
     nodes: str = "winner"
     """What names a distinctive state: ``"winner"`` or ``"state"`` (the navigation state
     without its stall bit; ``places`` module docstring, "Nodes")."""
+    abstraction_from: str = "gng"
+    """Whose recorded A1 episodes an A2 agent's abstraction is built from: ``"gng"`` (all of
+    its GNG's A1 agents') or ``"agent"`` (its own A1 agent's; module docstring, step 2)."""
     a0_options: bool = False
     """Phase 3 (module docstring): re-learn the A2 options over A0 and compare."""
     a0_trace_episodes: int = 50
@@ -150,6 +163,10 @@ class A2ExperimentConfig:
             )
         if self.nodes not in NODES:
             raise ValueError(f"nodes must be one of {NODES}, got {self.nodes!r}")
+        if self.abstraction_from not in ABSTRACTION_FROM:
+            raise ValueError(
+                f"abstraction_from must be one of {ABSTRACTION_FROM}, got {self.abstraction_from!r}"
+            )
         if self.a0_trace_episodes < 1:
             raise ValueError(f"a0_trace_episodes must be >= 1, got {self.a0_trace_episodes}")
 
@@ -302,6 +319,36 @@ def abstraction_of(task: dict[str, Any]) -> tuple[Any, list[Any], list[bool]]:
         nodes=task.get("nodes", "winner"),
     )
     return ab, traces, ok
+
+
+def _abstraction_doc(
+    cfg: A2ExperimentConfig,
+    results: list[dict[str, Any]],
+    route: dict[str, Any],
+    doc: dict[str, Any],
+) -> tuple[Any, list[Any], dict[str, Any]]:
+    """The abstraction of some A1 agents' recorded episodes (``places.traces_of``: their
+    successful ones, or all if none was), the traces, and its ``abstraction-*.json``
+    document (``doc`` first); the abstraction is None if nothing was recorded."""
+    from soda.learn.places import traces_of
+
+    traces, ok = traces_of(results, failed_if_none=True)
+    doc = doc | {
+        "traces": len(traces),
+        "successful_traces": sum(ok),
+        "from_timeouts": bool(traces) and not any(ok),
+    }
+    if not traces:
+        return None, traces, doc
+    ab = _build(
+        traces,
+        ok,
+        route,
+        log_lengths=cfg.log_lengths,
+        moving_lengths=cfg.moving_lengths,
+        nodes=cfg.nodes,
+    )
+    return ab, traces, doc | ab.summary() | {"gateway_events": ab.gateway_events()}
 
 
 def _build(
@@ -539,8 +586,8 @@ def run_a2_experiment(
     figures: bool = True,
 ) -> dict[str, Any]:
     """Phase 1, the abstraction, phase 2 (module docstring); writes ``results.json``, the
-    figures and ``abstraction-gK.json``; returns the results."""
-    from soda.learn.places import traces_of
+    figures and ``abstraction-gK.json`` (with ``abstraction_from="agent"`` also
+    ``abstraction-gK-aJ.json``); returns the results."""
     from soda.sim.mapio import load_map
 
     t0 = time.perf_counter()
@@ -558,29 +605,24 @@ def run_a2_experiment(
     abstraction_docs = []
     for g in range(p1.gngs):
         results = [r for r in run1["agents"] if r["gng"] == g]
-        traces, ok = traces_of(results, failed_if_none=True)
-        doc: dict[str, Any] = {
-            "gng": g,
-            "traces": len(traces),
-            "successful_traces": sum(ok),
-            "from_timeouts": bool(traces) and not any(ok),
-        }
-        if traces:
-            route = next(t for t in tasks1 if t["gng_index"] == g)
-            ab = _build(
-                traces,
-                ok,
-                route,
-                log_lengths=cfg.log_lengths,
-                moving_lengths=cfg.moving_lengths,
-                nodes=cfg.nodes,
-            )
+        route = next(t for t in tasks1 if t["gng_index"] == g)
+        ab, traces, doc = _abstraction_doc(cfg, results, route, {"gng": g})
+        if ab is not None:
             abstractions[g] = ab
             traces_by_gng[g] = traces
-            doc |= ab.summary()
-            doc["gateway_events"] = ab.gateway_events()
         abstraction_docs.append(doc)
         write_json(out / f"abstraction-g{g}.json", doc)
+    per_agent = cfg.abstraction_from == "agent"
+    agent_abstractions: dict[str, Any] = {}
+    agent_docs = []
+    if per_agent:  # each A2 agent's own (module docstring, step 2)
+        for t in tasks1:
+            g, a = t["gng_index"], t["agent_index"]
+            ab, _, doc = _abstraction_doc(cfg, [by_key[t["key"]]], t, {"gng": g, "agent": a})
+            if ab is not None:
+                agent_abstractions[f"{g}/a{a}"] = ab
+            agent_docs.append(doc)
+            write_json(out / f"abstraction-g{g}-a{a}.json", doc)
     # Phase 2 starts from every A1 agent's state at the end of phase 1 (``DIR/final``): the
     # A1 agents go on in their own folders (a copy of phase 1's), phase 1's stays as it was.
     a2_tasks, a1_tasks = [], []
@@ -595,7 +637,8 @@ def run_a2_experiment(
         a1_tasks.append(
             t | {"dir": str(a1dir), "episodes": n1 + n2, "units": n2, "cost": float(n2)}
         )
-        if t["gng_index"] in abstractions:
+        mine = f"{t['gng_index']}/a{t['agent_index']}"
+        if (mine in agent_abstractions) if per_agent else (t["gng_index"] in abstractions):
             key = t["key"].replace(f"/{a1c}/", f"/{CONDITION_A2}/")
             a2_tasks.append(
                 t
@@ -608,7 +651,7 @@ def run_a2_experiment(
                     "trace_sources": [
                         str(Path(x["dir"]) / "result.json")
                         for x in tasks1
-                        if x["gng_index"] == t["gng_index"]
+                        if x["gng_index"] == t["gng_index"] and (not per_agent or x is t)
                     ],
                     "episodes": n2,
                     "record_last": min(cfg.record_last, n2),
@@ -687,6 +730,10 @@ def run_a2_experiment(
         shown["junction_gateways"] = {
             str(g): junction_gateways(ab, grid) for g, ab in abstractions.items()
         }
+        if per_agent:
+            shown["junction_gateways_per_agent"] = {
+                k: junction_gateways(ab, grid) for k, ab in agent_abstractions.items()
+            }
     results: dict[str, Any] = {
         "format": RESULTS_FORMAT,
         "format_version": 1,
@@ -707,6 +754,8 @@ def run_a2_experiment(
         "phase1_summary": run1["summary"],
         "figures": [],
     }
+    if per_agent:
+        results["agent_abstractions"] = agent_docs
     if phase3_summary is not None:
         results["phase3_summary"] = phase3_summary
     if figures:

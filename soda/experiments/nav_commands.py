@@ -187,6 +187,13 @@ def _add_options(p: argparse.ArgumentParser) -> None:
         "navigation state without its stall bit (compass[, position bins], winner)",
     )
     add(
+        "--abstraction-from",
+        choices=("gng", "agent"),
+        default=None,
+        help="a2: build each A2 agent's places from the recorded episodes of all its GNG's "
+        "A1 agents (default) or of its own A1 agent only",
+    )
+    add(
         "--record-successes",
         action="store_true",
         help="a2: phase 1 also records every successful A1 episode, and the abstraction is "
@@ -346,6 +353,7 @@ def a2_config(args: argparse.Namespace) -> Any:
         log_lengths=bool(getattr(args, "log_lengths", False)),
         moving_lengths=bool(getattr(args, "moving_lengths", False)),
         nodes=getattr(args, "nodes", None) or "winner",
+        abstraction_from=getattr(args, "abstraction_from", None) or "gng",
         a0_options=bool(getattr(args, "a0_options", False)),
     )
 
