@@ -637,8 +637,10 @@ def run_a2_experiment(
         a1_tasks.append(
             t | {"dir": str(a1dir), "episodes": n1 + n2, "units": n2, "cost": float(n2)}
         )
-        mine = f"{t['gng_index']}/a{t['agent_index']}"
-        if (mine in agent_abstractions) if per_agent else (t["gng_index"] in abstractions):
+        # the A1 agents whose recorded episodes this A2 agent's abstraction is built from
+        sources = [t] if per_agent else [x for x in tasks1 if x["gng_index"] == t["gng_index"]]
+        built = f"{t['gng_index']}/a{t['agent_index']}" if per_agent else t["gng_index"]
+        if built in (agent_abstractions if per_agent else abstractions):
             key = t["key"].replace(f"/{a1c}/", f"/{CONDITION_A2}/")
             a2_tasks.append(
                 t
@@ -648,11 +650,7 @@ def run_a2_experiment(
                     "a1_seed": t["seed"],
                     "seed": int(np.random.SeedSequence([t["seed"], 0xA2]).generate_state(1)[0]),
                     "snapshot": str(Path(t["dir"]) / "final"),
-                    "trace_sources": [
-                        str(Path(x["dir"]) / "result.json")
-                        for x in tasks1
-                        if x["gng_index"] == t["gng_index"] and (not per_agent or x is t)
-                    ],
+                    "trace_sources": [str(Path(x["dir"]) / "result.json") for x in sources],
                     "episodes": n2,
                     "record_last": min(cfg.record_last, n2),
                     "a2": asdict(cfg.a2),
